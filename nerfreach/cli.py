@@ -1,0 +1,225 @@
+"""The ``nerfreach`` command: capture, train, extract, hull, simulate, demo.
+
+Each subcommand parses its arguments here and calls one function of the package; imports are
+lazy so that ``nerfreach --help`` is instant. User mistakes (``NerfreachError``) print one line
+and exit with status 2; nothing already written is touched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from nerfreach.errors import NerfreachError
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0.0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text}")
+    return value
+
+
+def _run_capture(args: argparse.Namespace) -> int:
+    from nerfreach.nerf.capture import capture_dataset
+
+    transforms = capture_dataset(
+        args.mesh,
+        args.out,
+        views=args.views,
+        width=args.width,
+        height=args.height,
+        seed=args.seed,
+    )
+    print(f"wrote {transforms}")
+    return 0
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from nerfreach.nerf.trainer import train_model
+
+    summary = train_model(
+        args.dataset,
+        args.out,
+        preset=args.preset,
+        use_depth=not args.no_depth,
+        device=args.device,
+        seed=args.seed,
+        max_iterations=args.iterations,
+    )
+    _print_summary(summary)
+    return 0
+
+
+def _run_extract(args: argparse.Namespace) -> int:
+    from nerfreach.nerf.extract import extract_object
+
+    summary = extract_object(
+        args.model,
+        args.out,
+        margin=args.margin,
+        max_facets=args.max_facets,
+        ground_truth=args.ground_truth,
+    )
+    _print_summary(summary)
+    return 0
+
+
+def _run_hull(args: argparse.Namespace) -> int:
+    from nerfreach.nerf.extract import hull_from_point_cloud
+
+    summary = hull_from_point_cloud(
+        args.points,
+        args.out,
+        margin=args.margin if args.margin is not None else 0.0,
+        max_facets=args.max_facets,
+        ground_truth=args.ground_truth,
+    )
+    _print_summary(summary)
+    return 0
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
+    from nerfreach.diagrams.navigation import simulate
+
+    metrics = simulate(args.scenario, args.out, meshcat=args.meshcat, seed=args.seed)
+    _print_summary(metrics)
+    return 0
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    from nerfreach.demo import run_demo
+
+    run_demo(args.out, force=args.force)
+    return 0
+
+
+def _print_summary(summary: object) -> None:
+    if isinstance(summary, dict):
+        for key, value in summary.items():
+            if isinstance(value, float):
+                value = f"{value:.4g}"
+            print(f"{key}: {value}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Returns the argument parser of the ``nerfreach`` command."""
+    parser = argparse.ArgumentParser(
+        prog="nerfreach",
+        description=(
+            "Safe navigation among objects learned by neural radiance fields: capture views of "
+            "a mesh, train a radiance field, extract a convex hull, and simulate a "
+            "reachable-set MPC in a Drake diagram."
+        ),
+    )
+    subcommands = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    capture = subcommands.add_parser(
+        "capture",
+        help="render multi-view RGB-D images of a mesh into a nerfstudio dataset",
+        description="Render RGB, depth and label images of MESH from views on a sphere "
+        "(Drake RenderEngineVtk) and write a nerfstudio dataset (transforms.json).",
+    )
+    capture.add_argument("mesh", type=Path, help="mesh file (OBJ, PLY, STL, GLB)")
+    capture.add_argument("--out", type=Path, required=True, help="dataset folder to write")
+    capture.add_argument("--views", type=_positive_int, default=48, help="number of views")
+    capture.add_argument("--width", type=_positive_int, default=128, help="image width (px)")
+    capture.add_argument("--height", type=_positive_int, default=128, help="image height (px)")
+    capture.add_argument("--seed", type=int, default=0, help="seed of the view jitter")
+    capture.set_defaults(run=_run_capture)
+
+    train = subcommands.add_parser(
+        "train",
+        help="train a radiance field on a dataset (CPU by default)",
+        description="Train a dense-grid radiance field on DATASET (nerfstudio transforms.json "
+        "or a Blender synthetic folder); writes a resumable checkpoint and pictures.",
+    )
+    train.add_argument("dataset", type=Path, help="dataset folder or transforms.json")
+    train.add_argument("--out", type=Path, required=True, help="model folder to write")
+    train.add_argument("--preset", choices=["fast", "quality"], default="fast")
+    train.add_argument("--no-depth", action="store_true", help="ignore depth images (RGB only)")
+    train.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument(
+        "--iterations", type=_positive_int, default=None, help="override the preset's count"
+    )
+    train.set_defaults(run=_run_train)
+
+    for name, source, help_text in (
+        ("extract", "model", "extract a point cloud and inflated convex hull from a model"),
+        ("hull", "points", "convex hull of a point cloud PLY (e.g. from ns-export pointcloud)"),
+    ):
+        sub = subcommands.add_parser(name, help=help_text, description=help_text + ".")
+        if name == "extract":
+            sub.add_argument("model", type=Path, help="model folder written by `train`")
+        else:
+            sub.add_argument("points", type=Path, help="point cloud PLY")
+        sub.add_argument("--out", type=Path, required=True, help="object folder to write")
+        sub.add_argument(
+            "--margin",
+            type=_non_negative_float,
+            default=None,
+            help="inflation margin in metres (extract: one final voxel; hull: 0)",
+        )
+        sub.add_argument(
+            "--max-facets", type=_positive_int, default=None, help="facet budget K of the hull"
+        )
+        sub.add_argument(
+            "--ground-truth", type=Path, default=None, help="mesh to score the hull against"
+        )
+        sub.set_defaults(run=_run_extract if name == "extract" else _run_hull)
+        del source
+
+    simulate = subcommands.add_parser(
+        "simulate",
+        help="simulate a navigation scenario in the Drake diagram",
+        description="Run the reachable-set MPC on SCENARIO.yaml and write the recording, "
+        "trajectory, scene, metrics, figures and diagram into RUN.",
+    )
+    simulate.add_argument("scenario", type=Path, help="scenario YAML file")
+    simulate.add_argument("--out", type=Path, required=True, help="run folder to write")
+    simulate.add_argument("--meshcat", action="store_true", help="serve a live Meshcat viewer")
+    simulate.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    simulate.set_defaults(run=_run_simulate)
+
+    demo = subcommands.add_parser(
+        "demo",
+        help="the whole mission on the embedded default objects",
+        description="Capture the procedural quadrotor, train, extract its hull, then simulate "
+        "scenario S1 (it as the robot body) and S2 (it as the goal set). Cached steps are "
+        "reused when their inputs did not change.",
+    )
+    demo.add_argument("--out", type=Path, default=Path("outputs"), help="output folder")
+    demo.add_argument("--force", action="store_true", help="recompute every step")
+    demo.set_defaults(run=_run_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``nerfreach`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "run"):
+        parser.print_help()
+        return 0
+    try:
+        return args.run(args)
+    except NerfreachError as error:
+        print(f"nerfreach {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"nerfreach {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
