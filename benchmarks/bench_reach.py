@@ -1,0 +1,143 @@
+"""Timings of the reachable-set core (nerfreach.reach); prints each figure beside its target.
+
+Run: .venv/bin/python benchmarks/bench_reach.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import time
+
+import numpy as np
+
+from nerfreach.reach import (
+    Box,
+    LinearSystem,
+    TimeVaryingSystem,
+    error_sets,
+    lemma1_contact,
+    support_function,
+)
+
+
+def corner_directions() -> np.ndarray:
+    """The 26 face, edge and corner directions of the cube (unit)."""
+    D = np.array([d for d in itertools.product([-1, 0, 1], repeat=3) if any(d)], dtype=float)
+    return D / np.linalg.norm(D, axis=1)[:, None]
+
+
+def sphere_directions(count: int) -> np.ndarray:
+    """``count`` quasi-uniform unit vectors (Fibonacci sphere)."""
+    index = np.arange(count) + 0.5
+    z = 1.0 - 2.0 * index / count
+    angle = np.pi * (1.0 + 5**0.5) * index
+    radius = np.sqrt(1.0 - z * z)
+    return np.column_stack([radius * np.cos(angle), radius * np.sin(angle), z])
+
+
+def timed(function, repeats: int) -> tuple[float, float]:
+    """Median and best wall time of ``function()`` in milliseconds."""
+    function()
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        samples.append((time.perf_counter() - start) * 1e3)
+    return float(np.median(samples)), float(np.min(samples))
+
+
+def report(label: str, timing: tuple[float, float], target: str = "reported") -> None:
+    median, best = timing
+    print(f"{label:<58s} median {median:9.3f} ms   best {best:9.3f} ms   target {target}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=200, help="timed runs per figure")
+    args = parser.parse_args(argv)
+    repeats = max(args.repeats, 5)
+
+    system = LinearSystem.double_integrator(3)
+    estimation_error = Box.symmetric([0.05, 0.05, 0.05, 0.1, 0.1, 0.1])
+    actuation_error = Box.symmetric([0.3, 0.3, 0.3])
+    directions_26 = corner_directions()
+    directions_200 = sphere_directions(200)
+
+    def error_sets_pipeline(steps: int, directions: np.ndarray, model=system, E0=None, W=None):
+        def run() -> None:
+            sets = error_sets(model, E0 or estimation_error, W or actuation_error, 0.1, steps)
+            sets.position_support(directions)
+            sets.position_tube_support(directions)
+
+        return run
+
+    print("nerfreach.reach benchmarks (6-state double integrator unless noted)")
+    report(
+        "error sets N=20 x 26 dirs (build + support + tube)",
+        timed(error_sets_pipeline(20, directions_26), repeats),
+        "<= 1 ms in all",
+    )
+    sets = error_sets(system, estimation_error, actuation_error, 0.1, 20)
+    report(
+        "  position_support only, N=20 x 26",
+        timed(lambda: sets.position_support(directions_26), repeats),
+    )
+    report(
+        "error sets N=100 x 200 dirs (build + support + tube)",
+        timed(error_sets_pipeline(100, directions_200), repeats),
+    )
+    asymmetric = Box([-0.4, -0.2, -0.3], [0.2, 0.3, 0.1])
+    report(
+        "error sets N=20 x 26, asymmetric W",
+        timed(error_sets_pipeline(20, directions_26, W=asymmetric), repeats),
+    )
+    full_state = np.random.default_rng(0).normal(size=(26, 6))
+    report(
+        "  full-state support N=20 x 26 (closed form, sign changes)",
+        timed(lambda: sets.support(full_state), repeats),
+    )
+    damped = LinearSystem(
+        np.block([[np.zeros((3, 3)), np.eye(3)], [-0.5 * np.eye(3), -0.4 * np.eye(3)]]),
+        np.vstack([np.zeros((3, 3)), np.eye(3)]),
+    )
+    report(
+        "error sets N=20 x 26, general LTI (quadrature)",
+        timed(error_sets_pipeline(20, directions_26, model=damped), max(repeats // 20, 5)),
+    )
+
+    initial = Box([-0.1, -0.1, -0.1, 0.4, -0.2, 0.0], [0.1, 0.1, 0.1, 0.6, 0.0, 0.2])
+    inputs = Box.symmetric([1.0, 1.0, 1.0])
+    lifted_26 = np.hstack([directions_26, np.zeros_like(directions_26)])
+    report(
+        "support_function 26 dirs, t=1 s (closed form)",
+        timed(lambda: support_function(system, initial, inputs, 1.0, lifted_26), repeats),
+    )
+    report(
+        "support_function 26 dirs, t=1 s, general LTI (quadrature)",
+        timed(
+            lambda: support_function(damped, initial, inputs, 1.0, lifted_26), max(repeats // 20, 5)
+        ),
+    )
+    report(
+        "lemma1_contact 26 dirs, t=1 s, 50 steps (double integrator)",
+        timed(
+            lambda: lemma1_contact(system, initial, inputs, 1.0, lifted_26), max(repeats // 10, 5)
+        ),
+    )
+    report(
+        "lemma1_contact 26 dirs, t=1 s, 50 steps (general LTI)",
+        timed(
+            lambda: lemma1_contact(damped, initial, inputs, 1.0, lifted_26), max(repeats // 20, 5)
+        ),
+    )
+    varying = TimeVaryingSystem.from_lti(system)
+    report(
+        "lemma1_contact 26 dirs, t=1 s, 50 steps (LTV code path)",
+        timed(lambda: lemma1_contact(varying, initial, inputs, 1.0, lifted_26), 5),
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
