@@ -1,0 +1,41 @@
+"""Polytopes: hulls, simplification, Minkowski sums, C-space obstacles, distances.
+
+Bounded convex polytopes carried in both representations (:class:`Polytope`), with Drake's
+``HPolyhedron`` / ``VPolytope`` at the boundary and numpy/scipy (qhull, HiGHS) inside.
+"""
+
+from nerfreach.geometry.directions import axis_directions, fibonacci_directions
+from nerfreach.geometry.distance import (
+    closest_points,
+    distance,
+    intersects,
+    signed_distance,
+    signed_distances,
+)
+from nerfreach.geometry.minkowski import cspace_obstacle, minkowski_sum, minkowski_sum_support
+from nerfreach.geometry.polytope import (
+    Polytope,
+    convex_hull,
+    load_polytope_json,
+    save_polytope_json,
+)
+from nerfreach.geometry.simplify import SimplifiedPolytope, simplify
+
+__all__ = [
+    "Polytope",
+    "SimplifiedPolytope",
+    "axis_directions",
+    "closest_points",
+    "convex_hull",
+    "cspace_obstacle",
+    "distance",
+    "fibonacci_directions",
+    "intersects",
+    "load_polytope_json",
+    "minkowski_sum",
+    "minkowski_sum_support",
+    "save_polytope_json",
+    "signed_distance",
+    "signed_distances",
+    "simplify",
+]

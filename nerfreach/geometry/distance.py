@@ -1,0 +1,241 @@
+"""Distances between polytopes: GJK on the vertex sets, exact for polytopes.
+
+``distance(P, Q) = min ||x - y||, x in P, y in Q`` is the norm of the point of the
+Minkowski difference ``P - Q`` nearest the origin. GJK (Gilbert, Johnson, Keerthi 1988)
+finds it with support-point queries only, growing and shrinking a simplex of at most n + 1
+difference points; for polytopes it terminates after finitely many steps with the exact
+answer (here: the gap between its upper bound ``||v||`` and lower bound ``v . w / ||v||`` is
+below 1e-12 of the distance). The simplex sub-problem (nearest point of a small simplex) is
+solved by enumerating its faces, in plain Python floats, which is what makes one call take
+tens of microseconds rather than the milliseconds of a general QP solver.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from functools import cache
+from typing import Any
+
+import numpy as np
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry.polytope import Polytope, as_float_array
+
+# GJK stops when (upper - lower) <= RELATIVE_GAP * upper, or the distance is below
+# ZERO_DISTANCE * (size of the sets): touching or overlapping.
+RELATIVE_GAP = 1e-12
+ZERO_DISTANCE = 1e-12
+MAX_ITERATIONS = 500
+
+
+@cache
+def _subsets_with_last(size: int) -> tuple[tuple[int, ...], ...]:
+    """The subsets of range(size) that contain size - 1 (last element first), largest first."""
+    subsets = []
+    for length in range(size - 1, -1, -1):
+        for others in itertools.combinations(range(size - 1), length):
+            subsets.append((size - 1, *others))
+    return tuple(subsets)
+
+
+def _solve_small(matrix: list[list[float]], rhs: list[float]) -> list[float] | None:
+    """Solves a 1x1, 2x2 or 3x3 (or larger) system; None when (nearly) singular."""
+    size = len(rhs)
+    if size == 1:
+        a = matrix[0][0]
+        return None if a <= 1e-300 else [rhs[0] / a]
+    if size == 2:
+        (a, b), (c, d) = matrix
+        det = a * d - b * c
+        if det <= 1e-13 * (abs(a * d) + abs(b * c)):
+            return None
+        return [(rhs[0] * d - b * rhs[1]) / det, (a * rhs[1] - c * rhs[0]) / det]
+    if size == 3:
+        (a, b, c), (d, e, f), (g, h, i) = matrix
+        cofactor0 = e * i - f * h
+        cofactor1 = f * g - d * i
+        cofactor2 = d * h - e * g
+        det = a * cofactor0 + b * cofactor1 + c * cofactor2
+        magnitude = abs(a * cofactor0) + abs(b * cofactor1) + abs(c * cofactor2)
+        if det <= 1e-13 * magnitude or det == 0.0:
+            return None
+        r0, r1, r2 = rhs
+        x0 = r0 * cofactor0 + b * (f * r2 - r1 * i) + c * (r1 * h - e * r2)
+        x1 = a * (r1 * i - f * r2) + r0 * cofactor1 + c * (d * r2 - r1 * g)
+        x2 = a * (e * r2 - r1 * h) + b * (r1 * g - d * r2) + r0 * cofactor2
+        return [x0 / det, x1 / det, x2 / det]
+    solution = np.linalg.lstsq(np.array(matrix), np.array(rhs), rcond=1e-13)
+    if solution[2] < size:
+        return None
+    return solution[0].tolist()
+
+
+def _nearest_on_simplex(gram: list[list[float]]) -> tuple[list[int], list[float], float]:
+    """Nearest point to the origin of the simplex whose Gram matrix is ``gram``.
+
+    The last point is the newest GJK support point, which (in exact arithmetic) belongs to
+    the optimal face, so only faces containing it are tried. For each such face the nearest
+    point of its affine hull is found; feasible ones (weights >= 0) are points of the
+    simplex, and the smallest of them is the answer.
+
+    Returns:
+        (indices of the face, their weights, squared distance).
+    """
+    size = len(gram)
+    best_norm = math.inf
+    best_subset: tuple[int, ...] = (size - 1,)
+    best_weights = [1.0]
+    for subset in _subsets_with_last(size):
+        base = subset[0]
+        g00 = gram[base][base]
+        if len(subset) == 1:
+            if g00 < best_norm:
+                best_norm, best_subset, best_weights = g00, subset, [1.0]
+            continue
+        others = subset[1:]
+        row0 = gram[base]
+        matrix = [[gram[i][j] - row0[i] - row0[j] + g00 for j in others] for i in others]
+        rhs = [g00 - row0[i] for i in others]
+        mu = _solve_small(matrix, rhs)
+        if mu is None:
+            continue
+        weights = [1.0 - sum(mu), *mu]
+        if min(weights) < -1e-12:
+            continue
+        # ||sum w_i s_i||^2 at the affine minimiser equals g00 - mu . rhs.
+        norm = g00 - sum(m * r for m, r in zip(mu, rhs, strict=True))
+        if norm < best_norm:
+            best_norm, best_subset, best_weights = norm, subset, weights
+    clipped = [w if w > 0.0 else 0.0 for w in best_weights]
+    total = sum(clipped)
+    return list(best_subset), [w / total for w in clipped], max(best_norm, 0.0)
+
+
+def gjk(vertices_p: np.ndarray, vertices_q: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Distance and closest points between conv(vertices_p) and conv(vertices_q).
+
+    Args:
+        vertices_p: (kp, n) points.
+        vertices_q: (kq, n) points.
+
+    Returns:
+        (distance, x in P, y in Q) with ``||x - y|| = distance``; for overlapping sets the
+        distance is 0 and ``x = y`` (up to round-off) is a common point.
+    """
+    dim = vertices_p.shape[1]
+    # Round-off scales with the coordinates' magnitude.
+    scale = max(float(np.abs(vertices_p).max()), float(np.abs(vertices_q).max()), 1e-300)
+    zero_distance = ZERO_DISTANCE * scale
+    first = (vertices_p[0] - vertices_q[0]).tolist()
+    if not any(first):
+        first = [1.0] + [0.0] * (dim - 1)
+    direction = first
+    simplex: list[list[float]] = []
+    gram: list[list[float]] = []
+    pairs: list[tuple[int, int]] = []
+    weights: list[float] = []
+    upper_squared = math.inf
+    touching = False
+    for _ in range(MAX_ITERATIONS):
+        towards = np.array(direction)
+        index_p = int((vertices_p @ towards).argmin())
+        index_q = int((vertices_q @ towards).argmax())
+        if (index_p, index_q) in pairs:
+            break
+        w = (vertices_p[index_p] - vertices_q[index_q]).tolist()
+        if simplex:
+            v_dot_w = sum(a * c for a, c in zip(direction, w, strict=True))
+            if upper_squared - v_dot_w <= RELATIVE_GAP * upper_squared:
+                break
+        dots = [sum(a * c for a, c in zip(point, w, strict=True)) for point in simplex]
+        dots.append(sum(a * a for a in w))
+        for row, dot in zip(gram, dots, strict=False):
+            row.append(dot)
+        gram.append(dots)
+        simplex.append(w)
+        pairs.append((index_p, index_q))
+        support, weights, squared = _nearest_on_simplex(gram)
+        if support != list(range(len(simplex))):
+            simplex = [simplex[i] for i in support]
+            pairs = [pairs[i] for i in support]
+            gram = [[gram[i][j] for j in support] for i in support]
+        if squared >= upper_squared:
+            # No progress (round-off): the current simplex is as good as it gets.
+            break
+        upper_squared = squared
+        if squared <= zero_distance * zero_distance or len(simplex) == dim + 1:
+            touching = True
+            break
+        direction = [
+            sum(weight * point[axis] for weight, point in zip(weights, simplex, strict=True))
+            for axis in range(dim)
+        ]
+    weight_array = np.array(weights)
+    x = weight_array @ vertices_p[[pair[0] for pair in pairs]]
+    y = weight_array @ vertices_q[[pair[1] for pair in pairs]]
+    if touching:
+        return 0.0, x, y
+    return float(np.linalg.norm(x - y)), x, y
+
+
+def _check_pair(P: Any, Q: Any) -> None:
+    if not isinstance(P, Polytope):
+        raise NerfreachError(f"P must be a Polytope, got {type(P).__name__}")
+    if not isinstance(Q, Polytope):
+        raise NerfreachError(f"Q must be a Polytope, got {type(Q).__name__}")
+    if P.dim != Q.dim:
+        raise NerfreachError(f"P and Q must have the same dimension, got {P.dim} and {Q.dim}")
+
+
+def distance(P: Polytope, Q: Polytope) -> float:
+    """The Euclidean distance ``min ||x - y||`` over x in P, y in Q (0 if they intersect)."""
+    _check_pair(P, Q)
+    return gjk(P.vertices, Q.vertices)[0]
+
+
+def closest_points(P: Polytope, Q: Polytope) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``x in P`` and ``y in Q`` with ``||x - y|| = distance(P, Q)``.
+
+    When the polytopes intersect, ``x`` and ``y`` coincide at a common point.
+    """
+    _check_pair(P, Q)
+    _, x, y = gjk(P.vertices, Q.vertices)
+    return x, y
+
+
+def intersects(P: Polytope, Q: Polytope, tol: float = 0.0) -> bool:
+    """Whether ``distance(P, Q) <= tol`` (touching counts, within 1e-12 of their size)."""
+    _check_pair(P, Q)
+    tol = float(tol)
+    if not np.isfinite(tol) or tol < 0.0:
+        raise NerfreachError(f"tol must be finite and >= 0, got {tol}")
+    return gjk(P.vertices, Q.vertices)[0] <= tol
+
+
+def signed_distance(point: Any, P: Polytope) -> float:
+    """The signed Euclidean distance from ``point`` to the boundary of P.
+
+    Outside: the distance to P (projection onto P, by GJK). Inside: ``max_j (a_j . x - b_j)``,
+    minus the distance to the nearest facet plane, which is the exact distance to the
+    boundary because the rows are unit and non-redundant.
+    """
+    if not isinstance(P, Polytope):
+        raise NerfreachError(f"P must be a Polytope, got {type(P).__name__}")
+    point = as_float_array(point, "point", (P.dim,))
+    slack = float(np.max(P.A @ point - P.b))
+    if slack <= 0.0:
+        return slack
+    return gjk(P.vertices, point[None, :])[0]
+
+
+def signed_distances(points: Any, P: Polytope) -> np.ndarray:
+    """:func:`signed_distance` for each row of ``points`` ((k, n) -> (k,))."""
+    if not isinstance(P, Polytope):
+        raise NerfreachError(f"P must be a Polytope, got {type(P).__name__}")
+    points = as_float_array(points, "points", (None, P.dim))
+    slack = np.max(points @ P.A.T - P.b, axis=1)
+    result = slack.copy()
+    for index in np.flatnonzero(slack > 0.0):
+        result[index] = gjk(P.vertices, points[index][None, :])[0]
+    return result

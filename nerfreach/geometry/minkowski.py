@@ -1,0 +1,150 @@
+"""Minkowski sums and configuration-space obstacles (DESIGN §6)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry.polytope import (
+    Polytope,
+    _from_halfspaces_with_interior,
+    _hull_of,
+    as_float_array,
+)
+
+
+def _check_polytope(value: Any, name: str) -> Polytope:
+    if not isinstance(value, Polytope):
+        raise NerfreachError(f"{name} must be a Polytope, got {type(value).__name__}")
+    return value
+
+
+def _check_same_dimension(P: Polytope, Q: Polytope, names: str) -> None:
+    if P.dim != Q.dim:
+        raise NerfreachError(f"{names} must have the same dimension, got {P.dim} and {Q.dim}")
+
+
+def _is_axis_aligned_box(polytope: Polytope) -> bool:
+    dim = polytope.dim
+    if polytope.num_facets != 2 * dim or polytope.num_vertices != 2**dim:
+        return False
+    magnitudes = np.abs(polytope.A)
+    return bool(
+        np.all(np.sum(magnitudes > 1e-12, axis=1) == 1) and np.allclose(magnitudes.max(1), 1)
+    )
+
+
+def _allowed_signs(polytope: Polytope) -> np.ndarray:
+    """(k, n, 2) booleans: may the normal cone of vertex k reach x_axis > 0 / x_axis < 0?
+
+    The interior of a vertex's normal cone lies in ``{x_axis < 0}`` when no incident facet
+    normal has a positive component on that axis, and similarly for the other sign. This
+    is a superset test (it never rules out a direction the cone reaches), cached per
+    polytope.
+    """
+    if "allowed_signs" not in polytope._cache:
+        positive = polytope.A > -1e-12
+        negative = polytope.A < 1e-12
+        if "incidence" in polytope._cache:  # from the hull construction: exact and cheap
+            vertex_rows, facet_rows = polytope._cache["incidence"]
+            allowed = np.zeros((polytope.num_vertices, polytope.dim, 2), dtype=bool)
+            for axis in range(polytope.dim):
+                for side, mask in ((0, positive[:, axis]), (1, negative[:, axis])):
+                    counts = np.bincount(
+                        vertex_rows, weights=mask[facet_rows], minlength=polytope.num_vertices
+                    )
+                    allowed[:, axis, side] = counts > 0.5
+        else:
+            scale = max(float(np.abs(polytope.vertices).max()), 1e-300)
+            slack = polytope.b - polytope.vertices @ polytope.A.T  # (k, m), >= 0
+            incident = (slack <= 1e-9 * scale).astype(np.float64)
+            allowed = np.stack(
+                [
+                    incident @ positive.astype(np.float64) > 0.5,
+                    incident @ negative.astype(np.float64) > 0.5,
+                ],
+                axis=2,
+            )
+        allowed.flags.writeable = False
+        polytope._cache["allowed_signs"] = allowed
+    return polytope._cache["allowed_signs"]
+
+
+def _sums_with_box(polytope: Polytope, box: Polytope) -> np.ndarray:
+    """The vertex sums p + q that can be vertices of ``polytope ⊕ box`` (a superset).
+
+    p + q is a vertex of the sum only if some direction lies in the interiors of both
+    normal cones; the box corner q with signs s has the open orthant s as its cone, so q is
+    skipped for p when p's cone cannot reach that orthant (see :func:`_allowed_signs`).
+    """
+    allowed = _allowed_signs(polytope)
+    center = box.vertices.mean(axis=0)
+    corner_signs = box.vertices > center  # (8, n) True for the upper side
+    # mask[v, c] = all over axes of allowed[v, axis, 0 if upper else 1]
+    choose = np.where(corner_signs, 0, 1)  # (c, n)
+    dim = polytope.dim
+    mask = np.ones((polytope.num_vertices, box.num_vertices), dtype=bool)
+    for axis in range(dim):
+        mask &= allowed[:, axis, choose[:, axis]]
+    vertex_index, corner_index = np.nonzero(mask)
+    return polytope.vertices[vertex_index] + box.vertices[corner_index]
+
+
+def minkowski_sum(P: Polytope, Q: Polytope) -> Polytope:
+    """The exact Minkowski sum ``P ⊕ Q = {p + q}``: the hull of the pairwise vertex sums.
+
+    When one operand is an axis-aligned box (a cuboid obstacle), only the vertex sums whose
+    normal cones can overlap are formed (a superset of the sum's vertices, so the hull is
+    the same), which makes the hull several times faster.
+    """
+    _check_polytope(P, "P")
+    _check_polytope(Q, "Q")
+    _check_same_dimension(P, Q, "P and Q")
+    if _is_axis_aligned_box(Q) and not _is_axis_aligned_box(P):
+        sums = _sums_with_box(P, Q)
+    elif _is_axis_aligned_box(P) and not _is_axis_aligned_box(Q):
+        sums = _sums_with_box(Q, P)
+    else:
+        sums = (P.vertices[:, None, :] + Q.vertices[None, :, :]).reshape(-1, P.dim)
+    return _hull_of(sums, "P ⊕ Q vertex sums")
+
+
+def minkowski_sum_support(P: Polytope, Q: Polytope, directions: Any) -> Polytope:
+    """The outer approximation ``{x : d . x <= h_P(d) + h_Q(d), d in D}`` of ``P ⊕ Q``.
+
+    It contains the exact sum and touches it in every direction of D (rows normalised).
+
+    Args:
+        P, Q: polytopes of the same dimension.
+        directions: (k, n) directions that positively span R^n (e.g. ``axis_directions()``).
+
+    Raises:
+        NerfreachError: naming ``directions`` when they do not bound a polytope.
+    """
+    _check_polytope(P, "P")
+    _check_polytope(Q, "Q")
+    _check_same_dimension(P, Q, "P and Q")
+    directions = as_float_array(directions, "directions", (None, P.dim))
+    norms = np.linalg.norm(directions, axis=1)
+    if np.any(norms <= 1e-12):
+        raise NerfreachError("directions must not contain zero vectors")
+    directions = directions / norms[:, None]
+    offsets = P.support(directions) + Q.support(directions)
+    interior = P.center() + Q.center()
+    return _from_halfspaces_with_interior(directions, offsets, interior, "directions")
+
+
+def cspace_obstacle(obstacle: Polytope, body: Polytope) -> Polytope:
+    """The configuration-space obstacle ``obstacle ⊕ (−body)``.
+
+    The body (in its own frame, origin at the reference point) placed at position p
+    overlaps the obstacle exactly when p lies in the result.
+    """
+    _check_polytope(obstacle, "obstacle")
+    _check_polytope(body, "body")
+    _check_same_dimension(obstacle, body, "obstacle and body")
+    if _is_axis_aligned_box(obstacle) and not _is_axis_aligned_box(body):
+        _allowed_signs(body)  # cached on the body and carried to its reflection
+    return minkowski_sum(obstacle, body.reflect())
