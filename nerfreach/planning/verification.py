@@ -1,0 +1,360 @@
+"""Independent clearance check of an executed trajectory (not the planner's own view).
+
+Usage::
+
+    from nerfreach.planning.verification import check_clearance
+
+    report = check_clearance(times, positions, velocities, inputs, body, obstacles)
+    report.min_clearance_m, report.collisions, report.per_obstacle_min_m
+    metrics.update(report.to_dict())            # JSON-ready scalars and lists
+
+Between the samples the double integrator with zero-order-hold input is integrated exactly:
+on ``[t_k, t_{k+1})`` the position is ``p(t) = p_k + v_k s + u_k s^2 / 2`` with
+``s = t − t_k`` (pass the applied acceleration, actuation error included, when it is known;
+``max_integration_gap_m`` reports how far this extrapolation lands from the next recorded
+position). At ``dense_factor`` points per interval the exact Euclidean distance between the
+robot body translated to ``p(t)`` and every obstacle is ``nerfreach.geometry.distance`` of
+the two polytopes (its GJK, called on the translated vertex arrays). Two lower bounds cull
+the obstacle/time pairs that cannot change a minimum or be a collision: the largest
+separation along a set of directions, ``max_d d^T p − h_O(d) − h_S(−d)`` over the facet
+normals of both and 26 axis directions, and, once a pair has been evaluated, the
+1-Lipschitz bound ``d(t') >= d(t) − |p(t') − p(t)|``. Every pair whose bound is at most the
+contact tolerance is evaluated exactly, so the collision count and the minima are exact over
+the dense samples. ``sample_clearance_m`` (exact, at the recorded samples) is for plots;
+``dense_clearances=True`` adds the exact nearest distance at every dense time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope, axis_directions, cspace_obstacle
+from nerfreach.geometry.distance import gjk
+
+__all__ = ["ClearanceReport", "check_clearance", "dense_trajectory"]
+
+
+@dataclass(frozen=True, eq=False)
+class ClearanceReport:
+    """Result of :func:`check_clearance`. Distances in metres; ``inf`` when no obstacles."""
+
+    min_clearance_m: float
+    """Smallest body-obstacle distance over all dense times (0 when touching/overlapping)."""
+
+    collisions: int
+    """Number of dense samples at which some obstacle is at distance <= contact tolerance."""
+
+    collision_intervals: int
+    """Number of contiguous runs of colliding dense samples."""
+
+    per_obstacle_min_m: np.ndarray
+    """(M,) smallest distance to each obstacle."""
+
+    closest_obstacle: int
+    """Index of the obstacle at ``min_clearance_m`` (-1 when there are no obstacles)."""
+
+    min_clearance_time_s: float
+    """Time of ``min_clearance_m``."""
+
+    dense_times: np.ndarray
+    """(D,) the dense times."""
+
+    dense_positions: np.ndarray
+    """(D, 3) positions at the dense times."""
+
+    sample_times: np.ndarray
+    """(K,) the recorded sample times."""
+
+    sample_clearance_m: np.ndarray
+    """(K,) exact distance to the nearest obstacle at each recorded sample (for plots)."""
+
+    dense_clearance_m: np.ndarray | None
+    """(D,) exact distance to the nearest obstacle at each dense time, when asked for."""
+
+    max_penetration_m: float
+    """Largest penetration depth of the body's position into a C-space obstacle (0 if none)."""
+
+    max_integration_gap_m: float
+    """Largest |p_k + v_k h + u_k h^2/2 − p_{k+1}|: how well the samples fit the model."""
+
+    arena_violations: int = 0
+    """Dense samples at which the body leaves the arena (when an arena was given)."""
+
+    max_arena_violation_m: float = 0.0
+    """Largest facet violation of the arena by the body (when an arena was given)."""
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (``inf`` becomes ``None``)."""
+
+        def finite(value: float):
+            return float(value) if np.isfinite(value) else None
+
+        return {
+            "min_clearance_m": finite(self.min_clearance_m),
+            "collisions": int(self.collisions),
+            "collision_intervals": int(self.collision_intervals),
+            "per_obstacle_min_m": [finite(value) for value in self.per_obstacle_min_m],
+            "closest_obstacle": int(self.closest_obstacle),
+            "min_clearance_time_s": finite(self.min_clearance_time_s),
+            "max_penetration_m": float(self.max_penetration_m),
+            "max_integration_gap_m": float(self.max_integration_gap_m),
+            "arena_violations": int(self.arena_violations),
+            "max_arena_violation_m": float(self.max_arena_violation_m),
+            "dense_samples": int(len(self.dense_times)),
+        }
+
+
+def _as_array(name: str, value, shape_tail: tuple[int, ...]) -> np.ndarray:
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise NerfreachError(f"{name}: expected an array of numbers") from None
+    if array.ndim != 1 + len(shape_tail) or array.shape[1:] != shape_tail:
+        expected = "(K,)" if not shape_tail else f"(K, {', '.join(map(str, shape_tail))})"
+        raise NerfreachError(f"{name}: expected shape {expected}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise NerfreachError(f"{name}: expected finite values")
+    return array
+
+
+def dense_trajectory(
+    times, positions, velocities, inputs, dense_factor: int = 10
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Dense times and exact ZOH double-integrator positions between the samples.
+
+    Args:
+        times: (K,) strictly increasing sample times.
+        positions: (K, 3) positions p_k.
+        velocities: (K, 3) velocities v_k.
+        inputs: (K, 3) or (K−1, 3) accelerations u_k held on [t_k, t_{k+1}) (a last row,
+            if any, is not used).
+        dense_factor: Points per interval (>= 1).
+
+    Returns:
+        (dense_times (D,), dense_positions (D, 3), max_integration_gap_m) with
+        D = (K−1) dense_factor + 1.
+    """
+    times = _as_array("times", times, ())
+    positions = _as_array("positions", positions, (3,))
+    velocities = _as_array("velocities", velocities, (3,))
+    inputs = _as_array("inputs", inputs, (3,))
+    count = len(times)
+    if count < 1:
+        raise NerfreachError("times: expected at least one sample")
+    if len(positions) != count or len(velocities) != count:
+        raise NerfreachError(
+            f"positions/velocities: expected {count} rows like times, got "
+            f"{len(positions)} and {len(velocities)}"
+        )
+    if len(inputs) not in (count, count - 1):
+        raise NerfreachError(f"inputs: expected {count} or {count - 1} rows, got {len(inputs)}")
+    if isinstance(dense_factor, bool) or int(dense_factor) != dense_factor or dense_factor < 1:
+        raise NerfreachError(f"dense_factor: expected an integer >= 1, got {dense_factor!r}")
+    dense_factor = int(dense_factor)
+    steps = np.diff(times)
+    if np.any(steps <= 0.0):
+        raise NerfreachError("times: expected strictly increasing sample times")
+    if count == 1:
+        return times.copy(), positions.copy(), 0.0
+    fractions = np.arange(dense_factor) / dense_factor  # (F,)
+    offsets = steps[:, None] * fractions[None, :]  # (K-1, F)
+    held = inputs[: count - 1]
+    dense = (
+        positions[:-1, None, :]
+        + velocities[:-1, None, :] * offsets[..., None]
+        + 0.5 * held[:, None, :] * offsets[..., None] ** 2
+    ).reshape(-1, 3)
+    dense_times = (times[:-1, None] + offsets).reshape(-1)
+    dense_positions = np.vstack([dense, positions[-1:]])
+    dense_times = np.concatenate([dense_times, times[-1:]])
+    predicted = positions[:-1] + velocities[:-1] * steps[:, None] + 0.5 * held * steps[:, None] ** 2
+    gap = float(np.max(np.linalg.norm(predicted - positions[1:], axis=1)))
+    return dense_times, dense_positions, gap
+
+
+def _support(vertices: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """(k,) max over vertices of d^T v for each direction."""
+    return (directions @ vertices.T).max(axis=1)
+
+
+def _unit_rows(matrix: np.ndarray) -> np.ndarray:
+    norms = np.linalg.norm(matrix, axis=1, keepdims=True)
+    return matrix / np.where(norms > 0.0, norms, 1.0)
+
+
+def _lower_bounds(
+    positions: np.ndarray, body: Polytope, obstacle: Polytope, extra_directions: np.ndarray
+) -> np.ndarray:
+    """(D,) lower bounds on distance(body + p, obstacle): largest separating-axis gap."""
+    directions = np.vstack(
+        [
+            _unit_rows(np.asarray(obstacle.A, dtype=float)),
+            -_unit_rows(np.asarray(body.A, dtype=float)),
+            extra_directions,
+        ]
+    )
+    offsets = _support(np.asarray(obstacle.vertices, dtype=float), directions) + _support(
+        np.asarray(body.vertices, dtype=float), -directions
+    )
+    return (positions @ directions.T - offsets).max(axis=1)
+
+
+def _distance(vertices_p: np.ndarray, vertices_q: np.ndarray) -> float:
+    """Exact distance of conv(vertices_p) and conv(vertices_q): the GJK behind
+    ``nerfreach.geometry.distance``, called on vertex arrays (no Polytope per time)."""
+    return max(0.0, float(gjk(vertices_p, vertices_q)[0]))
+
+
+def _nearest(samples: np.ndarray, bounds: np.ndarray, evaluate) -> np.ndarray:
+    """Exact distance to the nearest obstacle at each of ``samples`` (inf if none)."""
+    result = np.full(len(samples), np.inf)
+    if bounds.shape[0] == 0:
+        return result
+    for position, sample in enumerate(samples):
+        best = np.inf
+        for obstacle_index in np.argsort(bounds[:, sample]):
+            if bounds[obstacle_index, sample] >= best:
+                break
+            best = min(best, evaluate(int(obstacle_index), int(sample)))
+        result[position] = best
+    return result
+
+
+def check_clearance(
+    times,
+    positions,
+    velocities,
+    inputs,
+    body: Polytope,
+    obstacles: list[Polytope],
+    dense_factor: int = 10,
+    contact_tolerance: float = 1e-9,
+    arena: Polytope | None = None,
+    dense_clearances: bool = False,
+) -> ClearanceReport:
+    """Exact distances of the translated body to every obstacle along the ZOH trajectory.
+
+    Args:
+        times: (K,) sample times, strictly increasing.
+        positions: (K, 3) positions p_k of the body frame origin.
+        velocities: (K, 3) velocities v_k.
+        inputs: (K, 3) or (K−1, 3) accelerations u_k applied on [t_k, t_{k+1}).
+        body: The robot body in its own frame (the body at p is ``body.translate(p)``).
+        obstacles: World-frame obstacles.
+        dense_factor: Dense points per sample interval.
+        contact_tolerance: A distance at or below this counts as a collision.
+        arena: When given, also counts the dense samples at which the body leaves it.
+        dense_clearances: Also compute the exact nearest-obstacle distance at every dense
+            time (``dense_clearance_m``); the minima and collisions are exact either way.
+
+    Returns:
+        The :class:`ClearanceReport`.
+
+    Raises:
+        NerfreachError: inconsistent shapes, non-finite values, non-increasing times.
+    """
+    dense_times, dense_positions, gap = dense_trajectory(
+        times, positions, velocities, inputs, dense_factor
+    )
+    obstacles = list(obstacles)
+    sample_count, obstacle_count = len(dense_times), len(obstacles)
+    if body.dim != 3 or any(obstacle.dim != 3 for obstacle in obstacles):
+        raise NerfreachError("body/obstacles: expected 3-D polytopes")
+    extra = axis_directions(3)
+    bounds = np.empty((obstacle_count, sample_count))
+    for index, obstacle in enumerate(obstacles):
+        bounds[index] = _lower_bounds(dense_positions, body, obstacle, extra)
+    body_vertices = np.asarray(body.vertices, dtype=float)
+    obstacle_vertices = [np.asarray(obstacle.vertices, dtype=float) for obstacle in obstacles]
+    exact = np.full((obstacle_count, sample_count), np.nan)
+
+    def evaluate(obstacle_index: int, sample: int) -> float:
+        value = exact[obstacle_index, sample]
+        if np.isnan(value):
+            moved = body_vertices + dense_positions[sample]
+            value = _distance(moved, obstacle_vertices[obstacle_index])
+            exact[obstacle_index, sample] = value
+            # The distance is 1-Lipschitz in the position: tighten the other samples' bounds.
+            reach = value - np.linalg.norm(dense_positions - dense_positions[sample], axis=1)
+            np.maximum(bounds[obstacle_index], reach, out=bounds[obstacle_index])
+            bounds[obstacle_index, sample] = value
+        return float(value)
+
+    # The nearest obstacle at each recorded sample (exact values in order of the lower
+    # bounds, stopping once the next bound cannot beat the best exact value). These also
+    # tighten the bounds of the dense samples between them.
+    sample_indices = np.arange(0, sample_count, dense_factor)
+    sample_clearance = _nearest(sample_indices, bounds, evaluate)
+
+    # Collisions: every pair whose lower bound does not exclude contact is evaluated exactly.
+    for obstacle_index in range(obstacle_count):
+        for sample in np.nonzero(bounds[obstacle_index] <= contact_tolerance)[0]:
+            if bounds[obstacle_index, sample] <= contact_tolerance:
+                evaluate(obstacle_index, int(sample))
+
+    # Per-obstacle minima over the dense samples: exact values in increasing order of that
+    # obstacle's bounds, until the smallest remaining bound is no better than the best value.
+    per_obstacle = np.full(obstacle_count, np.inf)
+    for obstacle_index in range(obstacle_count):
+        known = exact[obstacle_index]
+        best = float(np.nanmin(known)) if np.any(~np.isnan(known)) else np.inf
+        while True:
+            pending = np.where(np.isnan(known), bounds[obstacle_index], np.inf)
+            sample = int(np.argmin(pending))
+            if pending[sample] >= best:
+                break
+            best = min(best, evaluate(obstacle_index, sample))
+        per_obstacle[obstacle_index] = best
+
+    dense_clearance = None
+    if dense_clearances:
+        dense_clearance = _nearest(np.arange(sample_count), bounds, evaluate)
+
+    colliding_pairs = ~np.isnan(exact) & (np.nan_to_num(exact, nan=np.inf) <= contact_tolerance)
+    colliding = colliding_pairs.any(axis=0)
+    collisions = int(colliding.sum())
+    intervals = int(np.sum(colliding[1:] & ~colliding[:-1]) + (1 if colliding[:1].any() else 0))
+    penetration = 0.0
+    for obstacle_index in np.nonzero(colliding_pairs.any(axis=1))[0]:
+        region = cspace_obstacle(obstacles[int(obstacle_index)], body)
+        for sample in np.nonzero(colliding_pairs[obstacle_index])[0]:
+            depth = -float(np.max(region.A @ dense_positions[sample] - region.b))
+            penetration = max(penetration, depth)
+
+    if obstacle_count:
+        closest = int(np.argmin(per_obstacle))
+        min_clearance = float(per_obstacle[closest])
+        known = np.where(np.isnan(exact[closest]), np.inf, exact[closest])
+        min_time = float(dense_times[int(np.argmin(known))])
+    else:
+        min_clearance, closest, min_time = np.inf, -1, np.inf
+
+    arena_violations, max_arena_violation = 0, 0.0
+    if arena is not None:
+        A = np.asarray(arena.A, dtype=float)
+        reach = _support(np.asarray(body.vertices, dtype=float), A)
+        slack = dense_positions @ A.T + reach - np.asarray(arena.b, dtype=float)
+        worst = slack.max(axis=1)
+        arena_violations = int(np.sum(worst > contact_tolerance))
+        max_arena_violation = float(max(0.0, worst.max()))
+
+    return ClearanceReport(
+        min_clearance_m=min_clearance,
+        collisions=collisions,
+        collision_intervals=intervals,
+        per_obstacle_min_m=per_obstacle,
+        closest_obstacle=closest,
+        min_clearance_time_s=min_time,
+        dense_times=dense_times,
+        dense_positions=dense_positions,
+        sample_times=dense_times[sample_indices],
+        sample_clearance_m=sample_clearance,
+        dense_clearance_m=dense_clearance,
+        max_penetration_m=penetration,
+        max_integration_gap_m=gap,
+        arena_violations=arena_violations,
+        max_arena_violation_m=max_arena_violation,
+    )

@@ -1,0 +1,59 @@
+"""Navigation scenarios: typed YAML files, their world-frame polytopes and feasibility.
+
+Usage::
+
+    from nerfreach.scenarios import load_scenario, path_exists, resolve_scenario, scenario_path
+
+    scenario = load_scenario(scenario_path("s1"), seed=0)   # or any scenario YAML file
+    resolved = resolve_scenario(scenario)                   # ResolvedScenario (polytopes)
+    path_exists(resolved)                                   # coarse C-space grid search
+
+The packaged files are the paper's two scenarios, ``s1.yaml`` (8 m cube, 8 random cuboids,
+the quadrotor as the robot body) and ``s2.yaml`` (10 random cuboids, the quadrotor's hull as
+the goal set, a small box robot). Substitute another object with ``dataclasses.replace``
+(e.g. ``body=ObjectSpec(kind="hull", path="outputs/object/hull.json")``).
+"""
+
+from nerfreach.scenarios.feasibility import path_exists
+from nerfreach.scenarios.loading import (
+    PACKAGED_SCENARIOS,
+    load_scenario,
+    scenario_path,
+    validate_scenario,
+)
+from nerfreach.scenarios.resolve import (
+    ResolvedScenario,
+    free_box,
+    object_polytope,
+    resolve_scenario,
+)
+from nerfreach.scenarios.schema import (
+    OBJECT_KINDS,
+    ArenaSpec,
+    DynamicsSpec,
+    MpcSpec,
+    ObjectSpec,
+    RandomObstacles,
+    Scenario,
+    StartSpec,
+)
+
+__all__ = [
+    "OBJECT_KINDS",
+    "PACKAGED_SCENARIOS",
+    "ArenaSpec",
+    "DynamicsSpec",
+    "MpcSpec",
+    "ObjectSpec",
+    "RandomObstacles",
+    "ResolvedScenario",
+    "Scenario",
+    "StartSpec",
+    "free_box",
+    "load_scenario",
+    "object_polytope",
+    "path_exists",
+    "resolve_scenario",
+    "scenario_path",
+    "validate_scenario",
+]

@@ -1,0 +1,239 @@
+"""Typed scenario description: the dataclasses a scenario YAML file is loaded into.
+
+Every field has a default, so a scenario file names only what it changes. Lengths are in
+metres, times in seconds, accelerations in m/s^2. Vectors are 3-element lists ``[x, y, z]``.
+A scenario file looks like::
+
+    name: s1
+    seed: 0
+    arena: {lower: [-0.5, -0.5, -0.5], upper: [8.5, 8.5, 8.5]}
+    start: {position: [0, 0, 0]}
+    goal: {kind: point, position: [7.5, 7.5, 7.5], tolerance: 0.25}
+    body: {kind: builtin, name: quadrotor}
+    obstacles:
+      - {kind: box, size: [1, 1, 2], position: [4, 4, 1]}
+      - {kind: hull, path: objects/tree/hull.json, position: [2, 5, 0]}
+    random_obstacles: {count: 8, min_size: [0.5, 0.5, 0.5], max_size: [2.5, 2.5, 2.5]}
+    dynamics: {max_acceleration: 2.0, max_speed: 2.0, actuation_error: 0.05}
+    mpc: {horizon: 20, control_period_s: 0.1}
+    duration_s: 30
+
+Programmatic changes use :func:`dataclasses.replace`, e.g. the demo's NeRF body::
+
+    scenario = dataclasses.replace(scenario, body=ObjectSpec(kind="hull", path=str(hull_json)))
+"""
+
+import dataclasses
+from dataclasses import dataclass, field
+
+__all__ = [
+    "OBJECT_KINDS",
+    "ArenaSpec",
+    "DynamicsSpec",
+    "MpcSpec",
+    "ObjectSpec",
+    "RandomObstacles",
+    "Scenario",
+    "StartSpec",
+]
+
+OBJECT_KINDS = ("point", "box", "hull", "builtin", "mesh")
+"""The kinds of :class:`ObjectSpec`."""
+
+
+def _zeros() -> list[float]:
+    return [0.0, 0.0, 0.0]
+
+
+def _vector(value: float) -> list[float]:
+    return [value, value, value]
+
+
+@dataclass
+class ObjectSpec:
+    """One object (goal set, robot body or obstacle): its shape and where it is placed.
+
+    The shape is a convex polytope in the object's own frame; ``position`` translates it
+    (objects keep their orientation). For the robot body, the object's frame origin is the
+    robot state's position and ``position`` offsets the body from it (usually zero).
+    """
+
+    kind: str = "box"
+    """"point" (goal only: a cube of half-width ``tolerance``), "box" (``size``, centred on
+    the origin), "hull" (a ``hull.json`` from ``nerfreach extract``/``hull`` at ``path``),
+    "builtin" (the convex hull of ``nerfreach.nerf.objects.OBJECTS[name]``) or "mesh" (the
+    convex hull of the vertices of the mesh file at ``path``, read with trimesh)."""
+
+    name: str = ""
+    """Built-in object name, for kind "builtin" (e.g. "quadrotor")."""
+
+    path: str = ""
+    """File of a "hull" or "mesh" object; relative paths are relative to the YAML's folder
+    (load_scenario makes them absolute)."""
+
+    size: list[float] = field(default_factory=lambda: _vector(1.0))
+    """Edge lengths of a "box" object, metres (each > 0)."""
+
+    position: list[float] = field(default_factory=_zeros)
+    """Translation of the object's frame in the world (for the body: from the state's
+    position), metres."""
+
+    tolerance: float = 0.25
+    """For kind "point": half-width of the cube around the point that is the goal set, m."""
+
+    scale: float = 1.0
+    """Uniform scale applied to a "hull", "builtin" or "mesh" shape before placing it."""
+
+
+@dataclass
+class ArenaSpec:
+    """The axis-aligned box the whole robot body must stay inside."""
+
+    lower: list[float] = field(default_factory=lambda: _vector(-0.5))
+    """Lower corner of the arena, metres. The default is the paper's 8 m cube [0, 8]^3
+    enlarged by 0.5 m on every side, so that a body centred at the corner (0, 0, 0) fits."""
+
+    upper: list[float] = field(default_factory=lambda: _vector(8.5))
+    """Upper corner of the arena, metres (each coordinate > the lower one)."""
+
+
+@dataclass
+class StartSpec:
+    """The robot's initial state."""
+
+    position: list[float] = field(default_factory=_zeros)
+    """Initial position of the body frame origin, metres."""
+
+    velocity: list[float] = field(default_factory=_zeros)
+    """Initial velocity, m/s."""
+
+
+@dataclass
+class RandomObstacles:
+    """A seeded generator of axis-aligned cuboid obstacles inside the arena.
+
+    Each cuboid has edge lengths drawn uniformly in [``min_size``, ``max_size``] per axis and
+    a centre drawn uniformly so that it lies inside the arena. A draw is rejected when its
+    C-space obstacle (cuboid ⊕ −body) comes within ``clearance`` of the start position or of
+    the goal set; after ``max_tries`` rejected draws in total the scenario is an error.
+    """
+
+    count: int = 0
+    """Number of random cuboids (>= 0)."""
+
+    min_size: list[float] = field(default_factory=lambda: _vector(0.5))
+    """Smallest edge lengths, metres (each > 0)."""
+
+    max_size: list[float] = field(default_factory=lambda: _vector(2.5))
+    """Largest edge lengths, metres (each >= the matching ``min_size``)."""
+
+    clearance: float = 0.5
+    """Free distance kept around the start and the goal set in C-space, metres (>= 0)."""
+
+    max_tries: int = 1000
+    """Total number of draws before giving up (>= count)."""
+
+
+@dataclass
+class DynamicsSpec:
+    """Double-integrator limits and the uncertainty model (boxes, per axis)."""
+
+    max_acceleration: float = 2.0
+    """u_max: the input box U = [-u_max, u_max]^3, m/s^2 (> actuation_error)."""
+
+    max_speed: float = 2.0
+    """v_max: the speed bound per axis |v_i| <= v_max, m/s (> 0)."""
+
+    actuation_error: float = 0.05
+    """w: the actuation error box W = [-w, w]^3 added to the input, m/s^2 (>= 0). The
+    planner uses U ⊖ W; the simulation draws the error inside W."""
+
+    estimation_error_position: float = 0.01
+    """Half-width of the position estimation error box, metres (>= 0)."""
+
+    estimation_error_velocity: float = 0.01
+    """Half-width of the velocity estimation error box, m/s (>= 0)."""
+
+
+@dataclass
+class MpcSpec:
+    """Model-predictive controller settings (the defaults are ``nerfreach.planning``'s).
+
+    The planner's other settings (velocity and regularization weights, separation margin,
+    constraint tightening) keep their ``MpcSettings`` defaults.
+    """
+
+    horizon: int = 20
+    """Number of steps N of the plan (>= 1)."""
+
+    control_period_s: float = 0.1
+    """Control period h (the ZOH step and the MPC tick), seconds (> 0)."""
+
+    goal_weight: float = 10.0
+    """Weight of the terminal distance ||p_N + e - y||^2 to the goal set (>= 0)."""
+
+    running_goal_weight: float = 0.1
+    """Weight of the same distance on the intermediate steps (>= 0)."""
+
+    input_weight: float = 0.05
+    """Weight of the input effort sum ||u_k||^2 (>= 0)."""
+
+
+@dataclass
+class Scenario:
+    """A navigation problem: arena, start, goal set, robot body, obstacles and settings."""
+
+    name: str = "scenario"
+    """Name used in outputs and error messages."""
+
+    seed: int = 0
+    """Seed of the random obstacles (a simulation may also draw its actuation error from it)."""
+
+    arena: ArenaSpec = field(default_factory=ArenaSpec)
+    """The arena box Ω."""
+
+    start: StartSpec = field(default_factory=StartSpec)
+    """Initial state."""
+
+    goal: ObjectSpec = field(
+        default_factory=lambda: ObjectSpec(kind="point", position=_vector(7.5))
+    )
+    """The goal set G (any kind; "point" is a small cube)."""
+
+    body: ObjectSpec = field(default_factory=lambda: ObjectSpec(kind="box", size=_vector(0.2)))
+    """The robot body S in its own frame (kinds "box", "hull", "builtin", "mesh")."""
+
+    obstacles: list[ObjectSpec] = field(default_factory=list)
+    """Explicit obstacles, any kind except "point" (an obstacle may come from a NeRF hull)."""
+
+    random_obstacles: RandomObstacles = field(default_factory=RandomObstacles)
+    """Random cuboid obstacles, added after the explicit ones."""
+
+    dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
+    """Limits and uncertainty."""
+
+    mpc: MpcSpec = field(default_factory=MpcSpec)
+    """Controller settings."""
+
+    duration_s: float = 30.0
+    """Simulated time, seconds (> 0)."""
+
+    goal_tolerance_m: float = 0.05
+    """The goal counts as reached when the position is within this distance of the goal
+    set, metres (>= 0)."""
+
+    reach_lookahead_s: float = 0.5
+    """Lookahead T of the reachable set R(T) that is drawn and published (the paper's
+    0.5 s), seconds (> 0)."""
+
+    source_file: str = ""
+    """The YAML file the scenario was read from (set by load_scenario; not a YAML key)."""
+
+
+RESERVED_KEYS = {"source_file"}
+"""Scenario fields that a YAML file may not set."""
+
+
+def field_names(schema: type) -> list[str]:
+    """The dataclass field names of ``schema``, in declaration order."""
+    return [item.name for item in dataclasses.fields(schema)]
