@@ -1,0 +1,163 @@
+"""``NerfGeometrySource``: one object (robot body, obstacle or goal) as a polytope with a role.
+
+Every object in a scene is the same kind of thing: a convex polytope (usually the hull a NeRF
+produced, ``hull.json``) with a role and a pose. The source publishes the object's polytope
+in the frame its role calls for, and the object's point cloud (when a ``point_cloud.ply``
+sits beside ``hull.json``) for drawing.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import Context, LeafSystem
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope, load_polytope_json
+
+ROLES = ("ego", "obstacle", "goal")
+"""The roles an object can play. ``ego`` is the robot's own body."""
+
+
+def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
+    """Reads the points of a PLY point cloud (or mesh vertices) as an ``(N, 3)`` array."""
+    import trimesh
+
+    path = Path(path)
+    try:
+        loaded = trimesh.load(path, process=False)
+    except Exception as error:  # trimesh raises many kinds of error for bad files
+        raise NerfreachError(f"{path}: not a readable point cloud ({error})") from error
+    points = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise NerfreachError(f"{path}: expected 3-D points, got an array of shape {points.shape}")
+    return points
+
+
+class NerfGeometrySource(LeafSystem):
+    """Publishes one object's polytope (and its point cloud) placed by a fixed translation.
+
+    The object is given in its own frame O (``hull.json`` as written by ``nerfreach extract``
+    or ``nerfreach hull``, or a :class:`~nerfreach.geometry.Polytope`). The translation
+    ``p_PO`` places O in a parent frame P that depends on the role:
+
+    - ``obstacle`` and ``goal``: P is the world frame W; the output is the object in W.
+    - ``ego`` (the robot's body S): P is the robot frame R, whose origin is the state's
+      position; the output is S in R (what the C-space obstacles ``O ⊕ (−S)`` need). The
+      visualizer draws it at the robot's pose.
+
+    The robot translates only, so a pose is a translation. The outputs are constant; they are
+    computed once at construction.
+
+    .. pydrake_system::
+
+        name: NerfGeometrySource
+        output_ports:
+        - polytope
+        - point_cloud
+
+    ``polytope`` holds a :class:`~nerfreach.geometry.Polytope`; ``point_cloud`` an ``(N, 3)``
+    float array in the same frame (``N = 0`` when the object has no point cloud).
+
+    Args:
+        object_polytope: a Polytope, or the path of a ``hull.json`` (or of the object folder
+            holding one).
+        role: one of ``"ego"``, ``"obstacle"``, ``"goal"``.
+        p_PO: translation of the object frame O in the parent frame P (3 numbers).
+        point_cloud: an ``(N, 3)`` array or a PLY path in frame O; by default the
+            ``point_cloud.ply`` beside ``hull.json`` when there is one.
+        name: the system's name (default ``"<role>"``).
+    """
+
+    def __init__(
+        self,
+        object_polytope: Polytope | str | os.PathLike,
+        role: str,
+        p_PO: Sequence[float] | np.ndarray | None = None,
+        point_cloud: np.ndarray | str | os.PathLike | None = None,
+        name: str | None = None,
+    ) -> None:
+        super().__init__()
+        if role not in ROLES:
+            raise NerfreachError(f"role: expected one of {', '.join(ROLES)}, got {role!r}")
+        self._role = role
+        polytope_O, cloud_O = _load_object(object_polytope, point_cloud)
+        if p_PO is None:
+            p_PO = np.zeros(polytope_O.dim)
+        p_PO = np.asarray(p_PO, dtype=float).reshape(-1)
+        if p_PO.shape != (polytope_O.dim,) or not np.all(np.isfinite(p_PO)):
+            raise NerfreachError(
+                f"p_PO: expected {polytope_O.dim} finite numbers, got {p_PO.tolist()}"
+            )
+        self._p_PO = p_PO
+        self._polytope = polytope_O.translate(p_PO)
+        self._point_cloud = cloud_O + p_PO if cloud_O.size else np.zeros((0, polytope_O.dim))
+        self.set_name(name or role)
+        self._polytope_port = self.DeclareAbstractOutputPort(
+            "polytope",
+            alloc=lambda: AbstractValue.Make(self._polytope),
+            calc=self.CalcPolytope,
+        )
+        self._point_cloud_port = self.DeclareAbstractOutputPort(
+            "point_cloud",
+            alloc=lambda: AbstractValue.Make(self._point_cloud),
+            calc=self.CalcPointCloud,
+        )
+
+    @property
+    def role(self) -> str:
+        """The object's role: ``"ego"``, ``"obstacle"`` or ``"goal"``."""
+        return self._role
+
+    @property
+    def polytope(self) -> Polytope:
+        """The published polytope (in W, or in R for the ego body)."""
+        return self._polytope
+
+    def get_polytope_output_port(self):
+        """Returns the output port ``polytope``."""
+        return self._polytope_port
+
+    def get_point_cloud_output_port(self):
+        """Returns the output port ``point_cloud``."""
+        return self._point_cloud_port
+
+    def CalcPolytope(self, context: Context, output: AbstractValue) -> None:
+        """Writes the placed polytope."""
+        output.set_value(self._polytope)
+
+    def CalcPointCloud(self, context: Context, output: AbstractValue) -> None:
+        """Writes the placed point cloud."""
+        output.set_value(self._point_cloud)
+
+
+def _load_object(
+    object_polytope: Polytope | str | os.PathLike,
+    point_cloud: np.ndarray | str | os.PathLike | None,
+) -> tuple[Polytope, np.ndarray]:
+    """Returns the object's polytope and point cloud, both in the object frame."""
+    if isinstance(object_polytope, Polytope):
+        polytope = object_polytope
+        default_cloud_path = None
+    else:
+        hull_path = Path(object_polytope)
+        if hull_path.is_dir():
+            hull_path = hull_path / "hull.json"
+        if not hull_path.is_file():
+            raise NerfreachError(f"object_polytope: no such hull file {hull_path}")
+        polytope = load_polytope_json(hull_path)
+        default_cloud_path = hull_path.with_name("point_cloud.ply")
+    if point_cloud is None:
+        if default_cloud_path is not None and default_cloud_path.is_file():
+            cloud = read_point_cloud(default_cloud_path)
+        else:
+            cloud = np.zeros((0, polytope.dim))
+    elif isinstance(point_cloud, (str, os.PathLike)):
+        cloud = read_point_cloud(point_cloud)
+    else:
+        cloud = np.asarray(point_cloud, dtype=float).reshape(-1, polytope.dim)
+    return polytope, cloud

@@ -1,0 +1,160 @@
+"""The navigation diagram: a short AdvanceTo, full runs of S1 and S2, injected failures."""
+
+import csv
+import functools
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+from pydrake.systems.analysis import Simulator
+
+from nerfreach.diagrams.navigation import (
+    TRAJECTORY_COLUMNS,
+    build_navigation_diagram,
+    read_trajectory,
+    simulate,
+)
+from nerfreach.geometry import Polytope
+from nerfreach.planning import MpcProblem, rollout
+from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
+
+RUN_FILES = (
+    "recording.html",
+    "trajectory.csv",
+    "scene.json",
+    "metrics.json",
+    "trajectory.png",
+    "timeseries.png",
+    "diagram.dot",
+)
+METRIC_KEYS = (
+    "goal_reached",
+    "time_to_goal_s",
+    "min_clearance_m",
+    "collisions",
+    "mpc_solve_ms",
+    "fallbacks",
+    "sim_wall_s",
+)
+
+
+def test_short_advance_follows_the_zero_order_hold_dynamics():
+    resolved = resolve_scenario(load_scenario(scenario_path("s2"), seed=0))
+    navigation = build_navigation_diagram(resolved)
+    simulator = Simulator(navigation.diagram)
+    context = simulator.get_mutable_context()
+    navigation.set_initial_state(context)
+    simulator.AdvanceTo(0.5)
+
+    controller = navigation.controller
+    statistics = controller.get_statistics(controller.GetMyContextFromRoot(context))
+    np.testing.assert_allclose(statistics.times, [0.0, 0.1, 0.2, 0.3, 0.4])
+    trajectory = read_trajectory(navigation, context)
+    np.testing.assert_allclose(trajectory.times, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    # Independent reference: the exact ZOH rollout of the applied inputs u + w.
+    expected = rollout(resolved.start_state, trajectory.applied_inputs[:-1], 0.1)
+    np.testing.assert_allclose(trajectory.states, expected, atol=1e-9)
+    # The actuation error is inside W and the commanded input inside U minus W.
+    w_max = resolved.dynamics.actuation_error
+    u_max = resolved.dynamics.max_acceleration
+    assert np.all(np.abs(trajectory.actuation_errors) <= w_max)
+    assert np.all(np.abs(trajectory.controls) <= u_max - w_max + 1e-9)
+    assert np.any(np.abs(trajectory.actuation_errors) > 0.0)
+    # The latest plan is the last tick's (a fresh one starts at that tick's state); the
+    # held control is its first input. R(T) is published.
+    plan = controller.get_plan(controller.GetMyContextFromRoot(context))
+    assert plan.fallback == statistics.fallbacks[-1]
+    if not plan.fallback:
+        np.testing.assert_allclose(plan.positions[0], trajectory.positions[-2], atol=1e-9)
+    np.testing.assert_allclose(trajectory.controls[-2], plan.inputs[0])
+    estimator_context = navigation.estimator.GetMyContextFromRoot(context)
+    reachable = navigation.estimator.get_reachable_set_output_port().Eval(estimator_context)
+    assert isinstance(reachable, Polytope) and reachable.contains(
+        trajectory.positions[-1] + 0.5 * trajectory.velocities[-1]
+    )
+    dot = navigation.diagram.GetGraphvizString()
+    assert "mpc_controller" in dot and "reachable_set_estimator" in dot
+
+
+def _read_csv(path):
+    with open(path, newline="") as stream:
+        rows = list(csv.reader(stream))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def _check_run(run, metrics, resolved):
+    for name in RUN_FILES:
+        assert (run / name).is_file() and (run / name).stat().st_size > 0, name
+    stored = json.loads((run / "metrics.json").read_text())
+    assert set(METRIC_KEYS) <= set(stored)
+    assert stored["goal_reached"] == metrics["goal_reached"]
+    assert set(stored["mpc_solve_ms"]) == {"median", "p95", "max"}
+
+    header, table = _read_csv(run / "trajectory.csv")
+    assert tuple(header) == TRAJECTORY_COLUMNS
+    assert np.all(np.isfinite(table)) and np.all(np.diff(table[:, 0]) > 0)
+    # The CSV is the executed ZOH trajectory: every row follows from the previous one.
+    h = np.diff(table[:, 0])[:, None]
+    p, v, u, w = table[:, 1:4], table[:, 4:7], table[:, 7:10], table[:, 10:13]
+    a = (u + w)[:-1]
+    np.testing.assert_allclose(p[1:], p[:-1] + v[:-1] * h + 0.5 * a * h**2, atol=1e-7)
+    np.testing.assert_allclose(v[1:], v[:-1] + a * h, atol=1e-7)
+
+    scene = json.loads((run / "scene.json").read_text())
+    for key in ("arena", "body", "goal"):
+        Polytope.from_json_dict(scene[key], source=key)
+    assert len(scene["obstacles"]) == len(resolved.obstacles)
+    for index, obstacle in enumerate(scene["obstacles"]):
+        Polytope.from_json_dict(obstacle, source=f"obstacles[{index}]")
+
+    for name in ("trajectory.png", "timeseries.png"):
+        with Image.open(run / name) as image:
+            assert image.format == "PNG" and min(image.size) > 100
+    dot = (run / "diagram.dot").read_text()
+    assert dot.lstrip().startswith("digraph") and "mpc_controller" in dot
+    html = (run / "recording.html").read_text()
+    assert html.lstrip().lower().startswith("<!doctype html") and "base64," in html
+
+
+@pytest.mark.parametrize(("name", "seed"), [("s1", 0), ("s1", 1), ("s2", 0), ("s2", 1)])
+def test_full_run_reaches_the_goal_without_collision(tmp_path, name, seed):
+    run = tmp_path / f"{name}_{seed}"
+    metrics = simulate(scenario_path(name), run, seed=seed)
+    resolved = resolve_scenario(load_scenario(scenario_path(name), seed=seed))
+    _check_run(run, metrics, resolved)
+    assert metrics["collisions"] == 0
+    assert metrics["min_clearance_m"] > 0.0
+    assert metrics["arena_violations"] == 0
+    assert metrics["goal_reached"], metrics
+    assert metrics["time_to_goal_s"] is not None
+    assert metrics["time_to_goal_s"] <= metrics["sim_time_s"] < resolved.duration_s
+    # Stopped early at rest in the goal.
+    assert metrics["final_goal_distance_m"] <= resolved.goal_tolerance_m
+    assert metrics["final_speed_mps"] <= 0.05
+
+
+def test_injected_solver_failures_fall_back_and_stay_collision_free(tmp_path):
+    injected = []
+
+    def every_third(tick: int) -> bool:
+        failed = tick % 3 == 1
+        injected.append(failed)
+        return failed
+
+    factory = functools.partial(MpcProblem, failure_injector=every_third)
+    metrics = simulate(
+        scenario_path("s2"), tmp_path / "run", seed=0, problem_factory=factory, figures=False
+    )
+    assert sum(injected) > 5
+    assert metrics["fallbacks"] >= sum(injected)
+    assert metrics["collisions"] == 0
+    assert metrics["min_clearance_m"] > 0.0
+    assert metrics["arena_violations"] == 0
+
+
+def test_bad_duration_is_a_one_line_error(tmp_path):
+    from nerfreach.errors import NerfreachError
+
+    with pytest.raises(NerfreachError, match="duration_s"):
+        simulate(scenario_path("s2"), tmp_path / "run", duration_s=0.0)
