@@ -154,15 +154,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.set_defaults(run=_run_train)
 
-    for name, source, help_text in (
-        ("extract", "model", "extract a point cloud and inflated convex hull from a model"),
-        ("hull", "points", "convex hull of a point cloud PLY (e.g. from ns-export pointcloud)"),
+    for name, source, source_help, help_text in (
+        (
+            "extract",
+            "model",
+            "model folder written by `train`",
+            "extract a point cloud and inflated convex hull from a trained model",
+        ),
+        (
+            "hull",
+            "points",
+            "point cloud PLY",
+            "convex hull of a point cloud PLY (e.g. from ns-export pointcloud)",
+        ),
     ):
         sub = subcommands.add_parser(name, help=help_text, description=help_text + ".")
-        if name == "extract":
-            sub.add_argument("model", type=Path, help="model folder written by `train`")
-        else:
-            sub.add_argument("points", type=Path, help="point cloud PLY")
+        sub.add_argument(source, type=Path, help=source_help)
         sub.add_argument("--out", type=Path, required=True, help="object folder to write")
         sub.add_argument(
             "--margin",
@@ -177,7 +184,6 @@ def build_parser() -> argparse.ArgumentParser:
             "--ground-truth", type=Path, default=None, help="mesh to score the hull against"
         )
         sub.set_defaults(run=_run_extract if name == "extract" else _run_hull)
-        del source
 
     simulate = subcommands.add_parser(
         "simulate",
