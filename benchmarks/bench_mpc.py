@@ -2,8 +2,10 @@
 
 Closed-loop runs (exact ZOH integration, random actuation error inside W) from (0.5, 0.5, 0.5)
 to a goal box at (7.5, 7.5, 7.5), for several seeds; each tick is timed (facet selection,
-update, solve, check). Built-once (the program updated in place) and rebuilt-each-tick are
-run side by side on the same seeds. Targets: median <= 2 ms, p99 <= 10 ms (built once).
+update, solve, check). For each solver backend ("osqp": the osqp package with one persistent,
+warm-started workspace; "drake": Drake's OsqpSolver on the MathematicalProgram), built-once
+(updated in place) and rebuilt-each-tick are run side by side on the same seeds. Targets:
+median <= 2 ms, p99 <= 10 ms (built once, default backend).
 
 Wall times depend on the machine's load; the CPU time of the process is printed beside them.
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -78,12 +81,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--ticks", type=int, default=120)
+    parser.add_argument(
+        "--backends", nargs="+", default=["osqp", "drake"], choices=["osqp", "drake"]
+    )
     args = parser.parse_args()
-    settings = MpcSettings(horizon=20, time_step=0.1)
-    print(f"MPC tick, horizon {settings.horizon}, 10 cuboids, {args.seeds} seeds x {args.ticks}")
+    base = MpcSettings(horizon=20, time_step=0.1)
+    print(f"MPC tick, horizon {base.horizon}, 10 cuboids, {args.seeds} seeds x {args.ticks}")
+    print(f"default backend: {base.solver_backend}")
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     results = {}
-    for label, rebuild in (("built once", False), ("rebuilt each tick", True)):
+    variants = [
+        (f"{backend}, {label}", backend, rebuild)
+        for backend in args.backends
+        for label, rebuild in (("built once", False), ("rebuilt each tick", True))
+    ]
+    for label, backend, rebuild in variants:
+        settings = replace(base, solver_backend=backend)
         runs = [run(settings, seed, args.ticks, rebuild) for seed in range(args.seeds)]
         merged = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "solver")}
         merged["iterations"] = sum((r["iterations"] for r in runs), [])
@@ -94,7 +107,7 @@ def main() -> None:
         ticks = len(merged["wall"])
         print(f"\n[{label}]")
         print(f"  tick wall ms   {summary(merged['wall'])}   (target median <= 2, p99 <= 10)")
-        print(f"  tick CPU ms    {summary(merged['cpu'])}")
+        print(f"  tick CPU ms    {summary(merged['cpu'])}   (target median <= 2, p99 <= 10)")
         print(f"  in OSQP ms     {summary(merged['solver'])}")
         print(f"  OSQP iters     {summary(merged['iterations'])}")
         print(f"  fallbacks      {merged['fallbacks']} of {ticks} ticks")

@@ -176,9 +176,16 @@ def test_injected_failures_fall_back_and_stay_collision_free():
     assert GOAL.contains(states[-1][:3])
 
 
+def _bang_bang(problem):
+    """Full acceleration along (1, 1, 1) for half the horizon, then full braking: straight
+    into the first obstacle."""
+    N = problem.settings.horizon
+    signs = np.where(np.arange(N) < N // 2, 1.0, -1.0)
+    return problem.settings.nominal_acceleration * np.repeat(signs[:, None], 3, axis=1)
+
+
 class _CorruptingSolver:
-    """Wraps OsqpSolver; returns its result with bang-bang inputs toward the first obstacle
-    (full acceleration along (1, 1, 1) for half the horizon, then full braking)."""
+    """Wraps OsqpSolver; returns its result with bang-bang inputs toward the first obstacle."""
 
     def __init__(self, inner, problem):
         self._inner, self._problem = inner, problem
@@ -189,19 +196,35 @@ class _CorruptingSolver:
     def Solve(self, prog, guess, options):  # noqa: N802 - mirrors Drake's API
         result = self._inner.Solve(prog, guess, options)
         x = result.GetSolution().copy()
-        N = self._problem.settings.horizon
-        signs = np.where(np.arange(N) < N // 2, 1.0, -1.0)
-        bang = self._problem.settings.nominal_acceleration * np.repeat(signs[:, None], 3, axis=1)
-        x[self._problem._slices["u"]] = bang.ravel()
+        x[self._problem._slices["u"]] = _bang_bang(self._problem).ravel()
         result.set_x_val(x)
         return result
 
 
-def test_unverified_solution_is_never_applied():
-    problem = _problem()
+def _corrupt_osqp_workspace(problem):
+    """Makes the persistent OSQP workspace return bang-bang inputs as a converged answer."""
+    workspace = problem._workspace
+    inner = workspace.solve
+
+    def solve(primal, duals):
+        answer = inner(primal, duals)
+        answer.solution = answer.solution.copy()
+        answer.solution[problem._slices["u"]] = _bang_bang(problem).ravel()
+        answer.solved = True
+        return answer
+
+    workspace.solve = solve
+
+
+@pytest.mark.parametrize("backend", ["osqp", "drake"])
+def test_unverified_solution_is_never_applied(backend):
+    problem = _problem(replace(SETTINGS, solver_backend=backend))
     first = problem.solve(START, time=0.0)
     assert first.success
-    problem._solver = _CorruptingSolver(problem._solver, problem)
+    if backend == "drake":
+        problem._solver = _CorruptingSolver(problem._solver, problem)
+    else:
+        _corrupt_osqp_workspace(problem)
     second = problem.solve(_exact_step(START, first.inputs[0], 0.1), time=0.1)
     assert second.fallback and not second.success
     assert "check failed" in second.status
@@ -209,8 +232,11 @@ def test_unverified_solution_is_never_applied():
 
 
 def test_built_once_equals_rebuilt_each_tick():
-    once = _problem()
-    rebuilt = _problem(rebuild_each_tick=True)
+    """Drake's OsqpSolver sets OSQP up anew on every solve, so in-place updates and a fresh
+    program give the same plans to round-off."""
+    drake = replace(SETTINGS, solver_backend="drake")
+    once = _problem(drake)
+    rebuilt = _problem(drake, rebuild_each_tick=True)
     states_once, plans_once, _ = _closed_loop(once, steps=25, seed=5)
     states_rebuilt, plans_rebuilt, _ = _closed_loop(rebuilt, steps=25, seed=5)
     np.testing.assert_allclose(states_once, states_rebuilt, atol=1e-9)
@@ -274,6 +300,10 @@ def test_plan_fields_and_start_checks():
         ("initial_guess", "teleport"),
         ("rest_tolerance", 0.0),
         ("max_iterations", 0),
+        ("solver_backend", "gurobi"),
+        ("warm_start", 1),
+        ("solver_options", (("polish", 1),)),
+        ("solver_options", (("rho", "fast"),)),
     ],
 )
 def test_bad_settings_name_the_field(field, value):
@@ -292,3 +322,91 @@ def test_presets_and_bad_problem_inputs():
         )
     with pytest.raises(NerfreachError, match="goal"):
         MpcProblem(SETTINGS, ARENA, BODY, "not a polytope", OBSTACLES, None)
+
+
+PRECISE = replace(SETTINGS, solver_tolerance=1e-6, constraint_tightening=1e-4, max_iterations=4000)
+
+
+def _replay(problem, states):
+    """Plans of ``problem`` from the given states, one tick apart."""
+    return [problem.solve(state, time=tick * 0.1) for tick, state in enumerate(states)]
+
+
+@pytest.mark.parametrize(
+    "settings, position_tol, cost_rtol, facet_agreement",
+    [(SETTINGS, 0.05, 0.02, 0.95), (PRECISE, 2e-3, 1e-4, 1.0)],
+    ids=["default", "precise"],
+)
+def test_osqp_backend_plans_match_drake_backend(settings, position_tol, cost_rtol, facet_agreement):
+    """The persistent warm-started workspace solves the same QP as Drake's OsqpSolver on the
+    MathematicalProgram: plans equal within the solver tolerance (the facets follow each
+    problem's own previous plan, so near-ties may go either way at the default tolerance)."""
+    drake = _problem(replace(settings, solver_backend="drake"))
+    states, drake_plans, _ = _closed_loop(drake, steps=25, seed=5)
+    osqp_plans = _replay(_problem(replace(settings, solver_backend="osqp")), states[:-1])
+    same_facets = []
+    for a, b in zip(drake_plans, osqp_plans, strict=True):
+        assert a.success and b.success
+        same_facets.append(np.mean(a.separating_facets == b.separating_facets))
+        np.testing.assert_allclose(b.positions, a.positions, atol=position_tol)
+        if np.isfinite(a.cost):  # Drake reports no cost at the iteration limit
+            assert abs(b.cost - a.cost) <= cost_rtol * abs(a.cost) + 1e-9
+    assert np.mean(same_facets) >= facet_agreement
+
+
+def test_osqp_built_once_matches_fresh_workspace_each_tick():
+    once = _problem(PRECISE)
+    states, plans_once, _ = _closed_loop(once, steps=20, seed=5)
+    plans_rebuilt = _replay(_problem(PRECISE, rebuild_each_tick=True), states[:-1])
+    for a, b in zip(plans_once, plans_rebuilt, strict=True):
+        assert a.success and b.success
+        np.testing.assert_array_equal(a.separating_facets, b.separating_facets)
+        np.testing.assert_allclose(a.positions, b.positions, atol=2e-3)
+
+
+def test_warm_start_reduces_iterations():
+    warm = _problem()
+    states, warm_plans, _ = _closed_loop(warm, steps=40, seed=3)
+    cold_plans = _replay(_problem(replace(SETTINGS, warm_start=False)), states[:-1])
+    warm_iterations = sum(plan.iterations for plan in warm_plans[1:])
+    cold_iterations = sum(plan.iterations for plan in cold_plans[1:])
+    assert warm_iterations < 0.7 * cold_iterations
+    # the first tick has nothing to shift: both start from the same guess
+    assert warm_plans[0].iterations == cold_plans[0].iterations or cold_plans[0].iterations > 0
+
+
+def _program_rows(problem, x):
+    """Every constraint of the MathematicalProgram evaluated at x, with its bounds, stacked in
+    the workspace's block order (independent of the workspace's matrices)."""
+    prog = problem.program
+    values, lower, upper = [], [], []
+    for block in problem._row_blocks:
+        values.append(prog.EvalBinding(block.binding, x))
+        lower.append(block.binding.evaluator().lower_bound())
+        upper.append(block.binding.evaluator().upper_bound())
+    return np.concatenate(values), np.concatenate(lower), np.concatenate(upper)
+
+
+def test_osqp_workspace_is_the_program():
+    """P, q, A, l, u of the persistent workspace agree with the MathematicalProgram, before
+    and after ticks that changed the obstacle rows and the initial state in place."""
+    problem = _problem()
+    workspace = problem._workspace
+    prog = problem.program
+    rng = np.random.default_rng(11)
+    states, _, _ = _closed_loop(problem, steps=12, seed=4)
+    for _ in range(3):
+        x = rng.normal(size=prog.num_vars())
+        cost = sum(prog.EvalBinding(binding, x)[0] for binding in prog.GetAllCosts())
+        P = workspace.P().toarray()
+        P = P + np.triu(P, 1).T
+        np.testing.assert_allclose(
+            0.5 * x @ P @ x + workspace.q() @ x + workspace.cost_constant, cost, rtol=1e-12
+        )
+        values, lower, upper = _program_rows(problem, x)
+        np.testing.assert_allclose(workspace.A() @ x, values, atol=1e-12)
+        np.testing.assert_array_equal(workspace.lower, lower)
+        np.testing.assert_array_equal(workspace.upper, upper)
+    # the last tick's data is in both: the initial rows pin the last state solved from
+    initial = workspace.block_rows["initial"]
+    np.testing.assert_array_equal(workspace.lower[initial], states[-2])

@@ -4,6 +4,20 @@ The problem is pure (matrices in, plan out) and is built once as a Drake
 ``MathematicalProgram`` solved by OSQP; every tick only updates coefficients and bounds in
 place, warm-started from the shifted previous plan.
 
+Solver backends (``MpcSettings.solver_backend``): the program is the single definition of
+the QP. The default ``"osqp"`` backend reads P, q, A, l, u once from the program's bindings
+into one persistent ``osqp.OSQP`` workspace (set up at the first tick); each tick writes the
+obstacle rows' coefficients into the preallocated CSC data array (one indexed assignment;
+``update(Ax=..., Ax_idx=...)`` only when a facet changed), the initial-state and obstacle
+bounds (``update(l=..., u=...)``), and warm-starts from the shifted previous primal (the
+shifted plan) and dual solution (duals of step-indexed rows moved along the horizon;
+obstacle rows keep theirs only where the same facet is imposed again). The program itself is
+brought up to date lazily (``MpcProblem.program``). ``"drake"`` calls Drake's
+``OsqpSolver`` on the program, which in Drake 1.51 sets OSQP up anew on every solve and
+ignores the initial guess. Both use the same OSQP options (``_OSQP_BASE_OPTIONS``, then the
+settings' tolerances and ``solver_options``), and every answer of either goes through the same
+exact check below.
+
 Per tick, with ``x_0 = [p_0; v_0]`` the current state::
 
     minimize    goal_weight ||p_N + e − y||²  + running_goal_weight Σ_{k=1..N} ||p_k − y||²
@@ -64,15 +78,23 @@ Example::
 
 from __future__ import annotations
 
+import functools
 import math
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
-from pydrake.solvers import MathematicalProgram, OsqpSolver, SolutionResult, SolverOptions
+from pydrake.solvers import (
+    BoundingBoxConstraint,
+    LinearConstraint,
+    MathematicalProgram,
+    OsqpSolver,
+    SolutionResult,
+    SolverOptions,
+)
 
 from nerfreach.errors import NerfreachError
 from nerfreach.planning.separation import (
@@ -88,6 +110,35 @@ __all__ = [
     "Plan",
     "rollout",
 ]
+
+
+OSQP_OPTION_NAMES = frozenset(
+    {
+        "verbose",
+        "warm_starting",
+        "scaling",
+        "polishing",
+        "rho",
+        "sigma",
+        "alpha",
+        "adaptive_rho",
+        "adaptive_rho_interval",
+        "adaptive_rho_fraction",
+        "adaptive_rho_tolerance",
+        "max_iter",
+        "eps_abs",
+        "eps_rel",
+        "eps_prim_inf",
+        "eps_dual_inf",
+        "scaled_termination",
+        "check_termination",
+        "time_limit",
+        "delta",
+        "polish_refine_iter",
+    }
+)
+"""The OSQP 1.x option names accepted in ``MpcSettings.solver_options`` (Drake 1.51 uses the
+same names; the pre-1.0 names "polish" and "warm_start" are refused)."""
 
 
 def _axis_directions() -> np.ndarray:
@@ -159,8 +210,18 @@ class MpcSettings:
     """Accept an answer that stopped at ``max_iterations`` when its exact rollout passes every
     constraint check (the check, not the solver status, is what makes a plan safe)."""
     solver_options: tuple[tuple[str, float], ...] = ()
-    """Extra OSQP options as (name, value) pairs, applied last (Drake 1.51 names, e.g.
-    ("adaptive_rho_interval", 25)); integers are passed as int options."""
+    """Extra OSQP options as (name, value) pairs, applied last (OSQP 1.x names, which are
+    also Drake 1.51's, e.g. ("adaptive_rho_interval", 25)); integers are passed as int
+    options. They apply to both backends."""
+    solver_backend: str = "osqp"
+    """"osqp": the ``osqp`` package with one persistent workspace, set up once from the
+    MathematicalProgram's matrices and updated in place each tick (bounds and the obstacle
+    rows' coefficients), warm-started from the shifted previous primal and dual solution.
+    "drake": Drake's ``OsqpSolver`` on the MathematicalProgram (Drake 1.51 sets OSQP up anew
+    on every solve and ignores the initial guess). Both solve the same QP."""
+    warm_start: bool = True
+    """Warm-start the "osqp" backend from the shifted previous solution (False: each tick
+    starts from zero; for comparison). Drake's OsqpSolver ignores initial guesses."""
 
     def __post_init__(self) -> None:
         def check(condition: bool, name: str, expected: str) -> None:
@@ -244,6 +305,25 @@ class MpcSettings:
             "max_iterations",
             "an integer >= 1",
         )
+        check(
+            self.solver_backend in ("osqp", "drake"),
+            "solver_backend",
+            '"osqp" or "drake"',
+        )
+        check(isinstance(self.warm_start, bool), "warm_start", "True or False")
+        check(
+            isinstance(self.solver_options, tuple)
+            and all(
+                isinstance(pair, tuple)
+                and len(pair) == 2
+                and pair[0] in OSQP_OPTION_NAMES
+                and finite(pair[1])
+                for pair in self.solver_options
+            ),
+            "solver_options",
+            "a tuple of (name, number) pairs with OSQP 1.x option names "
+            '(e.g. "polishing", "warm_starting", "rho", "adaptive_rho_interval")',
+        )
 
     @property
     def nominal_acceleration(self) -> float:
@@ -308,7 +388,8 @@ class Plan:
             ``a^T p_k >= offset`` and ``a^T p_{k+1} >= offset`` (inflated, untightened).
         active_obstacles: ``(M,)`` bool, False where culled.
         status: a short human-readable outcome.
-        solver_ms: time inside ``OsqpSolver.Solve`` (ms).
+        solver_ms: time in the QP solver (ms): ``OsqpSolver.Solve`` for the "drake"
+            backend; the workspace update, warm start and solve for "osqp".
         iterations: OSQP iterations (−1 when not solved).
     """
 
@@ -327,10 +408,14 @@ class Plan:
     status: str = ""
     solver_ms: float = 0.0
     iterations: int = -1
+    _field_names: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
-        for field in fields(self):
-            value = getattr(self, field.name)
+        names = Plan._field_names
+        if not names:
+            names = Plan._field_names = tuple(field.name for field in fields(self))
+        for name in names:
+            value = getattr(self, name)
             if isinstance(value, np.ndarray):
                 value.flags.writeable = False
 
@@ -351,14 +436,28 @@ def rollout(state: np.ndarray, inputs: np.ndarray, time_step: float) -> np.ndarr
     Returns:
         ``(K+1, 6)`` states at the sample times.
     """
-    state = np.asarray(state, dtype=float)
+    state = np.asarray(state, dtype=float).reshape(6)
     inputs = np.asarray(inputs, dtype=float).reshape(-1, 3)
-    h = float(time_step)
-    # v_k = v_0 + h Σ_{m<k} u_m ; p_k = p_0 + h Σ_{m<k} v_m + h²/2 Σ_{m<k} u_m
-    velocities = state[3:] + h * np.vstack([np.zeros(3), np.cumsum(inputs, axis=0)])
-    increments = h * velocities[:-1] + 0.5 * h * h * inputs
-    positions = state[:3] + np.vstack([np.zeros(3), np.cumsum(increments, axis=0)])
-    return np.hstack([positions, velocities])
+    transfer = _rollout_matrix(len(inputs), float(time_step))
+    return (transfer @ np.concatenate([state, inputs.ravel()])).reshape(-1, 6)
+
+
+@functools.lru_cache(maxsize=64)
+def _rollout_matrix(num_steps: int, h: float) -> np.ndarray:
+    """``T`` with ``rollout(x0, u, h).ravel() == T @ [x0; u.ravel()]``: the closed form
+    ``v_k = v_0 + h Σ_{m<k} u_m``, ``p_k = p_0 + k h v_0 + h² Σ_{m<k} (k − m − ½) u_m``."""
+    eye = np.eye(3)
+    transfer = np.zeros((num_steps + 1, 6, 6 + 3 * num_steps))
+    for k in range(num_steps + 1):
+        transfer[k, :3, :3] = eye
+        transfer[k, :3, 3:6] = k * h * eye
+        transfer[k, 3:, 3:6] = eye
+        for m in range(k):
+            transfer[k, :3, 6 + 3 * m : 9 + 3 * m] = (k - m - 0.5) * h * h * eye
+            transfer[k, 3:, 6 + 3 * m : 9 + 3 * m] = h * eye
+    transfer = transfer.reshape(6 * (num_steps + 1), 6 + 3 * num_steps)
+    transfer.flags.writeable = False
+    return transfer
 
 
 def _as_polytope_arrays(value: Any, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -376,6 +475,269 @@ def _as_polytope_arrays(value: Any, name: str) -> tuple[np.ndarray, np.ndarray, 
     return A / norms[:, None], b / norms, vertices
 
 
+# OSQP settings used by both backends unless MpcSettings overrides them (tolerances,
+# max_iter, solver_options); tuned on benchmarks/bench_mpc.py. A fixed adaptive-rho interval
+# keeps the iteration counts deterministic (OSQP's default ties it to the measured setup
+# time); checking termination every 5 iterations instead of 25 stops warm-started solves
+# early; polishing is off because every answer is checked exactly anyway (and the QP's
+# rows are tightened by ``constraint_tightening`` for that check).
+_OSQP_BASE_OPTIONS: dict[str, float | int] = {
+    "verbose": 0,
+    "polishing": 0,
+    "warm_starting": 1,
+    "check_termination": 5,
+    "adaptive_rho": 1,
+    "adaptive_rho_interval": 50,
+    "adaptive_rho_tolerance": 2.0,
+}
+
+
+def _osqp_options(settings: MpcSettings) -> dict[str, float | int]:
+    """The OSQP options of ``settings`` (base options, tolerances, then ``solver_options``)."""
+    options: dict[str, float | int] = dict(_OSQP_BASE_OPTIONS)
+    options["eps_abs"] = float(settings.solver_tolerance)
+    options["eps_rel"] = float(settings.solver_tolerance)
+    options["max_iter"] = int(settings.max_iterations)
+    for name, value in settings.solver_options:
+        options[name] = (
+            int(value) if float(value).is_integer() and not isinstance(value, float) else value
+        )
+    return options
+
+
+@dataclass
+class _QpAnswer:
+    """What a backend returns for one QP solve."""
+
+    solution: np.ndarray | None
+    """The primal solution (None when the solver returned none)."""
+    duals: np.ndarray | None
+    """The dual solution, one per row of the stacked constraints (None for Drake)."""
+    cost: float
+    iterations: int
+    solved: bool
+    """The solver reports convergence."""
+    iteration_limit: bool
+    """The solver stopped at max_iter."""
+    status: str
+
+
+@dataclass(frozen=True)
+class _RowBlock:
+    """One constraint binding of the program, as rows of the stacked QP constraints.
+
+    ``layout`` is ``(shape, time_axis)`` when the block's rows (raveled C-order from
+    ``shape``) are indexed by horizon step along ``time_axis``; the dual warm start shifts
+    those rows by the plan's shift. None: the rows are not step-indexed (kept as they are).
+    """
+
+    name: str
+    binding: Any
+    layout: tuple[tuple[int, ...], int] | None = None
+
+
+class _OsqpWorkspace:
+    """A persistent ``osqp.OSQP`` workspace for the program's QP.
+
+    P, q, A, l, u are read once from the MathematicalProgram's bindings (every cost and
+    constraint of the program; anything that is not a linear constraint or a quadratic or
+    linear cost is refused), rows stacked in the order of ``blocks``. Per tick only the
+    obstacle block's coefficients (``set_obstacle_coefficients``) and the bounds of the
+    initial-state and obstacle rows change; the workspace is set up at the first solve (so
+    OSQP's scaling sees real obstacle normals) and updated in place afterwards.
+    """
+
+    def __init__(
+        self,
+        prog: MathematicalProgram,
+        blocks: list[_RowBlock],
+        obstacle_pattern: tuple[np.ndarray, np.ndarray] | None,
+        options: dict[str, float | int],
+    ) -> None:
+        try:
+            import osqp
+        except ImportError as error:  # pragma: no cover - osqp is a dependency
+            raise NerfreachError(
+                'MpcSettings.solver_backend: "osqp" needs the osqp package '
+                '(pip install osqp), or use "drake"'
+            ) from error
+        self._osqp = osqp
+        self._options = dict(options)
+        n = prog.num_vars()
+        self.num_vars = n
+
+        # Costs: 0.5 x'Px + q'x + constant.
+        known_costs = len(prog.quadratic_costs()) + len(prog.linear_costs())
+        if known_costs != len(prog.GetAllCosts()):
+            raise NerfreachError("program: the osqp backend takes quadratic and linear costs only")
+        hessian = np.zeros((n, n))
+        linear = np.zeros(n)
+        constant = 0.0
+        for binding in prog.quadratic_costs():
+            cost = binding.evaluator()
+            index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
+            hessian[np.ix_(index, index)] += cost.Q()
+            linear[index] += cost.b()
+            constant += float(cost.c())
+        for binding in prog.linear_costs():
+            cost = binding.evaluator()
+            index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
+            linear[index] += cost.a()
+            constant += float(cost.b())
+        hessian = 0.5 * (hessian + hessian.T)
+        self._P = sp.triu(sp.csc_matrix(hessian), format="csc")
+        self._q = linear
+        self.cost_constant = constant
+
+        # Constraints: every binding of the program must be one of the blocks.
+        if len(blocks) != len(prog.GetAllConstraints()):
+            raise NerfreachError("program: every constraint must be listed for the osqp backend")
+        rows, cols, data, source = [], [], [], []
+        lower, upper = [], []
+        self.block_rows: dict[str, np.ndarray] = {}
+        shift_blocks: list[tuple[int, tuple[int, ...], int]] = []
+        offset = 0
+        for block in blocks:
+            evaluator = block.binding.evaluator()
+            index = np.asarray(
+                prog.FindDecisionVariableIndices(block.binding.variables()), dtype=int
+            )
+            count = evaluator.num_constraints()
+            if block.name == "obstacles":
+                assert obstacle_pattern is not None
+                block_rows, block_cols = obstacle_pattern
+                block_data = np.zeros(len(block_rows))
+                block_source = np.arange(len(block_rows))
+            elif isinstance(evaluator, BoundingBoxConstraint):
+                block_rows = block_cols = np.arange(count)
+                block_data = np.ones(count)
+                block_source = np.full(count, -1)
+            elif isinstance(evaluator, LinearConstraint):
+                matrix = sp.coo_matrix(evaluator.get_sparse_A())
+                block_rows, block_cols, block_data = matrix.row, matrix.col, matrix.data
+                block_source = np.full(len(block_rows), -1)
+            else:
+                raise NerfreachError(
+                    f"program: the osqp backend takes linear constraints only, got {block.name}"
+                )
+            rows.append(offset + np.asarray(block_rows))
+            cols.append(index[np.asarray(block_cols)])
+            data.append(np.asarray(block_data, dtype=float))
+            source.append(block_source)
+            lower.append(np.asarray(evaluator.lower_bound(), dtype=float))
+            upper.append(np.asarray(evaluator.upper_bound(), dtype=float))
+            self.block_rows[block.name] = np.arange(offset, offset + count)
+            if block.layout is not None:
+                shape, axis = block.layout
+                assert int(np.prod(shape)) == count
+                shift_blocks.append((offset, shape, axis))
+            offset += count
+        self.num_rows = offset
+        rows_all = np.concatenate(rows)
+        cols_all = np.concatenate(cols)
+        order = np.lexsort((rows_all, cols_all))  # CSC order: by column, then row
+        rows_sorted, cols_sorted = rows_all[order], cols_all[order]
+        duplicate = (np.diff(rows_sorted) == 0) & (np.diff(cols_sorted) == 0)
+        if np.any(duplicate):  # pragma: no cover - bindings never repeat a variable
+            raise NerfreachError("program: a constraint row uses a variable twice")
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols_all, minlength=n))])
+        self._A_data = np.concatenate(data)[order]
+        self._A_indices = rows_sorted
+        self._A_indptr = indptr
+        source_sorted = np.concatenate(source)[order]
+        mask = source_sorted >= 0
+        self._obstacle_positions = np.empty(int(mask.sum()), dtype=np.int64)
+        self._obstacle_positions[source_sorted[mask]] = np.flatnonzero(mask)
+        self.lower = np.concatenate(lower)
+        self.upper = np.concatenate(upper)
+        self._shift_blocks = shift_blocks
+        self._shift_sources: dict[int, np.ndarray] = {}
+        self._solver: Any = None
+        self._matrix_changed = False
+
+    def A(self) -> sp.csc_matrix:  # noqa: N802 - the matrix's name
+        """The stacked constraint matrix as it stands (a copy)."""
+        return sp.csc_matrix(
+            (self._A_data.copy(), self._A_indices, self._A_indptr),
+            shape=(self.num_rows, self.num_vars),
+        )
+
+    def P(self) -> sp.csc_matrix:  # noqa: N802 - the matrix's name
+        """The cost Hessian's upper triangle."""
+        return self._P.copy()
+
+    def q(self) -> np.ndarray:
+        """The cost's linear term."""
+        return self._q.copy()
+
+    def set_obstacle_coefficients(self, values: np.ndarray) -> None:
+        """Writes the obstacle block's coefficients (in ``obstacle_pattern`` order)."""
+        if len(self._obstacle_positions) == 0:
+            return
+        current = self._A_data[self._obstacle_positions]
+        if not np.array_equal(current, values):
+            self._A_data[self._obstacle_positions] = values
+            self._matrix_changed = True
+
+    def shift_duals(self, duals: np.ndarray, shift: int) -> np.ndarray:
+        """``duals`` of a solve ``shift`` steps ago, moved along the horizon (vacated steps
+        get zero); rows that are not step-indexed keep their values."""
+        if shift <= 0:
+            return duals.copy()
+        if shift not in self._shift_sources:
+            source = np.arange(self.num_rows)
+            for offset, shape, axis in self._shift_blocks:
+                size = int(np.prod(shape))
+                grid = np.arange(offset, offset + size).reshape(shape)
+                moved = np.full(shape, -1)
+                steps = shape[axis]
+                if shift < steps:
+                    target = [slice(None)] * len(shape)
+                    origin = [slice(None)] * len(shape)
+                    target[axis] = slice(0, steps - shift)
+                    origin[axis] = slice(shift, steps)
+                    moved[tuple(target)] = grid[tuple(origin)]
+                source[offset : offset + size] = moved.ravel()
+            self._shift_sources[shift] = source
+        source = self._shift_sources[shift]
+        return np.where(source >= 0, duals[np.maximum(source, 0)], 0.0)
+
+    def solve(self, primal: np.ndarray | None, duals: np.ndarray | None) -> _QpAnswer:
+        """Solves with the current data, warm-started from ``primal``/``duals`` (None: the
+        cold start, zero)."""
+        osqp = self._osqp
+        if self._solver is None:
+            self._solver = osqp.OSQP()
+            self._solver.setup(self._P, self._q, self.A(), self.lower, self.upper, **self._options)
+            self._matrix_changed = False
+        else:
+            if self._matrix_changed:
+                self._solver.update(
+                    Ax=self._A_data[self._obstacle_positions], Ax_idx=self._obstacle_positions
+                )
+                self._matrix_changed = False
+            self._solver.update(l=self.lower, u=self.upper)
+        if primal is None:
+            primal = np.zeros(self.num_vars)
+        if duals is None:
+            duals = np.zeros(self.num_rows)
+        self._solver.warm_start(x=primal, y=duals)
+        result = self._solver.solve(raise_error=False)
+        status = osqp.SolverStatus(result.info.status_val)
+        solved = status in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+        limit = status == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+        has_solution = solved or limit
+        return _QpAnswer(
+            solution=np.array(result.x, dtype=float) if has_solution else None,
+            duals=np.array(result.y, dtype=float) if has_solution else None,
+            cost=float(result.info.obj_val) + self.cost_constant,
+            iterations=int(result.info.iter),
+            solved=solved,
+            iteration_limit=limit,
+            status=status.name,
+        )
+
+
 class MpcProblem:
     """The reachable-set MPC, built once and updated in place each tick.
 
@@ -389,8 +751,10 @@ class MpcProblem:
             ``nerfreach.reach.ErrorSets``, or anything with ``times``,
             ``position_support(D) -> (N+1, k)`` and ``position_tube_support(D) -> (N, k)``).
             None: computed from the settings' error boxes by ``nerfreach.reach.error_sets``.
-        rebuild_each_tick: build a fresh MathematicalProgram every tick (for comparison; the
-            plan is the same).
+        rebuild_each_tick: build a fresh MathematicalProgram every tick (for comparison). With
+            the "drake" backend the plan is the same; with "osqp" this also sets up a fresh
+            workspace each tick (new scaling and rho), so plans agree within the solver
+            tolerance.
         failure_injector: test hook ``tick_index -> bool``; True makes that tick's solve
             count as failed (the solver is not called).
     """
@@ -488,6 +852,8 @@ class MpcProblem:
                         rows.append(2 * (i * N + k) + s)
                         cols.append(3 * (k + s) + d)
         self._num_obstacle_rows = 2 * N * M
+        self._obstacle_rows = np.asarray(rows, dtype=int)
+        self._obstacle_cols = np.asarray(cols, dtype=int)
         if M:
             marker = sp.coo_matrix(
                 (np.arange(1, len(rows) + 1, dtype=float), (rows, cols)),
@@ -497,20 +863,15 @@ class MpcProblem:
             self._obstacle_indices = marker.indices.copy()
             self._obstacle_indptr = marker.indptr.copy()
 
+        self._osqp_options = _osqp_options(settings)
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         solver_id = self._solver.id()
-        self._options.SetOption(solver_id, "warm_starting", 1)
-        self._options.SetOption(solver_id, "polishing", 1)
-        self._options.SetOption(solver_id, "verbose", 0)
-        self._options.SetOption(solver_id, "eps_abs", settings.solver_tolerance)
-        self._options.SetOption(solver_id, "eps_rel", settings.solver_tolerance)
-        self._options.SetOption(solver_id, "max_iter", settings.max_iterations)
-        for name, value in settings.solver_options:
-            option = (
-                int(value) if float(value).is_integer() and not isinstance(value, float) else value
-            )
-            self._options.SetOption(solver_id, name, option)
+        for name, value in self._osqp_options.items():
+            self._options.SetOption(solver_id, name, value)
+        self._workspace: _OsqpWorkspace | None = None
+        self._program_update: tuple[Any, Any, np.ndarray] | None = None
+        self._previous_duals: tuple[float, np.ndarray, np.ndarray] | None = None
 
         self._previous: Plan | None = None
         self._previous_solution: np.ndarray | None = None
@@ -568,32 +929,51 @@ class MpcProblem:
                 r += 1
         dynamics = sp.csc_matrix((vals, (rows, cols)), shape=(6 * N, 2 * num_p + 3 * N))
         dyn_vars = np.concatenate([p.ravel(), v.ravel(), u.ravel()])
-        prog.AddLinearEqualityConstraint(dynamics, np.zeros(6 * N), dyn_vars)
+        blocks = [
+            _RowBlock(
+                "dynamics",
+                prog.AddLinearEqualityConstraint(dynamics, np.zeros(6 * N), dyn_vars),
+                ((N, 6), 0),
+            )
+        ]
 
         # Initial state: bounds updated every tick.
         self._initial_binding = prog.AddBoundingBoxConstraint(
             np.zeros(6), np.zeros(6), np.concatenate([p[0], v[0]])
         )
+        blocks.append(_RowBlock("initial", self._initial_binding))
         u_nom = max(s.nominal_acceleration - tight, 0.5 * s.nominal_acceleration)
-        prog.AddBoundingBoxConstraint(-u_nom, u_nom, u.ravel())
+        blocks.append(
+            _RowBlock(
+                "inputs", prog.AddBoundingBoxConstraint(-u_nom, u_nom, u.ravel()), ((N, 3), 0)
+            )
+        )
         if N >= 2:
             v_lim = max(s.max_speed - tight, 0.0)
-            prog.AddBoundingBoxConstraint(-v_lim, v_lim, v[1:N].ravel())
-        prog.AddBoundingBoxConstraint(0.0, 0.0, v[N])
+            binding = prog.AddBoundingBoxConstraint(-v_lim, v_lim, v[1:N].ravel())
+            blocks.append(_RowBlock("speeds", binding, ((N - 1, 3), 0)))
+        blocks.append(_RowBlock("rest", prog.AddBoundingBoxConstraint(0.0, 0.0, v[N])))
 
         # Arena rows on every p_k.
         arena_rows = sp.kron(sp.identity(N + 1), sp.csr_matrix(self._arena_A)).tocsc()
         upper = (self._arena_limits - tight).ravel()
-        prog.AddLinearConstraint(arena_rows, np.full(upper.shape, -np.inf), upper, p.ravel())
+        binding = prog.AddLinearConstraint(
+            arena_rows, np.full(upper.shape, -np.inf), upper, p.ravel()
+        )
+        blocks.append(_RowBlock("arena", binding, ((N + 1, len(self._arena_A)), 0)))
 
         # Goal point and terminal error point.
-        prog.AddLinearConstraint(self._goal_A, np.full(len(self._goal_b), -np.inf), self._goal_b, y)
-        prog.AddLinearConstraint(
+        binding = prog.AddLinearConstraint(
+            self._goal_A, np.full(len(self._goal_b), -np.inf), self._goal_b, y
+        )
+        blocks.append(_RowBlock("goal", binding))
+        binding = prog.AddLinearConstraint(
             self._error_directions,
             np.full(len(self._error_support), -np.inf),
             self._error_support,
             e,
         )
+        blocks.append(_RowBlock("terminal_error", binding))
 
         # Obstacle rows: coefficients and bounds set each tick.
         if M:
@@ -608,6 +988,7 @@ class MpcProblem:
                 np.full(2 * N * M, np.inf),
                 p.ravel(),
             )
+            blocks.append(_RowBlock("obstacles", self._obstacle_binding, ((M, N, 2), 1)))
         else:
             self._obstacle_binding = None
 
@@ -637,6 +1018,14 @@ class MpcProblem:
                 2 * s.velocity_weight * np.eye(3 * N), np.zeros(3 * N), v[1:].ravel(), True
             )
         self._prog = prog
+        self._row_blocks = blocks
+        if s.solver_backend == "osqp":
+            self._workspace = _OsqpWorkspace(
+                prog,
+                blocks,
+                (self._obstacle_rows, self._obstacle_cols) if M else None,
+                self._osqp_options,
+            )
 
     # ----------------------------------------------------------------- properties
 
@@ -687,13 +1076,23 @@ class MpcProblem:
 
     @property
     def program(self) -> MathematicalProgram:
-        """The MathematicalProgram (for inspection)."""
+        """The MathematicalProgram (for inspection), holding the last tick's coefficients
+        and bounds; it is the single definition of the QP that both backends solve."""
+        if self._program_update is not None:
+            self._update_program(*self._program_update)
+            self._program_update = None
         return self._prog
+
+    @property
+    def solver_backend(self) -> str:
+        """``"osqp"`` (persistent workspace) or ``"drake"`` (Drake's OsqpSolver)."""
+        return self._settings.solver_backend
 
     def reset(self) -> None:
         """Forgets the previous plan (the next tick starts from the initial guess)."""
         self._previous = None
         self._previous_solution = None
+        self._previous_duals = None
 
     # ----------------------------------------------------------------- the tick
 
@@ -792,20 +1191,27 @@ class MpcProblem:
 
         if self._rebuild_each_tick:
             self._build_program()
+        coefficients = lower = None
         if M:
+            # Rows 2(iN + k) + s hold a_ik^T p_{k+s}: coefficients in (i, k, s, d) order.
             coefficients = np.broadcast_to(
                 selection.normals.transpose(1, 0, 2)[:, :, None, :], (M, N, 2, 3)
             ).ravel()
-            A = sp.csc_matrix(
-                (coefficients[self._obstacle_perm], self._obstacle_indices, self._obstacle_indptr),
-                shape=(2 * N * M, 3 * (N + 1)),
-            )
             lower = np.repeat(selection.offsets.T, 2, axis=1) + s.constraint_tightening
             lower[~active] = -np.inf
-            self._obstacle_binding.evaluator().UpdateCoefficients(
-                A, lower.ravel(), np.full(2 * N * M, np.inf)
-            )
-        self._initial_binding.evaluator().set_bounds(state, state)
+            lower = lower.ravel()
+        workspace = self._workspace
+        if workspace is None:
+            self._update_program(coefficients, lower, state)
+        else:
+            # The program itself is brought up to date only when it is looked at.
+            self._program_update = (coefficients, lower, state)
+            if M:
+                workspace.set_obstacle_coefficients(coefficients)
+                workspace.lower[workspace.block_rows["obstacles"]] = lower
+            initial_rows = workspace.block_rows["initial"]
+            workspace.lower[initial_rows] = state
+            workspace.upper[initial_rows] = state
 
         facets = np.where(active[None, :], selection.indices, -1)
         status = ""
@@ -816,20 +1222,16 @@ class MpcProblem:
             status = "injected failure"
         else:
             solve_start = _time.perf_counter()
-            result = self._solver.Solve(self._prog, guess, self._options)
+            answer = self._solve_qp(guess, time, selection.indices, active)
             solver_ms = 1e3 * (_time.perf_counter() - solve_start)
-            try:
-                iterations = int(result.get_solver_details().iter)
-            except Exception:  # pragma: no cover - details always exist for OSQP
-                iterations = -1
-            outcome = result.get_solution_result()
-            accepted = result.is_success() or (
-                s.accept_iteration_limit and outcome == SolutionResult.kIterationLimit
+            iterations = answer.iterations
+            accepted = answer.solution is not None and (
+                answer.solved or (s.accept_iteration_limit and answer.iteration_limit)
             )
             if not accepted:
-                status = f"solver: {outcome.name}"
+                status = f"solver: {answer.status}"
             else:
-                solution = result.GetSolution()
+                solution = answer.solution
                 inputs = solution[self._slices["u"]].reshape(N, 3)
                 # Remove the solver's residual in v_N = v_0 + h Σ u_k (spread evenly; the QP's
                 # input bounds are tightened so this stays inside U ⊖ W), then clip.
@@ -852,20 +1254,88 @@ class MpcProblem:
                         times=time + h * np.arange(N + 1),
                         solve_ms=1e3 * (_time.perf_counter() - start),
                         fallback=False,
-                        cost=float(result.get_optimal_cost()),
+                        cost=answer.cost,
                         separating_facets=facets,
                         separating_normals=selection.normals,
                         separating_offsets=selection.offsets,
                         active_obstacles=active,
-                        status="solved" if result.is_success() else "iteration limit; checked",
+                        status="solved" if answer.solved else "iteration limit; checked",
                         solver_ms=solver_ms,
                         iterations=iterations,
                     )
                     self._previous_solution = solution
+                    if answer.duals is not None:
+                        self._previous_duals = (
+                            time,
+                            answer.duals,
+                            selection.indices.copy(),
+                            active.copy(),
+                        )
         if plan is None:
             plan = self._fallback(state, time, start, status, solver_ms, iterations)
         self._previous = plan
         return plan
+
+    def _update_program(
+        self, coefficients: np.ndarray | None, lower: np.ndarray | None, state: np.ndarray
+    ) -> None:
+        """Writes a tick's obstacle rows and initial state into the MathematicalProgram."""
+        N, M = self._horizon, self._num_obstacles
+        if M:
+            A = sp.csc_matrix(
+                (coefficients[self._obstacle_perm], self._obstacle_indices, self._obstacle_indptr),
+                shape=(2 * N * M, 3 * (N + 1)),
+            )
+            self._obstacle_binding.evaluator().UpdateCoefficients(
+                A, lower, np.full(2 * N * M, np.inf)
+            )
+        self._initial_binding.evaluator().set_bounds(state, state)
+
+    def _solve_qp(
+        self, guess: np.ndarray, time: float, facets: np.ndarray, active: np.ndarray
+    ) -> _QpAnswer:
+        """Solves the tick's QP with the configured backend."""
+        workspace = self._workspace
+        if workspace is None:
+            result = self._solver.Solve(self._prog, guess, self._options)
+            try:
+                iterations = int(result.get_solver_details().iter)
+            except Exception:  # pragma: no cover - details always exist for OSQP
+                iterations = -1
+            outcome = result.get_solution_result()
+            return _QpAnswer(
+                solution=result.GetSolution(),
+                duals=None,
+                cost=float(result.get_optimal_cost()),
+                iterations=iterations,
+                solved=result.is_success(),
+                iteration_limit=outcome == SolutionResult.kIterationLimit,
+                status=outcome.name,
+            )
+        if not self._settings.warm_start:
+            return workspace.solve(None, None)
+        return workspace.solve(guess, self._shifted_duals(time, facets, active))
+
+    def _shifted_duals(
+        self, time: float, facets: np.ndarray, active: np.ndarray
+    ) -> np.ndarray | None:
+        """The last solve's duals moved to ``time``; an obstacle row's dual is kept only where
+        the same facet of the same (active) obstacle is imposed again."""
+        if self._previous_duals is None or self._workspace is None:
+            return None
+        N = self._horizon
+        then, duals, old_facets, old_active = self._previous_duals
+        shift = int(round((time - then) / self._time_step))
+        if shift < 0 or shift > N:
+            return None
+        shifted = self._workspace.shift_duals(duals, shift)
+        if self._num_obstacles:
+            moved = np.full_like(old_facets, -2)
+            moved[: N - shift] = old_facets[shift:]
+            keep = (moved == facets) & (active & old_active)[None, :]  # (N, M)
+            rows = self._workspace.block_rows["obstacles"]
+            shifted[rows] *= np.repeat(keep.T, 2, axis=1).ravel()
+        return shifted
 
     def _fallback(
         self,
@@ -925,21 +1395,23 @@ class MpcProblem:
         s = self._settings
         positions, velocities = states[:, :3], states[:, 3:]
         problems = []
-        if not np.all(np.isfinite(states)):
+        if not np.isfinite(states).all():
             return ["non-finite plan"]
-        if np.any(np.abs(inputs) > s.nominal_acceleration):
+        if np.abs(inputs).max() > s.nominal_acceleration:
             problems.append("input bound")
-        if np.any(np.abs(velocities[1:]) > s.max_speed):
+        if np.abs(velocities[1:]).max() > s.max_speed:
             problems.append("speed bound")
-        if np.any(np.abs(velocities[-1]) > s.rest_tolerance):
-            problems.append(f"terminal rest ({np.abs(velocities[-1]).max():.3g} m/s)")
-        arena = positions @ self._arena_A.T - self._arena_limits
-        if np.any(arena > 0):
-            problems.append(f"arena (by {arena.max():.3g} m)")
-        if self._num_obstacles and np.any(active):
-            heights = np.einsum("kid,kd->ki", selection.normals, positions[:-1])
-            heights_next = np.einsum("kid,kd->ki", selection.normals, positions[1:])
-            slack = np.minimum(heights, heights_next) - selection.offsets
+        rest = np.abs(velocities[-1]).max()
+        if rest > s.rest_tolerance:
+            problems.append(f"terminal rest ({rest:.3g} m/s)")
+        arena = (positions @ self._arena_A.T - self._arena_limits).max()
+        if arena > 0:
+            problems.append(f"arena (by {arena:.3g} m)")
+        if self._num_obstacles and active.any():
+            # heights[k, i, s] = a_ki^T p_{k+s}: both ends of every segment, one batched product.
+            ends = np.stack((positions[:-1], positions[1:]), axis=2)  # (N, 3, 2)
+            heights = np.matmul(selection.normals, ends)  # (N, M, 2)
+            slack = np.minimum(heights[..., 0], heights[..., 1]) - selection.offsets
             worst = slack[:, active].min()
             if worst < 0:
                 problems.append(f"separating half-space (by {-worst:.3g} m)")

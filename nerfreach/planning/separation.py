@@ -165,12 +165,14 @@ def select_separating_facets(
     N = obstacles.num_segments
     if path.shape != (N + 1, 3):
         raise NerfreachError(f"reference_positions: expected shape ({N + 1}, 3), got {path.shape}")
-    # heights[k, i, j] = a_ij^T p̄_k
-    heights = np.einsum("ifd,kd->kif", obstacles.normals, path)
-    lower = np.minimum(heights[:-1], heights[1:]) - obstacles.offsets  # (N, M, F)
+    M, F = obstacles.normals.shape[:2]
+    # heights[k, i, j] = a_ij^T p̄_k, all obstacles and facets in one product.
+    heights = (path @ obstacles.normals.reshape(M * F, 3).T).reshape(N + 1, M, F)
+    lower = np.minimum(heights[:-1], heights[1:])
+    lower -= obstacles.offsets  # (N, M, F)
     indices = np.argmax(lower, axis=2)
-    clearances = np.take_along_axis(lower, indices[..., None], axis=2)[..., 0]
-    obstacle_index = np.arange(obstacles.num_obstacles)[None, :]
-    normals = obstacles.normals[obstacle_index, indices]
-    offsets = np.take_along_axis(obstacles.offsets, indices[..., None], axis=2)[..., 0]
+    flat = np.arange(N * M) * F + indices.ravel()  # (k, i) -> entry (k, i, indices[k, i])
+    clearances = lower.reshape(-1)[flat].reshape(N, M)
+    normals = obstacles.normals.reshape(M * F, 3)[(np.arange(M) * F)[None, :] + indices]
+    offsets = obstacles.offsets.reshape(-1)[flat].reshape(N, M)
     return SeparatingFacets(indices, clearances, normals, offsets)
