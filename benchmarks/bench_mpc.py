@@ -7,6 +7,11 @@ warm-started workspace; "drake": Drake's OsqpSolver on the MathematicalProgram),
 (updated in place) and rebuilt-each-tick are run side by side on the same seeds. Targets:
 median <= 2 ms, p99 <= 10 ms (built once, default backend).
 
+Last, scenario S1 runs through the whole Drake diagram (MPC, reachable-set estimator, plant,
+Meshcat recording; no NeRF steps) for a few seeds and its simulated time is compared with
+the wall time. Target: at least 10x faster than real time. `bench_navigation.py` runs S1 and
+S2 for seeds 0-19 with the full table.
+
 Wall times depend on the machine's load; the CPU time of the process is printed beside them.
 """
 
@@ -81,6 +86,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--ticks", type=int, default=120)
+    parser.add_argument("--s1-seeds", type=int, default=5, help="S1 runs for the speed figure")
     parser.add_argument(
         "--backends", nargs="+", default=["osqp", "drake"], choices=["osqp", "drake"]
     )
@@ -113,7 +119,30 @@ def main() -> None:
         print(f"  fallbacks      {merged['fallbacks']} of {ticks} ticks")
         reached = ", ".join("-" if r is None else f"{r:.1f}" for r in merged["reached"])
         print(f"  goal reached at (s, per seed): {reached}")
+    if args.s1_seeds > 0:
+        s1_speed(args.s1_seeds)
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
+
+
+def s1_speed(num_seeds: int) -> None:
+    """Prints how much faster than real time the S1 diagram simulates."""
+    import tempfile
+    from pathlib import Path
+
+    from nerfreach.diagrams.navigation import simulate
+    from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
+
+    simulated = wall = 0.0
+    with tempfile.TemporaryDirectory(prefix="bench_mpc_s1_") as work:
+        for seed in range(num_seeds):
+            resolved = resolve_scenario(load_scenario(scenario_path("s1"), seed=seed))
+            metrics = simulate(resolved, Path(work) / str(seed), seed=seed, figures=False)
+            simulated += metrics["sim_time_s"]
+            wall += metrics["sim_wall_s"]
+    print(
+        f"\n[S1 diagram, seeds 0-{num_seeds - 1}] {simulated:.0f} s simulated in {wall:.2f} s "
+        f"wall: {simulated / wall:.1f}x real time   (target >= 10x, NeRF steps excluded)"
+    )
 
 
 if __name__ == "__main__":
