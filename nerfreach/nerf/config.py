@@ -1,0 +1,159 @@
+"""Typed settings of the radiance field, its training and the hull extraction.
+
+Every field carries a docstring; :meth:`TrainerConfig.preset` gives the named presets
+(``fast``: the CPU default, ``quality``: finer grids and more iterations).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
+
+from nerfreach.errors import NerfreachError
+
+
+@dataclass(frozen=True)
+class FieldConfig:
+    """The dense-grid radiance field (DirectVoxGO family)."""
+
+    num_voxels_initial: int = 48**3
+    """Density-grid voxel budget at the start of training (coarse)."""
+    num_voxels_final: int = 128**3
+    """Density-grid voxel budget after the last coarse-to-fine growth step."""
+    feature_voxel_ratio: float = 2.0
+    """The feature grid's voxel edge is this many density voxels (a coarser colour grid)."""
+    feature_channels: int = 12
+    """Channels of the feature grid decoded by the MLP."""
+    hidden_width: int = 32
+    """Width of the colour decoder's hidden layer."""
+    direction_degree: int = 2
+    """Spherical-harmonic degree (0-2) of the view-direction encoding; 0 = diffuse only."""
+    alpha_init: float = 1e-2
+    """Opacity of one voxel-length step at initialisation (sets the density shift)."""
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """Ray marching."""
+
+    step_ratio: float = 0.5
+    """Distance between samples along a ray, in voxel edge lengths of the current grid."""
+    max_samples_per_ray: int = 1024
+    """Upper bound on samples per ray (before empty-space skipping)."""
+    color_weight_threshold: float = 1e-4
+    """Samples whose rendering weight is below this skip the colour decoder."""
+    termination_transmittance: float = 1e-3
+    """Training evaluates with gradients only samples whose transmittance exceeds this."""
+    skip_alpha: float = 1e-5
+    """... and whose opacity exceeds this (a forward-only pass finds them)."""
+    occupancy_threshold: float = 1e-3
+    """A mask voxel stays occupied while its peak one-voxel opacity is above this."""
+    carve_resolution: int = 96
+    """Longest-axis resolution of the silhouette carving that bounds the scene."""
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Weights of the training losses."""
+
+    rgb: float = 1.0
+    """Photometric mean squared error on the composited colour."""
+    opacity: float = 0.1
+    """Squared error between accumulated opacity and the image alpha."""
+    depth: float = 0.01
+    """Depth term: mean over rays with depth of sum_i w_i ((z_i - z) / voxel)^2 (clamped),
+    plus the clamp times the transmittance left past the last sample."""
+    depth_clamp: float = 25.0
+    """Clamp of the per-sample squared normalised depth error."""
+    total_variation: float = 1e-5
+    """Total variation of the density grid (applied every few iterations)."""
+    total_variation_every: int = 4
+    """Apply the total-variation term every this many iterations."""
+    background_entropy: float = 1e-3
+    """Binary entropy of the accumulated opacity (pushes it to 0 or 1)."""
+
+
+@dataclass(frozen=True)
+class TrainerConfig:
+    """All settings of one training run."""
+
+    iterations: int = 600
+    """Optimisation steps."""
+    rays_per_batch: int = 2048
+    """Rays per step, drawn uniformly from the training pixels that meet the scene box."""
+    growth_iterations: tuple[int, ...] = (150, 350)
+    """Steps at which the density grid grows toward ``num_voxels_final`` (coarse to fine)."""
+    occupancy_update_iterations: tuple[int, ...] = (100, 150, 250, 350, 450)
+    """Steps at which the empty-space mask is refreshed from the density."""
+    learning_rate_density: float = 0.1
+    """Adam learning rate of the density grid."""
+    learning_rate_features: float = 0.1
+    """Adam learning rate of the feature grid."""
+    learning_rate_decoder: float = 2e-3
+    """Adam learning rate of the colour MLP."""
+    learning_rate_decay: float = 0.1
+    """Factor by which the learning rates decay (exponentially) over the whole run."""
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Known background colour composited behind the object (images are RGBA)."""
+    checkpoint_every: int = 200
+    """Write a checkpoint every this many steps (and at the end)."""
+    eval_chunk_rays: int = 8192
+    """Rays per chunk when rendering whole images without gradients."""
+    field: FieldConfig = dataclass_field(default_factory=FieldConfig)
+    """The radiance field."""
+    sampling: SamplingConfig = dataclass_field(default_factory=SamplingConfig)
+    """Ray marching."""
+    loss: LossConfig = dataclass_field(default_factory=LossConfig)
+    """Loss weights."""
+
+    @classmethod
+    def preset(cls, name: str) -> TrainerConfig:
+        """Returns the named preset: ``fast`` (CPU default) or ``quality``."""
+        if name == "fast":
+            return cls()
+        if name == "quality":
+            return cls(
+                iterations=5000,
+                rays_per_batch=8192,
+                growth_iterations=(1000, 2000, 3000),
+                occupancy_update_iterations=(1000, 2000, 3000, 4000),
+                field=FieldConfig(num_voxels_initial=64**3, num_voxels_final=200**3),
+            )
+        raise NerfreachError(f"preset: expected 'fast' or 'quality', got {name!r}")
+
+    def to_dict(self) -> dict:
+        """A JSON-ready copy (stored in checkpoints)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TrainerConfig:
+        """Inverse of :meth:`to_dict`."""
+        data = dict(data)
+        data["growth_iterations"] = tuple(data["growth_iterations"])
+        data["occupancy_update_iterations"] = tuple(data["occupancy_update_iterations"])
+        data["background"] = tuple(data["background"])
+        data["field"] = FieldConfig(**data["field"])
+        data["sampling"] = SamplingConfig(**data["sampling"])
+        data["loss"] = LossConfig(**data["loss"])
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class ExtractConfig:
+    """Point-cloud extraction from a trained field."""
+
+    opacity_threshold: float = 0.5
+    """Rays whose accumulated opacity exceeds this are back-projected at their expected depth."""
+    density_threshold: float = 0.5
+    """Grid nodes whose one-voxel opacity exceeds this join the point cloud."""
+    use_depth_points: bool = True
+    """Include back-projected expected-depth points from the training views."""
+    use_grid_points: bool = True
+    """Include occupied density-grid nodes."""
+    outlier_neighbors: int = 16
+    """Neighbours of open3d's statistical outlier removal (0 disables it)."""
+    outlier_std_ratio: float = 3.0
+    """Standard-deviation ratio of the statistical outlier removal."""
+    surface_samples: int = 20000
+    """Ground-truth surface samples for Chamfer distance and coverage."""

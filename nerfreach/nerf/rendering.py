@@ -1,0 +1,139 @@
+"""Volume rendering of packed ray samples (the emission-absorption quadrature).
+
+For samples ``i`` of one ray with opacities ``alpha_i = 1 - exp(-sigma_i * delta)``, the
+transmittance is ``T_i = prod_{j<i} (1 - alpha_j)`` and the weight ``w_i = T_i * alpha_i``;
+accumulated opacity ``sum_i w_i = 1 - prod_i (1 - alpha_i)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+def segment_sum(values: torch.Tensor, ray_index: torch.Tensor, num_rays: int) -> torch.Tensor:
+    """Sums ``values`` (S, ...) per ray into (num_rays, ...)."""
+    out = torch.zeros((num_rays, *values.shape[1:]), dtype=values.dtype, device=values.device)
+    return out.index_add(0, ray_index, values)
+
+
+def compositing_weights(
+    alpha: torch.Tensor, ray_index: torch.Tensor, num_rays: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Weights ``w_i = T_i alpha_i`` and transmittances ``T_i`` of packed samples.
+
+    Args:
+        alpha: (S,) opacities in [0, 1) of samples sorted by ray.
+        ray_index: (S,) non-decreasing ray of each sample.
+        num_rays: the number of rays R.
+
+    Returns:
+        weights (S,), transmittance before each sample (S,).
+    """
+    if alpha.numel() == 0:
+        return alpha, alpha
+    log_one_minus = torch.log1p(-alpha.clamp(max=1.0 - 1e-7)).double()
+    inclusive = torch.cumsum(log_one_minus, dim=0)
+    exclusive = inclusive - log_one_minus
+    counts = torch.bincount(ray_index, minlength=num_rays)
+    starts = torch.cumsum(counts, dim=0) - counts
+    segment_base = exclusive[starts.clamp(max=alpha.numel() - 1)]
+    log_transmittance = exclusive - segment_base[ray_index]
+    transmittance = torch.exp(log_transmittance).to(alpha.dtype)
+    return transmittance * alpha, transmittance
+
+
+@dataclass
+class RenderOutput:
+    """Per-ray results of volume rendering."""
+
+    rgb: torch.Tensor
+    """(R, 3) colour composited over the background."""
+    opacity: torch.Tensor
+    """(R,) accumulated opacity."""
+    distance: torch.Tensor
+    """(R,) expected distance along the ray, normalised by the opacity (0 where empty)."""
+    weights: torch.Tensor
+    """(S,) sample weights."""
+
+
+def composite(
+    weights: torch.Tensor,
+    colors: torch.Tensor,
+    distances: torch.Tensor,
+    ray_index: torch.Tensor,
+    num_rays: int,
+    background: torch.Tensor,
+) -> RenderOutput:
+    """Integrates colours and distances of packed samples with their weights.
+
+    Args:
+        weights: (S,) from :func:`compositing_weights`.
+        colors: (S, 3) sample colours.
+        distances: (S,) sample distances along their rays.
+        ray_index: (S,) ray of each sample.
+        num_rays: R.
+        background: (3,) colour behind the scene.
+    """
+    opacity = segment_sum(weights, ray_index, num_rays)
+    rgb = segment_sum(weights[:, None] * colors, ray_index, num_rays)
+    rgb = rgb + (1.0 - opacity)[:, None] * background
+    distance = segment_sum(weights * distances, ray_index, num_rays) / opacity.clamp_min(1e-6)
+    return RenderOutput(rgb=rgb, opacity=opacity, distance=distance, weights=weights)
+
+
+def render_rays(
+    field,
+    origins: torch.Tensor,
+    directions: torch.Tensor,
+    sampling,
+    background: torch.Tensor,
+    offsets: torch.Tensor | None = None,
+) -> tuple[RenderOutput, object]:
+    """Marches rays through ``field`` (a :class:`~nerfreach.nerf.field.VoxelRadianceField`)
+    and renders them; returns the per-ray output and the packed samples.
+
+    Colour is decoded only where a sample's weight exceeds
+    ``sampling.color_weight_threshold`` (the rest contribute at most that much).
+    """
+    from nerfreach.nerf.sampling import march_rays
+
+    step_voxels = sampling.step_ratio
+    step = step_voxels * field.voxel_size
+    samples = march_rays(
+        origins,
+        directions,
+        field.lower,
+        field.upper,
+        step,
+        sampling.max_samples_per_ray,
+        field.occupied,
+        offsets,
+        coarse_occupied=field.occupied_dilated,
+        coarse_factor=int(field.occupancy_cell_size // step),
+    )
+    num_rays = origins.shape[0]
+    positions, ray_index, distances = samples.positions, samples.ray_index, samples.distances
+    if torch.is_grad_enabled() and positions.shape[0] > 0:
+        # A forward-only pass finds the samples that matter (not yet terminated, not empty);
+        # only those are evaluated again with gradients.
+        with torch.no_grad():
+            alpha = 1.0 - torch.exp(-field.density_per_voxel(positions) * step_voxels)
+            weights, transmittance = compositing_weights(alpha, ray_index, num_rays)
+            keep = (transmittance > sampling.termination_transmittance) & (
+                alpha > sampling.skip_alpha
+            )
+            keep = torch.nonzero(keep).squeeze(-1)
+        positions, ray_index, distances = positions[keep], ray_index[keep], distances[keep]
+    density = field.density_per_voxel(positions)
+    alpha = 1.0 - torch.exp(-density * step_voxels)
+    weights, _ = compositing_weights(alpha, ray_index, num_rays)
+    selected = torch.nonzero(weights.detach() > sampling.color_weight_threshold).squeeze(-1)
+    colors = torch.zeros((weights.shape[0], 3), dtype=weights.dtype, device=weights.device)
+    if selected.numel() > 0:
+        decoded = field.color(positions[selected], directions, ray_index[selected])
+        colors = colors.index_put((selected,), decoded)
+    output = composite(weights, colors, distances, ray_index, num_rays, background)
+    samples = type(samples)(positions, ray_index, distances, samples.step)
+    return output, samples

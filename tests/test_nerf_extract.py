@@ -1,0 +1,86 @@
+"""Hulls from point-cloud PLYs: outputs, scoring against an exact box, facet budget, errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from test_nerf_field_fixtures import BOX_LOWER, BOX_UPPER, box_mesh
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope
+from nerfreach.nerf.extract import (
+    hull_from_point_cloud,
+    intersection_over_union,
+    load_object_polytope,
+    read_ply,
+    write_ply,
+)
+
+
+def _box_cloud(count: int = 3000) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    points = rng.uniform(BOX_LOWER, BOX_UPPER, size=(count, 3))
+    axis = rng.integers(0, 3, count)
+    side = rng.random(count) < 0.5
+    points[np.arange(count), axis] = np.where(side, BOX_LOWER[axis], BOX_UPPER[axis])
+    corners = np.array(np.meshgrid(*zip(BOX_LOWER, BOX_UPPER, strict=True), indexing="ij"))
+    return np.vstack([points, corners.reshape(3, -1).T])
+
+
+def test_ply_round_trip_with_colours(tmp_path):
+    points = _box_cloud(100)
+    colours = np.random.default_rng(1).random((len(points), 3))
+    write_ply(tmp_path / "cloud.ply", points, colours)
+    read_points, read_colours = read_ply(tmp_path / "cloud.ply")
+    assert np.allclose(read_points, points, atol=1e-6)
+    assert np.allclose(read_colours, np.round(colours * 255) / 255, atol=1e-6)
+
+
+def test_hull_of_box_cloud_is_the_box(tmp_path):
+    mesh_path = tmp_path / "box.obj"
+    box_mesh().export(mesh_path)
+    write_ply(tmp_path / "cloud.ply", _box_cloud())
+    summary = hull_from_point_cloud(
+        tmp_path / "cloud.ply", tmp_path / "object", ground_truth=mesh_path, clean=False
+    )
+    hull_json = json.loads((tmp_path / "object" / "hull.json").read_text())
+    assert {"A", "b", "vertices", "margin"} <= set(hull_json) and hull_json["margin"] == 0.0
+    metrics = json.loads((tmp_path / "object" / "metrics.json").read_text())
+    assert metrics["iou"] == pytest.approx(1.0, abs=1e-6)
+    assert metrics["coverage"] == 1.0 and metrics["facets"] == 6 == summary["facets"]
+    assert metrics["chamfer_m"] < 0.01
+    for name in ("point_cloud.ply", "hull.obj", "point_cloud_hull.png"):
+        assert (tmp_path / "object" / name).is_file()
+
+
+def test_margin_inflates_and_iou_is_exact(tmp_path):
+    write_ply(tmp_path / "cloud.ply", _box_cloud())
+    hull_from_point_cloud(tmp_path / "cloud.ply", tmp_path / "object", margin=0.01, clean=False)
+    hull = load_object_polytope(tmp_path / "object")
+    inflated_box = Polytope.box(BOX_LOWER - 0.01, BOX_UPPER + 0.01)
+    assert hull.volume() == pytest.approx(inflated_box.volume(), rel=1e-6)
+    truth = Polytope.box(BOX_LOWER, BOX_UPPER)
+    expected = truth.volume() / inflated_box.volume()  # the box lies inside its inflation
+    assert intersection_over_union(hull, truth) == pytest.approx(expected, rel=1e-6)
+
+
+def test_facet_budget_contains_every_point(tmp_path):
+    rng = np.random.default_rng(2)
+    points = rng.normal(size=(400, 3))
+    summary = hull_from_point_cloud(points, tmp_path / "object", max_facets=10, clean=False)
+    assert summary["facets"] <= 10
+    assert bool(np.all(load_object_polytope(tmp_path / "object").contains(points, tol=1e-7)))
+
+
+def test_too_few_points_and_unreadable_files_are_one_line_errors(tmp_path):
+    write_ply(tmp_path / "three.ply", np.eye(3))
+    with pytest.raises(NerfreachError, match="at least 4 points") as error:
+        hull_from_point_cloud(tmp_path / "three.ply", tmp_path / "object")
+    assert "\n" not in str(error.value)
+    (tmp_path / "junk.ply").write_bytes(b"\x00\x01garbage")
+    with pytest.raises(NerfreachError, match="not a PLY"):
+        hull_from_point_cloud(tmp_path / "junk.ply", tmp_path / "object")
+    with pytest.raises(NerfreachError, match="not found"):
+        hull_from_point_cloud(tmp_path / "missing.ply", tmp_path / "object")

@@ -1,0 +1,114 @@
+"""An analytic test fixture: a ray-cast coloured box as a CameraDataset (no renderer).
+
+Imported by the NeRF field/training/extraction tests; the box's true geometry is known
+exactly, so IoU and coverage have an independent reference.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from nerfreach.nerf.dataset import CameraDataset
+
+BOX_LOWER = np.array([-0.20, -0.12, -0.08])
+BOX_UPPER = np.array([0.20, 0.12, 0.08])
+FACE_COLOURS = np.array(
+    [
+        [0.9, 0.2, 0.2],
+        [0.2, 0.8, 0.3],
+        [0.2, 0.3, 0.9],
+        [0.9, 0.8, 0.2],
+        [0.7, 0.3, 0.8],
+        [0.2, 0.8, 0.8],
+    ]
+)
+
+
+def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Camera-to-world pose (OpenGL axes) of a camera at ``eye`` looking at ``target``."""
+    forward = target - eye
+    forward = forward / np.linalg.norm(forward)
+    up = np.array([0.0, 0.0, 1.0])
+    if abs(forward @ up) > 0.99:
+        up = np.array([0.0, 1.0, 0.0])
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = right, true_up, -forward, eye
+    return pose
+
+
+def _cast_box(origins, directions):
+    """Distance to the box (inf where missed) and the hit face index (0..5)."""
+    safe = np.where(np.abs(directions) < 1e-12, 1e-12, directions)
+    t0 = (BOX_LOWER - origins) / safe
+    t1 = (BOX_UPPER - origins) / safe
+    near = np.minimum(t0, t1)
+    far = np.maximum(t0, t1)
+    t_near, t_far = near.max(axis=1), far.min(axis=1)
+    hit = (t_far > t_near) & (t_near > 0)
+    axis = near.argmax(axis=1)
+    side = (directions[np.arange(len(directions)), axis] < 0).astype(int)  # hits the + face
+    return np.where(hit, t_near, np.inf), axis * 2 + side
+
+
+def box_dataset(views: int = 16, size: int = 32, radius: float = 0.75, test_every: int = 8):
+    """A CameraDataset of the analytic box: RGBA (checker-textured faces), z-depth, poses."""
+    golden = np.pi * (3.0 - np.sqrt(5.0))
+    poses, images, depths = [], [], []
+    focal = 1.1 * size
+    rows, cols = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
+    for k in range(views):
+        z = 0.85 - 1.6 * (k + 0.5) / views  # elevations from above to somewhat below
+        ring = np.sqrt(1 - z * z)
+        eye = radius * np.array([ring * np.cos(golden * k), ring * np.sin(golden * k), z])
+        pose = look_at(eye, np.zeros(3))
+        x = (cols.ravel() + 0.5 - size / 2) / focal
+        y = -(rows.ravel() + 0.5 - size / 2) / focal
+        d_camera = np.stack([x, y, -np.ones_like(x)], axis=1)
+        directions = d_camera @ pose[:3, :3].T
+        lengths = np.linalg.norm(directions, axis=1)
+        directions /= lengths[:, None]
+        origins = np.broadcast_to(eye, directions.shape)
+        distance, face = _cast_box(origins, directions)
+        hit = np.isfinite(distance)
+        points = origins + directions * np.where(hit, distance, 0)[:, None]
+        checker = (np.floor(points * 20).astype(int).sum(axis=1) % 2) * 0.25 + 0.75
+        rgb = FACE_COLOURS[face] * checker[:, None]
+        rgba = np.zeros((size * size, 4), np.float32)
+        rgba[hit, :3] = rgb[hit]
+        rgba[hit, 3] = 1.0
+        depth = np.where(hit, distance / lengths, 0.0).astype(np.float32)
+        poses.append(pose)
+        images.append(rgba.reshape(size, size, 4))
+        depths.append(depth.reshape(size, size))
+    indices = np.arange(views)
+    test = indices[::test_every]
+    train = np.setdiff1d(indices, test)
+    return CameraDataset(
+        images=np.stack(images),
+        depths=np.stack(depths),
+        camera_to_world=np.stack(poses),
+        fx=np.full(views, focal),
+        fy=np.full(views, focal),
+        cx=np.full(views, size / 2),
+        cy=np.full(views, size / 2),
+        width=size,
+        height=size,
+        train_indices=train,
+        test_indices=test,
+        ground_truth_mesh=None,
+        source=Path("<analytic box>"),
+    )
+
+
+def box_mesh() -> trimesh.Trimesh:
+    """The box as a mesh (the ground truth)."""
+    return trimesh.creation.box(
+        extents=BOX_UPPER - BOX_LOWER,
+        transform=trimesh.transformations.translation_matrix((BOX_LOWER + BOX_UPPER) / 2),
+    )

@@ -1,0 +1,115 @@
+"""Volume rendering and ray conventions against closed forms and brute force."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from nerfreach.nerf.rendering import composite, compositing_weights
+from nerfreach.nerf.sampling import camera_rays, intersect_box, march_rays, project_points
+
+torch.set_num_threads(1)
+
+
+def _slab_samples(sigma: float, start: float, length: float, count: int):
+    step = length / count
+    distances = start + (torch.arange(count, dtype=torch.float64) + 0.5) * step
+    alpha = torch.full((count,), 1.0 - math.exp(-sigma * step), dtype=torch.float64)
+    return distances, alpha, step
+
+
+def test_constant_slab_opacity_matches_closed_form():
+    sigma, start, length = 7.0, 0.4, 0.3
+    distances, alpha, _ = _slab_samples(sigma, start, length, 300)
+    ray_index = torch.zeros(300, dtype=torch.long)
+    weights, transmittance = compositing_weights(alpha, ray_index, 1)
+    assert float(weights.sum()) == pytest.approx(1.0 - math.exp(-sigma * length), rel=1e-9)
+    # T_i = exp(-sigma * (t_i - start - step / 2)) exactly for the discrete quadrature
+    expected_t = torch.exp(-sigma * (distances - start - length / 600))
+    assert torch.allclose(transmittance, expected_t, rtol=1e-9)
+
+
+def test_constant_slab_expected_depth_matches_continuous_closed_form():
+    sigma, start, length = 5.0, 1.0, 0.5
+    distances, alpha, _ = _slab_samples(sigma, start, length, 4000)
+    ray_index = torch.zeros(4000, dtype=torch.long)
+    weights, _ = compositing_weights(alpha, ray_index, 1)
+    colours = torch.zeros(4000, 3, dtype=torch.float64)
+    output = composite(
+        weights, colours, distances, ray_index, 1, torch.ones(3, dtype=torch.float64)
+    )
+    opacity = 1.0 - math.exp(-sigma * length)
+    # E[t | absorbed in slab] = start + 1/sigma - L exp(-sigma L) / (1 - exp(-sigma L))
+    expected = start + 1.0 / sigma - length * math.exp(-sigma * length) / opacity
+    assert float(output.distance[0]) == pytest.approx(expected, abs=1e-4)
+    assert float(output.opacity[0]) == pytest.approx(opacity, rel=1e-9)
+    # black emitters in front of a white background: rgb = 1 - opacity
+    assert torch.allclose(output.rgb[0], torch.full((3,), 1.0 - opacity, dtype=torch.float64))
+
+
+def test_packed_weights_equal_brute_force_products():
+    generator = torch.Generator().manual_seed(3)
+    counts = [5, 0, 1, 7, 3]
+    alpha = torch.rand(sum(counts), generator=generator, dtype=torch.float64) * 0.9
+    ray_index = torch.repeat_interleave(torch.arange(len(counts)), torch.tensor(counts))
+    weights, _ = compositing_weights(alpha, ray_index, len(counts))
+    expected, position = [], 0
+    for count in counts:
+        transmittance = 1.0
+        for a in alpha[position : position + count].tolist():
+            expected.append(transmittance * a)
+            transmittance *= 1.0 - a
+        position += count
+    assert torch.allclose(weights, torch.tensor(expected, dtype=torch.float64), atol=1e-12)
+    colours = torch.rand(sum(counts), 3, generator=generator, dtype=torch.float64)
+    background = torch.tensor([0.2, 0.4, 0.6], dtype=torch.float64)
+    output = composite(weights, colours, torch.ones_like(alpha), ray_index, len(counts), background)
+    assert float(output.opacity[1]) == 0.0  # a ray without samples shows the background
+    assert torch.allclose(output.rgb[1], background)
+
+
+def test_gradients_flow_through_compositing():
+    alpha = torch.tensor([0.2, 0.5, 0.3, 0.9], dtype=torch.float64, requires_grad=True)
+    ray_index = torch.tensor([0, 0, 1, 1])
+    weights, _ = compositing_weights(alpha, ray_index, 2)
+    weights.sum().backward()
+    # d/d alpha_0 of (1 - (1-a0)(1-a1)) = 1 - a1
+    assert float(alpha.grad[0]) == pytest.approx(0.5)
+    assert float(alpha.grad[3]) == pytest.approx(1.0 - 0.3)
+
+
+def test_ray_through_pixel_projects_back_to_its_centre():
+    rng = np.random.default_rng(1)
+    rotation, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    rotation *= np.sign(np.linalg.det(rotation))
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rotation, [0.3, -0.2, 1.0]
+    fx, fy, cx, cy = 50.0, 55.0, 16.0, 15.0
+    rows, cols = np.array([0, 7, 29]), np.array([3, 16, 31])
+    origins, directions, z_scale = camera_rays(pose, fx, fy, cx, cy, rows, cols)
+    points = origins + directions * 2.0
+
+    class Cameras:
+        camera_to_world = pose[None]
+
+    Cameras.fx, Cameras.fy, Cameras.cx, Cameras.cy = [np.array([v]) for v in (fx, fy, cx, cy)]
+    uv, depth = project_points(Cameras, 0, points)
+    assert np.allclose(uv, np.stack([cols + 0.5, rows + 0.5], axis=1))
+    assert np.allclose(depth, 2.0 * z_scale)
+
+
+def test_box_intersection_and_marching_respects_mask():
+    origins = torch.tensor([[-2.0, 0.0, 0.0], [-2.0, 5.0, 0.0]])
+    directions = torch.tensor([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    lower, upper = -torch.ones(3), torch.ones(3)
+    t_near, t_far = intersect_box(origins, directions, lower, upper)
+    assert torch.allclose(t_near[0], torch.tensor(1.0)) and torch.allclose(
+        t_far[0], torch.tensor(3.0)
+    )
+    assert bool(t_far[1] <= t_near[1])
+    samples = march_rays(origins, directions, lower, upper, 0.1, 100, lambda p: p[:, 0] > 0)
+    assert samples.positions.shape[0] == 10
+    assert bool((samples.ray_index == 0).all()) and bool((samples.positions[:, 0] > 0).all())

@@ -1,0 +1,184 @@
+"""Training on the analytic box: quality, extraction, checkpoints, resume, interrupts, errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from test_nerf_field_fixtures import BOX_LOWER, BOX_UPPER, box_dataset, box_mesh
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope, load_polytope_json
+from nerfreach.nerf import trainer as trainer_module
+from nerfreach.nerf.config import FieldConfig, TrainerConfig
+from nerfreach.nerf.extract import extract_object, intersection_over_union
+from nerfreach.nerf.trainer import load_model, train_model
+
+torch.set_num_threads(1)
+
+
+def _small_config(iterations: int = 250, checkpoint_every: int = 500) -> TrainerConfig:
+    return TrainerConfig(
+        iterations=iterations,
+        rays_per_batch=1024,
+        growth_iterations=(80,),
+        occupancy_update_iterations=(80, 160),
+        checkpoint_every=checkpoint_every,
+        field=FieldConfig(num_voxels_initial=24**3, num_voxels_final=40**3, feature_channels=6),
+    )
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    return box_dataset(views=20, size=32, test_every=10)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, dataset):
+    out = tmp_path_factory.mktemp("model")
+    summary = train_model(dataset, out, config=_small_config(), progress=False)
+    return out, summary
+
+
+def test_training_writes_model_folder_and_reaches_quality(trained):
+    out, summary = trained
+    for name in ("checkpoint.pt", "cameras.json", "train_metrics.json"):
+        assert (out / name).is_file()
+    for picture in summary["pictures"].values():
+        assert picture.endswith(".png") and (out / picture.split("/")[-1]).stat().st_size > 0
+    metrics = json.loads((out / "train_metrics.json").read_text())
+    assert metrics["step"] == 250 and metrics["use_depth"] is True
+    assert metrics["held_out_psnr"] > 20.0
+    # the scene box comes from the cameras and silhouettes, and holds the object
+    assert np.all(np.array(metrics["scene_lower"]) <= BOX_LOWER)
+    assert np.all(np.array(metrics["scene_upper"]) >= BOX_UPPER)
+
+
+def test_extraction_gives_a_covering_hull_with_modest_iou(trained, tmp_path):
+    model_dir, _ = trained
+    mesh_path = tmp_path / "box.obj"
+    box_mesh().export(mesh_path)
+    summary = extract_object(model_dir, tmp_path / "object", ground_truth=mesh_path)
+    for name in (
+        "point_cloud.ply",
+        "hull.obj",
+        "hull.json",
+        "metrics.json",
+        "point_cloud_hull.png",
+    ):
+        assert (tmp_path / "object" / name).is_file()
+    hull_json = json.loads((tmp_path / "object" / "hull.json").read_text())
+    assert {"A", "b", "vertices", "margin"} <= set(hull_json)
+    metrics = json.loads((tmp_path / "object" / "metrics.json").read_text())
+    assert {"iou", "chamfer_m", "coverage", "facets"} <= set(metrics)
+    assert hull_json["margin"] == pytest.approx(load_model(model_dir).field.voxel_size)
+    # independent reference: the exact box, and Monte Carlo containment of its surface
+    hull = load_polytope_json(tmp_path / "object" / "hull.json")
+    truth = Polytope.box(BOX_LOWER, BOX_UPPER)
+    assert intersection_over_union(hull, truth) == pytest.approx(metrics["iou"], abs=1e-6)
+    assert metrics["iou"] >= 0.6, metrics
+    rng = np.random.default_rng(0)
+    corners = (
+        np.array(np.meshgrid(*zip(BOX_LOWER, BOX_UPPER, strict=True), indexing="ij"))
+        .reshape(3, -1)
+        .T
+    )
+    surface = rng.uniform(BOX_LOWER, BOX_UPPER, size=(5000, 3))
+    axis = rng.integers(0, 3, 5000)
+    surface[np.arange(5000), axis] = np.where(
+        rng.random(5000) < 0.5, BOX_LOWER[axis], BOX_UPPER[axis]
+    )
+    assert bool(np.all(hull.contains(np.vstack([surface, corners]))))
+    assert metrics["coverage"] == 1.0
+    assert summary["facets"] == metrics["facets"] == hull.num_facets
+
+
+def test_facet_budget_is_respected(trained, tmp_path):
+    model_dir, _ = trained
+    summary = extract_object(model_dir, tmp_path / "object", max_facets=12, margin=0.0)
+    assert summary["facets"] <= 12
+    hull = load_polytope_json(tmp_path / "object" / "hull.json")
+    points = trimesh_points(tmp_path / "object" / "point_cloud.ply")
+    assert bool(np.all(hull.contains(points, tol=1e-6)))
+
+
+def trimesh_points(path):
+    from nerfreach.nerf.extract import read_ply
+
+    return read_ply(path)[0]
+
+
+def test_resume_continues_from_the_saved_step(dataset, tmp_path):
+    direct = tmp_path / "direct"
+    resumed = tmp_path / "resumed"
+    config = _small_config(iterations=30, checkpoint_every=15)
+    train_model(dataset, direct, config=config, progress=False)
+    calls = {"count": 0}
+    original = trainer_module.render_rays
+
+    def interrupting(*args, **kwargs):  # stop the run after the step-15 checkpoint
+        calls["count"] += 1
+        if calls["count"] == 17:
+            raise KeyboardInterrupt
+        return original(*args, **kwargs)
+
+    trainer_module.render_rays = interrupting
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train_model(dataset, resumed, config=config, progress=False)
+    finally:
+        trainer_module.render_rays = original
+    assert torch.load(resumed / "checkpoint.pt", weights_only=False)["step"] == 15
+    summary = train_model(dataset, resumed, config=config, progress=False)
+    assert summary["resumed"] and summary["step"] == 30
+    first = torch.load(direct / "checkpoint.pt", weights_only=False)["field"]
+    second = torch.load(resumed / "checkpoint.pt", weights_only=False)["field"]
+    for key in first:
+        assert torch.allclose(first[key].float(), second[key].float(), atol=1e-4), key
+
+
+def test_interrupt_keeps_the_last_checkpoint_and_reraises(dataset, tmp_path, monkeypatch):
+    calls = {"count": 0}
+    original = trainer_module.render_rays
+
+    def interrupting(*args, **kwargs):
+        calls["count"] += 1
+        if calls["count"] == 13:
+            raise KeyboardInterrupt
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(trainer_module, "render_rays", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        train_model(dataset, tmp_path, config=_small_config(40, checkpoint_every=5), progress=False)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert state["step"] == 10
+    assert not list(tmp_path.glob(".checkpoint*"))  # no temporary left behind
+    monkeypatch.setattr(trainer_module, "render_rays", original)
+    summary = train_model(dataset, tmp_path, config=_small_config(12), progress=False)
+    assert summary["resumed"] and summary["step"] == 12
+
+
+def test_model_directory_without_checkpoint_is_a_one_line_error(tmp_path):
+    with pytest.raises(NerfreachError, match=str(tmp_path)) as error:
+        extract_object(tmp_path, tmp_path / "object")
+    assert "\n" not in str(error.value)
+    with pytest.raises(NerfreachError, match="not a folder"):
+        load_model(tmp_path / "missing")
+
+
+def test_bad_arguments_are_errors(dataset, tmp_path):
+    with pytest.raises(NerfreachError, match="preset"):
+        train_model(dataset, tmp_path, preset="slow")
+    with pytest.raises(NerfreachError, match="device"):
+        train_model(dataset, tmp_path, device="no-such-device")
+    if not torch.cuda.is_available():
+        with pytest.raises(NerfreachError, match="cuda"):
+            train_model(dataset, tmp_path, device="cuda")
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(NerfreachError, match="unreadable"):
+        load_model(tmp_path / "broken")
+    shutil.rmtree(tmp_path / "broken")
