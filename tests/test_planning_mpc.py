@@ -101,7 +101,15 @@ def _check_plan_constraints(problem, plan, state):
     assert np.all(np.abs(plan.velocities[-1]) <= s.rest_tolerance)
     # arena: body + tube + chord margin inside the box, at both ends of each segment
     axes = np.vstack([np.eye(3), -np.eye(3)])
-    tube = es.position_tube_support(axes)  # (N, 6)
+    # The last segment also covers the fallback hold's envelope box around the rest point.
+    hold_box = problem.hold_envelope.position_bound
+
+    def with_hold(tube, normals):
+        tube = np.array(tube, dtype=float)
+        tube[-1] = np.maximum(tube[-1], np.abs(normals) @ hold_box)
+        return tube
+
+    tube = with_hold(es.position_tube_support(axes), axes)  # (N, 6)
     body_support = (axes @ BODY.vertices.T).max(axis=1)
     arena_b = np.concatenate([[5.0] * 3, [0.0] * 3])
     eps = s.exact_chord_deviation
@@ -113,7 +121,7 @@ def _check_plan_constraints(problem, plan, state):
     for i, cspace in enumerate(problem.cspace_obstacles):
         A = cspace.A / np.linalg.norm(cspace.A, axis=1, keepdims=True)
         b = cspace.b / np.linalg.norm(cspace.A, axis=1)
-        tube_i = es.position_tube_support(-A)  # (N, m)
+        tube_i = with_hold(es.position_tube_support(-A), A)  # (N, m)
         for k in range(N):
             j = plan.separating_facets[k, i]
             if j < 0:
@@ -206,8 +214,8 @@ def _corrupt_osqp_workspace(problem):
     workspace = problem._workspace
     inner = workspace.solve
 
-    def solve(primal, duals):
-        answer = inner(primal, duals)
+    def solve(primal, duals, overrides=None):  # the refinement solve is corrupted too
+        answer = inner(primal, duals, overrides)
         answer.solution = answer.solution.copy()
         answer.solution[problem._slices["u"]] = _bang_bang(problem).ravel()
         answer.solved = True
@@ -228,6 +236,7 @@ def test_unverified_solution_is_never_applied(backend):
     second = problem.solve(_exact_step(START, first.inputs[0], 0.1), time=0.1)
     assert second.fallback and not second.success
     assert "check failed" in second.status
+    assert "refinement: check failed" in second.status  # refined, still refused
     np.testing.assert_allclose(second.inputs[:-1], first.inputs[1:])
 
 
@@ -339,8 +348,9 @@ def _replay(problem, states):
 )
 def test_osqp_backend_plans_match_drake_backend(settings, position_tol, cost_rtol, facet_agreement):
     """The persistent warm-started workspace solves the same QP as Drake's OsqpSolver on the
-    MathematicalProgram: plans equal within the solver tolerance (the facets follow each
-    problem's own previous plan, so near-ties may go either way at the default tolerance)."""
+    MathematicalProgram: plans equal within the solver tolerance wherever both imposed the
+    same facets (the facets follow each problem's own previous plan, so near-ties may go
+    either way at the default tolerance, and then the QPs differ)."""
     drake = _problem(replace(settings, solver_backend="drake"))
     states, drake_plans, _ = _closed_loop(drake, steps=25, seed=5)
     osqp_plans = _replay(_problem(replace(settings, solver_backend="osqp")), states[:-1])
@@ -348,6 +358,8 @@ def test_osqp_backend_plans_match_drake_backend(settings, position_tol, cost_rto
     for a, b in zip(drake_plans, osqp_plans, strict=True):
         assert a.success and b.success
         same_facets.append(np.mean(a.separating_facets == b.separating_facets))
+        if same_facets[-1] < 1.0:
+            continue  # not the same QP
         np.testing.assert_allclose(b.positions, a.positions, atol=position_tol)
         if np.isfinite(a.cost):  # Drake reports no cost at the iteration limit
             assert abs(b.cost - a.cost) <= cost_rtol * abs(a.cost) + 1e-9

@@ -44,15 +44,30 @@ whole box ``p_0 ± v_max N h`` that the nominal path can reach, with ``cull_marg
 Every returned input is verified: the inputs are clipped to ``U ⊖ W``, rolled out exactly
 from ``x_0`` and the rollout is checked against every constraint (the QP is solved with its
 inequality constraints tightened by ``constraint_tightening``, so the check needs no
-tolerance apart from ``rest_tolerance`` on ``v_N``). A failed or unverified solve returns
-the shifted previous plan (``fallback=True``), which ends at rest and was verified when it was
-made; its inputs are those of the previous plan, padded with zero input.
+tolerance apart from ``rest_tolerance`` on ``v_N``). OSQP's stopping rule scales with the
+size of the rows (absolute positions, several metres), so at the default tolerance a
+"solved" answer, and more so an iteration-limit one, can still violate a row by more than
+the tightening; such an answer is refined once (warm-started from it, at
+``refinement_tolerance`` with polishing) and checked again; only a refined answer that
+still fails is refused.
 
-Caveat: the guarantee covers the planned horizon; after a plan's horizon runs out (many
-consecutive fallbacks) the robot rests under zero nominal input while actuation error keeps
-acting, which no plan covers. Re-planning from a measured state is sound per segment only if
-the new state satisfies the segment-0 constraints (otherwise the QP is infeasible and the
-fallback, still sound, takes over).
+A failed or unverified solve returns a fallback (``fallback=True``): while the last
+verified plan lasts, that plan shifted to the current time (it ends at rest and was verified
+when it was made; its inputs are applied open-loop, its error tube covers the deviation);
+after it has run out, a position hold at its rest point ``p_hold``,
+``u = clip(−k_p (p − p_hold) − k_d v, ±(u_max − w_max))`` from the measured state
+(``hold_stiffness``, ``hold_damping``; a hold at the current position when no plan was ever
+verified). ``MpcProblem.hold_envelope`` bounds ``|p − p_hold|`` per axis for all later time,
+starting from ``(p_hold, v_N) + E(t_N)`` (where the plan's tube leaves the robot) with
+``|w| <= w_max`` and the settings' estimation error at every tick; the last segment of every
+plan is inflated by that box as well as by the tube (``hold_terminal_margin``), so a robot
+whose solves keep failing stays collision-free indefinitely, not just for one horizon.
+
+Caveat: re-planning from a measured state is sound per segment only if the new state
+satisfies the segment-0 constraints (otherwise the QP is infeasible and the fallback, still
+sound, takes over). The hold's bound assumes the clip never acts
+(``hold_envelope.saturation_free``, true for the default settings) and that the controller
+ticks every period.
 
 Example::
 
@@ -105,9 +120,13 @@ from nerfreach.planning.separation import (
 
 __all__ = [
     "MPC_PRESETS",
+    "HoldEnvelope",
     "MpcProblem",
     "MpcSettings",
     "Plan",
+    "hold_envelope",
+    "hold_input",
+    "hold_spectral_radius",
     "rollout",
 ]
 
@@ -147,6 +166,21 @@ def _axis_directions() -> np.ndarray:
     directions = grid.reshape(3, -1).T.astype(float)
     directions = directions[np.any(directions != 0, axis=1)]
     return directions / np.linalg.norm(directions, axis=1, keepdims=True)
+
+
+def _hold_closed_loop(stiffness: float, damping: float, time_step: float) -> np.ndarray:
+    """The sampled per-axis closed loop ``[e_p; e_v] -> A_cl [e_p; e_v]`` of the hold."""
+    h = time_step
+    A = np.array([[1.0, h], [0.0, 1.0]])
+    B = np.array([0.5 * h * h, h])
+    return A - np.outer(B, [stiffness, damping])
+
+
+def hold_spectral_radius(stiffness: float, damping: float, time_step: float) -> float:
+    """Spectral radius of the sampled hold's closed loop (< 1: stable)."""
+    return float(
+        np.max(np.abs(np.linalg.eigvals(_hold_closed_loop(stiffness, damping, time_step))))
+    )
 
 
 @dataclass(frozen=True)
@@ -209,10 +243,35 @@ class MpcSettings:
     accept_iteration_limit: bool = True
     """Accept an answer that stopped at ``max_iterations`` when its exact rollout passes every
     constraint check (the check, not the solver status, is what makes a plan safe)."""
+    refinement_iterations: int = 2000
+    """When an answer fails the exact check (or the solver stopped without an acceptable
+    answer), solve once more, warm-started from that answer, with ``refinement_tolerance``
+    and OSQP's polishing, for up to this many iterations; the refined answer goes through the
+    same check. 0: no refinement. OSQP stops when the primal residual is below
+    ``eps_abs + eps_rel · max(||Ax||∞, ||z||∞)``; the rows hold absolute positions and
+    ``a^T p`` (several metres), so at ``solver_tolerance = 1e-3`` a converged answer may
+    violate a row by about 1e-2, the size of ``constraint_tightening``: such answers fail the
+    check although the QP is feasible. The refinement removes those failures without
+    loosening any check, and costs nothing on the ticks whose first answer passes."""
+    refinement_tolerance: float = 1e-4
+    """OSQP eps_abs and eps_rel of the refinement solve (at most a tenth of
+    ``solver_tolerance``: the smaller is used)."""
     solver_options: tuple[tuple[str, float], ...] = ()
     """Extra OSQP options as (name, value) pairs, applied last (OSQP 1.x names, which are
     also Drake 1.51's, e.g. ("adaptive_rho_interval", 25)); integers are passed as int
     options. They apply to both backends."""
+    hold_stiffness: float = 6.0
+    """k_p (1/s²) of the position hold used by the fallback once the last verified plan has
+    run out: u = clip(−k_p (p − p_hold) − k_d v, ±(u_max − w_max)), p_hold the plan's rest
+    point. See ``MpcProblem.hold_envelope`` for what it guarantees."""
+    hold_damping: float | None = None
+    """k_d (1/s) of the position hold; None: critically damped, 2 √k_p."""
+    hold_terminal_margin: bool = True
+    """Inflate the last segment of every plan by the hold's position envelope too (the
+    larger of the error tube and the envelope, facet by facet), so that the rest point of the
+    last verified plan stays clear under the hold for as long as it lasts. With the default
+    settings the envelope exceeds the tube at the horizon end by a few millimetres (the error
+    at that time may point outward at full speed)."""
     solver_backend: str = "osqp"
     """"osqp": the ``osqp`` package with one persistent workspace, set up once from the
     MathematicalProgram's matrices and updated in place each tick (bounds and the obstacle
@@ -306,6 +365,36 @@ class MpcSettings:
             "an integer >= 1",
         )
         check(
+            finite(self.hold_stiffness) and self.hold_stiffness > 0,
+            "hold_stiffness",
+            "a number > 0",
+        )
+        if self.hold_damping is not None:
+            check(
+                finite(self.hold_damping) and self.hold_damping > 0,
+                "hold_damping",
+                "None or a number > 0",
+            )
+        check(
+            hold_spectral_radius(self.hold_stiffness, self.hold_gains[1], self.time_step) < 1.0,
+            "hold_stiffness",
+            f"gains (with hold_damping) for which the hold sampled every {self.time_step} s "
+            "is stable (try a smaller hold_stiffness)",
+        )
+        check(isinstance(self.hold_terminal_margin, bool), "hold_terminal_margin", "True or False")
+        check(
+            isinstance(self.refinement_iterations, int)
+            and not isinstance(self.refinement_iterations, bool)
+            and self.refinement_iterations >= 0,
+            "refinement_iterations",
+            "an integer >= 0",
+        )
+        check(
+            finite(self.refinement_tolerance) and self.refinement_tolerance > 0,
+            "refinement_tolerance",
+            "a number > 0",
+        )
+        check(
             self.solver_backend in ("osqp", "drake"),
             "solver_backend",
             '"osqp" or "drake"',
@@ -329,6 +418,14 @@ class MpcSettings:
     def nominal_acceleration(self) -> float:
         """u_max − w_max: the per-axis bound on planned inputs (U ⊖ W)."""
         return self.max_acceleration - self.actuation_error
+
+    @property
+    def hold_gains(self) -> tuple[float, float]:
+        """(k_p, k_d) of the position hold (k_d = 2 √k_p unless ``hold_damping`` is set)."""
+        damping = self.hold_damping
+        if damping is None:
+            damping = 2.0 * math.sqrt(self.hold_stiffness)
+        return float(self.hold_stiffness), float(damping)
 
     @property
     def exact_chord_deviation(self) -> float:
@@ -378,8 +475,9 @@ class Plan:
         inputs: ``(N, 3)`` nominal accelerations; apply ``inputs[0]`` for one period.
         times: ``(N+1,)`` absolute times of the samples.
         solve_ms: wall time of the whole tick (selection, update, solve, check), in ms.
-        fallback: this is the shifted previous plan (or a zero-input plan when there was
-            none), because the solve failed or its answer did not pass the check.
+        fallback: the solve failed or its answer did not pass the check, so this is the
+            last verified plan shifted to now, or, once that has run out (or when there was
+            none), a position hold (``hold_point``; inputs: the hold law in closed loop).
         cost: the QP's optimal cost (NaN for a fallback).
         separating_facets: ``(N, M)`` int, the facet of each C-space obstacle imposed for
             each segment; −1 where the obstacle was culled.
@@ -390,7 +488,9 @@ class Plan:
         status: a short human-readable outcome.
         solver_ms: time in the QP solver (ms): ``OsqpSolver.Solve`` for the "drake"
             backend; the workspace update, warm start and solve for "osqp".
-        iterations: OSQP iterations (−1 when not solved).
+        iterations: OSQP iterations (−1 when not solved; first solve plus refinement).
+        hold_point: for a fallback that holds position (the last verified plan has run
+            out, or there was none), the point held; None otherwise.
     """
 
     success: bool
@@ -408,6 +508,7 @@ class Plan:
     status: str = ""
     solver_ms: float = 0.0
     iterations: int = -1
+    hold_point: np.ndarray | None = None
     _field_names: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
@@ -423,6 +524,162 @@ class Plan:
     def state(self) -> np.ndarray:
         """The plan's initial state [p_0; v_0]."""
         return np.concatenate([self.positions[0], self.velocities[0]])
+
+
+def hold_input(
+    state: np.ndarray, hold_point: np.ndarray, stiffness: float, damping: float, limit: float
+) -> np.ndarray:
+    """The position hold law ``clip(−k_p (p − p_hold) − k_d v, ±limit)`` (per axis)."""
+    state = np.asarray(state, dtype=float)
+    command = -stiffness * (state[:3] - np.asarray(hold_point, dtype=float)) - damping * state[3:]
+    return np.clip(command, -limit, limit)
+
+
+@dataclass(frozen=True)
+class HoldEnvelope:
+    """What the sampled position hold guarantees, per axis (see :func:`hold_envelope`).
+
+    Attributes:
+        stiffness: k_p (1/s²).
+        damping: k_d (1/s).
+        position_bound: ``(3,)`` bound on ``|p_i(t) − p_hold,i|`` for all t after the hold
+            starts (between samples too).
+        steady_state_position_bound: ``(3,)`` the same once the start's transient has died
+            out (``limsup`` as t → ∞): the disturbances alone.
+        speed_bound: ``(3,)`` bound on ``|v_i(t)|``.
+        input_bound: ``(3,)`` bound on the unclipped command ``|k_p e_p + k_d ê_v|``.
+        spectral_radius: of the sampled closed loop (< 1).
+        saturation_free: ``input_bound <= max_input``: the clip never acts, so the bounds
+            follow from the linear closed loop (when False they are not guaranteed).
+    """
+
+    stiffness: float
+    damping: float
+    position_bound: np.ndarray
+    steady_state_position_bound: np.ndarray
+    speed_bound: np.ndarray
+    input_bound: np.ndarray
+    spectral_radius: float
+    saturation_free: bool
+
+
+def _abs_linear_integral(slope: np.ndarray, intercept: np.ndarray, length: float) -> np.ndarray:
+    """``∫_0^length |slope·s + intercept| ds``, elementwise (exact)."""
+
+    def primitive(s: np.ndarray | float) -> np.ndarray:
+        return 0.5 * slope * s * s + intercept * s
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.where(slope != 0, -intercept / np.where(slope != 0, slope, 1.0), -1.0)
+    inside = (root > 0) & (root < length)
+    root = np.where(inside, root, 0.0)
+    whole = np.abs(primitive(length))
+    split = np.abs(primitive(root)) + np.abs(primitive(length) - primitive(root))
+    return np.where(inside, split, whole)
+
+
+def hold_envelope(
+    stiffness: float,
+    damping: float,
+    time_step: float,
+    initial_position_error: np.ndarray,
+    initial_velocity_error: np.ndarray,
+    actuation_error: float,
+    measurement_position_error: float = 0.0,
+    measurement_velocity_error: float = 0.0,
+    max_input: float = math.inf,
+    grid: int = 21,
+) -> HoldEnvelope:
+    """Worst-case envelope of the sampled position hold, per axis.
+
+    Model (each axis alone; the double integrator and the law decouple): the hold starts at
+    t = 0 from a deviation ``(e_p, e_v)`` from ``(p_hold, 0)`` with ``|e_p| <= r_p``,
+    ``|e_v| <= r_v``; every period h it measures the state with an error ``|δ_p| <= d_p``,
+    ``|δ_v| <= d_v`` and holds ``u_k = −k_p (e_p + δ_p) − k_d (e_v + δ_v)`` (ZOH); the plant
+    gets ``u_k + w(t)`` with any measurable ``|w(t)| <= w_max``. The deviation is linear in
+    the initial state, the input noise ``ν_k = −k_p δ_p − k_d δ_v`` (``|ν_k| <= ν_max``) and
+    ``w``, so its worst case is the sum of the absolute impulse responses: at
+    ``t = t_k + τ``, with ``A_cl = A − B K`` and ``c(τ) = [1, τ] − (τ²/2) K``::
+
+        |e_p(t)| <= |c(τ) A_cl^k|·[r_p, r_v]
+                    + Σ_{m<k} (|c(τ) A_cl^m B| ν_max + w_max ∫_0^h |c(τ) A_cl^m [s; 1]| ds)
+                    + (τ²/2) (ν_max + w_max)
+
+    (the integrals are exact). The supremum over k (summed until ``A_cl^k`` is negligible)
+    and over a grid of ``grid`` values of τ, plus the speed bound times half the grid step
+    (so the bound holds between grid points), is ``position_bound``. Without the first term
+    and as k → ∞ it is ``steady_state_position_bound`` (for a critically damped law and no
+    measurement error about ``w_max / k_p``). The same sums with ``K`` (at τ = 0) bound the
+    unclipped command; when that bound is at most ``max_input`` the clip never acts and the
+    linear analysis is exact.
+
+    Args:
+        stiffness: k_p. damping: k_d. time_step: h.
+        initial_position_error: ``(3,)`` r_p per axis. initial_velocity_error: ``(3,)`` r_v.
+        actuation_error: w_max. measurement_position_error: d_p.
+        measurement_velocity_error: d_v. max_input: the clip level (u_max − w_max).
+        grid: number of τ samples in a period (>= 2).
+
+    Returns:
+        The :class:`HoldEnvelope`.
+    """
+    kp, kd, h = float(stiffness), float(damping), float(time_step)
+    A_cl = _hold_closed_loop(kp, kd, h)
+    radius = hold_spectral_radius(kp, kd, h)
+    if not radius < 1.0:
+        raise NerfreachError(
+            f"hold gains: expected a stable sampled hold, got spectral radius {radius:.4g}"
+        )
+    K = np.array([kp, kd])
+    B = np.array([0.5 * h * h, h])
+    w = float(actuation_error)
+    nu = kp * float(measurement_position_error) + kd * float(measurement_velocity_error)
+    # Powers A_cl^m until they are negligible (the tails then add nothing visible).
+    steps = int(min(100000, max(50, math.ceil(math.log(1e-14) / math.log(max(radius, 1e-3))))))
+    powers = np.empty((steps + 1, 2, 2))
+    powers[0] = np.eye(2)
+    for m in range(steps):
+        powers[m + 1] = A_cl @ powers[m]
+    r_p = np.asarray(initial_position_error, dtype=float).reshape(3)
+    r_v = np.asarray(initial_velocity_error, dtype=float).reshape(3)
+    initial = np.stack([r_p, r_v], axis=1)  # (3, 2)
+
+    def worst(row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(3,) sup over k of the bound for output ``row x_k``, and the steady-state part."""
+        rows = np.einsum("j,mjk->mk", row, powers)  # row A_cl^m, (steps+1, 2)
+        transient = np.abs(rows) @ initial.T  # (steps+1, 3)
+        noise = np.abs(rows @ B) * nu + w * _abs_linear_integral(rows[:, 0], rows[:, 1], h)
+        accumulated = np.concatenate([[0.0], np.cumsum(noise)[:-1]])
+        return (transient + accumulated[:, None]).max(axis=0), np.full(3, accumulated[-1])
+
+    taus = np.linspace(0.0, h, max(int(grid), 2))
+    half_gap = 0.5 * (taus[1] - taus[0])
+    input_bound, _ = worst(K)
+    input_bound = input_bound + nu
+    speed = np.zeros(3)
+    position = np.zeros(3)
+    steady = np.zeros(3)
+    for tau in taus:
+        bound, _ = worst(np.array([0.0, 1.0]) - tau * K)
+        speed = np.maximum(speed, bound + tau * (nu + w))
+        bound, tail = worst(np.array([1.0, tau]) - 0.5 * tau * tau * K)
+        extra = 0.5 * tau * tau * (nu + w)
+        position = np.maximum(position, bound + extra)
+        steady = np.maximum(steady, tail + extra)
+    # Between grid points: |dv/dt| <= |u| + w_max and |dp/dt| <= speed bound.
+    speed = speed + half_gap * (np.minimum(input_bound, max_input) + w)
+    position = position + half_gap * speed
+    steady = steady + half_gap * speed
+    return HoldEnvelope(
+        stiffness=kp,
+        damping=kd,
+        position_bound=position,
+        steady_state_position_bound=steady,
+        speed_bound=speed,
+        input_bound=input_bound,
+        spectral_radius=radius,
+        saturation_free=bool(np.all(input_bound <= max_input)),
+    )
 
 
 def rollout(state: np.ndarray, inputs: np.ndarray, time_step: float) -> np.ndarray:
@@ -503,6 +760,17 @@ def _osqp_options(settings: MpcSettings) -> dict[str, float | int]:
             int(value) if float(value).is_integer() and not isinstance(value, float) else value
         )
     return options
+
+
+def _refinement_overrides(settings: MpcSettings) -> dict[str, float | int]:
+    """The OSQP options that the refinement solve changes (tolerances, iterations, polishing)."""
+    tolerance = min(float(settings.refinement_tolerance), 0.1 * float(settings.solver_tolerance))
+    return {
+        "eps_abs": tolerance,
+        "eps_rel": tolerance,
+        "max_iter": int(settings.refinement_iterations),
+        "polishing": 1,
+    }
 
 
 @dataclass
@@ -702,9 +970,15 @@ class _OsqpWorkspace:
         source = self._shift_sources[shift]
         return np.where(source >= 0, duals[np.maximum(source, 0)], 0.0)
 
-    def solve(self, primal: np.ndarray | None, duals: np.ndarray | None) -> _QpAnswer:
+    def solve(
+        self,
+        primal: np.ndarray | None,
+        duals: np.ndarray | None,
+        overrides: dict[str, float | int] | None = None,
+    ) -> _QpAnswer:
         """Solves with the current data, warm-started from ``primal``/``duals`` (None: the
-        cold start, zero)."""
+        cold start, zero). ``overrides``: OSQP settings (updatable ones: tolerances,
+        ``max_iter``, ``polishing``) used for this solve only."""
         osqp = self._osqp
         if self._solver is None:
             self._solver = osqp.OSQP()
@@ -722,7 +996,13 @@ class _OsqpWorkspace:
         if duals is None:
             duals = np.zeros(self.num_rows)
         self._solver.warm_start(x=primal, y=duals)
-        result = self._solver.solve(raise_error=False)
+        if overrides:
+            self._solver.update_settings(**overrides)
+        try:
+            result = self._solver.solve(raise_error=False)
+        finally:
+            if overrides:
+                self._solver.update_settings(**{name: self._options[name] for name in overrides})
         status = osqp.SolverStatus(result.info.status_val)
         solved = status in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
         limit = status == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
@@ -802,9 +1082,16 @@ class MpcProblem:
             )
         self._error_sets = error_sets
 
+        self._hold_envelope = self._make_hold_envelope(error_sets)
+        hold_box = self._hold_envelope.position_bound if settings.hold_terminal_margin else None
+
         def tube_support(directions: np.ndarray) -> np.ndarray:
             values = np.asarray(error_sets.position_tube_support(directions), dtype=float)
-            return values.reshape(N, len(directions))
+            values = values.reshape(N, len(directions)).copy()
+            if hold_box is not None:
+                # Last segment: also the hold's envelope around the rest point (a box).
+                values[-1] = np.maximum(values[-1], np.abs(directions) @ hold_box)
+            return values
 
         def margins(normals: np.ndarray) -> np.ndarray:
             return np.abs(normals).sum(axis=-1) * settings.chord_deviation
@@ -864,16 +1151,22 @@ class MpcProblem:
             self._obstacle_indptr = marker.indptr.copy()
 
         self._osqp_options = _osqp_options(settings)
+        self._refinement_overrides = _refinement_overrides(settings)
         self._solver = OsqpSolver()
         self._options = SolverOptions()
+        self._refinement_options = SolverOptions()
         solver_id = self._solver.id()
         for name, value in self._osqp_options.items():
             self._options.SetOption(solver_id, name, value)
+        for name, value in {**self._osqp_options, **self._refinement_overrides}.items():
+            self._refinement_options.SetOption(solver_id, name, value)
         self._workspace: _OsqpWorkspace | None = None
         self._program_update: tuple[Any, Any, np.ndarray] | None = None
         self._previous_duals: tuple[float, np.ndarray, np.ndarray] | None = None
 
         self._previous: Plan | None = None
+        self._last_verified: Plan | None = None
+        self._hold_point: np.ndarray | None = None
         self._previous_solution: np.ndarray | None = None
         self._tick = 0
         self._fallback_count = 0
@@ -891,6 +1184,34 @@ class MpcProblem:
         actuation = Box.symmetric(np.full(3, s.actuation_error))
         return error_sets(
             LinearSystem.double_integrator(3), estimation, actuation, s.time_step, s.horizon
+        )
+
+    def _make_hold_envelope(self, error_sets: Any) -> HoldEnvelope:
+        """The hold's envelope, started from E(t_N) of the error sets (plus the rest
+        tolerance on v_N), with the settings' estimation error at every tick."""
+        s = self._settings
+        N = self._horizon
+        axes = np.vstack([np.eye(3), -np.eye(3)])
+        position = np.asarray(error_sets.position_support(axes), dtype=float).reshape(N + 1, 6)
+        r_p = np.maximum(position[N, :3], position[N, 3:])
+        full_support = getattr(error_sets, "support", None)
+        if callable(full_support):
+            lifted = np.hstack([np.zeros((6, 3)), axes])  # velocity directions in [p; v]
+            velocity = np.asarray(full_support(lifted), dtype=float).reshape(N + 1, 6)
+            r_v = np.maximum(velocity[N, :3], velocity[N, 3:])
+        else:  # double integrator with the settings' error boxes
+            r_v = np.full(3, s.estimation_error_velocity + s.actuation_error * s.duration)
+        stiffness, damping = s.hold_gains
+        return hold_envelope(
+            stiffness,
+            damping,
+            s.time_step,
+            r_p,
+            r_v + s.rest_tolerance,
+            s.actuation_error,
+            s.estimation_error_position,
+            s.estimation_error_velocity,
+            max_input=s.nominal_acceleration,
         )
 
     def _build_program(self) -> None:
@@ -1060,6 +1381,26 @@ class MpcProblem:
         return self._error_sets
 
     @property
+    def hold_envelope(self) -> HoldEnvelope:
+        """What the fallback's position hold guarantees.
+
+        Once a run of failed solves outlasts the last verified plan (made at ``t*``), the
+        fallback holds the plan's rest point ``p_hold = p_N`` with
+        ``u = clip(−k_p (p − p_hold) − k_d v, ±(u_max − w_max))`` from the measured state.
+        At ``t* + N h`` the true state is ``(p_hold, v_N) + E(t_N)``; from there, with
+        ``|w| <= w_max`` and the estimation error of the settings at every tick,
+        ``|p_i(t) − p_hold,i| <= position_bound_i`` for all later t (when
+        ``saturation_free``). The last segment of every plan is inflated by that box too
+        (``hold_terminal_margin``), so ``p_hold`` plus the box clears every obstacle and
+        the arena: the robot stays collision-free for as long as the hold lasts."""
+        return self._hold_envelope
+
+    @property
+    def last_verified_plan(self) -> Plan | None:
+        """The last plan that passed the exact check (None before the first)."""
+        return self._last_verified
+
+    @property
     def fallback_count(self) -> int:
         """How many ticks returned a fallback plan."""
         return self._fallback_count
@@ -1091,6 +1432,8 @@ class MpcProblem:
     def reset(self) -> None:
         """Forgets the previous plan (the next tick starts from the initial guess)."""
         self._previous = None
+        self._last_verified = None
+        self._hold_point = None
         self._previous_solution = None
         self._previous_duals = None
 
@@ -1171,9 +1514,10 @@ class MpcProblem:
     def solve(self, state: np.ndarray, time: float = 0.0) -> Plan:
         """Plans from ``state`` (``[p; v]``, shape (6,)) at absolute time ``time`` (s).
 
-        Returns a verified plan, or the fallback (shifted previous plan) with
-        ``fallback=True``. Consecutive calls are expected ``time_step`` apart; the shift of
-        the previous plan is ``round((time − previous.times[0]) / time_step)``.
+        Returns a verified plan, or the fallback (the last verified plan shifted, then a
+        position hold; see the module docstring) with ``fallback=True``. Consecutive calls
+        are expected ``time_step`` apart; the shift of a plan is
+        ``round((time − plan.times[0]) / time_step)``.
         """
         start = _time.perf_counter()
         state = self._check_state(state)
@@ -1223,58 +1567,83 @@ class MpcProblem:
         else:
             solve_start = _time.perf_counter()
             answer = self._solve_qp(guess, time, selection.indices, active)
-            solver_ms = 1e3 * (_time.perf_counter() - solve_start)
             iterations = answer.iterations
-            accepted = answer.solution is not None and (
-                answer.solved or (s.accept_iteration_limit and answer.iteration_limit)
-            )
-            if not accepted:
-                status = f"solver: {answer.status}"
-            else:
-                solution = answer.solution
-                inputs = solution[self._slices["u"]].reshape(N, 3)
-                # Remove the solver's residual in v_N = v_0 + h Σ u_k (spread evenly; the QP's
-                # input bounds are tightened so this stays inside U ⊖ W), then clip.
-                residual = state[3:] + h * inputs.sum(axis=0)
-                inputs = np.clip(
-                    inputs - residual / (N * h),
-                    -s.nominal_acceleration,
-                    s.nominal_acceleration,
-                )
-                states = rollout(state, inputs, h)
-                problems = self._violations(states, inputs, selection, active)
-                if problems:
-                    status = "check failed: " + "; ".join(problems[:3])
+            outcome, status = self._checked(answer, state, selection, active)
+            if (
+                outcome is None
+                and s.refinement_iterations > 0
+                and answer.solution is not None
+                and (answer.solved or answer.iteration_limit)
+            ):
+                # The answer is not usable as it stands (typically a row violated by about the
+                # solver tolerance, see ``MpcSettings.refinement_iterations``): continue from
+                # it at a tighter tolerance, with polishing, and check again.
+                refined = self._solve_qp(guess, time, selection.indices, active, answer)
+                iterations += max(refined.iterations, 0)
+                outcome, refined_status = self._checked(refined, state, selection, active)
+                if outcome is None:
+                    status = f"{status}; refinement: {refined_status}"
                 else:
-                    plan = Plan(
-                        success=True,
-                        positions=states[:, :3],
-                        velocities=states[:, 3:],
-                        inputs=inputs,
-                        times=time + h * np.arange(N + 1),
-                        solve_ms=1e3 * (_time.perf_counter() - start),
-                        fallback=False,
-                        cost=answer.cost,
-                        separating_facets=facets,
-                        separating_normals=selection.normals,
-                        separating_offsets=selection.offsets,
-                        active_obstacles=active,
-                        status="solved" if answer.solved else "iteration limit; checked",
-                        solver_ms=solver_ms,
-                        iterations=iterations,
+                    answer, status = refined, f"refined; {refined_status}"
+            solver_ms = 1e3 * (_time.perf_counter() - solve_start)
+            if outcome is not None:
+                states, inputs = outcome
+                plan = Plan(
+                    success=True,
+                    positions=states[:, :3],
+                    velocities=states[:, 3:],
+                    inputs=inputs,
+                    times=time + h * np.arange(N + 1),
+                    solve_ms=1e3 * (_time.perf_counter() - start),
+                    fallback=False,
+                    cost=answer.cost,
+                    separating_facets=facets,
+                    separating_normals=selection.normals,
+                    separating_offsets=selection.offsets,
+                    active_obstacles=active,
+                    status=status,
+                    solver_ms=solver_ms,
+                    iterations=iterations,
+                )
+                self._previous_solution = answer.solution
+                self._last_verified = plan
+                self._hold_point = None
+                if answer.duals is not None:
+                    self._previous_duals = (
+                        time,
+                        answer.duals,
+                        selection.indices.copy(),
+                        active.copy(),
                     )
-                    self._previous_solution = solution
-                    if answer.duals is not None:
-                        self._previous_duals = (
-                            time,
-                            answer.duals,
-                            selection.indices.copy(),
-                            active.copy(),
-                        )
         if plan is None:
             plan = self._fallback(state, time, start, status, solver_ms, iterations)
         self._previous = plan
         return plan
+
+    def _checked(
+        self, answer: _QpAnswer, state: np.ndarray, selection: Any, active: np.ndarray
+    ) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
+        """``((states, inputs), status)`` when the answer's exact rollout passes every check,
+        else ``(None, why)``. The inputs are clipped to U ⊖ W and rolled out from ``state``."""
+        s = self._settings
+        N, h = self._horizon, self._time_step
+        accepted = answer.solution is not None and (
+            answer.solved or (s.accept_iteration_limit and answer.iteration_limit)
+        )
+        if not accepted:
+            return None, f"solver: {answer.status}"
+        inputs = answer.solution[self._slices["u"]].reshape(N, 3)
+        # Remove the solver's residual in v_N = v_0 + h Σ u_k (spread evenly; the QP's input
+        # bounds are tightened so this stays inside U ⊖ W), then clip.
+        residual = state[3:] + h * inputs.sum(axis=0)
+        inputs = np.clip(
+            inputs - residual / (N * h), -s.nominal_acceleration, s.nominal_acceleration
+        )
+        states = rollout(state, inputs, h)
+        problems = self._violations(states, inputs, selection, active)
+        if problems:
+            return None, "check failed: " + "; ".join(problems[:3])
+        return (states, inputs), ("solved" if answer.solved else "iteration limit; checked")
 
     def _update_program(
         self, coefficients: np.ndarray | None, lower: np.ndarray | None, state: np.ndarray
@@ -1292,12 +1661,20 @@ class MpcProblem:
         self._initial_binding.evaluator().set_bounds(state, state)
 
     def _solve_qp(
-        self, guess: np.ndarray, time: float, facets: np.ndarray, active: np.ndarray
+        self,
+        guess: np.ndarray,
+        time: float,
+        facets: np.ndarray,
+        active: np.ndarray,
+        refine: _QpAnswer | None = None,
     ) -> _QpAnswer:
-        """Solves the tick's QP with the configured backend."""
+        """Solves the tick's QP with the configured backend; with ``refine`` (an earlier
+        answer of this tick), the refinement solve: warm-started from it, at
+        ``refinement_tolerance`` with polishing."""
         workspace = self._workspace
         if workspace is None:
-            result = self._solver.Solve(self._prog, guess, self._options)
+            options = self._options if refine is None else self._refinement_options
+            result = self._solver.Solve(self._prog, guess, options)
             try:
                 iterations = int(result.get_solver_details().iter)
             except Exception:  # pragma: no cover - details always exist for OSQP
@@ -1312,6 +1689,8 @@ class MpcProblem:
                 iteration_limit=outcome == SolutionResult.kIterationLimit,
                 status=outcome.name,
             )
+        if refine is not None:
+            return workspace.solve(refine.solution, refine.duals, self._refinement_overrides)
         if not self._settings.warm_start:
             return workspace.solve(None, None)
         return workspace.solve(guess, self._shifted_duals(time, facets, active))
@@ -1346,30 +1725,48 @@ class MpcProblem:
         solver_ms: float,
         iterations: int,
     ) -> Plan:
+        """The last verified plan shifted to ``time`` while it lasts, then a position hold at
+        its rest point (see ``hold_envelope``); a hold at the current position when no plan
+        was ever verified."""
         self._fallback_count += 1
         N, M, h = self._horizon, self._num_obstacles, self._time_step
-        previous = self._previous
-        if previous is not None and self._shift_of(time) >= 0:
-            shift = min(self._shift_of(time), N)
-            states, inputs = self._shifted(previous, shift)
+        verified = self._last_verified
+        shift = -1
+        if verified is not None:
+            shift = int(round((time - verified.times[0]) / h))
+        hold_point = None
+        if verified is not None and 0 <= shift < N:
+            states, inputs = self._shifted(verified, shift)
+            status = f"{status}; fallback: last verified plan shifted by {shift}"
+        elif verified is not None and shift >= N:
+            hold_point = verified.positions[-1].copy()
+            states, inputs = self._hold_rollout(state, hold_point)
+            status = (
+                f"{status}; fallback: position hold at the last verified plan's rest point, "
+                f"{shift - N} ticks past its end"
+            )
+        else:
+            if self._hold_point is None:
+                self._hold_point = state[:3].copy()
+            hold_point = self._hold_point.copy()
+            states, inputs = self._hold_rollout(state, hold_point)
+            status = f"{status}; fallback: no verified plan, position hold"
+        if verified is not None and shift >= 0:
+            step = min(shift, N)
 
             def pad(array: np.ndarray) -> np.ndarray:
-                rest = np.repeat(array[-1:], shift, axis=0)
-                return np.concatenate([array[shift:], rest], axis=0)
+                rest = np.repeat(array[-1:], step, axis=0)
+                return np.concatenate([array[step:], rest], axis=0)
 
-            facets = pad(previous.separating_facets)
-            normals = pad(previous.separating_normals)
-            offsets = pad(previous.separating_offsets)
-            active = previous.active_obstacles.copy()
-            status = f"{status}; fallback: previous plan shifted by {shift}"
+            facets = pad(verified.separating_facets)
+            normals = pad(verified.separating_normals)
+            offsets = pad(verified.separating_offsets)
+            active = verified.active_obstacles.copy()
         else:
-            inputs = np.zeros((N, 3))
-            states = rollout(state, inputs, h)
             facets = np.full((N, M), -1)
             normals = np.zeros((N, M, 3))
             offsets = np.full((N, M), -np.inf)
             active = np.zeros(M, dtype=bool)
-            status = f"{status}; fallback: no previous plan, zero input"
         return Plan(
             success=False,
             positions=states[:, :3],
@@ -1386,7 +1783,26 @@ class MpcProblem:
             status=status,
             solver_ms=solver_ms,
             iterations=iterations,
+            hold_point=hold_point,
         )
+
+    def _hold_rollout(
+        self, state: np.ndarray, hold_point: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """States (N+1, 6) and inputs (N, 3) of the hold law in closed loop from ``state``
+        (nominal: no error); only ``inputs[0]``, the law at the measured state, is applied."""
+        s = self._settings
+        N, h = self._horizon, self._time_step
+        stiffness, damping = s.hold_gains
+        states = np.empty((N + 1, 6))
+        inputs = np.empty((N, 3))
+        states[0] = state
+        for k in range(N):
+            inputs[k] = hold_input(
+                states[k], hold_point, stiffness, damping, s.nominal_acceleration
+            )
+            states[k + 1] = rollout(states[k], inputs[k][None], h)[-1]
+        return states, inputs
 
     def _violations(
         self, states: np.ndarray, inputs: np.ndarray, selection: Any, active: np.ndarray

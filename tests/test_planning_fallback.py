@@ -1,0 +1,203 @@
+"""The fallback beyond the last verified plan: a bounded position hold.
+
+References: exact piecewise-constant simulation of the sampled hold (Monte Carlo and a
+constant worst-case adversary) for the envelope; polytope distances at dense times for
+collisions; the zero-input continuation (the old fallback) as the counterexample."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope, distance
+from nerfreach.planning import MpcProblem, MpcSettings
+from nerfreach.planning.mpc import hold_envelope, hold_input
+
+SETTINGS = MpcSettings(horizon=15, time_step=0.1, max_acceleration=2.0, max_speed=1.5)
+ARENA = Polytope.box([0, 0, 0], [5, 5, 5])
+BODY = Polytope.box([-0.2, -0.25, -0.15], [0.25, 0.2, 0.15])
+GOAL = Polytope.box([4.0, 4.0, 4.0], [4.6, 4.6, 4.6])
+OBSTACLES = [
+    Polytope.box([1.6, 1.5, 1.4], [3.0, 3.1, 3.2]),
+    Polytope.box([3.2, 3.4, 2.8], [4.2, 4.8, 3.6]),
+]
+START = np.array([0.6, 0.6, 0.6, 0.0, 0.0, 0.0])
+
+
+def _step(state, u, w_pieces, dt):
+    """Exact double-integrator step with input u plus an error piecewise constant on equal
+    sub-intervals (``w_pieces`` (K, 3)); returns the state and dense positions."""
+    p, v = state[:3].copy(), state[3:].copy()
+    dense = [p.copy()]
+    sub = dt / len(w_pieces)
+    for w in w_pieces:
+        a = u + w
+        for t in np.linspace(sub / 4, sub, 4):
+            dense.append(p + v * t + 0.5 * a * t * t)
+        p, v = p + v * sub + 0.5 * a * sub * sub, v + a * sub
+    return np.concatenate([p, v]), np.array(dense)
+
+
+def _clearance(positions, obstacles=OBSTACLES):
+    """Smallest polytope distance between the body at ``positions`` and the obstacles."""
+    return min(distance(BODY.translate(p), obstacle) for p in positions for obstacle in obstacles)
+
+
+def _simulate_hold_axis(envelope, r_p, r_v, w_max, d_p, d_v, h, ticks, rng, adversary):
+    """One axis of the sampled hold from the corner (r_p, r_v); returns the largest |p|, |v|
+    (dense) and |command| seen."""
+    p, v = r_p, r_v
+    kp, kd = envelope.stiffness, envelope.damping
+    worst_p = worst_v = worst_u = 0.0
+    for _ in range(ticks):
+        if adversary:
+            dp, dv, pieces = -d_p, -d_v, np.full(4, w_max)
+        else:
+            dp, dv = rng.uniform(-d_p, d_p), rng.uniform(-d_v, d_v)
+            pieces = rng.uniform(-w_max, w_max, 4) * rng.choice([0.0, 1.0], p=[0.2, 0.8])
+        u = -kp * (p + dp) - kd * (v + dv)
+        worst_u = max(worst_u, abs(u))
+        sub = h / len(pieces)
+        for w in pieces:
+            a = u + w
+            for t in np.linspace(0, sub, 5):
+                worst_p = max(worst_p, abs(p + v * t + 0.5 * a * t * t))
+                worst_v = max(worst_v, abs(v + a * t))
+            p, v = p + v * sub + 0.5 * a * sub * sub, v + a * sub
+    return worst_p, worst_v, worst_u, abs(p)
+
+
+@pytest.mark.parametrize("stiffness, damping", [(6.0, None), (4.0, 4.0), (2.0, 2.0)])
+def test_hold_envelope_bounds_simulated_worst_cases(stiffness, damping):
+    s = replace(SETTINGS, hold_stiffness=stiffness, hold_damping=damping)
+    kp, kd = s.hold_gains
+    r_p, r_v, w, d_p, d_v, h = 0.13, 0.11, 0.05, 0.01, 0.01, 0.1
+    envelope = hold_envelope(
+        kp, kd, h, [r_p] * 3, [r_v] * 3, w, d_p, d_v, max_input=s.nominal_acceleration
+    )
+    assert envelope.saturation_free and envelope.spectral_radius < 1
+    rng = np.random.default_rng(0)
+    observed = np.zeros(3)
+    for _trial in range(20):
+        worst = _simulate_hold_axis(envelope, r_p, r_v, w, d_p, d_v, h, 80, rng, False)
+        observed = np.maximum(observed, worst[:3])
+    adversarial = _simulate_hold_axis(envelope, r_p, r_v, w, d_p, d_v, h, 300, rng, True)
+    observed = np.maximum(observed, adversarial[:3])
+    bounds = [envelope.position_bound[0], envelope.speed_bound[0], envelope.input_bound[0]]
+    assert np.all(observed <= np.array(bounds) + 1e-12)
+    # Not vacuous: the constant worst case (outward start, w and the measurement error all
+    # pushing out) comes close to the position bound, and settles at the steady-state bound.
+    assert adversarial[0] >= 0.97 * envelope.position_bound[0]
+    assert adversarial[3] <= envelope.steady_state_position_bound[0] + 1e-9
+    assert adversarial[3] >= 0.9 * envelope.steady_state_position_bound[0]
+
+
+def test_steady_state_bound_is_about_w_over_kp_for_a_critically_damped_hold():
+    for kp in (2.0, 6.0):
+        envelope = hold_envelope(kp, 2 * np.sqrt(kp), 0.1, [0.1] * 3, [0.1] * 3, 0.05)
+        assert envelope.steady_state_position_bound[0] == pytest.approx(0.05 / kp, rel=0.1)
+        assert envelope.position_bound[0] > 0.1  # the start's transient dominates early
+
+
+def test_hold_law_and_settings_checks():
+    np.testing.assert_allclose(
+        hold_input(np.array([1.0, 0, 0, 0, 0.5, 0]), np.zeros(3), 4.0, 2.0, 1.5),
+        [-1.5, -1.0, 0.0],
+    )
+    with pytest.raises(NerfreachError, match="hold_stiffness"):
+        replace(SETTINGS, hold_stiffness=0.0)
+    with pytest.raises(NerfreachError, match="hold_stiffness"):
+        replace(SETTINGS, hold_stiffness=400.0)  # sampled loop unstable at h = 0.1
+    with pytest.raises(NerfreachError, match="hold_damping"):
+        replace(SETTINGS, hold_damping=-1.0)
+
+
+def _run(problem, ticks, fail_from, seed, error=None):
+    """Closed loop: solves from tick ``fail_from`` on all fail (injected); the plant gets
+    the plan's first input plus an actuation error in W (random, or ``error(tick)``)."""
+    rng = np.random.default_rng(seed)
+    s = problem.settings
+    state = START.copy()
+    states, plans, dense = [state], [], []
+    for tick in range(ticks):
+        plan = problem.solve(state, time=tick * s.time_step)
+        if error is None:
+            pieces = rng.uniform(-s.actuation_error, s.actuation_error, (3, 3))
+        else:
+            pieces = np.repeat(error(tick)[None], 3, axis=0)
+        state, positions = _step(state, plan.inputs[0], pieces, s.time_step)
+        plans.append(plan)
+        states.append(state)
+        dense.append(positions)
+    return np.array(states), plans, dense
+
+
+def test_all_solves_failing_after_tick_k_stay_collision_free_and_near_the_hold_point():
+    k, ticks = 12, 12 + 5 * SETTINGS.horizon  # five horizons after the last verified plan
+    for seed in range(3):
+        problem = MpcProblem(
+            SETTINGS, ARENA, BODY, GOAL, OBSTACLES, None, failure_injector=lambda tick: tick >= k
+        )
+        envelope = problem.hold_envelope
+        assert envelope.saturation_free
+        states, plans, dense = _run(problem, ticks, k, seed)
+        verified = plans[k - 1]
+        assert verified.success and all(plan.fallback for plan in plans[k:])
+        assert np.linalg.norm(states[k][3:]) > 0.3  # the failures start mid-flight
+        assert problem.last_verified_plan is verified
+        end = k - 1 + SETTINGS.horizon  # first tick past the verified plan's end
+        for tick in range(k, ticks):
+            plan = plans[tick]
+            assert np.all(np.abs(plan.inputs[0]) <= SETTINGS.nominal_acceleration + 1e-12)
+            if tick < end:
+                assert plan.hold_point is None
+                np.testing.assert_allclose(plan.inputs[0], verified.inputs[tick - k + 1])
+            else:
+                np.testing.assert_array_equal(plan.hold_point, verified.positions[-1])
+                assert "position hold" in plan.status
+                deviation = np.abs(dense[tick] - verified.positions[-1]).max()
+                assert deviation <= envelope.position_bound.max()
+        # The error tube and then the hold keep the robot clear the whole time.
+        assert _clearance(np.vstack(dense)) > 0.0
+        for position in np.vstack(dense):
+            assert ARENA.contains(BODY.translate(position).vertices).all()
+        # After a few horizons of holding, the deviation is down near the steady state.
+        late = np.abs(np.vstack(dense[-SETTINGS.horizon :]) - verified.positions[-1]).max()
+        assert late <= envelope.steady_state_position_bound.max() + 0.01
+
+
+def test_hold_keeps_a_robot_resting_at_a_wall_clear_where_zero_input_would_collide():
+    """The goal lies behind a wall: the robot comes to rest at the wall's inflated boundary.
+    Then every solve fails and the actuation error pushes toward the wall at full strength."""
+    wall = Polytope.box([3.0, 0.0, 0.0], [3.4, 5.0, 5.0])
+    goal = Polytope.box([4.0, 2.0, 2.0], [4.6, 2.6, 2.6])
+    settled = 45
+    problem = MpcProblem(
+        SETTINGS,
+        ARENA,
+        BODY,
+        goal,
+        [wall],
+        None,
+        failure_injector=lambda tick: tick >= settled,
+    )
+    s = SETTINGS
+    push = np.array([s.actuation_error, 0.0, 0.0])  # toward the wall (+x)
+    ticks = settled + 5 * s.horizon
+    states, plans, dense = _run(
+        problem, ticks, settled, 0, error=lambda tick: push if tick >= settled else np.zeros(3)
+    )
+    verified = plans[settled - 1]
+    assert verified.success
+    assert _clearance([verified.positions[-1]], [wall]) < 0.2  # at rest close to the wall
+    # With the hold: clear of the wall for five horizons of adversarial error.
+    assert _clearance(np.vstack(dense), [wall]) > 0.0
+    # The old fallback (zero input once the plan ran out) from the same state drifts in.
+    end = settled - 1 + s.horizon
+    state = states[end]
+    positions = []
+    for _ in range(ticks - end):
+        state, dense_zero = _step(state, np.zeros(3), push[None], s.time_step)
+        positions.append(dense_zero)
+    assert _clearance(np.vstack(positions), [wall]) <= 0.0
