@@ -12,7 +12,7 @@ import pytest
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, distance
 from nerfreach.planning import MpcProblem, MpcSettings
-from nerfreach.planning.mpc import hold_envelope, hold_input
+from nerfreach.planning.hold import hold_envelope, hold_input
 
 SETTINGS = MpcSettings(horizon=15, time_step=0.1, max_acceleration=2.0, max_speed=1.5)
 ARENA = Polytope.box([0, 0, 0], [5, 5, 5])

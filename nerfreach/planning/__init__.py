@@ -1,21 +1,15 @@
 """nerfreach.planning: the reachable-set MPC (pure: matrices in, plan out).
 
-``MpcProblem`` builds its Drake MathematicalProgram once and updates it in place each tick;
-``separation`` holds the per-tick choice of separating facets; ``hold_envelope`` bounds the
-position hold that follows a verified plan once fallbacks outlast it; ``verification`` is the
+``settings`` holds ``MpcSettings`` (with presets) and ``Plan``; ``MpcProblem`` (``mpc``)
+builds its Drake MathematicalProgram once and updates it in place each tick, solved by the
+persistent workspace of ``osqp_workspace`` or by Drake's OsqpSolver; ``separation`` holds the
+per-tick choice of separating facets; ``hold`` bounds the position hold that follows a
+verified plan once fallbacks outlast it (``hold_envelope``); ``verification`` is the
 independent clearance check of an executed trajectory.
 """
 
-from nerfreach.planning.mpc import (
-    MPC_PRESETS,
-    HoldEnvelope,
-    MpcProblem,
-    MpcSettings,
-    Plan,
-    hold_envelope,
-    hold_input,
-    rollout,
-)
+from nerfreach.planning.hold import HoldEnvelope, hold_envelope, hold_input, hold_spectral_radius
+from nerfreach.planning.mpc import MpcProblem, rollout
 from nerfreach.planning.separation import (
     InflatedObstacles,
     SeparatingFacets,
@@ -23,6 +17,7 @@ from nerfreach.planning.separation import (
     inflate_obstacles,
     select_separating_facets,
 )
+from nerfreach.planning.settings import MPC_PRESETS, MpcSettings, Plan
 
 __all__ = [
     "MPC_PRESETS",
@@ -35,6 +30,7 @@ __all__ = [
     "chord_margins",
     "hold_envelope",
     "hold_input",
+    "hold_spectral_radius",
     "inflate_obstacles",
     "rollout",
     "select_separating_facets",

@@ -5,18 +5,12 @@ The problem is pure (matrices in, plan out) and is built once as a Drake
 place, warm-started from the shifted previous plan.
 
 Solver backends (``MpcSettings.solver_backend``): the program is the single definition of
-the QP. The default ``"osqp"`` backend reads P, q, A, l, u once from the program's bindings
-into one persistent ``osqp.OSQP`` workspace (set up at the first tick); each tick writes the
-obstacle rows' coefficients into the preallocated CSC data array (one indexed assignment;
-``update(Ax=..., Ax_idx=...)`` only when a facet changed), the initial-state and obstacle
-bounds (``update(l=..., u=...)``), and warm-starts from the shifted previous primal (the
-shifted plan) and dual solution (duals of step-indexed rows moved along the horizon;
-obstacle rows keep theirs only where the same facet is imposed again). The program itself is
-brought up to date lazily (``MpcProblem.program``). ``"drake"`` calls Drake's
-``OsqpSolver`` on the program, which in Drake 1.51 sets OSQP up anew on every solve and
-ignores the initial guess. Both use the same OSQP options (``_OSQP_BASE_OPTIONS``, then the
-settings' tolerances and ``solver_options``), and every answer of either goes through the same
-exact check below.
+the QP. The default ``"osqp"`` backend reads it once into one persistent OSQP workspace
+(``nerfreach.planning.osqp_workspace``), updated in place and warm-started from the shifted
+previous solution each tick; the program itself is brought up to date lazily
+(``MpcProblem.program``). ``"drake"`` calls Drake's ``OsqpSolver`` on the program, which in
+Drake 1.51 sets OSQP up anew on every solve and ignores the initial guess. Both use the same
+OSQP options, and every answer of either goes through the same exact check below.
 
 Per tick, with ``x_0 = [p_0; v_0]`` the current state::
 
@@ -54,20 +48,16 @@ still fails is refused.
 A failed or unverified solve returns a fallback (``fallback=True``): while the last
 verified plan lasts, that plan shifted to the current time (it ends at rest and was verified
 when it was made; its inputs are applied open-loop, its error tube covers the deviation);
-after it has run out, a position hold at its rest point ``p_hold``,
-``u = clip(−k_p (p − p_hold) − k_d v, ±(u_max − w_max))`` from the measured state
-(``hold_stiffness``, ``hold_damping``; a hold at the current position when no plan was ever
-verified). ``MpcProblem.hold_envelope`` bounds ``|p − p_hold|`` per axis for all later time,
-starting from ``(p_hold, v_N) + E(t_N)`` (where the plan's tube leaves the robot) with
-``|w| <= w_max`` and the settings' estimation error at every tick; the last segment of every
-plan is inflated by that box as well as by the tube (``hold_terminal_margin``), so a robot
-whose solves keep failing stays collision-free indefinitely, not just for one horizon.
+after it has run out, a position hold at its rest point ``p_hold`` from the measured state
+(``nerfreach.planning.hold``; a hold at the current position when no plan was ever
+verified). ``MpcProblem.hold_envelope`` bounds ``|p − p_hold|`` per axis for all later time;
+the last segment of every plan is inflated by that box as well as by the tube
+(``hold_terminal_margin``), so a robot whose solves keep failing stays collision-free
+indefinitely, not just for one horizon.
 
 Caveat: re-planning from a measured state is sound per segment only if the new state
 satisfies the segment-0 constraints (otherwise the QP is infeasible and the fallback, still
-sound, takes over). The hold's bound assumes the clip never acts
-(``hold_envelope.saturation_free``, true for the default settings) and that the controller
-ticks every period.
+sound, takes over). The hold's bound has assumptions of its own (``nerfreach.planning.hold``).
 
 Example::
 
@@ -94,70 +84,34 @@ Example::
 from __future__ import annotations
 
 import functools
-import math
 import time as _time
 from collections.abc import Callable
-from dataclasses import dataclass, fields, replace
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from pydrake.solvers import (
-    BoundingBoxConstraint,
-    LinearConstraint,
-    MathematicalProgram,
-    OsqpSolver,
-    SolutionResult,
-    SolverOptions,
-)
+from pydrake.solvers import MathematicalProgram, OsqpSolver, SolutionResult, SolverOptions
 
 from nerfreach.errors import NerfreachError
+from nerfreach.planning.hold import HoldEnvelope, hold_envelope, hold_input
+from nerfreach.planning.osqp_workspace import (
+    OsqpWorkspace,
+    QpAnswer,
+    RowBlock,
+    osqp_options,
+    refinement_overrides,
+)
 from nerfreach.planning.separation import (
     InflatedObstacles,
     inflate_obstacles,
     select_separating_facets,
 )
+from nerfreach.planning.settings import MpcSettings, Plan
 
 __all__ = [
-    "MPC_PRESETS",
-    "HoldEnvelope",
     "MpcProblem",
-    "MpcSettings",
-    "Plan",
-    "hold_envelope",
-    "hold_input",
-    "hold_spectral_radius",
     "rollout",
 ]
-
-
-OSQP_OPTION_NAMES = frozenset(
-    {
-        "verbose",
-        "warm_starting",
-        "scaling",
-        "polishing",
-        "rho",
-        "sigma",
-        "alpha",
-        "adaptive_rho",
-        "adaptive_rho_interval",
-        "adaptive_rho_fraction",
-        "adaptive_rho_tolerance",
-        "max_iter",
-        "eps_abs",
-        "eps_rel",
-        "eps_prim_inf",
-        "eps_dual_inf",
-        "scaled_termination",
-        "check_termination",
-        "time_limit",
-        "delta",
-        "polish_refine_iter",
-    }
-)
-"""The OSQP 1.x option names accepted in ``MpcSettings.solver_options`` (Drake 1.51 uses the
-same names; the pre-1.0 names "polish" and "warm_start" are refused)."""
 
 
 def _axis_directions() -> np.ndarray:
@@ -166,520 +120,6 @@ def _axis_directions() -> np.ndarray:
     directions = grid.reshape(3, -1).T.astype(float)
     directions = directions[np.any(directions != 0, axis=1)]
     return directions / np.linalg.norm(directions, axis=1, keepdims=True)
-
-
-def _hold_closed_loop(stiffness: float, damping: float, time_step: float) -> np.ndarray:
-    """The sampled per-axis closed loop ``[e_p; e_v] -> A_cl [e_p; e_v]`` of the hold."""
-    h = time_step
-    A = np.array([[1.0, h], [0.0, 1.0]])
-    B = np.array([0.5 * h * h, h])
-    return A - np.outer(B, [stiffness, damping])
-
-
-def hold_spectral_radius(stiffness: float, damping: float, time_step: float) -> float:
-    """Spectral radius of the sampled hold's closed loop (< 1: stable)."""
-    return float(
-        np.max(np.abs(np.linalg.eigvals(_hold_closed_loop(stiffness, damping, time_step))))
-    )
-
-
-@dataclass(frozen=True)
-class MpcSettings:
-    """Settings of the reachable-set MPC. Lengths in m, times in s. Immutable; validated.
-
-    Use ``MpcSettings.preset(name)`` for the named presets in ``MPC_PRESETS`` and
-    ``dataclasses.replace`` to change single fields.
-    """
-
-    horizon: int = 20
-    """Number of control steps N in a plan (plan length N·time_step)."""
-    time_step: float = 0.1
-    """Control period h: the input is held constant over each step (zero-order hold)."""
-    max_acceleration: float = 2.0
-    """u_max: the input box U is |u_i| <= u_max per axis (m/s²)."""
-    max_speed: float = 2.0
-    """v_max: |v_i| <= v_max per axis at every step (hence between steps too)."""
-    actuation_error: float = 0.05
-    """w_max: half width of the actuation error box W; nominal inputs keep to U ⊖ W."""
-    estimation_error_position: float = 0.01
-    """Half width of the position part of the estimation error box E0 (used when the
-    problem computes its own error sets)."""
-    estimation_error_velocity: float = 0.01
-    """Half width of the velocity part of E0 (m/s)."""
-    goal_weight: float = 1.0
-    """Weight of ||p_N + e − y||²: distance between the terminal reachable set and G."""
-    running_goal_weight: float = 0.05
-    """Weight of Σ_k ||p_k − y||² (k = 1..N): draws the whole plan toward the goal, so the
-    robot does not dawdle while the terminal term is already small."""
-    input_weight: float = 0.1
-    """Weight of Σ_k ||u_k||² (effort; also keeps the QP strictly convex in u)."""
-    velocity_weight: float = 0.0
-    """Weight of Σ_k ||v_k||² (optional damping)."""
-    goal_margin: float = 0.1
-    """The goal point y is kept this far inside G (each facet moved in; capped at half the
-    depth of G's vertex centroid), so the robot settles inside G rather than on its edge,
-    where actuation error would push it in and out."""
-    regularization_weight: float = 0.0
-    """Weight of ||e||² + ||y − center(G)||². The goal term only sees p_N + e − y, so
-    without it (e, y) are not unique; the small pull makes the QP strictly convex in them
-    (OSQP converges much faster) and prefers the goal's center among equally good plans."""
-    separation_margin: float | None = None
-    """Per-axis chord-deviation bound used in ε = ||a||_1 · margin. None: the exact bound
-    (u_max − w_max) h²/8. A larger value adds clearance; a smaller one is rejected."""
-    constraint_tightening: float = 1e-2
-    """Amount by which the QP's inequality rows (m, and m/s for speeds) are tightened, so
-    that the exact check of the solver's answer passes despite solver tolerance."""
-    rest_tolerance: float = 1e-3
-    """Largest |v_N,i| accepted by the check of the terminal rest constraint (m/s)."""
-    cull_margin: float = 0.5
-    """Extra distance beyond the horizon's reach before an obstacle's rows are disabled."""
-    initial_guess: str = "rest"
-    """Reference path at the first tick: "rest" (stay at the start: always feasible when the
-    start is) or "straight" (straight line toward the goal's center)."""
-    solver_tolerance: float = 1e-3
-    """OSQP eps_abs and eps_rel."""
-    max_iterations: int = 400
-    """OSQP max_iter."""
-    accept_iteration_limit: bool = True
-    """Accept an answer that stopped at ``max_iterations`` when its exact rollout passes every
-    constraint check (the check, not the solver status, is what makes a plan safe)."""
-    refinement_iterations: int = 2000
-    """When an answer fails the exact check (or the solver stopped without an acceptable
-    answer), solve once more, warm-started from that answer, with ``refinement_tolerance``
-    and OSQP's polishing, for up to this many iterations; the refined answer goes through the
-    same check. 0: no refinement. OSQP stops when the primal residual is below
-    ``eps_abs + eps_rel · max(||Ax||∞, ||z||∞)``; the rows hold absolute positions and
-    ``a^T p`` (several metres), so at ``solver_tolerance = 1e-3`` a converged answer may
-    violate a row by about 1e-2, the size of ``constraint_tightening``: such answers fail the
-    check although the QP is feasible. The refinement removes those failures without
-    loosening any check, and costs nothing on the ticks whose first answer passes."""
-    refinement_tolerance: float = 1e-4
-    """OSQP eps_abs and eps_rel of the refinement solve (at most a tenth of
-    ``solver_tolerance``: the smaller is used)."""
-    solver_options: tuple[tuple[str, float], ...] = ()
-    """Extra OSQP options as (name, value) pairs, applied last (OSQP 1.x names, which are
-    also Drake 1.51's, e.g. ("adaptive_rho_interval", 25)); integers are passed as int
-    options. They apply to both backends."""
-    hold_stiffness: float = 6.0
-    """k_p (1/s²) of the position hold used by the fallback once the last verified plan has
-    run out: u = clip(−k_p (p − p_hold) − k_d v, ±(u_max − w_max)), p_hold the plan's rest
-    point. See ``MpcProblem.hold_envelope`` for what it guarantees."""
-    hold_damping: float | None = None
-    """k_d (1/s) of the position hold; None: critically damped, 2 √k_p."""
-    hold_terminal_margin: bool = True
-    """Inflate the last segment of every plan by the hold's position envelope too (the
-    larger of the error tube and the envelope, facet by facet), so that the rest point of the
-    last verified plan stays clear under the hold for as long as it lasts. With the default
-    settings the envelope exceeds the tube at the horizon end by a few millimetres (the error
-    at that time may point outward at full speed)."""
-    solver_backend: str = "osqp"
-    """"osqp": the ``osqp`` package with one persistent workspace, set up once from the
-    MathematicalProgram's matrices and updated in place each tick (bounds and the obstacle
-    rows' coefficients), warm-started from the shifted previous primal and dual solution.
-    "drake": Drake's ``OsqpSolver`` on the MathematicalProgram (Drake 1.51 sets OSQP up anew
-    on every solve and ignores the initial guess). Both solve the same QP."""
-    warm_start: bool = True
-    """Warm-start the "osqp" backend from the shifted previous solution (False: each tick
-    starts from zero; for comparison). Drake's OsqpSolver ignores initial guesses."""
-
-    def __post_init__(self) -> None:
-        def check(condition: bool, name: str, expected: str) -> None:
-            if not condition:
-                value = getattr(self, name)
-                raise NerfreachError(f"MpcSettings.{name}: expected {expected}, got {value!r}")
-
-        def finite(value: Any) -> bool:
-            return (
-                isinstance(value, (int, float))
-                and not isinstance(value, bool)
-                and math.isfinite(value)
-            )
-
-        check(
-            isinstance(self.horizon, int) and not isinstance(self.horizon, bool),
-            "horizon",
-            "an integer",
-        )
-        check(self.horizon >= 1, "horizon", "an integer >= 1")
-        check(finite(self.time_step) and self.time_step > 0, "time_step", "a number > 0")
-        check(
-            finite(self.max_acceleration) and self.max_acceleration > 0,
-            "max_acceleration",
-            "a number > 0",
-        )
-        check(finite(self.max_speed) and self.max_speed > 0, "max_speed", "a number > 0")
-        check(
-            finite(self.actuation_error) and self.actuation_error >= 0,
-            "actuation_error",
-            "a number >= 0",
-        )
-        check(
-            self.actuation_error < self.max_acceleration,
-            "actuation_error",
-            f"less than max_acceleration = {self.max_acceleration} (U ⊖ W must be nonempty)",
-        )
-        for name in (
-            "estimation_error_position",
-            "estimation_error_velocity",
-            "goal_weight",
-            "running_goal_weight",
-            "input_weight",
-            "velocity_weight",
-            "regularization_weight",
-            "goal_margin",
-            "constraint_tightening",
-            "cull_margin",
-        ):
-            value = getattr(self, name)
-            check(finite(value) and value >= 0, name, "a number >= 0")
-        check(
-            self.goal_weight > 0 or self.running_goal_weight > 0,
-            "goal_weight",
-            "goal_weight or running_goal_weight to be > 0",
-        )
-        check(
-            finite(self.rest_tolerance) and self.rest_tolerance > 0,
-            "rest_tolerance",
-            "a number > 0",
-        )
-        if self.separation_margin is not None:
-            check(
-                finite(self.separation_margin)
-                and self.separation_margin >= self.exact_chord_deviation - 1e-15,
-                "separation_margin",
-                f"None or a number >= (u_max − w_max) h²/8 = {self.exact_chord_deviation:.6g}",
-            )
-        check(
-            self.initial_guess in ("rest", "straight"),
-            "initial_guess",
-            '"rest" or "straight"',
-        )
-        check(
-            finite(self.solver_tolerance) and self.solver_tolerance > 0,
-            "solver_tolerance",
-            "a number > 0",
-        )
-        check(
-            isinstance(self.max_iterations, int) and self.max_iterations >= 1,
-            "max_iterations",
-            "an integer >= 1",
-        )
-        check(
-            finite(self.hold_stiffness) and self.hold_stiffness > 0,
-            "hold_stiffness",
-            "a number > 0",
-        )
-        if self.hold_damping is not None:
-            check(
-                finite(self.hold_damping) and self.hold_damping > 0,
-                "hold_damping",
-                "None or a number > 0",
-            )
-        check(
-            hold_spectral_radius(self.hold_stiffness, self.hold_gains[1], self.time_step) < 1.0,
-            "hold_stiffness",
-            f"gains (with hold_damping) for which the hold sampled every {self.time_step} s "
-            "is stable (try a smaller hold_stiffness)",
-        )
-        check(isinstance(self.hold_terminal_margin, bool), "hold_terminal_margin", "True or False")
-        check(
-            isinstance(self.refinement_iterations, int)
-            and not isinstance(self.refinement_iterations, bool)
-            and self.refinement_iterations >= 0,
-            "refinement_iterations",
-            "an integer >= 0",
-        )
-        check(
-            finite(self.refinement_tolerance) and self.refinement_tolerance > 0,
-            "refinement_tolerance",
-            "a number > 0",
-        )
-        check(
-            self.solver_backend in ("osqp", "drake"),
-            "solver_backend",
-            '"osqp" or "drake"',
-        )
-        check(isinstance(self.warm_start, bool), "warm_start", "True or False")
-        check(
-            isinstance(self.solver_options, tuple)
-            and all(
-                isinstance(pair, tuple)
-                and len(pair) == 2
-                and pair[0] in OSQP_OPTION_NAMES
-                and finite(pair[1])
-                for pair in self.solver_options
-            ),
-            "solver_options",
-            "a tuple of (name, number) pairs with OSQP 1.x option names "
-            '(e.g. "polishing", "warm_starting", "rho", "adaptive_rho_interval")',
-        )
-
-    @property
-    def nominal_acceleration(self) -> float:
-        """u_max − w_max: the per-axis bound on planned inputs (U ⊖ W)."""
-        return self.max_acceleration - self.actuation_error
-
-    @property
-    def hold_gains(self) -> tuple[float, float]:
-        """(k_p, k_d) of the position hold (k_d = 2 √k_p unless ``hold_damping`` is set)."""
-        damping = self.hold_damping
-        if damping is None:
-            damping = 2.0 * math.sqrt(self.hold_stiffness)
-        return float(self.hold_stiffness), float(damping)
-
-    @property
-    def exact_chord_deviation(self) -> float:
-        """(u_max − w_max) h²/8: per-axis deviation of a segment from its chord."""
-        return (self.max_acceleration - self.actuation_error) * self.time_step**2 / 8.0
-
-    @property
-    def chord_deviation(self) -> float:
-        """The per-axis chord margin in use (``separation_margin`` or the exact bound)."""
-        if self.separation_margin is None:
-            return self.exact_chord_deviation
-        return float(self.separation_margin)
-
-    @property
-    def duration(self) -> float:
-        """Plan length N h in seconds."""
-        return self.horizon * self.time_step
-
-    @classmethod
-    def preset(cls, name: str, **overrides: Any) -> MpcSettings:
-        """One of ``MPC_PRESETS`` (``"default"``, ``"short_horizon"``, ``"precise"``,
-        ``"no_error"``), optionally with fields overridden."""
-        if name not in MPC_PRESETS:
-            known = ", ".join(sorted(MPC_PRESETS))
-            raise NerfreachError(f"MpcSettings preset: unknown name {name!r} (known: {known})")
-        return replace(MPC_PRESETS[name], **overrides)
-
-
-MPC_PRESETS: dict[str, MpcSettings] = {
-    "default": MpcSettings(),
-    "short_horizon": MpcSettings(horizon=10),
-    "precise": MpcSettings(solver_tolerance=1e-7, constraint_tightening=1e-5),
-    "no_error": MpcSettings(
-        actuation_error=0.0, estimation_error_position=0.0, estimation_error_velocity=0.0
-    ),
-}
-
-
-@dataclass(frozen=True)
-class Plan:
-    """One MPC plan (arrays are read-only).
-
-    Attributes:
-        success: the solve succeeded and its rollout passed every constraint check.
-        positions: ``(N+1, 3)`` nominal positions p_0..p_N (exact rollout of ``inputs``).
-        velocities: ``(N+1, 3)``.
-        inputs: ``(N, 3)`` nominal accelerations; apply ``inputs[0]`` for one period.
-        times: ``(N+1,)`` absolute times of the samples.
-        solve_ms: wall time of the whole tick (selection, update, solve, check), in ms.
-        fallback: the solve failed or its answer did not pass the check, so this is the
-            last verified plan shifted to now, or, once that has run out (or when there was
-            none), a position hold (``hold_point``; inputs: the hold law in closed loop).
-        cost: the QP's optimal cost (NaN for a fallback).
-        separating_facets: ``(N, M)`` int, the facet of each C-space obstacle imposed for
-            each segment; −1 where the obstacle was culled.
-        separating_normals: ``(N, M, 3)`` unit normals a of those facets.
-        separating_offsets: ``(N, M)`` offsets: the plan satisfies
-            ``a^T p_k >= offset`` and ``a^T p_{k+1} >= offset`` (inflated, untightened).
-        active_obstacles: ``(M,)`` bool, False where culled.
-        status: a short human-readable outcome.
-        solver_ms: time in the QP solver (ms): ``OsqpSolver.Solve`` for the "drake"
-            backend; the workspace update, warm start and solve for "osqp".
-        iterations: OSQP iterations (−1 when not solved; first solve plus refinement).
-        hold_point: for a fallback that holds position (the last verified plan has run
-            out, or there was none), the point held; None otherwise.
-    """
-
-    success: bool
-    positions: np.ndarray
-    velocities: np.ndarray
-    inputs: np.ndarray
-    times: np.ndarray
-    solve_ms: float
-    fallback: bool
-    cost: float
-    separating_facets: np.ndarray
-    separating_normals: np.ndarray
-    separating_offsets: np.ndarray
-    active_obstacles: np.ndarray
-    status: str = ""
-    solver_ms: float = 0.0
-    iterations: int = -1
-    hold_point: np.ndarray | None = None
-    _field_names: ClassVar[tuple[str, ...]] = ()
-
-    def __post_init__(self) -> None:
-        names = Plan._field_names
-        if not names:
-            names = Plan._field_names = tuple(field.name for field in fields(self))
-        for name in names:
-            value = getattr(self, name)
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-
-    @property
-    def state(self) -> np.ndarray:
-        """The plan's initial state [p_0; v_0]."""
-        return np.concatenate([self.positions[0], self.velocities[0]])
-
-
-def hold_input(
-    state: np.ndarray, hold_point: np.ndarray, stiffness: float, damping: float, limit: float
-) -> np.ndarray:
-    """The position hold law ``clip(−k_p (p − p_hold) − k_d v, ±limit)`` (per axis)."""
-    state = np.asarray(state, dtype=float)
-    command = -stiffness * (state[:3] - np.asarray(hold_point, dtype=float)) - damping * state[3:]
-    return np.clip(command, -limit, limit)
-
-
-@dataclass(frozen=True)
-class HoldEnvelope:
-    """What the sampled position hold guarantees, per axis (see :func:`hold_envelope`).
-
-    Attributes:
-        stiffness: k_p (1/s²).
-        damping: k_d (1/s).
-        position_bound: ``(3,)`` bound on ``|p_i(t) − p_hold,i|`` for all t after the hold
-            starts (between samples too).
-        steady_state_position_bound: ``(3,)`` the same once the start's transient has died
-            out (``limsup`` as t → ∞): the disturbances alone.
-        speed_bound: ``(3,)`` bound on ``|v_i(t)|``.
-        input_bound: ``(3,)`` bound on the unclipped command ``|k_p e_p + k_d ê_v|``.
-        spectral_radius: of the sampled closed loop (< 1).
-        saturation_free: ``input_bound <= max_input``: the clip never acts, so the bounds
-            follow from the linear closed loop (when False they are not guaranteed).
-    """
-
-    stiffness: float
-    damping: float
-    position_bound: np.ndarray
-    steady_state_position_bound: np.ndarray
-    speed_bound: np.ndarray
-    input_bound: np.ndarray
-    spectral_radius: float
-    saturation_free: bool
-
-
-def _abs_linear_integral(slope: np.ndarray, intercept: np.ndarray, length: float) -> np.ndarray:
-    """``∫_0^length |slope·s + intercept| ds``, elementwise (exact)."""
-
-    def primitive(s: np.ndarray | float) -> np.ndarray:
-        return 0.5 * slope * s * s + intercept * s
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        root = np.where(slope != 0, -intercept / np.where(slope != 0, slope, 1.0), -1.0)
-    inside = (root > 0) & (root < length)
-    root = np.where(inside, root, 0.0)
-    whole = np.abs(primitive(length))
-    split = np.abs(primitive(root)) + np.abs(primitive(length) - primitive(root))
-    return np.where(inside, split, whole)
-
-
-def hold_envelope(
-    stiffness: float,
-    damping: float,
-    time_step: float,
-    initial_position_error: np.ndarray,
-    initial_velocity_error: np.ndarray,
-    actuation_error: float,
-    measurement_position_error: float = 0.0,
-    measurement_velocity_error: float = 0.0,
-    max_input: float = math.inf,
-    grid: int = 21,
-) -> HoldEnvelope:
-    """Worst-case envelope of the sampled position hold, per axis.
-
-    Model (each axis alone; the double integrator and the law decouple): the hold starts at
-    t = 0 from a deviation ``(e_p, e_v)`` from ``(p_hold, 0)`` with ``|e_p| <= r_p``,
-    ``|e_v| <= r_v``; every period h it measures the state with an error ``|δ_p| <= d_p``,
-    ``|δ_v| <= d_v`` and holds ``u_k = −k_p (e_p + δ_p) − k_d (e_v + δ_v)`` (ZOH); the plant
-    gets ``u_k + w(t)`` with any measurable ``|w(t)| <= w_max``. The deviation is linear in
-    the initial state, the input noise ``ν_k = −k_p δ_p − k_d δ_v`` (``|ν_k| <= ν_max``) and
-    ``w``, so its worst case is the sum of the absolute impulse responses: at
-    ``t = t_k + τ``, with ``A_cl = A − B K`` and ``c(τ) = [1, τ] − (τ²/2) K``::
-
-        |e_p(t)| <= |c(τ) A_cl^k|·[r_p, r_v]
-                    + Σ_{m<k} (|c(τ) A_cl^m B| ν_max + w_max ∫_0^h |c(τ) A_cl^m [s; 1]| ds)
-                    + (τ²/2) (ν_max + w_max)
-
-    (the integrals are exact). The supremum over k (summed until ``A_cl^k`` is negligible)
-    and over a grid of ``grid`` values of τ, plus the speed bound times half the grid step
-    (so the bound holds between grid points), is ``position_bound``. Without the first term
-    and as k → ∞ it is ``steady_state_position_bound`` (for a critically damped law and no
-    measurement error about ``w_max / k_p``). The same sums with ``K`` (at τ = 0) bound the
-    unclipped command; when that bound is at most ``max_input`` the clip never acts and the
-    linear analysis is exact.
-
-    Args:
-        stiffness: k_p. damping: k_d. time_step: h.
-        initial_position_error: ``(3,)`` r_p per axis. initial_velocity_error: ``(3,)`` r_v.
-        actuation_error: w_max. measurement_position_error: d_p.
-        measurement_velocity_error: d_v. max_input: the clip level (u_max − w_max).
-        grid: number of τ samples in a period (>= 2).
-
-    Returns:
-        The :class:`HoldEnvelope`.
-    """
-    kp, kd, h = float(stiffness), float(damping), float(time_step)
-    A_cl = _hold_closed_loop(kp, kd, h)
-    radius = hold_spectral_radius(kp, kd, h)
-    if not radius < 1.0:
-        raise NerfreachError(
-            f"hold gains: expected a stable sampled hold, got spectral radius {radius:.4g}"
-        )
-    K = np.array([kp, kd])
-    B = np.array([0.5 * h * h, h])
-    w = float(actuation_error)
-    nu = kp * float(measurement_position_error) + kd * float(measurement_velocity_error)
-    # Powers A_cl^m until they are negligible (the tails then add nothing visible).
-    steps = int(min(100000, max(50, math.ceil(math.log(1e-14) / math.log(max(radius, 1e-3))))))
-    powers = np.empty((steps + 1, 2, 2))
-    powers[0] = np.eye(2)
-    for m in range(steps):
-        powers[m + 1] = A_cl @ powers[m]
-    r_p = np.asarray(initial_position_error, dtype=float).reshape(3)
-    r_v = np.asarray(initial_velocity_error, dtype=float).reshape(3)
-    initial = np.stack([r_p, r_v], axis=1)  # (3, 2)
-
-    def worst(row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(3,) sup over k of the bound for output ``row x_k``, and the steady-state part."""
-        rows = np.einsum("j,mjk->mk", row, powers)  # row A_cl^m, (steps+1, 2)
-        transient = np.abs(rows) @ initial.T  # (steps+1, 3)
-        noise = np.abs(rows @ B) * nu + w * _abs_linear_integral(rows[:, 0], rows[:, 1], h)
-        accumulated = np.concatenate([[0.0], np.cumsum(noise)[:-1]])
-        return (transient + accumulated[:, None]).max(axis=0), np.full(3, accumulated[-1])
-
-    taus = np.linspace(0.0, h, max(int(grid), 2))
-    half_gap = 0.5 * (taus[1] - taus[0])
-    input_bound, _ = worst(K)
-    input_bound = input_bound + nu
-    speed = np.zeros(3)
-    position = np.zeros(3)
-    steady = np.zeros(3)
-    for tau in taus:
-        bound, _ = worst(np.array([0.0, 1.0]) - tau * K)
-        speed = np.maximum(speed, bound + tau * (nu + w))
-        bound, tail = worst(np.array([1.0, tau]) - 0.5 * tau * tau * K)
-        extra = 0.5 * tau * tau * (nu + w)
-        position = np.maximum(position, bound + extra)
-        steady = np.maximum(steady, tail + extra)
-    # Between grid points: |dv/dt| <= |u| + w_max and |dp/dt| <= speed bound.
-    speed = speed + half_gap * (np.minimum(input_bound, max_input) + w)
-    position = position + half_gap * speed
-    steady = steady + half_gap * speed
-    return HoldEnvelope(
-        stiffness=kp,
-        damping=kd,
-        position_bound=position,
-        steady_state_position_bound=steady,
-        speed_bound=speed,
-        input_bound=input_bound,
-        spectral_radius=radius,
-        saturation_free=bool(np.all(input_bound <= max_input)),
-    )
 
 
 def rollout(state: np.ndarray, inputs: np.ndarray, time_step: float) -> np.ndarray:
@@ -730,292 +170,6 @@ def _as_polytope_arrays(value: Any, name: str) -> tuple[np.ndarray, np.ndarray, 
         raise NerfreachError(f"{name}: expected a 3-D polytope, got dimension {A.shape[-1]}")
     norms = np.linalg.norm(A, axis=1)
     return A / norms[:, None], b / norms, vertices
-
-
-# OSQP settings used by both backends unless MpcSettings overrides them (tolerances,
-# max_iter, solver_options); tuned on benchmarks/bench_mpc.py. A fixed adaptive-rho interval
-# keeps the iteration counts deterministic (OSQP's default ties it to the measured setup
-# time); checking termination every 5 iterations instead of 25 stops warm-started solves
-# early; polishing is off because every answer is checked exactly anyway (and the QP's
-# rows are tightened by ``constraint_tightening`` for that check).
-_OSQP_BASE_OPTIONS: dict[str, float | int] = {
-    "verbose": 0,
-    "polishing": 0,
-    "warm_starting": 1,
-    "check_termination": 5,
-    "adaptive_rho": 1,
-    "adaptive_rho_interval": 50,
-    "adaptive_rho_tolerance": 2.0,
-}
-
-
-def _osqp_options(settings: MpcSettings) -> dict[str, float | int]:
-    """The OSQP options of ``settings`` (base options, tolerances, then ``solver_options``)."""
-    options: dict[str, float | int] = dict(_OSQP_BASE_OPTIONS)
-    options["eps_abs"] = float(settings.solver_tolerance)
-    options["eps_rel"] = float(settings.solver_tolerance)
-    options["max_iter"] = int(settings.max_iterations)
-    for name, value in settings.solver_options:
-        options[name] = (
-            int(value) if float(value).is_integer() and not isinstance(value, float) else value
-        )
-    return options
-
-
-def _refinement_overrides(settings: MpcSettings) -> dict[str, float | int]:
-    """The OSQP options that the refinement solve changes (tolerances, iterations, polishing)."""
-    tolerance = min(float(settings.refinement_tolerance), 0.1 * float(settings.solver_tolerance))
-    return {
-        "eps_abs": tolerance,
-        "eps_rel": tolerance,
-        "max_iter": int(settings.refinement_iterations),
-        "polishing": 1,
-    }
-
-
-@dataclass
-class _QpAnswer:
-    """What a backend returns for one QP solve."""
-
-    solution: np.ndarray | None
-    """The primal solution (None when the solver returned none)."""
-    duals: np.ndarray | None
-    """The dual solution, one per row of the stacked constraints (None for Drake)."""
-    cost: float
-    iterations: int
-    solved: bool
-    """The solver reports convergence."""
-    iteration_limit: bool
-    """The solver stopped at max_iter."""
-    status: str
-
-
-@dataclass(frozen=True)
-class _RowBlock:
-    """One constraint binding of the program, as rows of the stacked QP constraints.
-
-    ``layout`` is ``(shape, time_axis)`` when the block's rows (raveled C-order from
-    ``shape``) are indexed by horizon step along ``time_axis``; the dual warm start shifts
-    those rows by the plan's shift. None: the rows are not step-indexed (kept as they are).
-    """
-
-    name: str
-    binding: Any
-    layout: tuple[tuple[int, ...], int] | None = None
-
-
-class _OsqpWorkspace:
-    """A persistent ``osqp.OSQP`` workspace for the program's QP.
-
-    P, q, A, l, u are read once from the MathematicalProgram's bindings (every cost and
-    constraint of the program; anything that is not a linear constraint or a quadratic or
-    linear cost is refused), rows stacked in the order of ``blocks``. Per tick only the
-    obstacle block's coefficients (``set_obstacle_coefficients``) and the bounds of the
-    initial-state and obstacle rows change; the workspace is set up at the first solve (so
-    OSQP's scaling sees real obstacle normals) and updated in place afterwards.
-    """
-
-    def __init__(
-        self,
-        prog: MathematicalProgram,
-        blocks: list[_RowBlock],
-        obstacle_pattern: tuple[np.ndarray, np.ndarray] | None,
-        options: dict[str, float | int],
-    ) -> None:
-        try:
-            import osqp
-        except ImportError as error:  # pragma: no cover - osqp is a dependency
-            raise NerfreachError(
-                'MpcSettings.solver_backend: "osqp" needs the osqp package '
-                '(pip install osqp), or use "drake"'
-            ) from error
-        self._osqp = osqp
-        self._options = dict(options)
-        n = prog.num_vars()
-        self.num_vars = n
-
-        # Costs: 0.5 x'Px + q'x + constant.
-        known_costs = len(prog.quadratic_costs()) + len(prog.linear_costs())
-        if known_costs != len(prog.GetAllCosts()):
-            raise NerfreachError("program: the osqp backend takes quadratic and linear costs only")
-        hessian = np.zeros((n, n))
-        linear = np.zeros(n)
-        constant = 0.0
-        for binding in prog.quadratic_costs():
-            cost = binding.evaluator()
-            index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
-            hessian[np.ix_(index, index)] += cost.Q()
-            linear[index] += cost.b()
-            constant += float(cost.c())
-        for binding in prog.linear_costs():
-            cost = binding.evaluator()
-            index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
-            linear[index] += cost.a()
-            constant += float(cost.b())
-        hessian = 0.5 * (hessian + hessian.T)
-        self._P = sp.triu(sp.csc_matrix(hessian), format="csc")
-        self._q = linear
-        self.cost_constant = constant
-
-        # Constraints: every binding of the program must be one of the blocks.
-        if len(blocks) != len(prog.GetAllConstraints()):
-            raise NerfreachError("program: every constraint must be listed for the osqp backend")
-        rows, cols, data, source = [], [], [], []
-        lower, upper = [], []
-        self.block_rows: dict[str, np.ndarray] = {}
-        shift_blocks: list[tuple[int, tuple[int, ...], int]] = []
-        offset = 0
-        for block in blocks:
-            evaluator = block.binding.evaluator()
-            index = np.asarray(
-                prog.FindDecisionVariableIndices(block.binding.variables()), dtype=int
-            )
-            count = evaluator.num_constraints()
-            if block.name == "obstacles":
-                assert obstacle_pattern is not None
-                block_rows, block_cols = obstacle_pattern
-                block_data = np.zeros(len(block_rows))
-                block_source = np.arange(len(block_rows))
-            elif isinstance(evaluator, BoundingBoxConstraint):
-                block_rows = block_cols = np.arange(count)
-                block_data = np.ones(count)
-                block_source = np.full(count, -1)
-            elif isinstance(evaluator, LinearConstraint):
-                matrix = sp.coo_matrix(evaluator.get_sparse_A())
-                block_rows, block_cols, block_data = matrix.row, matrix.col, matrix.data
-                block_source = np.full(len(block_rows), -1)
-            else:
-                raise NerfreachError(
-                    f"program: the osqp backend takes linear constraints only, got {block.name}"
-                )
-            rows.append(offset + np.asarray(block_rows))
-            cols.append(index[np.asarray(block_cols)])
-            data.append(np.asarray(block_data, dtype=float))
-            source.append(block_source)
-            lower.append(np.asarray(evaluator.lower_bound(), dtype=float))
-            upper.append(np.asarray(evaluator.upper_bound(), dtype=float))
-            self.block_rows[block.name] = np.arange(offset, offset + count)
-            if block.layout is not None:
-                shape, axis = block.layout
-                assert int(np.prod(shape)) == count
-                shift_blocks.append((offset, shape, axis))
-            offset += count
-        self.num_rows = offset
-        rows_all = np.concatenate(rows)
-        cols_all = np.concatenate(cols)
-        order = np.lexsort((rows_all, cols_all))  # CSC order: by column, then row
-        rows_sorted, cols_sorted = rows_all[order], cols_all[order]
-        duplicate = (np.diff(rows_sorted) == 0) & (np.diff(cols_sorted) == 0)
-        if np.any(duplicate):  # pragma: no cover - bindings never repeat a variable
-            raise NerfreachError("program: a constraint row uses a variable twice")
-        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols_all, minlength=n))])
-        self._A_data = np.concatenate(data)[order]
-        self._A_indices = rows_sorted
-        self._A_indptr = indptr
-        source_sorted = np.concatenate(source)[order]
-        mask = source_sorted >= 0
-        self._obstacle_positions = np.empty(int(mask.sum()), dtype=np.int64)
-        self._obstacle_positions[source_sorted[mask]] = np.flatnonzero(mask)
-        self.lower = np.concatenate(lower)
-        self.upper = np.concatenate(upper)
-        self._shift_blocks = shift_blocks
-        self._shift_sources: dict[int, np.ndarray] = {}
-        self._solver: Any = None
-        self._matrix_changed = False
-
-    def A(self) -> sp.csc_matrix:  # noqa: N802 - the matrix's name
-        """The stacked constraint matrix as it stands (a copy)."""
-        return sp.csc_matrix(
-            (self._A_data.copy(), self._A_indices, self._A_indptr),
-            shape=(self.num_rows, self.num_vars),
-        )
-
-    def P(self) -> sp.csc_matrix:  # noqa: N802 - the matrix's name
-        """The cost Hessian's upper triangle."""
-        return self._P.copy()
-
-    def q(self) -> np.ndarray:
-        """The cost's linear term."""
-        return self._q.copy()
-
-    def set_obstacle_coefficients(self, values: np.ndarray) -> None:
-        """Writes the obstacle block's coefficients (in ``obstacle_pattern`` order)."""
-        if len(self._obstacle_positions) == 0:
-            return
-        current = self._A_data[self._obstacle_positions]
-        if not np.array_equal(current, values):
-            self._A_data[self._obstacle_positions] = values
-            self._matrix_changed = True
-
-    def shift_duals(self, duals: np.ndarray, shift: int) -> np.ndarray:
-        """``duals`` of a solve ``shift`` steps ago, moved along the horizon (vacated steps
-        get zero); rows that are not step-indexed keep their values."""
-        if shift <= 0:
-            return duals.copy()
-        if shift not in self._shift_sources:
-            source = np.arange(self.num_rows)
-            for offset, shape, axis in self._shift_blocks:
-                size = int(np.prod(shape))
-                grid = np.arange(offset, offset + size).reshape(shape)
-                moved = np.full(shape, -1)
-                steps = shape[axis]
-                if shift < steps:
-                    target = [slice(None)] * len(shape)
-                    origin = [slice(None)] * len(shape)
-                    target[axis] = slice(0, steps - shift)
-                    origin[axis] = slice(shift, steps)
-                    moved[tuple(target)] = grid[tuple(origin)]
-                source[offset : offset + size] = moved.ravel()
-            self._shift_sources[shift] = source
-        source = self._shift_sources[shift]
-        return np.where(source >= 0, duals[np.maximum(source, 0)], 0.0)
-
-    def solve(
-        self,
-        primal: np.ndarray | None,
-        duals: np.ndarray | None,
-        overrides: dict[str, float | int] | None = None,
-    ) -> _QpAnswer:
-        """Solves with the current data, warm-started from ``primal``/``duals`` (None: the
-        cold start, zero). ``overrides``: OSQP settings (updatable ones: tolerances,
-        ``max_iter``, ``polishing``) used for this solve only."""
-        osqp = self._osqp
-        if self._solver is None:
-            self._solver = osqp.OSQP()
-            self._solver.setup(self._P, self._q, self.A(), self.lower, self.upper, **self._options)
-            self._matrix_changed = False
-        else:
-            if self._matrix_changed:
-                self._solver.update(
-                    Ax=self._A_data[self._obstacle_positions], Ax_idx=self._obstacle_positions
-                )
-                self._matrix_changed = False
-            self._solver.update(l=self.lower, u=self.upper)
-        if primal is None:
-            primal = np.zeros(self.num_vars)
-        if duals is None:
-            duals = np.zeros(self.num_rows)
-        self._solver.warm_start(x=primal, y=duals)
-        if overrides:
-            self._solver.update_settings(**overrides)
-        try:
-            result = self._solver.solve(raise_error=False)
-        finally:
-            if overrides:
-                self._solver.update_settings(**{name: self._options[name] for name in overrides})
-        status = osqp.SolverStatus(result.info.status_val)
-        solved = status in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
-        limit = status == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
-        has_solution = solved or limit
-        return _QpAnswer(
-            solution=np.array(result.x, dtype=float) if has_solution else None,
-            duals=np.array(result.y, dtype=float) if has_solution else None,
-            cost=float(result.info.obj_val) + self.cost_constant,
-            iterations=int(result.info.iter),
-            solved=solved,
-            iteration_limit=limit,
-            status=status.name,
-        )
 
 
 class MpcProblem:
@@ -1150,8 +304,8 @@ class MpcProblem:
             self._obstacle_indices = marker.indices.copy()
             self._obstacle_indptr = marker.indptr.copy()
 
-        self._osqp_options = _osqp_options(settings)
-        self._refinement_overrides = _refinement_overrides(settings)
+        self._osqp_options = osqp_options(settings)
+        self._refinement_overrides = refinement_overrides(settings)
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         self._refinement_options = SolverOptions()
@@ -1160,7 +314,7 @@ class MpcProblem:
             self._options.SetOption(solver_id, name, value)
         for name, value in {**self._osqp_options, **self._refinement_overrides}.items():
             self._refinement_options.SetOption(solver_id, name, value)
-        self._workspace: _OsqpWorkspace | None = None
+        self._workspace: OsqpWorkspace | None = None
         self._program_update: tuple[Any, Any, np.ndarray] | None = None
         self._previous_duals: tuple[float, np.ndarray, np.ndarray] | None = None
 
@@ -1251,7 +405,7 @@ class MpcProblem:
         dynamics = sp.csc_matrix((vals, (rows, cols)), shape=(6 * N, 2 * num_p + 3 * N))
         dyn_vars = np.concatenate([p.ravel(), v.ravel(), u.ravel()])
         blocks = [
-            _RowBlock(
+            RowBlock(
                 "dynamics",
                 prog.AddLinearEqualityConstraint(dynamics, np.zeros(6 * N), dyn_vars),
                 ((N, 6), 0),
@@ -1262,18 +416,16 @@ class MpcProblem:
         self._initial_binding = prog.AddBoundingBoxConstraint(
             np.zeros(6), np.zeros(6), np.concatenate([p[0], v[0]])
         )
-        blocks.append(_RowBlock("initial", self._initial_binding))
+        blocks.append(RowBlock("initial", self._initial_binding))
         u_nom = max(s.nominal_acceleration - tight, 0.5 * s.nominal_acceleration)
         blocks.append(
-            _RowBlock(
-                "inputs", prog.AddBoundingBoxConstraint(-u_nom, u_nom, u.ravel()), ((N, 3), 0)
-            )
+            RowBlock("inputs", prog.AddBoundingBoxConstraint(-u_nom, u_nom, u.ravel()), ((N, 3), 0))
         )
         if N >= 2:
             v_lim = max(s.max_speed - tight, 0.0)
             binding = prog.AddBoundingBoxConstraint(-v_lim, v_lim, v[1:N].ravel())
-            blocks.append(_RowBlock("speeds", binding, ((N - 1, 3), 0)))
-        blocks.append(_RowBlock("rest", prog.AddBoundingBoxConstraint(0.0, 0.0, v[N])))
+            blocks.append(RowBlock("speeds", binding, ((N - 1, 3), 0)))
+        blocks.append(RowBlock("rest", prog.AddBoundingBoxConstraint(0.0, 0.0, v[N])))
 
         # Arena rows on every p_k.
         arena_rows = sp.kron(sp.identity(N + 1), sp.csr_matrix(self._arena_A)).tocsc()
@@ -1281,20 +433,20 @@ class MpcProblem:
         binding = prog.AddLinearConstraint(
             arena_rows, np.full(upper.shape, -np.inf), upper, p.ravel()
         )
-        blocks.append(_RowBlock("arena", binding, ((N + 1, len(self._arena_A)), 0)))
+        blocks.append(RowBlock("arena", binding, ((N + 1, len(self._arena_A)), 0)))
 
         # Goal point and terminal error point.
         binding = prog.AddLinearConstraint(
             self._goal_A, np.full(len(self._goal_b), -np.inf), self._goal_b, y
         )
-        blocks.append(_RowBlock("goal", binding))
+        blocks.append(RowBlock("goal", binding))
         binding = prog.AddLinearConstraint(
             self._error_directions,
             np.full(len(self._error_support), -np.inf),
             self._error_support,
             e,
         )
-        blocks.append(_RowBlock("terminal_error", binding))
+        blocks.append(RowBlock("terminal_error", binding))
 
         # Obstacle rows: coefficients and bounds set each tick.
         if M:
@@ -1309,7 +461,7 @@ class MpcProblem:
                 np.full(2 * N * M, np.inf),
                 p.ravel(),
             )
-            blocks.append(_RowBlock("obstacles", self._obstacle_binding, ((M, N, 2), 1)))
+            blocks.append(RowBlock("obstacles", self._obstacle_binding, ((M, N, 2), 1)))
         else:
             self._obstacle_binding = None
 
@@ -1341,7 +493,7 @@ class MpcProblem:
         self._prog = prog
         self._row_blocks = blocks
         if s.solver_backend == "osqp":
-            self._workspace = _OsqpWorkspace(
+            self._workspace = OsqpWorkspace(
                 prog,
                 blocks,
                 (self._obstacle_rows, self._obstacle_cols) if M else None,
@@ -1621,7 +773,7 @@ class MpcProblem:
         return plan
 
     def _checked(
-        self, answer: _QpAnswer, state: np.ndarray, selection: Any, active: np.ndarray
+        self, answer: QpAnswer, state: np.ndarray, selection: Any, active: np.ndarray
     ) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
         """``((states, inputs), status)`` when the answer's exact rollout passes every check,
         else ``(None, why)``. The inputs are clipped to U ⊖ W and rolled out from ``state``."""
@@ -1666,8 +818,8 @@ class MpcProblem:
         time: float,
         facets: np.ndarray,
         active: np.ndarray,
-        refine: _QpAnswer | None = None,
-    ) -> _QpAnswer:
+        refine: QpAnswer | None = None,
+    ) -> QpAnswer:
         """Solves the tick's QP with the configured backend; with ``refine`` (an earlier
         answer of this tick), the refinement solve: warm-started from it, at
         ``refinement_tolerance`` with polishing."""
@@ -1680,7 +832,7 @@ class MpcProblem:
             except Exception:  # pragma: no cover - details always exist for OSQP
                 iterations = -1
             outcome = result.get_solution_result()
-            return _QpAnswer(
+            return QpAnswer(
                 solution=result.GetSolution(),
                 duals=None,
                 cost=float(result.get_optimal_cost()),

@@ -1,0 +1,321 @@
+"""The persistent OSQP backend of the MPC (``MpcSettings.solver_backend == "osqp"``).
+
+``OsqpWorkspace`` reads P, q, A, l, u once from the MathematicalProgram's bindings (given as
+``RowBlock`` s) into one persistent ``osqp.OSQP`` workspace (set up at the first tick); each
+tick writes the obstacle rows' coefficients into the preallocated CSC data array (one indexed
+assignment; ``update(Ax=..., Ax_idx=...)`` only when a facet changed), the initial-state and
+obstacle bounds (``update(l=..., u=...)``), and warm-starts from the shifted previous primal
+(the shifted plan) and dual solution (duals of step-indexed rows moved along the horizon;
+obstacle rows keep theirs only where the same facet is imposed again).
+
+Both backends (this one and Drake's ``OsqpSolver``) use the same OSQP options
+(``osqp_options``: ``_OSQP_BASE_OPTIONS``, then the settings' tolerances and
+``solver_options``; ``refinement_overrides`` for the refinement solve), and either returns a
+``QpAnswer`` for one solve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from pydrake.solvers import BoundingBoxConstraint, LinearConstraint, MathematicalProgram
+
+from nerfreach.errors import NerfreachError
+from nerfreach.planning.settings import MpcSettings
+
+__all__ = [
+    "OsqpWorkspace",
+    "QpAnswer",
+    "RowBlock",
+    "osqp_options",
+    "refinement_overrides",
+]
+
+
+# OSQP settings used by both backends unless MpcSettings overrides them (tolerances,
+# max_iter, solver_options); tuned on benchmarks/bench_mpc.py. A fixed adaptive-rho interval
+# keeps the iteration counts deterministic (OSQP's default ties it to the measured setup
+# time); checking termination every 5 iterations instead of 25 stops warm-started solves
+# early; polishing is off because every answer is checked exactly anyway (and the QP's
+# rows are tightened by ``constraint_tightening`` for that check).
+_OSQP_BASE_OPTIONS: dict[str, float | int] = {
+    "verbose": 0,
+    "polishing": 0,
+    "warm_starting": 1,
+    "check_termination": 5,
+    "adaptive_rho": 1,
+    "adaptive_rho_interval": 50,
+    "adaptive_rho_tolerance": 2.0,
+}
+
+
+def osqp_options(settings: MpcSettings) -> dict[str, float | int]:
+    """The OSQP options of ``settings`` (base options, tolerances, then ``solver_options``)."""
+    options: dict[str, float | int] = dict(_OSQP_BASE_OPTIONS)
+    options["eps_abs"] = float(settings.solver_tolerance)
+    options["eps_rel"] = float(settings.solver_tolerance)
+    options["max_iter"] = int(settings.max_iterations)
+    for name, value in settings.solver_options:
+        options[name] = (
+            int(value) if float(value).is_integer() and not isinstance(value, float) else value
+        )
+    return options
+
+
+def refinement_overrides(settings: MpcSettings) -> dict[str, float | int]:
+    """The OSQP options that the refinement solve changes (tolerances, iterations, polishing)."""
+    tolerance = min(float(settings.refinement_tolerance), 0.1 * float(settings.solver_tolerance))
+    return {
+        "eps_abs": tolerance,
+        "eps_rel": tolerance,
+        "max_iter": int(settings.refinement_iterations),
+        "polishing": 1,
+    }
+
+
+@dataclass
+class QpAnswer:
+    """What a backend returns for one QP solve."""
+
+    solution: np.ndarray | None
+    """The primal solution (None when the solver returned none)."""
+    duals: np.ndarray | None
+    """The dual solution, one per row of the stacked constraints (None for Drake)."""
+    cost: float
+    iterations: int
+    solved: bool
+    """The solver reports convergence."""
+    iteration_limit: bool
+    """The solver stopped at max_iter."""
+    status: str
+
+
+@dataclass(frozen=True)
+class RowBlock:
+    """One constraint binding of the program, as rows of the stacked QP constraints.
+
+    ``layout`` is ``(shape, time_axis)`` when the block's rows (raveled C-order from
+    ``shape``) are indexed by horizon step along ``time_axis``; the dual warm start shifts
+    those rows by the plan's shift. None: the rows are not step-indexed (kept as they are).
+    """
+
+    name: str
+    binding: Any
+    layout: tuple[tuple[int, ...], int] | None = None
+
+
+class OsqpWorkspace:
+    """A persistent ``osqp.OSQP`` workspace for the program's QP.
+
+    P, q, A, l, u are read once from the MathematicalProgram's bindings (every cost and
+    constraint of the program; anything that is not a linear constraint or a quadratic or
+    linear cost is refused), rows stacked in the order of ``blocks``. Per tick only the
+    obstacle block's coefficients (``set_obstacle_coefficients``) and the bounds of the
+    initial-state and obstacle rows change; the workspace is set up at the first solve (so
+    OSQP's scaling sees real obstacle normals) and updated in place afterwards.
+    """
+
+    def __init__(
+        self,
+        prog: MathematicalProgram,
+        blocks: list[RowBlock],
+        obstacle_pattern: tuple[np.ndarray, np.ndarray] | None,
+        options: dict[str, float | int],
+    ) -> None:
+        try:
+            import osqp
+        except ImportError as error:  # pragma: no cover - osqp is a dependency
+            raise NerfreachError(
+                'MpcSettings.solver_backend: "osqp" needs the osqp package '
+                '(pip install osqp), or use "drake"'
+            ) from error
+        self._osqp = osqp
+        self._options = dict(options)
+        n = prog.num_vars()
+        self.num_vars = n
+
+        # Costs: 0.5 x'Px + q'x + constant.
+        known_costs = len(prog.quadratic_costs()) + len(prog.linear_costs())
+        if known_costs != len(prog.GetAllCosts()):
+            raise NerfreachError("program: the osqp backend takes quadratic and linear costs only")
+        hessian = np.zeros((n, n))
+        linear = np.zeros(n)
+        constant = 0.0
+        for binding in prog.quadratic_costs():
+            cost = binding.evaluator()
+            index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
+            hessian[np.ix_(index, index)] += cost.Q()
+            linear[index] += cost.b()
+            constant += float(cost.c())
+        for binding in prog.linear_costs():
+            cost = binding.evaluator()
+            index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
+            linear[index] += cost.a()
+            constant += float(cost.b())
+        hessian = 0.5 * (hessian + hessian.T)
+        self._P = sp.triu(sp.csc_matrix(hessian), format="csc")
+        self._q = linear
+        self.cost_constant = constant
+
+        # Constraints: every binding of the program must be one of the blocks.
+        if len(blocks) != len(prog.GetAllConstraints()):
+            raise NerfreachError("program: every constraint must be listed for the osqp backend")
+        rows, cols, data, source = [], [], [], []
+        lower, upper = [], []
+        self.block_rows: dict[str, np.ndarray] = {}
+        shift_blocks: list[tuple[int, tuple[int, ...], int]] = []
+        offset = 0
+        for block in blocks:
+            evaluator = block.binding.evaluator()
+            index = np.asarray(
+                prog.FindDecisionVariableIndices(block.binding.variables()), dtype=int
+            )
+            count = evaluator.num_constraints()
+            if block.name == "obstacles":
+                assert obstacle_pattern is not None
+                block_rows, block_cols = obstacle_pattern
+                block_data = np.zeros(len(block_rows))
+                block_source = np.arange(len(block_rows))
+            elif isinstance(evaluator, BoundingBoxConstraint):
+                block_rows = block_cols = np.arange(count)
+                block_data = np.ones(count)
+                block_source = np.full(count, -1)
+            elif isinstance(evaluator, LinearConstraint):
+                matrix = sp.coo_matrix(evaluator.get_sparse_A())
+                block_rows, block_cols, block_data = matrix.row, matrix.col, matrix.data
+                block_source = np.full(len(block_rows), -1)
+            else:
+                raise NerfreachError(
+                    f"program: the osqp backend takes linear constraints only, got {block.name}"
+                )
+            rows.append(offset + np.asarray(block_rows))
+            cols.append(index[np.asarray(block_cols)])
+            data.append(np.asarray(block_data, dtype=float))
+            source.append(block_source)
+            lower.append(np.asarray(evaluator.lower_bound(), dtype=float))
+            upper.append(np.asarray(evaluator.upper_bound(), dtype=float))
+            self.block_rows[block.name] = np.arange(offset, offset + count)
+            if block.layout is not None:
+                shape, axis = block.layout
+                assert int(np.prod(shape)) == count
+                shift_blocks.append((offset, shape, axis))
+            offset += count
+        self.num_rows = offset
+        rows_all = np.concatenate(rows)
+        cols_all = np.concatenate(cols)
+        order = np.lexsort((rows_all, cols_all))  # CSC order: by column, then row
+        rows_sorted, cols_sorted = rows_all[order], cols_all[order]
+        duplicate = (np.diff(rows_sorted) == 0) & (np.diff(cols_sorted) == 0)
+        if np.any(duplicate):  # pragma: no cover - bindings never repeat a variable
+            raise NerfreachError("program: a constraint row uses a variable twice")
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols_all, minlength=n))])
+        self._A_data = np.concatenate(data)[order]
+        self._A_indices = rows_sorted
+        self._A_indptr = indptr
+        source_sorted = np.concatenate(source)[order]
+        mask = source_sorted >= 0
+        self._obstacle_positions = np.empty(int(mask.sum()), dtype=np.int64)
+        self._obstacle_positions[source_sorted[mask]] = np.flatnonzero(mask)
+        self.lower = np.concatenate(lower)
+        self.upper = np.concatenate(upper)
+        self._shift_blocks = shift_blocks
+        self._shift_sources: dict[int, np.ndarray] = {}
+        self._solver: Any = None
+        self._matrix_changed = False
+
+    def A(self) -> sp.csc_matrix:  # noqa: N802 - the matrix's name
+        """The stacked constraint matrix as it stands (a copy)."""
+        return sp.csc_matrix(
+            (self._A_data.copy(), self._A_indices, self._A_indptr),
+            shape=(self.num_rows, self.num_vars),
+        )
+
+    def P(self) -> sp.csc_matrix:  # noqa: N802 - the matrix's name
+        """The cost Hessian's upper triangle."""
+        return self._P.copy()
+
+    def q(self) -> np.ndarray:
+        """The cost's linear term."""
+        return self._q.copy()
+
+    def set_obstacle_coefficients(self, values: np.ndarray) -> None:
+        """Writes the obstacle block's coefficients (in ``obstacle_pattern`` order)."""
+        if len(self._obstacle_positions) == 0:
+            return
+        current = self._A_data[self._obstacle_positions]
+        if not np.array_equal(current, values):
+            self._A_data[self._obstacle_positions] = values
+            self._matrix_changed = True
+
+    def shift_duals(self, duals: np.ndarray, shift: int) -> np.ndarray:
+        """``duals`` of a solve ``shift`` steps ago, moved along the horizon (vacated steps
+        get zero); rows that are not step-indexed keep their values."""
+        if shift <= 0:
+            return duals.copy()
+        if shift not in self._shift_sources:
+            source = np.arange(self.num_rows)
+            for offset, shape, axis in self._shift_blocks:
+                size = int(np.prod(shape))
+                grid = np.arange(offset, offset + size).reshape(shape)
+                moved = np.full(shape, -1)
+                steps = shape[axis]
+                if shift < steps:
+                    target = [slice(None)] * len(shape)
+                    origin = [slice(None)] * len(shape)
+                    target[axis] = slice(0, steps - shift)
+                    origin[axis] = slice(shift, steps)
+                    moved[tuple(target)] = grid[tuple(origin)]
+                source[offset : offset + size] = moved.ravel()
+            self._shift_sources[shift] = source
+        source = self._shift_sources[shift]
+        return np.where(source >= 0, duals[np.maximum(source, 0)], 0.0)
+
+    def solve(
+        self,
+        primal: np.ndarray | None,
+        duals: np.ndarray | None,
+        overrides: dict[str, float | int] | None = None,
+    ) -> QpAnswer:
+        """Solves with the current data, warm-started from ``primal``/``duals`` (None: the
+        cold start, zero). ``overrides``: OSQP settings (updatable ones: tolerances,
+        ``max_iter``, ``polishing``) used for this solve only."""
+        osqp = self._osqp
+        if self._solver is None:
+            self._solver = osqp.OSQP()
+            self._solver.setup(self._P, self._q, self.A(), self.lower, self.upper, **self._options)
+            self._matrix_changed = False
+        else:
+            if self._matrix_changed:
+                self._solver.update(
+                    Ax=self._A_data[self._obstacle_positions], Ax_idx=self._obstacle_positions
+                )
+                self._matrix_changed = False
+            self._solver.update(l=self.lower, u=self.upper)
+        if primal is None:
+            primal = np.zeros(self.num_vars)
+        if duals is None:
+            duals = np.zeros(self.num_rows)
+        self._solver.warm_start(x=primal, y=duals)
+        if overrides:
+            self._solver.update_settings(**overrides)
+        try:
+            result = self._solver.solve(raise_error=False)
+        finally:
+            if overrides:
+                self._solver.update_settings(**{name: self._options[name] for name in overrides})
+        status = osqp.SolverStatus(result.info.status_val)
+        solved = status in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+        limit = status == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+        has_solution = solved or limit
+        return QpAnswer(
+            solution=np.array(result.x, dtype=float) if has_solution else None,
+            duals=np.array(result.y, dtype=float) if has_solution else None,
+            cost=float(result.info.obj_val) + self.cost_constant,
+            iterations=int(result.info.iter),
+            solved=solved,
+            iteration_limit=limit,
+            status=status.name,
+        )
