@@ -84,3 +84,42 @@ def test_too_few_points_and_unreadable_files_are_one_line_errors(tmp_path):
         hull_from_point_cloud(tmp_path / "junk.ply", tmp_path / "object")
     with pytest.raises(NerfreachError, match="not found"):
         hull_from_point_cloud(tmp_path / "missing.ply", tmp_path / "object")
+
+
+def test_silhouette_check_passes_the_true_hull_and_catches_a_shrunken_one():
+    from test_nerf_field_fixtures import box_dataset
+
+    from nerfreach.nerf.extract import silhouette_margin
+
+    dataset = box_dataset(views=12, size=32)
+    masks = dataset.images[..., 3] > 0.5
+    truth = Polytope.box(BOX_LOWER, BOX_UPPER)
+    exact = silhouette_margin(truth, dataset, masks)
+    assert exact["margin_m"] < 1e-9 and exact["uncovered_pixels"] == 0
+    assert exact["foreground_pixels"] == int(masks.sum())
+    shrink = 0.02
+    shrunken = Polytope.box(BOX_LOWER + shrink, BOX_UPPER - shrink)
+    check = silhouette_margin(shrunken, dataset, masks)
+    assert check["uncovered_pixels"] > 0
+    # the inflation it asks for covers every foreground ray, and cannot exceed the shrink
+    assert 0.5 * shrink < check["margin_m"] <= shrink + 1e-9
+    assert (
+        silhouette_margin(shrunken.inflate(check["margin_m"] + 1e-9), dataset, masks)[
+            "uncovered_pixels"
+        ]
+        == 0
+    )
+
+
+def test_ray_margin_matches_brute_force_over_the_ray():
+    from nerfreach.nerf.extract import _ray_margins
+
+    rng = np.random.default_rng(3)
+    polytope = Polytope.from_points(rng.normal(size=(40, 3)) * [0.3, 0.2, 0.1])
+    origins = rng.normal(size=(30, 3)) * 0.2 + [0.0, 0.0, 1.5]
+    directions = rng.normal(size=(30, 3)) * 0.3 + [0.0, 0.0, -1.0]
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    t = np.linspace(0.0, 5.0, 20001)
+    points = origins[:, None, :] + t[None, :, None] * directions[:, None, :]
+    brute = np.maximum((points @ polytope.A.T - polytope.b).max(axis=2).min(axis=1), 0.0)
+    assert np.allclose(_ray_margins(polytope, origins, directions), brute, atol=2e-4)

@@ -74,12 +74,17 @@ def test_extraction_gives_a_covering_hull_with_modest_iou(trained, tmp_path):
     assert {"A", "b", "vertices", "margin"} <= set(hull_json)
     metrics = json.loads((tmp_path / "object" / "metrics.json").read_text())
     assert {"iou", "chamfer_m", "coverage", "facets"} <= set(metrics)
-    assert hull_json["margin"] == pytest.approx(load_model(model_dir).field.voxel_size)
+    # the default margin: one voxel plus the field's depth spread, or the silhouette residual
+    voxel = load_model(model_dir).field.voxel_size
+    expected = max(voxel + summary["depth_spread_m"], summary["silhouette_margin_m"])
+    assert hull_json["margin"] == pytest.approx(expected) and hull_json["margin"] >= voxel
+    assert 0.0 <= summary["depth_spread_m"] < 2 * voxel
+    assert summary["silhouette_foreground_pixels"] > 0
     # independent reference: the exact box, and Monte Carlo containment of its surface
     hull = load_polytope_json(tmp_path / "object" / "hull.json")
     truth = Polytope.box(BOX_LOWER, BOX_UPPER)
     assert intersection_over_union(hull, truth) == pytest.approx(metrics["iou"], abs=1e-6)
-    assert metrics["iou"] >= 0.6, metrics
+    assert metrics["iou"] >= 0.55, metrics  # the margin adds the (coarse) field's depth spread
     rng = np.random.default_rng(0)
     corners = (
         np.array(np.meshgrid(*zip(BOX_LOWER, BOX_UPPER, strict=True), indexing="ij"))

@@ -29,13 +29,102 @@ from nerfreach.nerf.config import ExtractConfig
 COVERAGE_TOLERANCE_M = 1e-6
 """A surface sample counts as covered within 1 micron of the hull (float32 PLY rounding)."""
 
+# ------------------------------------------------------------------ the silhouette check
+
+
+def _ray_margins(polytope: Polytope, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """For each ray ``o + t d`` (t >= 0), the smallest ``m >= 0`` with the ray meeting
+    ``{x : A x <= b + m}``: ``min_t max_i (a_i . o - b_i + t a_i . d)``, a convex piecewise
+    linear function of t, minimised by bisection on the sign of its slope."""
+    offsets = origins @ polytope.A.T - polytope.b  # (R, m)
+    slopes = directions @ polytope.A.T  # (R, m)
+    reach = np.linalg.norm(polytope.vertices - origins[:, None, :], axis=2).max(axis=1)
+    low, high = np.zeros(len(origins)), reach + 1.0
+    rows = np.arange(len(origins))
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        active = np.argmax(offsets + middle[:, None] * slopes, axis=1)
+        rising = slopes[rows, active] > 0
+        high = np.where(rising, middle, high)
+        low = np.where(rising, low, middle)
+    values = [(offsets + t[:, None] * slopes).max(axis=1) for t in (low, high, np.zeros_like(low))]
+    return np.maximum(np.minimum.reduce(values), 0.0)
+
+
+def silhouette_margin(polytope: Polytope, cameras, masks: np.ndarray) -> dict:
+    """The smallest inflation of ``polytope`` whose projection covers every foreground pixel.
+
+    Every training pixel whose mask is set sees the object along the ray through its centre
+    (the label images are point-sampled), so any hull that contains the object meets each
+    of these rays. This needs only the cameras and the masks, never a ground truth.
+
+    Args:
+        polytope: the (uninflated) hull.
+        cameras: a :class:`~nerfreach.nerf.trainer.Cameras` (or dataset) of the views.
+        masks: (V, H, W) bool foreground masks of those views (alpha > 0.5).
+
+    Returns:
+        ``{"margin_m", "uncovered_pixels", "foreground_pixels", "worst_view"}``.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    from nerfreach.nerf.sampling import camera_rays, project_points
+
+    masks = np.asarray(masks, bool)
+    worst, worst_view, uncovered, total = 0.0, -1, 0, 0
+    for view in range(len(masks)):
+        rows, cols = np.nonzero(masks[view])
+        total += rows.size
+        if rows.size == 0:
+            continue
+        uv, depth = project_points(cameras, view, polytope.vertices)
+        centres = np.stack([cols + 0.5, rows + 0.5], axis=1)
+        outside = np.ones(rows.size, bool)
+        if np.all(depth > 1e-6):
+            try:
+                outline = ConvexHull(uv).equations  # (k, 3): n . p + c <= 0 inside
+                distance = (centres @ outline[:, :2].T + outline[:, 2]).max(axis=1)
+                outside = distance > 0.0
+            except QhullError:
+                pass
+        if not outside.any():
+            continue
+        origins, directions, _ = camera_rays(
+            cameras.camera_to_world[view],
+            cameras.fx[view],
+            cameras.fy[view],
+            cameras.cx[view],
+            cameras.cy[view],
+            rows[outside],
+            cols[outside],
+        )
+        needed = _ray_margins(polytope, origins, directions)
+        uncovered += int(np.count_nonzero(needed > 0))
+        if needed.size and needed.max() > worst:
+            worst, worst_view = float(needed.max()), view
+    return {
+        "margin_m": worst,
+        "uncovered_pixels": uncovered,
+        "foreground_pixels": int(total),
+        "worst_view": int(worst_view),
+    }
+
+
 # --------------------------------------------------------------------- point clouds
 
 
 @torch.no_grad()
-def field_point_cloud(model, config: ExtractConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Points (K, 3) and colours (K, 3) from a :class:`~nerfreach.nerf.trainer.TrainedModel`."""
-    from nerfreach.nerf.rendering import render_rays
+def field_point_cloud(
+    model, config: ExtractConfig | None = None, statistics: dict | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points (K, 3) and colours (K, 3) from a :class:`~nerfreach.nerf.trainer.TrainedModel`.
+
+    With ``statistics`` (a dict), also records ``depth_spread_m``: the median over the
+    back-projected (opaque) rays of the standard deviation of the ray-termination distance
+    (the rendering weights' spread along the ray), the field's own estimate of how far a
+    back-projected point may sit from the surface.
+    """
+    from nerfreach.nerf.rendering import render_rays, segment_sum
     from nerfreach.nerf.sampling import all_camera_rays
 
     config = config or ExtractConfig()
@@ -43,6 +132,7 @@ def field_point_cloud(model, config: ExtractConfig | None = None) -> tuple[np.nd
     device = field.lower.device
     background = torch.tensor(trainer_config.background, dtype=torch.float32, device=device)
     points, colours = [], []
+    spreads = []
     if config.use_depth_points:
         cameras = model.cameras
         for index in range(len(cameras.fx)):
@@ -51,10 +141,16 @@ def field_point_cloud(model, config: ExtractConfig | None = None) -> tuple[np.nd
             directions = torch.as_tensor(directions, dtype=torch.float32, device=device)
             for start in range(0, origins.shape[0], trainer_config.eval_chunk_rays):
                 chunk = slice(start, start + trainer_config.eval_chunk_rays)
-                output, _ = render_rays(
+                output, samples = render_rays(
                     field, origins[chunk], directions[chunk], trainer_config.sampling, background
                 )
                 keep = output.opacity > config.opacity_threshold
+                if keep.any() and samples.ray_index.numel() > 0:
+                    offset = samples.distances - output.distance[samples.ray_index]
+                    variance = segment_sum(
+                        output.weights * offset.square(), samples.ray_index, keep.numel()
+                    ) / output.opacity.clamp_min(1e-6)
+                    spreads.append(variance[keep].clamp_min(0).sqrt().cpu().numpy())
                 if keep.any():
                     hit = (
                         origins[chunk][keep] + directions[chunk][keep] * output.distance[keep, None]
@@ -69,6 +165,8 @@ def field_point_cloud(model, config: ExtractConfig | None = None) -> tuple[np.nd
             rgb = field.color(dense.to(device), down.expand(dense.shape[0], 3)).cpu().numpy()
             points.append(dense.numpy())
             colours.append(rgb)
+    if statistics is not None:
+        statistics["depth_spread_m"] = float(np.median(np.concatenate(spreads))) if spreads else 0.0
     if not points:
         return np.zeros((0, 3)), np.zeros((0, 3))
     return np.concatenate(points).astype(np.float64), np.concatenate(colours).astype(np.float64)
@@ -218,11 +316,13 @@ def _hull_and_outputs(
     points: np.ndarray,
     colours: np.ndarray | None,
     out: Path,
-    margin: float,
+    margin: float | None,
     max_facets: int | None,
     ground_truth,
     source: str,
     extra: dict,
+    minimum_margin: float = 0.0,
+    silhouettes: tuple | None = None,
 ) -> dict:
     import trimesh
 
@@ -230,17 +330,34 @@ def _hull_and_outputs(
 
     if len(points) < 4:
         raise NerfreachError(f"{source}: needs at least 4 points for a hull, got {len(points)}")
-    if not np.isfinite(margin) or margin < 0:
+    if margin is not None and (not np.isfinite(margin) or margin < 0):
         raise NerfreachError(f"margin: expected a finite value >= 0, got {margin}")
     out.mkdir(parents=True, exist_ok=True)
     exact = Polytope.from_points(points)
     polytope = simplify(exact, int(max_facets)).polytope if max_facets is not None else exact
+    check = silhouette_margin(polytope, *silhouettes) if silhouettes is not None else None
+    if margin is None:  # the default rule: one voxel, grown until the silhouettes are covered
+        margin = max(minimum_margin, check["margin_m"] if check else 0.0)
+        rule = "max(voxel + depth spread, silhouette residual)" if check else "minimum"
+    else:
+        rule = "given"
+    margin = float(margin)
+    if check is not None:
+        extra = {**extra, "silhouette_margin_m": check["margin_m"]}
+        extra["silhouette_uncovered_pixels"] = check["uncovered_pixels"]
+        extra["silhouette_foreground_pixels"] = check["foreground_pixels"]
+    extra = {**extra, "margin_rule": rule}
     hull = polytope.inflate(margin) if margin > 0 else polytope
     cloud_path = write_ply(out / "point_cloud.ply", points, colours)
     hull_mesh = trimesh.convex.convex_hull(hull.vertices)
     obj_path = atomic_write_text(out / "hull.obj", hull_mesh.export(file_type="obj"))
     json_path = save_polytope_json(
-        out / "hull.json", hull, margin=float(margin), max_facets=max_facets, source=source
+        out / "hull.json",
+        hull,
+        margin=float(margin),
+        margin_rule=rule,
+        max_facets=max_facets,
+        source=source,
     )
     picture = figures.save_point_cloud_hull(
         points, hull_mesh.vertices, hull_mesh.faces, out / "point_cloud_hull.png"
@@ -294,7 +411,11 @@ def extract_object(
     Args:
         model: a model folder written by ``train_model`` (or a loaded ``TrainedModel``).
         out: the object folder to write.
-        margin: inflation in metres; None = one final voxel edge.
+        margin: inflation in metres; None = the default rule, from the field and the
+            training views only: one final voxel edge plus the field's depth spread at the
+            opaque rays (see :func:`field_point_cloud`), grown further where the hull's
+            projection misses foreground pixels of the training views (to the smallest
+            inflation that covers every one; see :func:`silhouette_margin`).
         max_facets: facet budget K of the hull (None = the exact hull).
         ground_truth: a mesh to score against; None = the dataset's recorded one, if any.
         config: extraction settings.
@@ -309,8 +430,9 @@ def extract_object(
     if not isinstance(model, TrainedModel):
         model = load_model(model, device=device)
     voxel = model.field.voxel_size
-    margin = voxel if margin is None else float(margin)
-    raw_points, colours = field_point_cloud(model, config)
+    margin = None if margin is None else float(margin)
+    statistics: dict = {}
+    raw_points, colours = field_point_cloud(model, config, statistics)
     if len(raw_points) < 4:
         raise NerfreachError(
             f"model directory {model.model_dir}: the field renders fewer than 4 surface points "
@@ -327,7 +449,14 @@ def extract_object(
         max_facets,
         ground_truth,
         source=str(model.model_dir),
-        extra={"model": str(model.model_dir), "raw_points": int(len(raw_points)), "voxel_m": voxel},
+        extra={
+            "model": str(model.model_dir),
+            "raw_points": int(len(raw_points)),
+            "voxel_m": voxel,
+            "depth_spread_m": statistics.get("depth_spread_m", 0.0),
+        },
+        minimum_margin=voxel + statistics.get("depth_spread_m", 0.0),
+        silhouettes=(model.cameras, model.masks) if model.masks is not None else None,
     )
 
 

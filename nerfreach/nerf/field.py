@@ -92,10 +92,23 @@ class VoxelRadianceField(nn.Module):
         ratio = self.config.feature_voxel_ratio
         return tuple(max(2, int(round((s - 1) / ratio)) + 1) for s in self.density.shape[2:])
 
+    def _affine(self, scale: torch.Tensor, offset: torch.Tensor, flip: bool):
+        """``(matrix, bias)`` with ``positions @ matrix + bias`` = per-axis affine (one addmm)."""
+        matrix = torch.diag(scale)
+        if flip:
+            matrix, offset = matrix.flip(-1), offset.flip(-1)
+        return matrix.to(self.lower.dtype).contiguous(), offset.to(self.lower.dtype).contiguous()
+
     def _normalise(self, positions: torch.Tensor) -> torch.Tensor:
         """World positions (K, 3) -> grid_sample coordinates (1, K, 1, 1, 3), axes z, y, x."""
-        unit = (positions - self.lower) / (self.upper - self.lower) * 2.0 - 1.0
-        return unit.flip(-1).view(1, -1, 1, 1, 3)
+        key = (self.lower.data_ptr(), self.upper.data_ptr(), self.lower.device)
+        cached = getattr(self, "_normalise_cache", None)
+        if cached is None or cached[0] != key:
+            scale = 2.0 / (self.upper - self.lower)
+            cached = (key, self._affine(scale, -1.0 - self.lower * scale, flip=True))
+            self._normalise_cache = cached
+        matrix, bias = cached[1]
+        return torch.addmm(bias, positions, matrix).view(1, -1, 1, 1, 3)
 
     # ------------------------------------------------------------------------- queries
     def raw_density(self, positions: torch.Tensor) -> torch.Tensor:
@@ -137,14 +150,15 @@ class VoxelRadianceField(nn.Module):
         """``F(x, d)``: density sigma (K,) in 1/metre and colour (K, 3)."""
         return self.density_per_metre(positions), self.color(positions, directions)
 
-    def dilated_occupancy(self) -> torch.Tensor:
-        """The occupancy mask dilated by one cell (cached per mask)."""
+    def dilated_occupancy(self, radius: int = 1) -> torch.Tensor:
+        """The occupancy mask dilated by ``radius`` cells (cached per mask and radius)."""
         cached = getattr(self, "_dilated_cache", None)
-        if cached is None or cached[0] is not self.occupancy:
+        if cached is None or cached[0] is not self.occupancy or cached[1] != radius:
             grid = self.occupancy.float()[None, None]
-            dilated = functional.max_pool3d(grid, 3, stride=1, padding=1)[0, 0] > 0
-            self._dilated_cache = (self.occupancy, dilated)
-        return self._dilated_cache[1]
+            size = 2 * radius + 1
+            dilated = functional.max_pool3d(grid, size, stride=1, padding=radius)[0, 0] > 0
+            self._dilated_cache = (self.occupancy, radius, dilated)
+        return self._dilated_cache[2]
 
     @property
     def occupancy_cell_size(self) -> float:
@@ -152,19 +166,38 @@ class VoxelRadianceField(nn.Module):
         extent = (self.upper - self.lower).cpu().numpy()
         return float(np.min(extent / np.array(self.occupancy.shape)))
 
-    def occupied_dilated(self, positions: torch.Tensor) -> torch.Tensor:
-        """Like :meth:`occupied` with the mask dilated by one cell (for coarse marching)."""
-        return self.occupied(positions, self.dilated_occupancy())
+    def occupied_dilated(self, positions: torch.Tensor, radius: int = 1) -> torch.Tensor:
+        """Like :meth:`occupied` with the mask dilated by ``radius`` cells (coarse marching)."""
+        return self.occupied(positions, self.dilated_occupancy(radius))
 
     def occupied(self, positions: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """(K,) bool: inside the box and in an occupied mask cell (nearest cell)."""
         mask = self.occupancy if mask is None else mask
-        shape = torch.tensor(mask.shape, device=positions.device)
-        unit = (positions - self.lower) / (self.upper - self.lower)
-        inside = ((unit >= 0) & (unit <= 1)).all(dim=-1)
-        cells = (unit * shape).long().clamp(min=torch.zeros_like(shape), max=shape - 1)
-        flat = (cells[:, 0] * shape[1] + cells[:, 1]) * shape[2] + cells[:, 2]
-        return inside & mask.view(-1)[flat]
+        nx, ny, nz = mask.shape
+        shape = torch.tensor(mask.shape, device=positions.device, dtype=positions.dtype)
+        scale = shape / (self.upper - self.lower)
+        # cell coordinates in [0, n] along each axis; outside the box maps to a padded
+        # border of empty cells, so one gather answers both questions
+        matrix, bias = self._affine(scale, 1.0 - self.lower * scale, flip=False)
+        cells = torch.addmm(bias, positions, matrix).clamp_(0.0, float(max(nx, ny, nz) + 1))
+        padded = self._padded_mask(mask)
+        cells = cells.long()
+        cells[:, 0].clamp_(max=nx + 1)
+        cells[:, 1].clamp_(max=ny + 1)
+        cells[:, 2].clamp_(max=nz + 1)
+        flat = (cells[:, 0] * (ny + 2) + cells[:, 1]) * (nz + 2) + cells[:, 2]
+        return padded.view(-1)[flat]
+
+    def _padded_mask(self, mask: torch.Tensor) -> torch.Tensor:
+        """``mask`` with one empty cell around it (cached per mask tensor)."""
+        cache = getattr(self, "_padded_cache", {})
+        key = id(mask)
+        if key not in cache or cache[key][0] is not mask:
+            padded = functional.pad(mask[None, None].float(), (1, 1, 1, 1, 1, 1))[0, 0] > 0
+            cache = {k: v for k, v in cache.items() if v[0] is self.occupancy}
+            cache[key] = (mask, padded)
+            self._padded_cache = cache
+        return cache[key][1]
 
     # --------------------------------------------------------------------- coarse to fine
     @torch.no_grad()

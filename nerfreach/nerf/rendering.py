@@ -7,6 +7,7 @@ accumulated opacity ``sum_i w_i = 1 - prod_i (1 - alpha_i)``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -101,6 +102,10 @@ def render_rays(
 
     step_voxels = sampling.step_ratio
     step = step_voxels * field.voxel_size
+    # Coarse marching: a coarse sample stands for k fine ones within k * step / 2 of it;
+    # the mask dilated by r cells holds all of them when k * step / 2 < r * cell.
+    radius = 2
+    coarse_factor = max(1, math.ceil(2 * radius * field.occupancy_cell_size / step) - 1)
     samples = march_rays(
         origins,
         directions,
@@ -110,8 +115,8 @@ def render_rays(
         sampling.max_samples_per_ray,
         field.occupied,
         offsets,
-        coarse_occupied=field.occupied_dilated,
-        coarse_factor=int(field.occupancy_cell_size // step),
+        coarse_occupied=lambda positions: field.occupied_dilated(positions, radius),
+        coarse_factor=coarse_factor,
     )
     num_rays = origins.shape[0]
     positions, ray_index, distances = samples.positions, samples.ray_index, samples.distances

@@ -93,6 +93,8 @@ class TrainedModel:
     ground_truth_mesh: Path | None
     step: int
     model_dir: Path
+    masks: np.ndarray | None = None
+    """(V, H, W) bool foreground masks (alpha > 0.5) of the training views, when recorded."""
 
 
 def _build_field(state: dict, config: TrainerConfig, device: torch.device) -> VoxelRadianceField:
@@ -121,7 +123,9 @@ def load_model(model_dir: str | Path, device: str = "cpu") -> TrainedModel:
     except Exception as error:  # a truncated or foreign file
         raise NerfreachError(f"checkpoint {path}: unreadable ({type(error).__name__})") from None
     gt = state.get("ground_truth_mesh")
+    masks = state.get("masks")
     return TrainedModel(
+        masks=None if masks is None else np.asarray(masks, bool),
         field=field,
         config=config,
         cameras=Cameras.from_record(state["cameras"]),
@@ -316,6 +320,7 @@ def train_model(
             "seed": seed,
             "use_depth": has_depth,
             "cameras": _camera_record(dataset, train_views),
+            "masks": torch.as_tensor(dataset.images[train_views, :, :, 3] > 0.5),
             "ground_truth_mesh": str(dataset.ground_truth_mesh)
             if dataset.ground_truth_mesh
             else None,
