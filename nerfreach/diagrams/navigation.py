@@ -161,6 +161,7 @@ def build_navigation_diagram(
             resolved.arena,
             num_obstacles=len(obstacle_sources),
             problem_factory=problem_factory,
+            global_guide=bool(resolved.mpc.global_guide),
         ),
     )
     applied = builder.AddNamedSystem("applied_input", Multiplexer([3, 3]))
@@ -336,7 +337,9 @@ def simulate(
     Returns:
         The metrics (also in ``metrics.json``): ``goal_reached``, ``time_to_goal_s``
         (None when not reached), ``min_clearance_m``, ``collisions``, ``mpc_solve_ms``
-        ``{median, p95, max}``, ``fallbacks``, ``sim_wall_s``, and more.
+        ``{median, p95, max}``, ``fallbacks``, ``sim_wall_s``, and more; with
+        ``mpc.global_guide`` also ``guide_status``, ``guide_regions``,
+        ``guide_path_length_m`` (None when no path was found) and ``guide_build_s``.
     """
     resolved = _resolve(scenario_path, seed)
     out_dir = Path(out_dir)
@@ -373,6 +376,12 @@ def simulate(
     metrics, report = _metrics(
         resolved, trajectory, statistics, sim_wall_s, context.get_time(), dense=figures
     )
+    guide = navigation.controller.guide
+    if guide is not None:
+        metrics["guide_status"] = guide.status
+        metrics["guide_regions"] = guide.num_regions
+        metrics["guide_path_length_m"] = guide.path_length if guide.success else None
+        metrics["guide_build_s"] = float(guide.build_s)
 
     atomic_write_text(out_dir / "recording.html", viewer.StaticHtml())
     atomic_write_text(out_dir / "trajectory.csv", trajectory.to_csv())

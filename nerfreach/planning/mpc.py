@@ -25,6 +25,16 @@ Per tick, with ``x_0 = [p_0; v_0]`` the current state::
                     for each non-culled obstacle i and segment k, with facet j of
                     C_i = O_i ⊕ (−S) picked by ``separation.select_separating_facets``.
 
+Target tracking (optional; ``MpcProblem(..., target_tracking=True)``): ``solve(state, time,
+target=r)`` makes the goal terms pull toward the point ``r`` instead of the goal point y,
+``goal_weight ||p_N − r||² + running_goal_weight Σ_{k=1..N} ||p_k − r||²`` (same weights;
+y and e then only keep to their sets), for a global guide's carrot
+(``nerfreach.planning.guide``); ``target=None`` is the objective above. Only the objective
+changes: every constraint, the check of each answer and the fallback are the same. The
+program holds both sets of cost terms; a tick sets their coefficients (``UpdateCoefficients``;
+for the persistent workspace P's values at a mode switch, q each tracking tick). Without
+``target_tracking`` the program is exactly the one above.
+
 Soundness (continuous time, true trajectory with errors in E): ``b_jk = b_j + ρ_tube_k(−a_j)``
 where ``tube_k ⊇ ∪_{t∈[t_k,t_{k+1}]} Π E(t)``; both endpoints of a segment in the half-space
 ``a_j^T p >= b_jk + ε_j`` imply the chord is; the nominal path deviates from the chord by at
@@ -99,6 +109,7 @@ from nerfreach.planning.osqp_workspace import (
     QpAnswer,
     RowBlock,
     osqp_options,
+    program_costs,
     refinement_overrides,
 )
 from nerfreach.planning.separation import (
@@ -120,6 +131,12 @@ def _axis_directions() -> np.ndarray:
     directions = grid.reshape(3, -1).T.astype(float)
     directions = directions[np.any(directions != 0, axis=1)]
     return directions / np.linalg.norm(directions, axis=1, keepdims=True)
+
+
+def _same_target(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return bool(np.array_equal(a, b))
 
 
 def rollout(state: np.ndarray, inputs: np.ndarray, time_step: float) -> np.ndarray:
@@ -191,6 +208,8 @@ class MpcProblem:
             tolerance.
         failure_injector: test hook ``tick_index -> bool``; True makes that tick's solve
             count as failed (the solver is not called).
+        target_tracking: also build the target terms, so that ``solve`` accepts a
+            ``target`` (see the module docstring). False: the program has none.
     """
 
     def __init__(
@@ -204,10 +223,14 @@ class MpcProblem:
         *,
         rebuild_each_tick: bool = False,
         failure_injector: Callable[[int], bool] | None = None,
+        target_tracking: bool = False,
     ) -> None:
         if not isinstance(settings, MpcSettings):
             raise NerfreachError("settings: expected an MpcSettings")
         self._settings = settings
+        self._target_tracking = bool(target_tracking)
+        self._target: np.ndarray | None = None
+        self._program_target: np.ndarray | None = None
         self._rebuild_each_tick = bool(rebuild_each_tick)
         self._failure_injector = failure_injector
         N, h = settings.horizon, settings.time_step
@@ -467,17 +490,31 @@ class MpcProblem:
 
         # Costs.
         eye = np.eye(3)
+        goal_costs = []  # (binding, Q): the goal terms, zeroed while a target is tracked
         if s.goal_weight > 0:
             # ||p_N + e − y||² over [p_N, e, y]
             G = np.hstack([eye, eye, -eye])
-            prog.AddQuadraticCost(
-                2 * s.goal_weight * G.T @ G, np.zeros(9), np.concatenate([p[N], e, y]), True
-            )
+            Q = 2 * s.goal_weight * G.T @ G
+            binding = prog.AddQuadraticCost(Q, np.zeros(9), np.concatenate([p[N], e, y]), True)
+            goal_costs.append((binding, Q))
         if s.running_goal_weight > 0:
             R = np.hstack([eye, -eye])
             Q = 2 * s.running_goal_weight * R.T @ R
             for k in range(1, N + 1):
-                prog.AddQuadraticCost(Q, np.zeros(6), np.concatenate([p[k], y]), True)
+                binding = prog.AddQuadraticCost(Q, np.zeros(6), np.concatenate([p[k], y]), True)
+                goal_costs.append((binding, Q))
+        self._goal_costs = goal_costs
+        self._target_binding = None
+        if self._target_tracking:
+            # Σ_k w_k ||p_k − r||² over p_1..p_N (w_k: running weight, plus the terminal one at
+            # N), zero until a target is given. Its Hessian lies on diagonal entries that the
+            # goal terms already fill, so the workspace's P keeps its pattern.
+            weights = np.full(N, s.running_goal_weight)
+            weights[-1] += s.goal_weight
+            self._target_weights = weights
+            self._target_binding = prog.AddQuadraticCost(
+                np.zeros((3 * N, 3 * N)), np.zeros(3 * N), p[1:].ravel(), True
+            )
         if s.input_weight > 0:
             prog.AddQuadraticCost(
                 2 * s.input_weight * np.eye(3 * N), np.zeros(3 * N), u.ravel(), True
@@ -492,6 +529,8 @@ class MpcProblem:
             )
         self._prog = prog
         self._row_blocks = blocks
+        self._program_target = None
+        self._workspace_tracking = False
         if s.solver_backend == "osqp":
             self._workspace = OsqpWorkspace(
                 prog,
@@ -499,6 +538,52 @@ class MpcProblem:
                 (self._obstacle_rows, self._obstacle_cols) if M else None,
                 self._osqp_options,
             )
+            if self._target_tracking:
+                # Both objectives read from the program: the goal one as set up, the target
+                # one (at r = 0; q and the constant are affine in r) after switching the
+                # terms' coefficients, then back.
+                self._goal_objective = program_costs(prog)
+                self._set_program_target(np.zeros(3))
+                self._target_objective = program_costs(prog)
+                self._set_program_target(None)
+
+    def _set_program_target(self, target: np.ndarray | None) -> None:
+        """Sets the goal and target terms' coefficients in the program (``target=None``: the
+        goal terms as built, the target terms zero)."""
+        scale = 1.0 if target is None else 0.0
+        for binding, Q in self._goal_costs:
+            binding.evaluator().UpdateCoefficients(scale * Q, np.zeros(len(Q)), 0.0, True)
+        if self._target_binding is not None:
+            N = self._horizon
+            if target is None:
+                Q, b, c = np.zeros((3 * N, 3 * N)), np.zeros(3 * N), 0.0
+            else:
+                weights = self._target_weights
+                Q = np.diag(np.repeat(2.0 * weights, 3))
+                b = (-2.0 * weights[:, None] * target[None, :]).ravel()
+                c = float(weights.sum() * (target @ target))
+            self._target_binding.evaluator().UpdateCoefficients(Q, b, c, True)
+        self._program_target = None if target is None else target.copy()
+
+    def _set_workspace_target(self, target: np.ndarray | None) -> None:
+        """Writes the objective for ``target`` into the persistent workspace (P's values only
+        when the mode changes; q and the constant each tracking tick)."""
+        workspace = self._workspace
+        if target is None:
+            if self._workspace_tracking:
+                workspace.set_costs(*self._goal_objective)
+                self._workspace_tracking = False
+            return
+        P, q, constant = self._target_objective
+        weights = self._target_weights
+        q = q.copy()
+        q[self._slices["p"][3:]] += (-2.0 * weights[:, None] * target[None, :]).ravel()
+        constant = constant + float(weights.sum() * (target @ target))
+        if self._workspace_tracking:
+            workspace.set_linear_cost(q, constant)
+        else:
+            workspace.set_costs(P, q, constant)
+            self._workspace_tracking = True
 
     # ----------------------------------------------------------------- properties
 
@@ -574,6 +659,8 @@ class MpcProblem:
         if self._program_update is not None:
             self._update_program(*self._program_update)
             self._program_update = None
+        if not _same_target(self._program_target, self._target):
+            self._set_program_target(self._target)
         return self._prog
 
     @property
@@ -663,17 +750,29 @@ class MpcProblem:
         guess[sl["v"][:3]] = state[3:]
         return positions, guess
 
-    def solve(self, state: np.ndarray, time: float = 0.0) -> Plan:
+    def solve(self, state: np.ndarray, time: float = 0.0, target: np.ndarray | None = None) -> Plan:
         """Plans from ``state`` (``[p; v]``, shape (6,)) at absolute time ``time`` (s).
 
         Returns a verified plan, or the fallback (the last verified plan shifted, then a
         position hold; see the module docstring) with ``fallback=True``. Consecutive calls
         are expected ``time_step`` apart; the shift of a plan is
-        ``round((time − plan.times[0]) / time_step)``.
+        ``round((time − plan.times[0]) / time_step)``. ``target``: a point (3,) that the goal
+        terms pull toward this tick instead of the goal set (needs ``target_tracking``);
+        None: the goal set.
         """
         start = _time.perf_counter()
         state = self._check_state(state)
         time = float(time)
+        if target is not None:
+            if not self._target_tracking:
+                raise NerfreachError(
+                    "target: this MpcProblem was built without target_tracking=True"
+                )
+            target = np.asarray(target, dtype=float)
+            if target.shape != (3,) or not np.all(np.isfinite(target)):
+                raise NerfreachError(f"target: expected 3 finite numbers, got {target.shape}")
+            target = target.copy()
+        self._target = target
         s = self._settings
         N, M, h = self._horizon, self._num_obstacles, self._time_step
         if self._previous is not None and self._shift_of(time) < 0:
@@ -699,7 +798,11 @@ class MpcProblem:
         workspace = self._workspace
         if workspace is None:
             self._update_program(coefficients, lower, state)
+            if self._target_tracking and not _same_target(self._program_target, target):
+                self._set_program_target(target)
         else:
+            if self._target_tracking:
+                self._set_workspace_target(target)
             # The program itself is brought up to date only when it is looked at.
             self._program_update = (coefficients, lower, state)
             if M:

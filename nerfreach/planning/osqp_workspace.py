@@ -31,6 +31,7 @@ __all__ = [
     "QpAnswer",
     "RowBlock",
     "osqp_options",
+    "program_costs",
     "refinement_overrides",
 ]
 
@@ -50,6 +51,31 @@ _OSQP_BASE_OPTIONS: dict[str, float | int] = {
     "adaptive_rho_interval": 50,
     "adaptive_rho_tolerance": 2.0,
 }
+
+
+def program_costs(prog: MathematicalProgram) -> tuple[sp.csc_matrix, np.ndarray, float]:
+    """``(P, q, constant)`` of the program's costs, ``0.5 x'Px + q'x + constant``, with P's
+    upper triangle (CSC) as OSQP takes it; only quadratic and linear costs are accepted."""
+    known_costs = len(prog.quadratic_costs()) + len(prog.linear_costs())
+    if known_costs != len(prog.GetAllCosts()):
+        raise NerfreachError("program: the osqp backend takes quadratic and linear costs only")
+    n = prog.num_vars()
+    hessian = np.zeros((n, n))
+    linear = np.zeros(n)
+    constant = 0.0
+    for binding in prog.quadratic_costs():
+        cost = binding.evaluator()
+        index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
+        hessian[np.ix_(index, index)] += cost.Q()
+        linear[index] += cost.b()
+        constant += float(cost.c())
+    for binding in prog.linear_costs():
+        cost = binding.evaluator()
+        index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
+        linear[index] += cost.a()
+        constant += float(cost.b())
+    hessian = 0.5 * (hessian + hessian.T)
+    return sp.triu(sp.csc_matrix(hessian), format="csc"), linear, constant
 
 
 def osqp_options(settings: MpcSettings) -> dict[str, float | int]:
@@ -138,27 +164,10 @@ class OsqpWorkspace:
         self.num_vars = n
 
         # Costs: 0.5 x'Px + q'x + constant.
-        known_costs = len(prog.quadratic_costs()) + len(prog.linear_costs())
-        if known_costs != len(prog.GetAllCosts()):
-            raise NerfreachError("program: the osqp backend takes quadratic and linear costs only")
-        hessian = np.zeros((n, n))
-        linear = np.zeros(n)
-        constant = 0.0
-        for binding in prog.quadratic_costs():
-            cost = binding.evaluator()
-            index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
-            hessian[np.ix_(index, index)] += cost.Q()
-            linear[index] += cost.b()
-            constant += float(cost.c())
-        for binding in prog.linear_costs():
-            cost = binding.evaluator()
-            index = np.asarray(prog.FindDecisionVariableIndices(binding.variables()), dtype=int)
-            linear[index] += cost.a()
-            constant += float(cost.b())
-        hessian = 0.5 * (hessian + hessian.T)
-        self._P = sp.triu(sp.csc_matrix(hessian), format="csc")
-        self._q = linear
-        self.cost_constant = constant
+        self._P, self._q, self.cost_constant = program_costs(prog)
+        self._P.sort_indices()
+        self._P_columns = np.repeat(np.arange(n), np.diff(self._P.indptr))
+        self._cost_changed = {"P": False, "q": False}
 
         # Constraints: every binding of the program must be one of the blocks.
         if len(blocks) != len(prog.GetAllConstraints()):
@@ -241,6 +250,28 @@ class OsqpWorkspace:
         """The cost's linear term."""
         return self._q.copy()
 
+    def set_costs(self, P: sp.csc_matrix, q: np.ndarray, constant: float) -> None:
+        """Replaces the cost (P: upper triangle, as ``program_costs`` returns it). P's nonzeros
+        must lie in the pattern read at construction (OSQP updates values, not patterns);
+        entries of that pattern that P lacks become explicit zeros."""
+        dense = sp.csc_matrix(P).toarray()
+        values = dense[self._P.indices, self._P_columns]
+        dense[self._P.indices, self._P_columns] = 0.0
+        if np.any(dense != 0.0):
+            raise NerfreachError("set_costs: P has nonzeros outside the workspace's pattern")
+        if not np.array_equal(values, self._P.data):
+            self._P = sp.csc_matrix((values, self._P.indices, self._P.indptr), shape=self._P.shape)
+            self._cost_changed["P"] = True
+        self.set_linear_cost(q, constant)
+
+    def set_linear_cost(self, q: np.ndarray, constant: float) -> None:
+        """Replaces the cost's linear term q and constant."""
+        q = np.asarray(q, dtype=float).reshape(self.num_vars)
+        if not np.array_equal(q, self._q):
+            self._q = q.copy()
+            self._cost_changed["q"] = True
+        self.cost_constant = float(constant)
+
     def set_obstacle_coefficients(self, values: np.ndarray) -> None:
         """Writes the obstacle block's coefficients (in ``obstacle_pattern`` order)."""
         if len(self._obstacle_positions) == 0:
@@ -294,6 +325,11 @@ class OsqpWorkspace:
                 )
                 self._matrix_changed = False
             self._solver.update(l=self.lower, u=self.upper)
+            if self._cost_changed["P"]:
+                self._solver.update(Px=self._P.data)
+            if self._cost_changed["q"]:
+                self._solver.update(q=self._q)
+        self._cost_changed = {"P": False, "q": False}
         if primal is None:
             primal = np.zeros(self.num_vars)
         if duals is None:

@@ -35,12 +35,13 @@ from nerfreach.scenarios.schema import (
 
 __all__ = ["PACKAGED_SCENARIOS", "load_scenario", "scenario_path", "validate_scenario"]
 
-PACKAGED_SCENARIOS = ("s1", "s2")
+PACKAGED_SCENARIOS = ("s1", "s2", "wall")
 """Names of the scenario files shipped in this package."""
 
 
 def scenario_path(name: str) -> Path:
-    """The path of a packaged scenario file ("s1" or "s2"; a ".yaml" suffix is optional)."""
+    """The path of a packaged scenario file ("s1", "s2" or "wall"; a ".yaml" suffix is
+    optional)."""
     stem = name[:-5] if name.endswith(".yaml") else name
     path = Path(__file__).resolve().parent / f"{stem}.yaml"
     if stem not in PACKAGED_SCENARIOS or not path.is_file():

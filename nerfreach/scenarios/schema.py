@@ -178,6 +178,15 @@ class MpcSpec:
     input_weight: float = 0.05
     """Weight of the input effort sum ||u_k||^2 (>= 0)."""
 
+    global_guide: bool = False
+    """Track a global guide (DESIGN §6, last bullet): at initialization the controller grows
+    Iris regions in the free C-space and finds a path from the start to the goal through them
+    with GcsTrajectoryOptimization (``nerfreach.planning.guide``); each tick the MPC's goal
+    terms pull toward a point a lookahead distance ahead on that path instead of the goal set,
+    until the rest of the path is within that distance. The constraints, the check of every
+    plan and the fallback are the same as without a guide. Off by default; when no path is
+    found the MPC runs unguided (``guide_status`` in metrics.json says why)."""
+
 
 @dataclass
 class Scenario:

@@ -12,6 +12,13 @@ state only). The :class:`~nerfreach.planning.MpcProblem` is built once, at initi
 from the geometry on the input ports (which are read then only: the scene is static), and
 updated in place each tick. It is the solver's workspace (warm start, previous plan for the
 fallback); a new initialization rebuilds it, so each simulation starts afresh.
+
+With ``global_guide=True`` the initialization also builds a
+:class:`~nerfreach.planning.guide.GlobalGuide` (Iris regions and a GCS path from the state at
+initialization to the goal's centre, in the C-space of the problem's obstacles), and each
+tick passes the guide's carrot as the MPC's ``target`` until the rest of the path is within
+the lookahead (then the goal set itself). Like the problem, the guide and the progress along
+it are the controller's workspace, rebuilt at initialization.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from pydrake.systems.framework import Context, LeafSystem, State
 
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem, MpcSettings
+from nerfreach.planning.guide import GlobalGuide, GuideSettings
 
 
 @dataclass(frozen=True)
@@ -120,8 +128,15 @@ class MpcController(LeafSystem):
         arena: the arena Ω (the whole body stays inside it).
         num_obstacles: number of ``obstacle_i`` input ports.
         problem_factory: builds the problem from ``(settings, arena, body, goal, obstacles,
-            error_sets)``; default :class:`~nerfreach.planning.MpcProblem`. Tests pass a
-            wrapper to inject solver failures.
+            error_sets)`` (and ``target_tracking=True`` with a global guide); default
+            :class:`~nerfreach.planning.MpcProblem`. Tests pass a wrapper to inject solver
+            failures.
+        global_guide: build a global guide at initialization and track its carrot.
+        guide_settings: the guide's settings (default ``GuideSettings(max_speed=v_max)``).
+        guide_lookahead: carrot distance along the path (m); default the farthest a plan
+            can end from its start (rest to rest, per-axis bounds, along a diagonal),
+            ``√3 min(v_max T, (u_max − w_max) T²/4)``, ``T = N h``, so that the carrot stays
+            at the edge of the plan's reach and the robot keeps its speed.
     """
 
     def __init__(
@@ -130,9 +145,25 @@ class MpcController(LeafSystem):
         arena: Polytope,
         num_obstacles: int,
         problem_factory=MpcProblem,
+        global_guide: bool = False,
+        guide_settings: GuideSettings | None = None,
+        guide_lookahead: float | None = None,
     ) -> None:
         super().__init__()
         self._settings = settings
+        self._global_guide = bool(global_guide)
+        self._guide_settings = (
+            GuideSettings(max_speed=settings.max_speed)
+            if guide_settings is None
+            else guide_settings
+        )
+        if guide_lookahead is None:
+            T = settings.duration
+            reach = min(settings.max_speed * T, settings.nominal_acceleration * T * T / 4.0)
+            guide_lookahead = float(np.sqrt(3.0)) * reach
+        self._guide_lookahead = float(guide_lookahead)
+        self._guide: GlobalGuide | None = None
+        self._guide_progress = 0.0
         self._arena = arena
         self._problem_factory = problem_factory
         self._problem = None
@@ -171,6 +202,17 @@ class MpcController(LeafSystem):
     def problem(self):
         """The MpcProblem built at initialization (None before)."""
         return self._problem
+
+    @property
+    def guide(self) -> GlobalGuide | None:
+        """The global guide built at initialization (None without ``global_guide``); when its
+        ``success`` is False the MPC runs unguided."""
+        return self._guide
+
+    @property
+    def guide_lookahead(self) -> float:
+        """Carrot distance along the guide's path (m)."""
+        return self._guide_lookahead
 
     def get_state_input_port(self):
         """Returns the input port ``state``."""
@@ -219,9 +261,8 @@ class MpcController(LeafSystem):
         """One MPC tick: solve (or fall back), hold the first input, store plan and stats."""
         if self._problem is None:
             self._build_problem(context)
-        plan = self._problem.solve(
-            np.asarray(self._state_port.Eval(context), dtype=float), context.get_time()
-        )
+        x = np.asarray(self._state_port.Eval(context), dtype=float)
+        plan = self._problem.solve(x, context.get_time(), **self._target_argument(x[:3]))
         control = np.asarray(plan.inputs[0], dtype=float)
         state.get_mutable_discrete_state(self._control_index).SetFromVector(control)
         state.get_mutable_abstract_state(self._plan_index).set_value(plan)
@@ -242,8 +283,19 @@ class MpcController(LeafSystem):
             ),
         )
 
+    def _target_argument(self, position: np.ndarray) -> dict:
+        """``{"target": carrot}`` while the guide leads the MPC, else ``{}``."""
+        guide = self._guide
+        if guide is None or not guide.success:
+            return {}
+        self._guide_progress = max(self._guide_progress, guide.project(position))
+        if guide.path_length - self._guide_progress <= self._guide_lookahead:
+            return {}  # the rest of the path is within reach: the goal set takes over
+        return {"target": guide.carrot(position, self._guide_lookahead, self._guide_progress)}
+
     def _build_problem(self, context: Context) -> None:
         geometry = self._read_geometry(context)
+        extra = {"target_tracking": True} if self._global_guide else {}
         self._problem = self._problem_factory(
             self._settings,
             self._arena,
@@ -251,5 +303,22 @@ class MpcController(LeafSystem):
             geometry.goal,
             geometry.obstacles,
             geometry.error_sets,
+            **extra,
         )
         self._geometry = geometry
+        self._guide = None
+        self._guide_progress = 0.0
+        if self._global_guide:
+            body = geometry.body
+            arena_A = np.asarray(self._arena.A, dtype=float)
+            free = Polytope.from_halfspaces(
+                arena_A, np.asarray(self._arena.b) - body.support(arena_A)
+            )
+            start = np.asarray(self._state_port.Eval(context), dtype=float)[:3]
+            self._guide = GlobalGuide.build(
+                free,
+                self._problem.cspace_obstacles,
+                start,
+                geometry.goal.center(),
+                self._guide_settings,
+            )

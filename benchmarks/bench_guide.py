@@ -1,0 +1,99 @@
+"""Global guide benchmark: the MPC with and without ``mpc.global_guide`` (DESIGN §6).
+
+For the wall scenario (a wall with a slot off to the side between start and goal: a local
+minimum of the plain MPC's objective) and S1 over a few seeds, it simulates the whole diagram
+twice, unguided and guided (Iris regions + GcsTrajectoryOptimization, the MPC tracking a
+carrot on the path), and prints per run: goal reached, time to goal, the length of the
+executed path, the independent check's collision count and minimum clearance, fallbacks,
+and for the guided run the number of regions, the guide's path length and its build time.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_guide.py              # wall, S1 seeds 0-4
+    .venv/bin/python benchmarks/bench_guide.py --s1-seeds 0-1
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from bench_navigation import parse_seeds
+
+from nerfreach.diagrams.navigation import simulate
+from nerfreach.scenarios import load_scenario, scenario_path
+
+
+def executed_path_length(run_dir: Path) -> float:
+    """Length of the executed trajectory (sum of the sampled steps), m."""
+    data = np.genfromtxt(run_dir / "trajectory.csv", delimiter=",", names=True)
+    positions = np.column_stack([data["px"], data["py"], data["pz"]])
+    return float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum())
+
+
+def run_one(name: str, seed: int, guided: bool, work_dir: Path) -> dict:
+    """Simulates one scenario, seed and mode; returns its metrics and the path length."""
+    scenario = load_scenario(scenario_path(name), seed=seed)
+    scenario = dataclasses.replace(
+        scenario, mpc=dataclasses.replace(scenario.mpc, global_guide=guided)
+    )
+    run_dir = work_dir / f"{name}_{seed}_{'guided' if guided else 'plain'}"
+    metrics = simulate(scenario, run_dir, seed=seed, figures=False)
+    metrics["path_length_m"] = executed_path_length(run_dir)
+    return metrics
+
+
+def _cell(value, digits: int = 2) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--s1-seeds", type=parse_seeds, default=parse_seeds("0-4"))
+    args = parser.parse_args()
+    runs = [("wall", 0)] + [("s1", seed) for seed in args.s1_seeds]
+    header = (
+        f"{'scenario':<8} {'seed':>4} {'guide':<5} {'goal':<4} {'t_goal_s':>8} {'path_m':>7} "
+        f"{'coll':>4} {'min_clr_m':>9} {'fallb':>5} {'regions':>7} {'guide_m':>7} "
+        f"{'build_s':>7}"
+    )
+    print(header)
+    print("-" * len(header))
+    work_dir = Path(tempfile.mkdtemp(prefix="bench_guide_"))
+    results = []
+    try:
+        for name, seed in runs:
+            for guided in (False, True):
+                m = run_one(name, seed, guided, work_dir)
+                results.append((name, seed, guided, m))
+                print(
+                    f"{name:<8} {seed:>4} {_cell(guided):<5} {_cell(m['goal_reached']):<4} "
+                    f"{_cell(m['time_to_goal_s'], 1):>8} {_cell(m['path_length_m']):>7} "
+                    f"{m['collisions']:>4} {_cell(m['min_clearance_m'], 3):>9} "
+                    f"{m['fallbacks']:>5} {_cell(m.get('guide_regions')):>7} "
+                    f"{_cell(m.get('guide_path_length_m')):>7} "
+                    f"{_cell(m.get('guide_build_s'), 3):>7}",
+                    flush=True,
+                )
+    finally:
+        shutil.rmtree(work_dir, ignore_errors=True)
+    for guided in (False, True):
+        chosen = [m for _, _, g, m in results if g == guided]
+        reached = sum(m["goal_reached"] for m in chosen)
+        collisions = sum(m["collisions"] for m in chosen)
+        label = "guided" if guided else "plain"
+        print(f"{label:<6}: goal reached {reached}/{len(chosen)}, collisions {collisions}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,172 @@
+"""The global guide (Iris regions + GCS path) and the MPC's target tracking."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from test_planning_mpc import START, _check_plan_constraints, _exact_step, _problem
+
+from nerfreach.diagrams.navigation import simulate
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope, cspace_obstacle
+from nerfreach.planning.guide import GlobalGuide, GuideSettings
+from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
+
+LOWER, UPPER = np.zeros(3), np.full(3, 8.0)
+BODY = Polytope.box([-0.2] * 3, [0.2] * 3)
+# A wall across the box at x in [3.5, 4] with a slot at y > 6.5.
+WALL = Polytope.box([3.5, -1.0, -1.0], [4.0, 6.5, 9.0])
+CSPACE = [cspace_obstacle(WALL, BODY)]
+START_POINT = np.array([1.0, 2.0, 4.0])
+GOAL_POINT = np.array([7.0, 2.0, 4.0])
+
+
+def _outside(points, obstacles, margin=0.0):
+    """Per point: outside every obstacle by more than ``margin`` (some facet separates)."""
+    points = np.atleast_2d(points)
+    free = np.ones(len(points), dtype=bool)
+    for obstacle in obstacles:
+        A = obstacle.A / np.linalg.norm(obstacle.A, axis=1, keepdims=True)
+        b = obstacle.b / np.linalg.norm(obstacle.A, axis=1)
+        free &= np.max(points @ A.T - b, axis=1) > margin
+    return free
+
+
+@pytest.fixture(scope="module")
+def guide():
+    return GlobalGuide.build((LOWER, UPPER), CSPACE, START_POINT, GOAL_POINT)
+
+
+def test_regions_are_collision_free_and_hold_start_and_goal(guide):
+    assert guide.success, guide.status
+    assert 2 <= guide.num_regions <= GuideSettings().max_regions
+    assert any(region.PointInSet(START_POINT) for region in guide.regions)
+    assert any(region.PointInSet(GOAL_POINT) for region in guide.regions)
+    rng = np.random.default_rng(0)
+    clearance = GuideSettings().clearance
+    points = rng.uniform(LOWER, UPPER, (20000, 3))
+    for region in guide.regions:
+        samples = points[np.all(points @ region.A().T <= region.b(), axis=1)]
+        assert len(samples) > 50
+        assert _outside(samples, CSPACE, margin=clearance - 1e-6).all()
+        assert np.all(samples >= LOWER + clearance - 1e-6)
+        assert np.all(samples <= UPPER - clearance + 1e-6)
+
+
+def test_path_connects_start_to_goal_through_free_space(guide):
+    waypoints = guide.waypoints
+    np.testing.assert_allclose(waypoints[0], START_POINT)
+    np.testing.assert_allclose(waypoints[-1], GOAL_POINT)
+    steps = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    assert steps.max() <= GuideSettings().waypoint_spacing + 1e-9
+    assert _outside(waypoints, CSPACE).all()
+    # every point of the polyline, not only the waypoints (dense along each segment)
+    fractions = np.linspace(0.0, 1.0, 11)[:, None, None]
+    dense = (waypoints[:-1] + fractions * (waypoints[1:] - waypoints[:-1])).reshape(-1, 3)
+    assert _outside(dense, CSPACE).all()
+    assert waypoints[:, 1].max() > 6.5  # through the slot
+    assert guide.path_length == pytest.approx(steps.sum())
+    assert guide.path_length > np.linalg.norm(GOAL_POINT - START_POINT)
+
+
+def test_carrot_moves_forward_along_the_path(guide):
+    lookahead = 1.0
+    previous = -np.inf
+    for point in guide.waypoints[::3]:
+        carrot = guide.carrot(point + 0.05, lookahead)
+        arc = guide.project(carrot)
+        assert arc >= previous - 1e-9
+        previous = arc
+    np.testing.assert_allclose(guide.carrot(GOAL_POINT, lookahead), GOAL_POINT)
+    np.testing.assert_allclose(guide.point_at(0.0), START_POINT)
+    assert guide.project(guide.point_at(2.5)) == pytest.approx(2.5, abs=1e-6)
+    # progress keeps the carrot from moving back
+    far = guide.carrot(START_POINT, lookahead, progress=5.0)
+    assert guide.project(far) == pytest.approx(6.0, abs=1e-6)
+
+
+def test_no_path_is_a_result_not_an_exception():
+    closed = [cspace_obstacle(Polytope.box([3.5, -1, -1], [4.0, 9, 9]), BODY)]
+    settings = GuideSettings(max_regions=4, num_samples=500)
+    blocked = GlobalGuide.build((LOWER, UPPER), closed, START_POINT, GOAL_POINT, settings)
+    assert not blocked.success and "no path" in blocked.status
+    assert len(blocked.waypoints) == 0 and blocked.path_length == 0.0
+    inside = GlobalGuide.build((LOWER, UPPER), CSPACE, START_POINT, np.array([3.75, 2, 4]))
+    assert not inside.success and "goal" in inside.status
+    with pytest.raises(NerfreachError):
+        inside.point_at(0.0)
+
+
+def test_mpc_with_a_target_keeps_every_constraint():
+    """Closed loop toward targets (then the goal set): every verified plan satisfies every
+    constraint, re-derived from the settings; the osqp and drake backends agree."""
+    positions = {}
+    for backend in ("osqp", "drake"):
+        problem = _problem(
+            dataclasses.replace(_problem().settings, solver_backend=backend),
+            target_tracking=True,
+        )
+        rng = np.random.default_rng(0)
+        state = START.copy()
+        trace = []
+        for tick in range(36):
+            target = np.array([4.5, 0.8, 0.8]) if tick < 24 else None
+            plan = problem.solve(state, tick * 0.1, target=target)
+            assert plan.success, plan.status
+            _check_plan_constraints(problem, plan, state)
+            state = _exact_step(state, plan.inputs[0] + rng.uniform(-0.05, 0.05, 3), 0.1)
+            trace.append(state[:3])
+        positions[backend] = np.array(trace)
+        assert positions[backend][23, 0] > 3.4  # went toward the target (x), not the goal
+    np.testing.assert_allclose(positions["osqp"], positions["drake"], atol=2e-2)
+
+
+def test_tracking_workspace_is_the_program():
+    """After tracking ticks (and a switch back), the workspace's P, q and constant equal the
+    MathematicalProgram's costs."""
+    problem = _problem(target_tracking=True)
+    workspace = problem._workspace
+    rng = np.random.default_rng(2)
+    state = START.copy()
+    for tick, target in enumerate([np.array([3.0, 1.0, 0.5])] * 3 + [None, np.array([1, 2, 3.0])]):
+        plan = problem.solve(state, tick * 0.1, target=target)
+        state = np.concatenate([plan.positions[1], plan.velocities[1]])
+        prog = problem.program
+        for _ in range(2):
+            x = rng.normal(size=prog.num_vars())
+            cost = sum(prog.EvalBinding(binding, x)[0] for binding in prog.GetAllCosts())
+            P = workspace.P().toarray()
+            P = P + np.triu(P, 1).T
+            np.testing.assert_allclose(
+                0.5 * x @ P @ x + workspace.q() @ x + workspace.cost_constant, cost, rtol=1e-12
+            )
+
+
+def test_tracking_off_by_default_and_unchanged_without_target():
+    with pytest.raises(NerfreachError, match="target_tracking"):
+        _problem().solve(START, 0.0, target=np.ones(3))
+    with pytest.raises(NerfreachError, match="target"):
+        _problem(target_tracking=True).solve(START, 0.0, target=np.ones(2))
+    plain, tracking = _problem(), _problem(target_tracking=True)
+    state_plain = state_tracking = START.copy()
+    for tick in range(5):
+        a = plain.solve(state_plain, tick * 0.1)
+        b = tracking.solve(state_tracking, tick * 0.1)
+        np.testing.assert_allclose(a.positions, b.positions, atol=1e-6)
+        state_plain = np.concatenate([a.positions[1], a.velocities[1]])
+        state_tracking = np.concatenate([b.positions[1], b.velocities[1]])
+
+
+def test_wall_scenario_guided_reaches_goal_collision_free(tmp_path):
+    scenario = load_scenario(scenario_path("wall"))
+    assert scenario.mpc.global_guide is False
+    guided = dataclasses.replace(scenario, mpc=dataclasses.replace(scenario.mpc, global_guide=True))
+    metrics = simulate(guided, tmp_path / "guided", figures=False, duration_s=20.0)
+    assert metrics["goal_reached"] and metrics["collisions"] == 0
+    assert metrics["guide_regions"] >= 2 and metrics["guide_path_length_m"] > 6.0
+    # the plain MPC stalls behind the wall
+    plain = simulate(scenario, tmp_path / "plain", figures=False, duration_s=8.0)
+    assert not plain["goal_reached"] and plain["final_goal_distance_m"] > 3.0
+    assert "guide_regions" not in plain
+    resolved = resolve_scenario(scenario)
+    assert resolved.goal_distance(resolved.start_position) > 5.0
