@@ -155,3 +155,26 @@ def test_distance_errors():
         signed_distance([0, np.nan, 0], cube)
     with pytest.raises(NerfreachError, match="tol"):
         intersects(cube, cube, tol=-1.0)
+
+
+def test_flat_body_beside_a_box_face_has_the_gap_as_distance():
+    """Regression: coplanar support points made a flat full simplex read as contact.
+
+    The quadrotor's hull (many vertices on its two flat caps) is placed at a known gap in
+    front of a large box's face, its footprint inside the face: the distance is the gap.
+    """
+    from nerfreach.nerf.objects import quadrotor_mesh
+
+    body = Polytope.from_points(quadrotor_mesh().vertices)
+    wall = Polytope.box([3.5, -0.5, -0.5], [4.0, 6.5, 8.5])
+    reach_x = float(body.vertices[:, 0].max())
+    rng = np.random.default_rng(3)
+    offsets = [np.array([3.2336286, 1.99029952, 3.98103919])]  # the case that exposed it
+    for _ in range(300):
+        gap = float(rng.uniform(1e-3, 0.1))
+        offsets.append(
+            np.array([3.5 - gap - reach_x, rng.uniform(0.5, 5.5), rng.uniform(0.5, 7.5)])
+        )
+    for offset in offsets:
+        gap = 3.5 - offset[0] - reach_x
+        assert distance(body.translate(offset), wall) == pytest.approx(gap, abs=1e-9), offset

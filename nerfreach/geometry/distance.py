@@ -71,6 +71,36 @@ def _solve_small(matrix: list[list[float]], rhs: list[float]) -> list[float] | N
     return solution[0].tolist()
 
 
+def _is_flat(simplex: list[list[float]], tolerance: float = 1e-9) -> bool:
+    """Whether ``dim + 1`` points span less than the whole space (relative volume)."""
+    points = np.array(simplex)
+    edges = points[1:] - points[0]
+    lengths = np.linalg.norm(edges, axis=1)
+    if lengths.min() == 0.0:
+        return True
+    return abs(float(np.linalg.det(edges))) <= tolerance * float(np.prod(lengths))
+
+
+def _nearest_on_proper_faces(
+    gram: list[list[float]], dim: int
+) -> tuple[list[int], list[float], float]:
+    """Nearest point to the origin over the faces of at most ``dim`` points of a simplex.
+
+    Used when a full simplex of ``dim + 1`` points is degenerate (nearly flat): its affine
+    hull is then a hyperplane, not the whole space, and the nearest point lies on one of its
+    proper faces (Carathéodory in the hyperplane), which are enumerated here.
+    """
+    size = len(gram)
+    best: tuple[list[int], list[float], float] = ([0], [1.0], gram[0][0])
+    for length in range(1, dim + 1):
+        for subset in itertools.combinations(range(size), length):
+            sub_gram = [[gram[i][j] for j in subset] for i in subset]
+            support, weights, squared = _nearest_on_simplex(sub_gram)
+            if squared < best[2]:
+                best = ([subset[i] for i in support], weights, squared)
+    return best
+
+
 def _nearest_on_simplex(gram: list[list[float]]) -> tuple[list[int], list[float], float]:
     """Nearest point to the origin of the simplex whose Gram matrix is ``gram``.
 
@@ -156,6 +186,10 @@ def gjk(vertices_p: np.ndarray, vertices_q: np.ndarray) -> tuple[float, np.ndarr
         simplex.append(w)
         pairs.append((index_p, index_q))
         support, weights, squared = _nearest_on_simplex(gram)
+        if len(support) == dim + 1 and _is_flat(simplex):
+            # A flat full simplex (e.g. support points on parallel faces) spans only a
+            # hyperplane, so its interior weights do not mean it contains the origin.
+            support, weights, squared = _nearest_on_proper_faces(gram, dim)
         if support != list(range(len(simplex))):
             simplex = [simplex[i] for i in support]
             pairs = [pairs[i] for i in support]
@@ -164,7 +198,7 @@ def gjk(vertices_p: np.ndarray, vertices_q: np.ndarray) -> tuple[float, np.ndarr
             # No progress (round-off): the current simplex is as good as it gets.
             break
         upper_squared = squared
-        if squared <= zero_distance * zero_distance or len(simplex) == dim + 1:
+        if squared <= zero_distance * zero_distance or len(support) == dim + 1:
             touching = True
             break
         direction = [
