@@ -167,6 +167,7 @@ def test_wall_scenario_guided_reaches_goal_collision_free(tmp_path):
     # the plain MPC stalls behind the wall
     plain = simulate(scenario, tmp_path / "plain", figures=False, duration_s=8.0)
     assert not plain["goal_reached"] and plain["final_goal_distance_m"] > 3.0
+    assert plain["collisions"] == 0
     assert "guide_regions" not in plain
     resolved = resolve_scenario(scenario)
     assert resolved.goal_distance(resolved.start_position) > 5.0
