@@ -90,8 +90,12 @@ def _run_hull(args: argparse.Namespace) -> int:
 
 def _run_simulate(args: argparse.Namespace) -> int:
     from nerfreach.diagrams.navigation import simulate
+    from nerfreach.scenarios import PACKAGED_SCENARIOS, scenario_path
 
-    metrics = simulate(args.scenario, args.out, meshcat=args.meshcat, seed=args.seed)
+    scenario = args.scenario
+    if not scenario.exists() and str(scenario) in PACKAGED_SCENARIOS:
+        scenario = scenario_path(str(scenario))
+    metrics = simulate(scenario, args.out, meshcat=args.meshcat, seed=args.seed)
     _print_summary(metrics)
     return 0
 
@@ -191,7 +195,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the reachable-set MPC on SCENARIO.yaml and write the recording, "
         "trajectory, scene, metrics, figures and diagram into RUN.",
     )
-    simulate.add_argument("scenario", type=Path, help="scenario YAML file")
+    simulate.add_argument(
+        "scenario",
+        type=Path,
+        help="scenario YAML file, or a packaged scenario's name: s1, s2, wall",
+    )
     simulate.add_argument("--out", type=Path, required=True, help="run folder to write")
     simulate.add_argument("--meshcat", action="store_true", help="serve a live Meshcat viewer")
     simulate.add_argument("--seed", type=int, default=None, help="override the scenario's seed")

@@ -1,5 +1,6 @@
 """The command line: help texts, and one-line errors instead of tracebacks."""
 
+import json
 import subprocess
 import sys
 
@@ -65,3 +66,10 @@ def test_missing_input_gives_one_line_error_naming_it(args, tmp_path):
     assert len(lines) == 1, result.stderr
     assert "Traceback" not in result.stderr
     assert "missing" in lines[0]
+
+
+def test_simulate_accepts_a_packaged_scenario_name(tmp_path):
+    result = _run_cli("simulate", "s2", "--out", "run", "--seed", "1", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["goal_reached"] and metrics["collisions"] == 0
