@@ -61,12 +61,15 @@ def test_short_advance_follows_the_zero_order_hold_dynamics():
     assert np.all(np.abs(trajectory.actuation_errors) <= w_max)
     assert np.all(np.abs(trajectory.controls) <= u_max - w_max + 1e-9)
     assert np.any(np.abs(trajectory.actuation_errors) > 0.0)
-    # The latest plan is the last tick's (a fresh one starts at that tick's state); the
-    # held control is its first input. R(T) is published.
+    # The latest plan is the last tick's (a fresh one starts at that tick's measured state,
+    # which is off the true state by a seeded error inside E0, never more); the held control
+    # is its first input. R(T) is published.
     plan = controller.get_plan(controller.GetMyContextFromRoot(context))
     assert plan.fallback == statistics.fallbacks[-1]
     if not plan.fallback:
-        np.testing.assert_allclose(plan.positions[0], trajectory.positions[-2], atol=1e-9)
+        offset = np.abs(plan.positions[0] - trajectory.positions[-2])
+        assert np.all(offset <= resolved.dynamics.estimation_error_position + 1e-12)
+        assert np.any(offset > 0.0)
     np.testing.assert_allclose(trajectory.controls[-2], plan.inputs[0])
     estimator_context = navigation.estimator.GetMyContextFromRoot(context)
     reachable = navigation.estimator.get_reachable_set_output_port().Eval(estimator_context)

@@ -2,11 +2,15 @@
 
 ::
 
-    NerfGeometrySource(body, goal, obstacle_i) ──polytopes──────────────────┐
-    ActuationErrorSource ──w──┐                                             ▼
-    MpcController ──u──► Multiplexer ──[u; w]──► plant (LinearSystem) ──x──┬──► MpcController
-          ▲   └──plan──► NavigationVisualizer ◄──R(T)── ReachableSetEstimator ◄┘
-          └──────────────E(t_k)─────────────────────────┘
+    NerfGeometrySource(body, goal, obstacle_i) ──polytopes──────────────────────┐
+    ActuationErrorSource ──w──┐                                                 ▼
+    MpcController ──u──► Multiplexer ──[u; w]──► plant (LinearSystem) ──x──► Adder ──x̂──► MPC
+          ▲   └──plan──► NavigationVisualizer     estimation error ──n──┘        │
+          │                  ▲                                                   ▼
+          └──────E(t_k)──────┴──R(T)─────────────────────── ReachableSetEstimator
+
+The controller and the estimator see ``x̂ = x + n`` with ``n`` a seeded error inside E0; the
+logged trajectory is the true state ``x``.
 
 :func:`build_navigation_diagram` wires it from a resolved scenario; :func:`simulate` runs a
 scenario file and writes a run folder (see its docstring). The safety figures of a run
@@ -28,7 +32,7 @@ import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
-from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink
+from pydrake.systems.primitives import Adder, LogVectorOutput, Multiplexer, VectorLogSink
 
 from nerfreach.errors import NerfreachError
 from nerfreach.io_utils import atomic_write_json, atomic_write_text
@@ -64,6 +68,8 @@ TRAJECTORY_COLUMNS = (
 actuation error w (the plant applies ``u + w`` on ``[t_k, t_{k+1})``)."""
 
 REST_SPEED = 0.05
+MEASUREMENT_SEED_OFFSET = 7919
+"""Offset of the measurement error's seed from the actuation error's, so the two differ."""
 """Speed (m/s) under which the robot counts as at rest for the early stop."""
 
 FIGURE_REACH_PERIOD_S = 2.0
@@ -100,6 +106,7 @@ def build_navigation_diagram(
     problem_factory=MpcProblem,
     recording: bool = True,
     actuation_error: bool = True,
+    estimation_error: bool = True,
 ) -> NavigationDiagram:
     """Wires the navigation diagram of a resolved scenario.
 
@@ -111,6 +118,9 @@ def build_navigation_diagram(
         recording: whether the visualizer draws per-tick objects for a recording.
         actuation_error: whether the simulated plant gets a random error inside W (when
             false the error is zero; the planner still plans for W).
+        estimation_error: whether the controller and estimator see the state with a random
+            measurement error inside E0 (the logged trajectory and the clearance check use
+            the true state).
 
     Returns:
         The :class:`NavigationDiagram`.
@@ -165,12 +175,27 @@ def build_navigation_diagram(
         ),
     )
     applied = builder.AddNamedSystem("applied_input", Multiplexer([3, 3]))
+    estimation_half_widths = [dynamics.estimation_error_position] * 3 + [
+        dynamics.estimation_error_velocity
+    ] * 3
+    measurement_error = builder.AddNamedSystem(
+        "estimation_error",
+        ActuationErrorSource(
+            estimation_half_widths if estimation_error else [0.0] * 6,
+            period=control_period,
+            seed=seed + MEASUREMENT_SEED_OFFSET,
+            port_name="estimation_error",
+        ),
+    )
+    measured = builder.AddNamedSystem("measured_state", Adder(2, 6))
+    builder.Connect(plant.get_output_port(), measured.get_input_port(0))
+    builder.Connect(measurement_error.get_output_port(), measured.get_input_port(1))
 
     builder.Connect(controller.get_control_output_port(), applied.get_input_port(0))
     builder.Connect(error_source.get_actuation_error_output_port(), applied.get_input_port(1))
     builder.Connect(applied.get_output_port(0), plant.get_input_port())
-    builder.Connect(plant.get_output_port(), estimator.get_state_input_port())
-    builder.Connect(plant.get_output_port(), controller.get_state_input_port())
+    builder.Connect(measured.get_output_port(), estimator.get_state_input_port())
+    builder.Connect(measured.get_output_port(), controller.get_state_input_port())
     builder.Connect(body_source.get_polytope_output_port(), controller.get_body_input_port())
     builder.Connect(goal_source.get_polytope_output_port(), controller.get_goal_input_port())
     for index, source in enumerate(obstacle_sources):

@@ -55,6 +55,9 @@ def make_double_integrator_plant(
 class ActuationErrorSource(LeafSystem):
     """A seeded, piecewise-constant actuation error ``w`` drawn uniformly inside a box ``W``.
 
+    Any bounded error box fits the same mould: the navigation diagram also uses one, with
+    ``port_name="estimation_error"``, for the measurement error inside ``E0``.
+
     The value is held in discrete state and redrawn every ``period`` seconds (offset 0). The
     draw at tick ``k`` depends only on ``(seed, k)``, so a run is reproducible and a fresh
     context replays the same sequence.
@@ -70,9 +73,16 @@ class ActuationErrorSource(LeafSystem):
         period: seconds between draws (use the control period, so that ``u + w`` is constant
             between control ticks and the executed trajectory is piecewise quadratic).
         seed: the random seed.
+        port_name: name of the output port.
     """
 
-    def __init__(self, half_widths: Sequence[float], period: float, seed: int = 0) -> None:
+    def __init__(
+        self,
+        half_widths: Sequence[float],
+        period: float,
+        seed: int = 0,
+        port_name: str = "actuation_error",
+    ) -> None:
         super().__init__()
         half_widths = np.asarray(half_widths, dtype=float).reshape(-1)
         if not np.all(np.isfinite(half_widths)) or np.any(half_widths < 0):
@@ -90,12 +100,10 @@ class ActuationErrorSource(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=self._period, offset_sec=0.0, update=self.UpdateActuationError
         )
-        self._actuation_error_port = self.DeclareStateOutputPort(
-            "actuation_error", self._error_state_index
-        )
+        self._actuation_error_port = self.DeclareStateOutputPort(port_name, self._error_state_index)
 
     def get_actuation_error_output_port(self):
-        """Returns the output port ``actuation_error`` (size = number of axes)."""
+        """Returns the error output port (size = number of axes)."""
         return self._actuation_error_port
 
     def draw(self, tick: int) -> np.ndarray:
