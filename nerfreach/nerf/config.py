@@ -19,9 +19,9 @@ class FieldConfig:
 
     num_voxels_initial: int = 48**3
     """Density-grid voxel budget at the start of training (coarse)."""
-    num_voxels_final: int = 128**3
+    num_voxels_final: int = 176**3
     """Density-grid voxel budget after the last coarse-to-fine growth step."""
-    feature_voxel_ratio: float = 2.0
+    feature_voxel_ratio: float = 3.0
     """The feature grid's voxel edge is this many density voxels (a coarser colour grid)."""
     feature_channels: int = 12
     """Channels of the feature grid decoded by the MLP."""
@@ -37,7 +37,7 @@ class FieldConfig:
 class SamplingConfig:
     """Ray marching."""
 
-    step_ratio: float = 0.5
+    step_ratio: float = 0.6
     """Distance between samples along a ray, in voxel edge lengths of the current grid."""
     max_samples_per_ray: int = 1024
     """Upper bound on samples per ray (before empty-space skipping)."""
@@ -86,8 +86,9 @@ class TrainerConfig:
     """Steps at which the density grid grows toward ``num_voxels_final`` (coarse to fine)."""
     occupancy_update_iterations: tuple[int, ...] = (100, 150, 250, 350, 450)
     """Steps at which the empty-space mask is refreshed from the density."""
-    learning_rate_density: float = 0.1
-    """Adam learning rate of the density grid."""
+    learning_rate_density: float = 1.0
+    """Adam learning rate of the density grid (high: with 0.1 the short run left surfaces
+    soft, ray-termination spread about one voxel, which the default margin pays for)."""
     learning_rate_features: float = 0.1
     """Adam learning rate of the feature grid."""
     learning_rate_decoder: float = 2e-3

@@ -17,18 +17,6 @@ from scipy import ndimage
 from nerfreach.errors import NerfreachError
 
 
-@dataclass
-class RayBundle:
-    """A batch of rays (all tensors share the leading dimension R)."""
-
-    origins: torch.Tensor
-    """(R, 3) ray origins (camera centres), world frame."""
-    directions: torch.Tensor
-    """(R, 3) unit directions, world frame."""
-    z_scale: torch.Tensor
-    """(R,) factor from distance along the ray to the camera's z-depth."""
-
-
 def camera_rays(
     camera_to_world: np.ndarray,
     fx: float,
