@@ -1,6 +1,8 @@
 """recording.html opens in headless Chromium, offline, and draws a non-blank 3-D canvas."""
 
+import os
 import shutil
+import signal
 import subprocess
 
 import numpy as np
@@ -20,7 +22,11 @@ pytestmark = pytest.mark.skipif(
 
 
 def _screenshot(url: str, out_png, profile_dir, budget_ms: int = 3000) -> np.ndarray:
-    """Renders ``url`` headless and returns the screenshot as an (H, W, 3) uint8 array."""
+    """Renders ``url`` headless and returns the screenshot as an (H, W, 3) uint8 array.
+
+    Headless Chromium now and then hangs after taking a screenshot; each attempt runs in its
+    own process group, which is killed whole after a timeout, and is tried up to 3 times.
+    """
     command = [
         CHROMIUM,
         "--headless",
@@ -38,8 +44,23 @@ def _screenshot(url: str, out_png, profile_dir, budget_ms: int = 3000) -> np.nda
         f"--screenshot={out_png}",
         url,
     ]
-    completed = subprocess.run(command, capture_output=True, text=True, timeout=120)
-    assert out_png.is_file(), f"no screenshot; chromium said:\n{completed.stderr[-2000:]}"
+    stderr = ""
+    for _ in range(3):
+        process = subprocess.Popen(
+            command,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
+        try:
+            stderr = process.communicate(timeout=60)[1]
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            stderr = process.communicate()[1]
+        if out_png.is_file():
+            break
+    assert out_png.is_file(), f"no screenshot; chromium said:\n{stderr[-2000:]}"
     return np.asarray(Image.open(out_png).convert("RGB"))
 
 
