@@ -22,7 +22,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from bench_navigation import parse_seeds
+from bench_navigation import _format, parse_seeds
 
 from nerfreach.diagrams.navigation import simulate
 from nerfreach.scenarios import load_scenario, scenario_path
@@ -47,16 +47,6 @@ def run_one(name: str, seed: int, guided: bool, work_dir: Path) -> dict:
     return metrics
 
 
-def _cell(value, digits: int = 2) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return f"{value:.{digits}f}"
-    return str(value)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--s1-seeds", type=parse_seeds, default=parse_seeds("0-4"))
@@ -77,12 +67,12 @@ def main() -> None:
                 m = run_one(name, seed, guided, work_dir)
                 results.append((name, seed, guided, m))
                 print(
-                    f"{name:<8} {seed:>4} {_cell(guided):<5} {_cell(m['goal_reached']):<4} "
-                    f"{_cell(m['time_to_goal_s'], 1):>8} {_cell(m['path_length_m']):>7} "
-                    f"{m['collisions']:>4} {_cell(m['min_clearance_m'], 3):>9} "
-                    f"{m['fallbacks']:>5} {_cell(m.get('guide_regions')):>7} "
-                    f"{_cell(m.get('guide_path_length_m')):>7} "
-                    f"{_cell(m.get('guide_build_s'), 3):>7}",
+                    f"{name:<8} {seed:>4} {_format(guided):<5} {_format(m['goal_reached']):<4} "
+                    f"{_format(m['time_to_goal_s'], 1):>8} {_format(m['path_length_m']):>7} "
+                    f"{m['collisions']:>4} {_format(m['min_clearance_m'], 3):>9} "
+                    f"{m['fallbacks']:>5} {_format(m.get('guide_regions')):>7} "
+                    f"{_format(m.get('guide_path_length_m')):>7} "
+                    f"{_format(m.get('guide_build_s'), 3):>7}",
                     flush=True,
                 )
     finally:
