@@ -3,6 +3,7 @@
 import json
 
 import pytest
+from test_diagram_navigation import RUN_FILES
 
 from nerfreach.demo import DemoSettings, run_demo
 
@@ -15,15 +16,7 @@ def test_demo_writes_every_output_and_reuses_the_cache(tmp_path, capsys):
     summary = run_demo(out, settings=TINY)
     for name in ("s1", "s2"):
         run = out / "runs" / name
-        for file in (
-            "recording.html",
-            "trajectory.csv",
-            "scene.json",
-            "metrics.json",
-            "trajectory.png",
-            "timeseries.png",
-            "diagram.dot",
-        ):
+        for file in RUN_FILES:
             assert (run / file).is_file(), (name, file)
         metrics = summary["runs"][name]
         assert metrics["collisions"] == 0

@@ -8,21 +8,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from test_planning_mpc import ARENA, BODY, GOAL, OBSTACLES, SETTINGS, START
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, distance
-from nerfreach.planning import MpcProblem, MpcSettings
+from nerfreach.planning import MpcProblem
 from nerfreach.planning.hold import hold_envelope, hold_input
-
-SETTINGS = MpcSettings(horizon=15, time_step=0.1, max_acceleration=2.0, max_speed=1.5)
-ARENA = Polytope.box([0, 0, 0], [5, 5, 5])
-BODY = Polytope.box([-0.2, -0.25, -0.15], [0.25, 0.2, 0.15])
-GOAL = Polytope.box([4.0, 4.0, 4.0], [4.6, 4.6, 4.6])
-OBSTACLES = [
-    Polytope.box([1.6, 1.5, 1.4], [3.0, 3.1, 3.2]),
-    Polytope.box([3.2, 3.4, 2.8], [4.2, 4.8, 3.6]),
-]
-START = np.array([0.6, 0.6, 0.6, 0.0, 0.0, 0.0])
 
 
 def _step(state, u, w_pieces, dt):
