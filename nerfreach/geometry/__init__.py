@@ -12,11 +12,17 @@ from nerfreach.geometry.distance import (
     signed_distance,
     signed_distances,
 )
-from nerfreach.geometry.minkowski import cspace_obstacle, minkowski_sum, minkowski_sum_support
+from nerfreach.geometry.minkowski import (
+    cspace_obstacle,
+    minkowski_sum,
+    minkowski_sum_support,
+    pontryagin_difference,
+)
 from nerfreach.geometry.polytope import (
     Polytope,
     convex_hull,
     load_polytope_json,
+    normalized_halfspaces,
     save_polytope_json,
 )
 from nerfreach.geometry.simplify import SimplifiedPolytope, simplify
@@ -34,6 +40,8 @@ __all__ = [
     "load_polytope_json",
     "minkowski_sum",
     "minkowski_sum_support",
+    "normalized_halfspaces",
+    "pontryagin_difference",
     "save_polytope_json",
     "signed_distance",
     "signed_distances",

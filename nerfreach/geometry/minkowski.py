@@ -148,3 +148,17 @@ def cspace_obstacle(obstacle: Polytope, body: Polytope) -> Polytope:
     if _is_axis_aligned_box(obstacle) and not _is_axis_aligned_box(body):
         _allowed_signs(body)  # cached on the body and carried to its reflection
     return minkowski_sum(obstacle, body.reflect())
+
+
+def pontryagin_difference(P: Polytope, Q: Polytope) -> Polytope:
+    """``P ⊖ Q = {x : x + Q ⊆ P}``, exactly: ``{x : a_j^T x <= b_j − h_Q(a_j)}`` over P's facets.
+
+    With P the arena Ω and Q the body S this is Ω ⊖ S, the positions of the body's origin at
+    which the whole body lies inside the arena. Raises a ``NerfreachError`` when Q does not
+    fit inside P (the difference is empty or flat).
+    """
+    P = _check_polytope(P, "P")
+    Q = _check_polytope(Q, "Q")
+    _check_same_dimension(P, Q, "P and Q")
+    b = np.asarray(P.b, dtype=float) - np.asarray(Q.support(P.A), dtype=float)
+    return Polytope.from_halfspaces(P.A, b)

@@ -159,7 +159,7 @@ class Polytope:
         if A.shape[1] < 1 or A.shape[0] < 1:
             raise NerfreachError(f"A must have shape (m, n) with m, n >= 1, got {A.shape}")
         b = as_float_array(b, "b", (A.shape[0],))
-        A, b = _normalise_rows(A, b)
+        A, b = normalized_halfspaces(A, b)
         interior = _chebyshev_interior_point(A, b)
         return _from_halfspaces_with_interior(A, b, interior, "A, b")
 
@@ -332,7 +332,7 @@ class Polytope:
         if A.shape[0] < 1 or A.shape[1] < 1:
             raise NerfreachError(f"{source}: key 'A' must be a non-empty (m, n) array")
         b = as_float_array(d["b"], f"{source}: key 'b'", (A.shape[0],))
-        A, b = _normalise_rows(A, b, f"{source}: key 'b'")
+        A, b = normalized_halfspaces(A, b, f"{source}: key 'b'")
         interior = None
         if d.get("vertices") is not None:
             vertices = as_float_array(
@@ -435,9 +435,11 @@ def _hull_of(points: Any, name: str) -> Polytope:
     return polytope
 
 
-def _normalise_rows(
-    A: np.ndarray, b: np.ndarray, b_name: str = "b"
-) -> tuple[np.ndarray, np.ndarray]:
+def normalized_halfspaces(A: Any, b: Any, b_name: str = "b") -> tuple[np.ndarray, np.ndarray]:
+    """``(A, b)`` of ``{x : A x <= b}`` with unit rows; zero rows that hold are dropped, and a
+    zero row that cannot hold (``0 <= b_i < 0``) raises, naming ``b_name``."""
+    A = np.asarray(A, dtype=float)
+    b = np.asarray(b, dtype=float)
     norms = np.linalg.norm(A, axis=1)
     zero = norms <= ZERO_ROW_TOLERANCE
     if np.any(zero & (b < 0.0)):

@@ -18,12 +18,16 @@ from nerfreach.errors import NerfreachError
 from nerfreach.planning.hold import hold_spectral_radius
 
 __all__ = [
+    "MPC_MODES",
     "MPC_PRESETS",
     "OSQP_OPTION_NAMES",
     "MpcSettings",
     "Plan",
 ]
 
+
+MPC_MODES = ("facets", "corridor")
+"""The values of ``MpcSettings.mode``."""
 
 OSQP_OPTION_NAMES = frozenset(
     {
@@ -153,6 +157,12 @@ class MpcSettings:
     """Warm-start the "osqp" backend from the shifted previous solution (False: each tick
     starts from zero; for comparison). Drake's OsqpSolver ignores initial guesses."""
 
+    mode: str = "facets"
+    """How obstacles enter the QP. "facets": per obstacle and segment, the facet of the
+    inflated C-space obstacle that best separates the previous plan (the paper's form,
+    DESIGN §6). "corridor": the rows of convex free regions along a route (DESIGN §6b),
+    independent of the obstacle count."""
+
     def __post_init__(self) -> None:
         def check(condition: bool, name: str, expected: str) -> None:
             if not condition:
@@ -271,6 +281,7 @@ class MpcSettings:
             '"osqp" or "drake"',
         )
         check(isinstance(self.warm_start, bool), "warm_start", "True or False")
+        check(self.mode in MPC_MODES, "mode", " or ".join(f'"{m}"' for m in MPC_MODES))
         check(
             isinstance(self.solver_options, tuple)
             and all(
