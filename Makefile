@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= outputs
 
-.PHONY: setup demo test lint format bench clean
+.PHONY: setup demo test test-fast lint format bench clean
 
 setup: $(STAMP)
 
@@ -31,9 +31,15 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest tests
 
+# The edit-test loop: everything but the tests marked slow (full missions, trainings).
+test-fast: $(STAMP)
+	$(PY) -m pytest tests -m "not slow"
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check nerfreach tests benchmarks examples
 	$(VENV)/bin/ruff format --check nerfreach tests benchmarks examples
+	$(VENV)/bin/mypy nerfreach/geometry nerfreach/reach nerfreach/planning
+	$(PY) -m pytest -q tests/test_import_direction.py
 
 format: $(STAMP)
 	$(VENV)/bin/ruff format nerfreach tests benchmarks examples
