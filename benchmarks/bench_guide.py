@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from bench_navigation import _format, parse_seeds
 
-from nerfreach.diagrams.navigation import simulate
+from nerfreach.runs import simulate
 from nerfreach.scenarios import load_scenario, scenario_path
 
 
@@ -42,7 +42,7 @@ def run_one(name: str, seed: int, guided: bool, work_dir: Path) -> dict:
         scenario, mpc=dataclasses.replace(scenario.mpc, global_guide=guided)
     )
     run_dir = work_dir / f"{name}_{seed}_{'guided' if guided else 'plain'}"
-    metrics = simulate(scenario, run_dir, seed=seed, figures=False)
+    metrics = simulate(scenario, run_dir, seed=seed, figures=False).to_dict()
     metrics["path_length_m"] = executed_path_length(run_dir)
     return metrics
 

@@ -129,7 +129,7 @@ def s1_speed(num_seeds: int) -> None:
     import tempfile
     from pathlib import Path
 
-    from nerfreach.diagrams.navigation import simulate
+    from nerfreach.runs import simulate
     from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
     simulated = wall = 0.0
@@ -137,8 +137,8 @@ def s1_speed(num_seeds: int) -> None:
         for seed in range(num_seeds):
             resolved = resolve_scenario(load_scenario(scenario_path("s1"), seed=seed))
             metrics = simulate(resolved, Path(work) / str(seed), seed=seed, figures=False)
-            simulated += metrics["sim_time_s"]
-            wall += metrics["sim_wall_s"]
+            simulated += metrics.sim_time_s
+            wall += metrics.sim_wall_s
     print(
         f"\n[S1 diagram, seeds 0-{num_seeds - 1}] {simulated:.0f} s simulated in {wall:.2f} s "
         f"wall: {simulated / wall:.1f}x real time   (target >= 10x, NeRF steps excluded)"

@@ -1,6 +1,6 @@
 """Navigation benchmark: S1 and S2 over many seeds, with random actuation error inside W.
 
-For every scenario and seed it runs the whole diagram (``nerfreach.diagrams.navigation.simulate``:
+For every scenario and seed it runs the whole diagram (``nerfreach.runs.simulate``:
 MPC, reachable sets, plant with a seeded actuation error, Meshcat recording) and prints a
 table: goal reached, time to goal, the independent check's minimum clearance and collision
 count, fallbacks, and the MPC's median solve time. Runs where the coarse C-space grid finds
@@ -27,7 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from nerfreach.diagrams.navigation import simulate
+from nerfreach.runs import simulate
 from nerfreach.scenarios import load_scenario, path_exists, resolve_scenario, scenario_path
 
 REALTIME_TARGET = 10.0
@@ -56,7 +56,7 @@ def run_one(name: str, seed: int, work_dir: Path) -> dict:
     exists = bool(path_exists(resolved))
     run_dir = work_dir / f"{name}_seed{seed}"
     start = time.perf_counter()
-    metrics = simulate(resolved, run_dir, seed=seed, figures=False)
+    metrics = simulate(resolved, run_dir, seed=seed, figures=False).to_dict()
     metrics["run_wall_s"] = time.perf_counter() - start
     metrics["path_exists"] = exists
     shutil.rmtree(run_dir, ignore_errors=True)  # recordings are a few MB each

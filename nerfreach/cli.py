@@ -89,14 +89,14 @@ def _run_hull(args: argparse.Namespace) -> int:
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
-    from nerfreach.diagrams.navigation import simulate
+    from nerfreach.runs import simulate
     from nerfreach.scenarios import PACKAGED_SCENARIOS, scenario_path
 
     scenario = args.scenario
     if not scenario.exists() and str(scenario) in PACKAGED_SCENARIOS:
         scenario = scenario_path(str(scenario))
     metrics = simulate(scenario, args.out, meshcat=args.meshcat, seed=args.seed)
-    _print_summary(metrics)
+    _print_summary(metrics.to_dict())
     return 0
 
 

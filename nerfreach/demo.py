@@ -95,11 +95,11 @@ def run_demo(
     Returns:
         A dict of the main output paths.
     """
-    from nerfreach.diagrams.navigation import simulate
     from nerfreach.nerf.capture import capture_dataset
     from nerfreach.nerf.extract import extract_object
     from nerfreach.nerf.objects import write_object
     from nerfreach.nerf.trainer import train_model
+    from nerfreach.runs import simulate
 
     settings = settings or DemoSettings()
     out = Path(out)

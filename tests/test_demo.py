@@ -3,9 +3,9 @@
 import json
 
 import pytest
-from test_diagram_navigation import RUN_FILES
 
 from nerfreach.demo import DemoSettings, run_demo
+from nerfreach.runs import RUN_FILES
 
 TINY = DemoSettings(views=12, image_size=48, train_iterations=120)
 

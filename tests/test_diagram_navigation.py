@@ -13,21 +13,12 @@ from nerfreach.diagrams.navigation import (
     TRAJECTORY_COLUMNS,
     build_navigation_diagram,
     read_trajectory,
-    simulate,
 )
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem, rollout
+from nerfreach.runs import RUN_FILES, simulate
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
-RUN_FILES = (
-    "recording.html",
-    "trajectory.csv",
-    "scene.json",
-    "metrics.json",
-    "trajectory.png",
-    "timeseries.png",
-    "diagram.dot",
-)
 METRIC_KEYS = (
     "goal_reached",
     "time_to_goal_s",
@@ -123,7 +114,7 @@ def _check_run(run, metrics, resolved):
 @pytest.mark.parametrize(("name", "seed"), [("s1", 0), ("s1", 1), ("s2", 0), ("s2", 1)])
 def test_full_run_reaches_the_goal_without_collision(tmp_path, name, seed):
     run = tmp_path / f"{name}_{seed}"
-    metrics = simulate(scenario_path(name), run, seed=seed)
+    metrics = simulate(scenario_path(name), run, seed=seed).to_dict()
     resolved = resolve_scenario(load_scenario(scenario_path(name), seed=seed))
     _check_run(run, metrics, resolved)
     assert metrics["collisions"] == 0
@@ -148,7 +139,7 @@ def test_injected_solver_failures_fall_back_and_stay_collision_free(tmp_path):
     factory = functools.partial(MpcProblem, failure_injector=every_third)
     metrics = simulate(
         scenario_path("s2"), tmp_path / "run", seed=0, problem_factory=factory, figures=False
-    )
+    ).to_dict()
     assert sum(injected) > 5
     assert metrics["fallbacks"] >= sum(injected)
     assert metrics["collisions"] == 0

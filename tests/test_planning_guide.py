@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from test_planning_mpc import START, _check_plan_constraints, _exact_step, _problem
 
-from nerfreach.diagrams.navigation import simulate
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle
 from nerfreach.planning.guide import GlobalGuide, GuideSettings
+from nerfreach.runs import simulate
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
 LOWER, UPPER = np.zeros(3), np.full(3, 8.0)
@@ -161,11 +161,11 @@ def test_wall_scenario_guided_reaches_goal_collision_free(tmp_path):
     scenario = load_scenario(scenario_path("wall"))
     assert scenario.mpc.global_guide is False
     guided = dataclasses.replace(scenario, mpc=dataclasses.replace(scenario.mpc, global_guide=True))
-    metrics = simulate(guided, tmp_path / "guided", figures=False, duration_s=20.0)
+    metrics = simulate(guided, tmp_path / "guided", figures=False, duration_s=20.0).to_dict()
     assert metrics["goal_reached"] and metrics["collisions"] == 0
     assert metrics["guide_regions"] >= 2 and metrics["guide_path_length_m"] > 6.0
     # the plain MPC stalls behind the wall
-    plain = simulate(scenario, tmp_path / "plain", figures=False, duration_s=8.0)
+    plain = simulate(scenario, tmp_path / "plain", figures=False, duration_s=8.0).to_dict()
     assert not plain["goal_reached"] and plain["final_goal_distance_m"] > 3.0
     assert plain["collisions"] == 0
     assert "guide_regions" not in plain

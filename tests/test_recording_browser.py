@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from nerfreach.diagrams.navigation import simulate
+from nerfreach.runs import simulate
 from nerfreach.scenarios import scenario_path
 
 CHROMIUM = shutil.which("chromium")

@@ -1,12 +1,12 @@
 """Builders that wire the systems into Drake diagrams.
 
 - :mod:`nerfreach.diagrams.navigation`: the safe-navigation diagram
-  (``build_navigation_diagram``, ``simulate``).
+  (``build_navigation_diagram``; runs and run folders are :mod:`nerfreach.runs`).
 - :mod:`nerfreach.diagrams.capture`: the camera rig that renders a mesh for NeRF training.
 
 The submodules are imported on demand (``from nerfreach.diagrams.navigation import
-simulate``), so capturing does not load the planner and navigating does not load the
-renderer.
+build_navigation_diagram``), so capturing does not load the planner and navigating does not
+load the renderer.
 """
 
 __all__ = ["capture", "navigation"]

@@ -12,33 +12,25 @@
 The controller and the estimator see ``x̂ = x + n`` with ``n`` a seeded error inside E0; the
 logged trajectory is the true state ``x``.
 
-:func:`build_navigation_diagram` wires it from a resolved scenario; :func:`simulate` runs a
-scenario file and writes a run folder (see its docstring). The safety figures of a run
-(``min_clearance_m``, ``collisions``) come from the independent
-:func:`nerfreach.planning.verification.check_clearance` of the executed continuous-time
-trajectory, never from the planner.
+:func:`build_navigation_diagram` wires it from a resolved scenario; :func:`read_trajectory`
+collects the executed trajectory and :class:`GoalMonitor` stops a run at rest in the goal.
+Running a scenario, its metrics and its run folder are :mod:`nerfreach.runs`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import io
-import os
-import time as wall_clock
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import Adder, LogVectorOutput, Multiplexer, VectorLogSink
 
-from nerfreach.errors import NerfreachError
-from nerfreach.io_utils import atomic_write_json, atomic_write_text
 from nerfreach.planning import MpcProblem
 from nerfreach.reach import Box, LinearSystem
-from nerfreach.scenarios import ResolvedScenario, Scenario, load_scenario, resolve_scenario
+from nerfreach.scenarios import ResolvedScenario, Scenario
 from nerfreach.systems import (
     ActuationErrorSource,
     MpcController,
@@ -68,12 +60,10 @@ TRAJECTORY_COLUMNS = (
 actuation error w (the plant applies ``u + w`` on ``[t_k, t_{k+1})``)."""
 
 REST_SPEED = 0.05
-MEASUREMENT_SEED_OFFSET = 7919
-"""Offset of the measurement error's seed from the actuation error's, so the two differ."""
 """Speed (m/s) under which the robot counts as at rest for the early stop."""
 
-FIGURE_REACH_PERIOD_S = 2.0
-"""Seconds between the reachable sets R(T) drawn in trajectory.png."""
+MEASUREMENT_SEED_OFFSET = 7919
+"""Offset of the measurement error's seed from the actuation error's, so the two differ."""
 
 
 @dataclass
@@ -330,98 +320,6 @@ def read_trajectory(navigation: NavigationDiagram, context: Context) -> Trajecto
     return Trajectory(times=times, states=states, controls=controls, actuation_errors=errors)
 
 
-def simulate(
-    scenario_path: str | os.PathLike | Scenario | ResolvedScenario,
-    out_dir: str | os.PathLike,
-    meshcat: bool = False,
-    seed: int | None = None,
-    duration_s: float | None = None,
-    problem_factory=MpcProblem,
-    figures: bool = True,
-) -> dict:
-    """Simulates a scenario and writes a run folder.
-
-    Writes into ``out_dir`` (each file atomically): ``recording.html`` (Meshcat
-    ``StaticHtml()`` of the whole run; opens offline), ``trajectory.csv``
-    (:data:`TRAJECTORY_COLUMNS`), ``scene.json`` (arena, body, goal and obstacles as
-    ``A``, ``b``, ``vertices``), ``metrics.json``, ``trajectory.png`` and ``timeseries.png``
-    (:mod:`nerfreach.plots`), and ``diagram.dot`` (the diagram's Graphviz text).
-
-    The run stops at ``duration_s``, or earlier once the robot is within the goal tolerance
-    and at rest (speed below :data:`REST_SPEED`).
-
-    Args:
-        scenario_path: a scenario YAML file (or a loaded / resolved scenario).
-        out_dir: the run folder (created).
-        meshcat: serve a live Meshcat viewer (its URL is printed) and run in real time.
-        seed: override the scenario's seed (random obstacles and actuation error).
-        duration_s: override the scenario's duration (seconds).
-        problem_factory: builds the MPC problem (tests inject solver failures with it).
-        figures: whether to draw ``trajectory.png`` and ``timeseries.png``.
-
-    Returns:
-        The metrics (also in ``metrics.json``): ``goal_reached``, ``time_to_goal_s``
-        (None when not reached), ``min_clearance_m``, ``collisions``, ``mpc_solve_ms``
-        ``{median, p95, max}``, ``fallbacks``, ``sim_wall_s``, and more; with
-        ``mpc.global_guide`` also ``guide_status``, ``guide_regions``,
-        ``guide_path_length_m`` (None when no path was found) and ``guide_build_s``.
-    """
-    resolved = _resolve(scenario_path, seed)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    duration = float(resolved.duration_s if duration_s is None else duration_s)
-    if not duration > 0:
-        raise NerfreachError(f"duration_s: expected a positive number of seconds, got {duration}")
-
-    viewer = make_meshcat(live=meshcat)
-    if meshcat:
-        print(f"Meshcat: {viewer.web_url()}", flush=True)
-    navigation = build_navigation_diagram(resolved, meshcat=viewer, problem_factory=problem_factory)
-    simulator = Simulator(navigation.diagram)
-    context = simulator.get_mutable_context()
-    navigation.set_initial_state(context)
-    if meshcat:
-        simulator.set_target_realtime_rate(1.0)
-    monitor = GoalMonitor(navigation)
-    simulator.set_monitor(monitor)
-
-    control_period = float(resolved.mpc.control_period_s)
-    viewer.StartRecording(frames_per_second=1.0 / control_period)
-    start = wall_clock.perf_counter()
-    simulator.Initialize()
-    simulator.AdvanceTo(duration)
-    sim_wall_s = wall_clock.perf_counter() - start
-    viewer.StopRecording()
-    viewer.PublishRecording()
-
-    trajectory = read_trajectory(navigation, context)
-    statistics = navigation.controller.get_statistics(
-        navigation.controller.GetMyContextFromRoot(context)
-    )
-    metrics, report = _metrics(
-        resolved, trajectory, statistics, sim_wall_s, context.get_time(), dense=figures
-    )
-    guide = navigation.controller.guide
-    if guide is not None:
-        metrics["guide_status"] = guide.status
-        metrics["guide_regions"] = guide.num_regions
-        metrics["guide_path_length_m"] = guide.path_length if guide.success else None
-        metrics["guide_build_s"] = float(guide.build_s)
-
-    atomic_write_text(out_dir / "recording.html", viewer.StaticHtml())
-    atomic_write_text(out_dir / "trajectory.csv", trajectory.to_csv())
-    scene = resolved.scene_dict()
-    scene["goal_tolerance_m"] = float(resolved.goal_tolerance_m)
-    atomic_write_json(out_dir / "scene.json", scene)
-    atomic_write_text(out_dir / "diagram.dot", navigation.diagram.GetGraphvizString())
-    if figures:
-        _draw_figures(out_dir, resolved, trajectory, navigation, report)
-    atomic_write_json(out_dir / "metrics.json", metrics)
-    if meshcat:
-        metrics["meshcat_url"] = viewer.web_url()
-    return metrics
-
-
 class GoalMonitor:
     """Simulator monitor: stops once the robot is within the goal tolerance and at rest."""
 
@@ -456,20 +354,6 @@ def make_meshcat(live: bool = False) -> Meshcat:
     return Meshcat(params)
 
 
-def _resolve(
-    scenario: str | os.PathLike | Scenario | ResolvedScenario, seed: int | None
-) -> ResolvedScenario:
-    if isinstance(scenario, ResolvedScenario):
-        if seed is not None and seed != scenario.seed:
-            return resolve_scenario(dataclasses.replace(scenario.scenario, seed=int(seed)))
-        return scenario
-    if isinstance(scenario, Scenario):
-        if seed is not None:
-            scenario = dataclasses.replace(scenario, seed=int(seed))
-        return resolve_scenario(scenario)
-    return resolve_scenario(load_scenario(scenario, seed=seed))
-
-
 def _point_clouds(scenario: Scenario) -> tuple[np.ndarray | None, np.ndarray | None]:
     """The point clouds beside the body's and the goal's ``hull.json`` (placed like them)."""
     clouds = []
@@ -481,79 +365,3 @@ def _point_clouds(scenario: Scenario) -> tuple[np.ndarray | None, np.ndarray | N
                 cloud = read_point_cloud(ply) * float(spec.scale) + np.asarray(spec.position)
         clouds.append(cloud)
     return clouds[0], clouds[1]
-
-
-def _metrics(
-    resolved, trajectory: Trajectory, statistics, sim_wall_s: float, end_time: float, dense: bool
-):
-    from nerfreach.planning.verification import check_clearance
-
-    report = check_clearance(
-        trajectory.times,
-        trajectory.positions,
-        trajectory.velocities,
-        trajectory.applied_inputs,
-        resolved.body,
-        resolved.obstacles,
-        arena=resolved.arena,
-        dense_clearances=dense,
-    )
-    reached = [resolved.goal_reached(position) for position in trajectory.positions]
-    time_to_goal = float(trajectory.times[reached.index(True)]) if any(reached) else None
-    min_clearance = report.min_clearance_m
-    metrics = {
-        "scenario": resolved.name,
-        "seed": int(resolved.seed),
-        "goal_reached": bool(reached[-1]),
-        "time_to_goal_s": time_to_goal,
-        "min_clearance_m": float(min_clearance) if np.isfinite(min_clearance) else None,
-        "collisions": int(report.collisions),
-        "mpc_solve_ms": statistics.solve_ms_summary(),
-        "fallbacks": statistics.num_fallbacks,
-        "mpc_ticks": statistics.num_ticks,
-        "sim_time_s": float(end_time),
-        "sim_wall_s": float(sim_wall_s),
-        "realtime_factor": float(end_time / sim_wall_s) if sim_wall_s > 0 else None,
-        "final_goal_distance_m": float(resolved.goal_distance(trajectory.positions[-1])),
-        "final_speed_mps": float(np.linalg.norm(trajectory.velocities[-1])),
-        "arena_violations": int(report.arena_violations),
-        "max_integration_gap_m": float(report.max_integration_gap_m),
-    }
-    return metrics, report
-
-
-def _draw_figures(out_dir: Path, resolved, trajectory: Trajectory, navigation, report) -> None:
-    """Draws trajectory.png (with R(T) every :data:`FIGURE_REACH_PERIOD_S`) and timeseries.png."""
-    from nerfreach.plots import plot_timeseries, plot_trajectory_3d
-
-    estimator = navigation.estimator
-    estimator_context = estimator.CreateDefaultContext()
-    reachable_sets = []
-    next_time = 0.0
-    for time, state in zip(trajectory.times, trajectory.states, strict=True):
-        if time + 1e-9 >= next_time:
-            estimator.get_state_input_port().FixValue(estimator_context, state)
-            reachable_set = estimator.get_reachable_set_output_port().Eval(estimator_context)
-            reachable_sets.append((float(time), reachable_set))
-            next_time += FIGURE_REACH_PERIOD_S
-    title = f"{resolved.name}, seed {resolved.seed}"
-    plot_trajectory_3d(
-        out_dir / "trajectory.png",
-        resolved.arena,
-        resolved.obstacles,
-        resolved.goal,
-        resolved.body,
-        trajectory.positions,
-        reachable_sets=reachable_sets,
-        title=f"{title}: path and R(T = {estimator.lookahead:g} s)",
-    )
-    plot_timeseries(
-        out_dir / "timeseries.png",
-        trajectory.times,
-        trajectory.velocities,
-        trajectory.applied_inputs[:-1],
-        report.dense_clearance_m,
-        clearance_times=report.dense_times,
-        title=title,
-        input_limit=float(resolved.dynamics.max_acceleration),
-    )

@@ -1,0 +1,396 @@
+"""Runs of the navigation diagram: simulate a scenario, measure it, write its run folder.
+
+:func:`run_navigation` builds the diagram of :mod:`nerfreach.diagrams.navigation`, simulates
+it and measures the run (:class:`RunMetrics`) without writing anything; :func:`simulate`
+does the same and writes the run folder (recording, trajectory, scene, metrics, figures,
+diagram). Campaigns (:mod:`nerfreach.campaigns`) call :func:`run_navigation` per run.
+
+The safety figures of a run (``min_clearance_m``, ``collisions``) come from the independent
+:func:`nerfreach.planning.verification.check_clearance` of the executed continuous-time
+trajectory, never from the planner.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time as wall_clock
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydrake.geometry import Meshcat
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Context
+
+from nerfreach.diagrams.navigation import (
+    GoalMonitor,
+    NavigationDiagram,
+    Trajectory,
+    build_navigation_diagram,
+    make_meshcat,
+    read_trajectory,
+)
+from nerfreach.errors import NerfreachError
+from nerfreach.io_utils import atomic_write_json, atomic_write_text
+from nerfreach.planning import MpcProblem
+from nerfreach.planning.verification import ClearanceReport, check_clearance
+from nerfreach.scenarios import ResolvedScenario, Scenario, load_scenario, resolve_scenario
+
+FIGURE_REACH_PERIOD_S = 2.0
+"""Seconds between the reachable sets R(T) drawn in trajectory.png."""
+
+RUN_FILES = (
+    "recording.html",
+    "trajectory.csv",
+    "scene.json",
+    "metrics.json",
+    "trajectory.png",
+    "timeseries.png",
+    "diagram.dot",
+)
+"""The files :func:`simulate` writes into a run folder (the figures only with ``figures``)."""
+
+
+@dataclass(frozen=True)
+class SolveTimes:
+    """Summary of the MPC's per-tick solve times (ms); zeros when there was no tick."""
+
+    median: float
+    p95: float
+    max: float
+
+    def to_dict(self) -> dict[str, float]:
+        """``{"median", "p95", "max"}``."""
+        return {"median": self.median, "p95": self.p95, "max": self.max}
+
+
+@dataclass(frozen=True)
+class GuideMetrics:
+    """The optional global guide's figures (``mpc.global_guide``)."""
+
+    status: str
+    regions: int
+    path_length_m: float | None
+    """None when no path was found."""
+    build_s: float
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """The measured figures of one run; :meth:`to_dict` is ``metrics.json``."""
+
+    scenario: str
+    seed: int
+    goal_reached: bool
+    """Whether the final state is in the goal (within the tolerance)."""
+    time_to_goal_s: float | None
+    """First sample time in the goal; None when never reached."""
+    min_clearance_m: float | None
+    """Minimum distance of the executed body to the obstacles; None with no obstacle."""
+    collisions: int
+    mpc_solve_ms: SolveTimes
+    fallbacks: int
+    mpc_ticks: int
+    sim_time_s: float
+    sim_wall_s: float
+    realtime_factor: float | None
+    final_goal_distance_m: float
+    final_speed_mps: float
+    arena_violations: int
+    max_integration_gap_m: float
+    guide: GuideMetrics | None = None
+    """Present with ``mpc.global_guide`` (keys ``guide_*`` of ``metrics.json``)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """The metrics as written to ``metrics.json`` (``guide_*`` keys only with a guide)."""
+        result: dict[str, Any] = {}
+        for field in dataclasses.fields(self):
+            if field.name == "guide":
+                continue
+            value = getattr(self, field.name)
+            result[field.name] = value.to_dict() if isinstance(value, SolveTimes) else value
+        if self.guide is not None:
+            result["guide_status"] = self.guide.status
+            result["guide_regions"] = self.guide.regions
+            result["guide_path_length_m"] = self.guide.path_length_m
+            result["guide_build_s"] = self.guide.build_s
+        return result
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunMetrics:
+        """Reads :meth:`to_dict`'s output back (e.g. a stored ``metrics.json``)."""
+        names = {field.name for field in dataclasses.fields(cls)} - {"guide"}
+        values = {name: data[name] for name in names if name in data}
+        values["mpc_solve_ms"] = SolveTimes(**data["mpc_solve_ms"])
+        if "guide_status" in data:
+            values["guide"] = GuideMetrics(
+                status=data["guide_status"],
+                regions=data["guide_regions"],
+                path_length_m=data["guide_path_length_m"],
+                build_s=data["guide_build_s"],
+            )
+        return cls(**values)
+
+
+@dataclass
+class RunResult:
+    """One simulated run: its metrics and what is needed to write or draw it."""
+
+    metrics: RunMetrics
+    trajectory: Trajectory
+    navigation: NavigationDiagram
+    """The diagram and handles to its systems."""
+    context: Context
+    """The root context at the end of the run."""
+    clearance: ClearanceReport
+    solve_ms: np.ndarray
+    """(ticks,) the MPC's solve time of every tick (ms)."""
+    meshcat: Meshcat | None = None
+    """The viewer the run drew into (with a recording when ``record``)."""
+
+
+def run_navigation(
+    resolved: ResolvedScenario,
+    *,
+    seed: int | None = None,
+    meshcat: Meshcat | None = None,
+    record: bool = False,
+    duration_s: float | None = None,
+    problem_factory=MpcProblem,
+    dense_clearances: bool = False,
+    realtime: bool = False,
+) -> RunResult:
+    """Simulates the navigation diagram of a resolved scenario; writes no file.
+
+    The run stops at ``duration_s``, or earlier once the robot is within the goal tolerance
+    and at rest (:class:`~nerfreach.diagrams.navigation.GoalMonitor`).
+
+    Args:
+        resolved: the scenario as polytopes (re-resolved when ``seed`` differs from its own).
+        seed: override the scenario's seed (random obstacles and actuation error).
+        meshcat: draw into this viewer (None: no visualizer unless ``record``).
+        record: record the run into the viewer (one is made when ``meshcat`` is None).
+        duration_s: override the scenario's duration (seconds).
+        problem_factory: builds the MPC problem (tests inject solver failures with it).
+        dense_clearances: whether the clearance check keeps its dense samples (figures).
+        realtime: run at real-time rate (a live viewer).
+
+    Returns:
+        The :class:`RunResult`.
+    """
+    resolved = _resolve(resolved, seed)
+    duration = float(resolved.duration_s if duration_s is None else duration_s)
+    if not duration > 0:
+        raise NerfreachError(f"duration_s: expected a positive number of seconds, got {duration}")
+    if record and meshcat is None:
+        meshcat = make_meshcat()
+    navigation = build_navigation_diagram(
+        resolved, meshcat=meshcat, problem_factory=problem_factory, recording=record
+    )
+    simulator = Simulator(navigation.diagram)
+    context = simulator.get_mutable_context()
+    navigation.set_initial_state(context)
+    if realtime:
+        simulator.set_target_realtime_rate(1.0)
+    simulator.set_monitor(GoalMonitor(navigation))
+
+    if record:
+        meshcat.StartRecording(frames_per_second=1.0 / float(resolved.mpc.control_period_s))
+    start = wall_clock.perf_counter()
+    simulator.Initialize()
+    simulator.AdvanceTo(duration)
+    sim_wall_s = wall_clock.perf_counter() - start
+    if record:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+
+    trajectory = read_trajectory(navigation, context)
+    controller = navigation.controller
+    statistics = controller.get_statistics(controller.GetMyContextFromRoot(context))
+    report = check_clearance(
+        trajectory.times,
+        trajectory.positions,
+        trajectory.velocities,
+        trajectory.applied_inputs,
+        resolved.body,
+        resolved.obstacles,
+        arena=resolved.arena,
+        dense_clearances=dense_clearances,
+    )
+    metrics = _metrics(resolved, trajectory, statistics, report, sim_wall_s, context.get_time())
+    guide = controller.guide
+    if guide is not None:
+        metrics = dataclasses.replace(
+            metrics,
+            guide=GuideMetrics(
+                status=guide.status,
+                regions=int(guide.num_regions),
+                path_length_m=float(guide.path_length) if guide.success else None,
+                build_s=float(guide.build_s),
+            ),
+        )
+    return RunResult(
+        metrics=metrics,
+        trajectory=trajectory,
+        navigation=navigation,
+        context=context,
+        clearance=report,
+        solve_ms=np.asarray(statistics.solve_ms, dtype=float),
+        meshcat=meshcat,
+    )
+
+
+def simulate(
+    scenario_path: str | os.PathLike | Scenario | ResolvedScenario,
+    out_dir: str | os.PathLike,
+    meshcat: bool = False,
+    seed: int | None = None,
+    duration_s: float | None = None,
+    problem_factory=MpcProblem,
+    figures: bool = True,
+) -> RunMetrics:
+    """Simulates a scenario and writes a run folder.
+
+    Writes into ``out_dir`` (each file atomically, see :data:`RUN_FILES`): ``recording.html``
+    (Meshcat ``StaticHtml()`` of the whole run; opens offline), ``trajectory.csv``
+    (:data:`~nerfreach.diagrams.navigation.TRAJECTORY_COLUMNS`), ``scene.json`` (arena,
+    body, goal and obstacles as ``A``, ``b``, ``vertices``), ``metrics.json``
+    (:meth:`RunMetrics.to_dict`), ``trajectory.png`` and ``timeseries.png``
+    (:mod:`nerfreach.plots`), and ``diagram.dot`` (the diagram's Graphviz text).
+
+    Args:
+        scenario_path: a scenario YAML file (or a loaded / resolved scenario).
+        out_dir: the run folder (created).
+        meshcat: serve a live Meshcat viewer (its URL is printed) and run in real time.
+        seed: override the scenario's seed (random obstacles and actuation error).
+        duration_s: override the scenario's duration (seconds).
+        problem_factory: builds the MPC problem (tests inject solver failures with it).
+        figures: whether to draw ``trajectory.png`` and ``timeseries.png``.
+
+    Returns:
+        The :class:`RunMetrics` (also in ``metrics.json``).
+    """
+    resolved = _resolve(scenario_path, seed)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    viewer = make_meshcat(live=meshcat)
+    if meshcat:
+        print(f"Meshcat: {viewer.web_url()}", flush=True)
+    result = run_navigation(
+        resolved,
+        meshcat=viewer,
+        record=True,
+        duration_s=duration_s,
+        problem_factory=problem_factory,
+        dense_clearances=figures,
+        realtime=meshcat,
+    )
+    write_run_folder(out_dir, resolved, result, figures=figures)
+    return result.metrics
+
+
+def write_run_folder(
+    out_dir: Path, resolved: ResolvedScenario, result: RunResult, figures: bool = True
+) -> None:
+    """Writes a run's files into ``out_dir`` (see :func:`simulate`)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if result.meshcat is not None:
+        atomic_write_text(out_dir / "recording.html", result.meshcat.StaticHtml())
+    atomic_write_text(out_dir / "trajectory.csv", result.trajectory.to_csv())
+    scene = resolved.scene_dict()
+    scene["goal_tolerance_m"] = float(resolved.goal_tolerance_m)
+    atomic_write_json(out_dir / "scene.json", scene)
+    atomic_write_text(out_dir / "diagram.dot", result.navigation.diagram.GetGraphvizString())
+    if figures:
+        draw_run_figures(out_dir, resolved, result)
+    atomic_write_json(out_dir / "metrics.json", result.metrics.to_dict())
+
+
+def draw_run_figures(out_dir: Path, resolved: ResolvedScenario, result: RunResult) -> None:
+    """Draws trajectory.png (with R(T) every :data:`FIGURE_REACH_PERIOD_S`) and timeseries.png.
+
+    ``timeseries.png`` needs the clearance check's dense samples (``dense_clearances``).
+    """
+    from nerfreach.plots import plot_timeseries, plot_trajectory_3d
+
+    trajectory = result.trajectory
+    estimator = result.navigation.estimator
+    estimator_context = estimator.CreateDefaultContext()
+    reachable_sets = []
+    next_time = 0.0
+    for time, state in zip(trajectory.times, trajectory.states, strict=True):
+        if time + 1e-9 >= next_time:
+            estimator.get_state_input_port().FixValue(estimator_context, state)
+            reachable_set = estimator.get_reachable_set_output_port().Eval(estimator_context)
+            reachable_sets.append((float(time), reachable_set))
+            next_time += FIGURE_REACH_PERIOD_S
+    title = f"{resolved.name}, seed {resolved.seed}"
+    plot_trajectory_3d(
+        Path(out_dir) / "trajectory.png",
+        resolved.arena,
+        resolved.obstacles,
+        resolved.goal,
+        resolved.body,
+        trajectory.positions,
+        reachable_sets=reachable_sets,
+        title=f"{title}: path and R(T = {estimator.lookahead:g} s)",
+    )
+    plot_timeseries(
+        Path(out_dir) / "timeseries.png",
+        trajectory.times,
+        trajectory.velocities,
+        trajectory.applied_inputs[:-1],
+        result.clearance.dense_clearance_m,
+        clearance_times=result.clearance.dense_times,
+        title=title,
+        input_limit=float(resolved.dynamics.max_acceleration),
+    )
+
+
+def _resolve(
+    scenario: str | os.PathLike | Scenario | ResolvedScenario, seed: int | None
+) -> ResolvedScenario:
+    if isinstance(scenario, ResolvedScenario):
+        if seed is not None and seed != scenario.seed:
+            return resolve_scenario(dataclasses.replace(scenario.scenario, seed=int(seed)))
+        return scenario
+    if isinstance(scenario, Scenario):
+        if seed is not None:
+            scenario = dataclasses.replace(scenario, seed=int(seed))
+        return resolve_scenario(scenario)
+    return resolve_scenario(load_scenario(scenario, seed=seed))
+
+
+def _metrics(
+    resolved: ResolvedScenario,
+    trajectory: Trajectory,
+    statistics,
+    report: ClearanceReport,
+    sim_wall_s: float,
+    end_time: float,
+) -> RunMetrics:
+    reached = [resolved.goal_reached(position) for position in trajectory.positions]
+    time_to_goal = float(trajectory.times[reached.index(True)]) if any(reached) else None
+    min_clearance = report.min_clearance_m
+    return RunMetrics(
+        scenario=resolved.name,
+        seed=int(resolved.seed),
+        goal_reached=bool(reached[-1]),
+        time_to_goal_s=time_to_goal,
+        min_clearance_m=float(min_clearance) if np.isfinite(min_clearance) else None,
+        collisions=int(report.collisions),
+        mpc_solve_ms=SolveTimes(**statistics.solve_ms_summary()),
+        fallbacks=int(statistics.num_fallbacks),
+        mpc_ticks=int(statistics.num_ticks),
+        sim_time_s=float(end_time),
+        sim_wall_s=float(sim_wall_s),
+        realtime_factor=float(end_time / sim_wall_s) if sim_wall_s > 0 else None,
+        final_goal_distance_m=float(resolved.goal_distance(trajectory.positions[-1])),
+        final_speed_mps=float(np.linalg.norm(trajectory.velocities[-1])),
+        arena_violations=int(report.arena_violations),
+        max_integration_gap_m=float(report.max_integration_gap_m),
+    )
