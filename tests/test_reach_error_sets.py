@@ -31,6 +31,11 @@ COUPLED = LinearSystem(
 )
 
 
+def reflected(box):
+    """-E0: the set of true errors x - x_hat = -n of the estimate x_hat = x + n, n in E0."""
+    return Box(-box.upper, -box.lower)
+
+
 def corner_directions(dim):
     import itertools
 
@@ -75,7 +80,9 @@ def test_position_support_matches_support_function(name):
     values = sets.position_support(D)
     assert values.shape == (13, D.shape[0])
     for k, t in enumerate(sets.times):
-        expected = support_function(system, E0, W, t, lifted(D, system.state_dim), method="ode")
+        expected = support_function(
+            system, reflected(E0), W, t, lifted(D, system.state_dim), method="ode"
+        )
         np.testing.assert_allclose(values[k], expected, rtol=1e-8, atol=1e-9)
     full = sets.support(np.eye(system.state_dim))
     assert full.shape == (13, system.state_dim)
@@ -108,7 +115,7 @@ def test_asymmetric_box_bounds_contain_monte_carlo_errors():
     rng = np.random.default_rng(0)
     Phi, Gamma = system.discretize(0.1)
     for _ in range(200):
-        error = rng.uniform(E0.lower, E0.upper)
+        error = -rng.uniform(E0.lower, E0.upper)  # x - x_hat = -n
         for k in range(11):
             assert np.all(error[:3] >= lower[k] - 1e-12) and np.all(error[:3] <= upper[k] + 1e-12)
             error = Phi @ error + Gamma @ np.where(rng.random(3) < 0.5, W.lower, W.upper)
@@ -144,7 +151,7 @@ def test_tube_contains_dense_monte_carlo_trajectories():
     Phi, Gamma = system.discretize(dt / substeps)
     worst = -np.inf
     for _ in range(60):
-        error = rng.uniform(E0.lower, E0.upper)
+        error = -rng.uniform(E0.lower, E0.upper)  # x - x_hat = -n
         for k in range(steps):
             for _ in range(substeps):
                 u = np.where(rng.random(3) < 0.5, W.lower, W.upper)
@@ -170,6 +177,44 @@ def test_tube_bound_property(half, bounds, dt):
         [fine[k * dense : (k + 1) * dense + 1].max(axis=0) for k in range(steps)]
     )
     assert np.all(tube >= sampled_max - 1e-12)
+
+
+def test_off_centre_estimation_box_propagates_its_reflection():
+    """x_hat = x + n with n in E0 = [0, 0.1] on x: the true error x - x_hat is in [-0.1, 0].
+
+    Monte-Carlo of the diagram's own construction (true state, noisy estimate, nominal plan
+    from the estimate, applied input with actuation error): every sampled true error stays
+    inside E(t_k), and the extreme -0.1 along -x is reached, where propagating E0 instead of
+    -E0 gives rho(-x) = 0.
+    """
+    E0 = Box([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+    W = Box.symmetric([0.2, 0.2, 0.2])
+    dt, steps = 0.1, 6
+    sets = error_sets(DOUBLE_INTEGRATOR, E0, W, dt, steps)
+    minus_x, plus_x = np.array([-1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    assert sets.position_support(minus_x)[0, 0] == pytest.approx(0.1, abs=1e-15)
+    assert sets.position_support(plus_x)[0, 0] == pytest.approx(0.0, abs=1e-15)
+    Phi, Gamma = DOUBLE_INTEGRATOR.discretize(dt)
+    rng = np.random.default_rng(4)
+    D = corner_directions(3)
+    bounds = sets.position_support(D)
+    worst, reached = -np.inf, -np.inf
+    for _ in range(400):
+        truth = rng.uniform(-1.0, 1.0, 6)
+        estimate = truth + rng.uniform(E0.lower, E0.upper)
+        nominal = estimate.copy()
+        for k in range(steps + 1):
+            error = truth - nominal
+            worst = max(worst, float((D @ error[:3] - bounds[k]).max()))
+            if k == 0:
+                reached = max(reached, float(minus_x @ error[:3]))
+            u_nominal = rng.uniform(-1.0, 1.0, 3)
+            applied = u_nominal + np.where(rng.random(3) < 0.5, W.lower, W.upper)
+            truth = Phi @ truth + Gamma @ applied
+            nominal = Phi @ nominal + Gamma @ u_nominal
+    assert worst <= 1e-12
+    assert reached == pytest.approx(0.1, abs=2e-3)
+    assert sets.initial_error.lower[0] == -0.1 and sets.initial_error.upper[0] == 0.0
 
 
 def test_general_lti_transitions_match_expm():

@@ -93,3 +93,31 @@ def test_tube_lists_the_sets_up_to_the_lookahead():
 def test_lookahead_must_be_positive():
     with pytest.raises(NerfreachError, match="lookahead"):
         _estimator(0.0)
+
+
+def test_off_centre_estimation_box_gives_the_true_state_box():
+    """The estimate is x_hat = x + n, n in E0, so the true state lies in x_hat - E0."""
+    E0 = Box([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+    estimator = ReachableSetEstimator(
+        system=LinearSystem.double_integrator(3),
+        input_set=Box.symmetric([U_MAX] * 3),
+        estimation_error=E0,
+        actuation_error=Box.symmetric([W_MAX] * 3),
+        time_step=H,
+        num_steps=N,
+        lookahead=0.3,
+    )
+    context = estimator.CreateDefaultContext()
+    estimate = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    estimator.get_state_input_port().FixValue(context, estimate)
+    reachable = estimator.get_reachable_set_output_port().Eval(context)
+    rng = np.random.default_rng(3)
+    truth = estimate - rng.uniform(E0.lower, E0.upper, (500, 6))
+    T = 0.3
+    inputs = rng.choice([-U_MAX, U_MAX], size=(500, 3))
+    final = truth[:, :3] + truth[:, 3:] * T + 0.5 * inputs * T**2
+    assert np.all(reachable.contains(final, tol=1e-9))
+    # Along x the set spans [1 - 0.1, 1] + [-U T^2/2, U T^2/2], not [1, 1.1] + ...
+    spread = 0.5 * U_MAX * T**2
+    assert reachable.support(np.array([-1.0, 0.0, 0.0])) == pytest.approx(-(0.9 - spread))
+    assert reachable.support(np.array([1.0, 0.0, 0.0])) == pytest.approx(1.0 + spread)

@@ -1,11 +1,15 @@
 """Reachable sets ``E(t_k)`` of the error dynamics, for the estimator and the MPC.
 
-The true state is ``x(0) in x_hat (+) E0`` (estimation error box) and the applied input is
+The estimate is ``x_hat = x + n`` with the measurement error ``n in E0`` (estimation error
+box), so the true state is ``x(0) = x_hat - n in x_hat (+) (-E0)``; the applied input is
 ``u = u_nom + w`` with ``w in W`` (actuation error box). By linearity the reachable set is
 ``x_nom(tau) (+) E(tau)``, where ``E(tau)`` is the reachable set of ``e' = A e + B w`` from
-``E0`` under ``W`` (DESIGN section 4)::
+``e(0) = x - x_hat in -E0`` under ``W`` (DESIGN section 4)::
 
-    rho_E(tau)(l) = rho_E0(Phi(tau)^T l) + int_0^tau rho_W(B^T Phi(r)^T l) dr.
+    rho_E(tau)(l) = rho_{-E0}(Phi(tau)^T l) + int_0^tau rho_W(B^T Phi(r)^T l) dr,
+    rho_{-E0}(c) = rho_E0(-c).
+
+For the symmetric boxes of the shipped scenarios ``-E0 = E0``; an off-centre E0 is reflected.
 
 For ``A^2 = 0`` (the double integrator) every value comes from the closed form, vectorised
 over all steps and directions at once; other LTI systems use exact transition matrices at the
@@ -37,7 +41,8 @@ class ErrorSets:
 
     Attributes:
         system: the LTI system ``(A, B)``.
-        estimation_error: E0, a Box in the state space (n).
+        estimation_error: E0, a Box in the state space (n): the measurement error
+            ``n = x_hat - x``. The sets start from :attr:`initial_error` ``= -E0``.
         actuation_error: W, a Box in the input space (m).
         time_step: dt in seconds.
         times: (N+1,) ``t_0 = 0, ..., t_N = N dt``.
@@ -52,8 +57,15 @@ class ErrorSets:
 
     def __post_init__(self) -> None:
         E0, W = self.estimation_error, self.actuation_error
-        object.__setattr__(self, "_e0", (E0.center, E0.half_widths))
+        initial = Box(lower=-E0.upper, upper=-E0.lower)
+        object.__setattr__(self, "_initial", initial)
+        object.__setattr__(self, "_e0", (initial.center, initial.half_widths))
         object.__setattr__(self, "_w", (W.center, W.half_widths))
+
+    @property
+    def initial_error(self) -> Box:
+        """``E(0) = -E0``: the true error ``x - x_hat = -n`` of the estimate ``x_hat = x + n``."""
+        return self._initial
 
     @property
     def num_steps(self) -> int:
@@ -87,7 +99,7 @@ class ErrorSets:
             max_{[t_k, t_k+1]} rho <= max(rho(t_k), rho(t_k+1)) + M h^2 / 8
 
         (``rho - M/2 (tau - t_k)(t_k+1 - tau)`` is convex, so it is below its endpoint values).
-        ``rho = rho_E0(Phi(tau)^T l) + int_0^tau g`` with ``g(r) = rho_W(B^T Phi(r)^T l)``.
+        ``rho = rho_{-E0}(Phi(tau)^T l) + int_0^tau g`` with ``g(r) = rho_W(B^T Phi(r)^T l)``.
 
         * ``A^2 = 0`` (double integrator): ``Phi(tau)^T l`` is affine in tau, so the first term
           is convex; ``g`` is a sum of ``max(lo_i w_i, up_i w_i)`` of affine ``w_i``, hence
@@ -145,7 +157,7 @@ class ErrorSets:
 
     def _support_rows(self, L: np.ndarray, with_curvature: bool = False):
         A, B = self.system.A, self.system.B
-        E0, W = self.estimation_error, self.actuation_error
+        E0, W = self._initial, self.actuation_error  # E(0) = -E0 (module docstring)
         times = self.times
         if self._transitions is None:
             LA = L @ A
@@ -191,11 +203,12 @@ def error_sets(
     dt: float,
     num_steps: int,
 ) -> ErrorSets:
-    """The reachable sets ``E(t_k)`` of the error dynamics from E0 under W, k = 0..N.
+    """The reachable sets ``E(t_k)`` of the error dynamics from ``-E0`` under W, k = 0..N.
 
     Args:
         system: an LTI :class:`LinearSystem` (the double integrator gets closed forms).
-        estimation_error: E0, a Box in the state space.
+        estimation_error: E0, a Box in the state space: the measurement error ``n`` of the
+            estimate ``x_hat = x + n``; the true error ``x - x_hat = -n`` lies in ``-E0``.
         actuation_error: W, a Box in the input space.
         dt: the step in seconds (> 0).
         num_steps: N >= 1.

@@ -96,10 +96,8 @@ class ReachableSetEstimator(LeafSystem):
             k * time_step for k in range(1, num_steps + 1) if k * time_step < lookahead - 1e-9
         ]
         self._tube_times = np.array([*sample_times, self._lookahead])
-        centered_error = Box(
-            estimation_error.lower - estimation_error.center,
-            estimation_error.upper - estimation_error.center,
-        )
+        # The estimate is x_hat = x + n with n in E0, so the true state lies in x_hat - E0.
+        centered_error = Box.symmetric(estimation_error.half_widths)
         self._position_dim = position_dim
         self._transition_and_error_reach = {
             float(t): (
@@ -179,5 +177,5 @@ class ReachableSetEstimator(LeafSystem):
     def _reachable_positions(self, context: Context, time: float):
         state = np.asarray(self._state_port.Eval(context), dtype=float)
         transition, centered_set = self._transition_and_error_reach[float(time)]
-        center = self._estimation_error.center
+        center = -self._estimation_error.center  # the centre of -E0
         return centered_set.translate((transition @ (state + center))[: self._position_dim])
