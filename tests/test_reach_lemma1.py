@@ -195,3 +195,45 @@ def test_bad_input_names_the_argument(kwargs, name):
     arguments.update(kwargs)
     with pytest.raises(NerfreachError, match=f"^{name}"):
         lemma1_contact(**arguments)
+
+
+def _fast_rotation_case():
+    """The issue's case: A = [[0, 500], [-500, 0]], B = [0; 1], t = 2, U = [-1, 1], X0 = {0}.
+
+    For l = [1, 0], ``B^T Phi(r)^T l = sin(500 r)``, so the support is the closed form
+    ``int_0^2 |sin(500 r)| dr = (2 N + 1 - cos(1000 - N pi)) / 500`` with N = floor(1000 / pi)
+    = 318 half periods (and 318 switches of the bang-bang input).
+    """
+    omega, t = 500.0, 2.0
+    system = TimeVaryingSystem.from_lti(
+        LinearSystem(np.array([[0.0, omega], [-omega, 0.0]]), np.array([[0.0], [1.0]]))
+    )
+    half_periods = int(np.floor(omega * t / np.pi))
+    exact = (2 * half_periods + 1.0 - np.cos(omega * t - half_periods * np.pi)) / omega
+    return system, Box.symmetric([1.0]), t, np.array([1.0, 0.0]), exact, half_periods
+
+
+def test_ltv_switch_grid_is_sized_from_the_dynamics():
+    """A fixed 201-point grid found 81 of the 318 switches and a support of -0.033."""
+    system, input_set, t, direction, exact, half_periods = _fast_rotation_case()
+    result = lemma1_contact(system, np.zeros(2), input_set, t, direction)
+    assert exact == pytest.approx(1.2728752, abs=1e-7)
+    assert result.switching_times[0].size == half_periods
+    switches = np.pi * np.arange(1, half_periods + 1) / 500.0  # sin(500 (t - tau)) = 0
+    np.testing.assert_allclose(np.sort(t - result.switching_times[0]), switches, atol=1e-9)
+    value = float(result.supporting_values[0])
+    assert exact - 1e-12 <= value <= exact + 1e-6
+    assert 0.0 < result.error_bounds[0] < 1e-6
+
+
+def test_sign_change_refinement_recovers_switches_a_coarse_grid_misses():
+    from nerfreach.reach.support import ltv_sign_changes
+
+    def weights(taus):
+        return np.sin(500.0 * np.asarray(taus))[:, None, None]  # (q, 1, 1)
+
+    coarse = np.linspace(0.0, 2.0, 201)  # 2.5 rad per interval: aliases most roots away
+    (roots, direction, component), grid = ltv_sign_changes(weights, 2.0, coarse)
+    assert grid.size > coarse.size
+    np.testing.assert_allclose(np.sort(roots), np.pi * np.arange(1, 319) / 500.0, atol=1e-9)
+    assert np.all(direction == 0) and np.all(component == 0)

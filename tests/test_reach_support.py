@@ -294,3 +294,15 @@ def test_closed_form_refused_for_general_system():
         support_function(
             OSCILLATOR, np.zeros(2), Box.symmetric([1.0]), 1.0, np.ones(2), method="closed_form"
         )
+
+
+def test_ode_support_is_rounded_outward_on_a_fast_rotation():
+    """The ODE support of a 500 rad/s rotation never comes out under the closed form."""
+    omega, t = 500.0, 2.0
+    system = TimeVaryingSystem.from_lti(
+        LinearSystem(np.array([[0.0, omega], [-omega, 0.0]]), np.array([[0.0], [1.0]]))
+    )
+    half_periods = int(np.floor(omega * t / np.pi))
+    exact = (2 * half_periods + 1.0 - np.cos(omega * t - half_periods * np.pi)) / omega
+    value = support_function(system, np.zeros(2), Box.symmetric([1.0]), t, np.array([1.0, 0.0]))
+    assert exact <= value <= exact + 1e-6

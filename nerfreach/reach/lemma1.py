@@ -9,9 +9,13 @@ contact point moves under the bang-bang control ``u*(tau) = argmax_{u in U} <B(t
 ``R(t)`` and touches it at ``z*(t)``: the same number as :func:`support_function`.
 
 Switching times are the sign changes of ``w(tau) = B^T c(tau)``: exact roots of affine
-functions when ``A^2 = 0``, bracketed and refined otherwise. The contact trajectory is
-integrated exactly on each piece (zero-order hold through ``expm``) for LTI systems, and with
-``solve_ivp`` between switching times for LTV systems.
+functions when ``A^2 = 0``, bracketed and refined otherwise. For LTV systems the bracketing
+grid is sized from the dynamics (the largest ``|eigenvalue|`` of ``A(tau)`` and t) and
+verified by refinement (:func:`nerfreach.reach.support.ltv_sign_changes`). The contact
+trajectory is integrated exactly on each piece (zero-order hold through ``expm``) for LTI
+systems, and with ``solve_ivp`` between switching times for LTV systems; there the support
+value is rounded outward (``error_bounds``): by the support's own two-tolerance bound
+(:func:`nerfreach.reach.support.ltv_support`) plus the distance of ``<l, z*(t)>`` from it.
 """
 
 from __future__ import annotations
@@ -20,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.integrate
-import scipy.optimize
 
 from nerfreach.errors import NerfreachError
 from nerfreach.reach._validation import as_count, as_directions, as_time
@@ -32,7 +35,11 @@ from nerfreach.reach.support import (
     check_input_set,
     check_system,
     costate_solution,
+    costate_weights,
     kinks,
+    ltv_grid,
+    ltv_sign_changes,
+    ltv_support,
     resolve_method,
     transitions,
     uniform_grid,
@@ -55,6 +62,8 @@ class Lemma1Result:
         input_breakpoints: per direction, (p+1,) times from 0 to t; ``u*`` is constant between.
         input_values: per direction, (p, m) the value of ``u*`` on each piece.
         switching_times: per direction, the sorted times in (0, t) where some ``u*_i`` switches.
+        error_bounds: (k,) how far ``supporting_values`` were rounded outward for the
+            integrator's error (0 where the pieces are integrated exactly: LTI systems).
     """
 
     times: np.ndarray
@@ -67,6 +76,7 @@ class Lemma1Result:
     input_breakpoints: tuple[np.ndarray, ...]
     input_values: tuple[np.ndarray, ...]
     switching_times: tuple[np.ndarray, ...]
+    error_bounds: np.ndarray | None = None
 
     @property
     def final_contacts(self) -> np.ndarray:
@@ -281,35 +291,33 @@ def _lemma1_ltv(
     k, n = L.shape
     m = system.input_dim
     solution = costate_solution(system, L, time, dense_output=True).sol
-
-    def costate(tau: float) -> np.ndarray:
-        return solution(tau).reshape(k, n)
+    weights_at = costate_weights(system, solution, k, n)  # (q,) -> (q, k, m)
 
     def weights(tau: float) -> np.ndarray:
-        return costate(tau) @ np.asarray(system.B(tau), dtype=np.float64)  # (k, m)
+        return weights_at(np.array([tau]))[0]  # (k, m)
 
-    costates = np.stack([costate(tau) for tau in times], axis=1)  # (k, M+1, n)
-    fine = np.linspace(0.0, time, 4 * (times.size - 1) + 1)
-    fine_weights = np.stack([weights(tau) for tau in fine])  # (q, k, m)
-    scale = np.abs(fine_weights).max(initial=0.0)
+    costates = np.asarray(solution(times), dtype=np.float64).T.reshape(times.size, k, n)
+    costates = np.transpose(costates, (1, 0, 2))  # (k, M+1, n)
+    grid = ltv_grid(system, time, minimum=4 * (times.size - 1))
+    (roots, direction, _), grid = ltv_sign_changes(weights_at, time, grid)
+    scale = np.abs(weights_at(grid)).max(initial=0.0)
     zero_tol = 1e-10 * scale
-    interval, direction, component = np.nonzero(fine_weights[:-1] * fine_weights[1:] < 0.0)
-    switch_lists: list[list[float]] = [[] for _ in range(k)]
-    for i, j, c in zip(interval, direction, component, strict=True):
-        root = scipy.optimize.brentq(
-            lambda tau, j=j, c=c: weights(tau)[j, c], fine[i], fine[i + 1], xtol=1e-14
-        )
-        switch_lists[j].append(root)
-    switches = tuple(np.unique(np.array(s, dtype=np.float64)) for s in switch_lists)
+    switches = tuple(np.unique(roots[direction == j]) for j in range(k))
     breaks_list, values_list = [], []
     for j in range(k):
         breaks = np.concatenate([[0.0], switches[j], [time]])
         middles = (breaks[:-1] + breaks[1:]) / 2.0
-        values = np.stack([_bang_bang(weights(tau)[j], lower, upper, zero_tol) for tau in middles])
+        values = _bang_bang(weights_at(middles)[:, j], lower, upper, zero_tol)
         breaks_list.append(breaks)
         values_list.append(values)
     initial_contacts = set_support_points(initial_set, costates[:, 0, :])
     trajectories = _integrate_contacts(system, initial_contacts, breaks_list, values_list, times)
+    contact_values = np.einsum("kn,kn->k", L, trajectories[:, -1])
+    # Round outward: the support at two tolerances bounds the costate's error, and the
+    # contact value's distance from the finer support bounds the contact integration's.
+    rounded, support_bound = ltv_support(system, initial_set, lower, upper, L, time)
+    fine = rounded - support_bound
+    bounds = support_bound + np.abs(contact_values - fine)
     return Lemma1Result(
         times=times,
         directions=L,
@@ -317,10 +325,11 @@ def _lemma1_ltv(
         trajectories=trajectories,
         inputs=_sample_inputs(breaks_list, values_list, times, m),
         initial_contacts=initial_contacts,
-        supporting_values=np.einsum("kn,kn->k", L, trajectories[:, -1]),
+        supporting_values=fine + bounds,
         input_breakpoints=tuple(breaks_list),
         input_values=tuple(values_list),
         switching_times=switches,
+        error_bounds=bounds,
     )
 
 

@@ -16,7 +16,13 @@ Three ways to evaluate it:
   of ``w_i(r)``, bracketed on a grid with ``||A|| dr <= 1/2`` and refined by the Illinois
   method) are breakpoints, and each smooth piece is integrated by 10-point Gauss-Legendre.
 * ``"ode"`` (LTV, or LTI for checks): the costate ``c' = -A(s)^T c``, ``c(t) = l``, integrated
-  backwards together with the running integral by ``scipy.integrate.solve_ivp`` (DOP853).
+  backwards by ``scipy.integrate.solve_ivp`` (DOP853, dense output). The input integral is
+  Gauss-Legendre between the kinks of ``rho_U(B^T c)``, found on a grid sized from the
+  dynamics (:func:`ltv_grid`: at least 16 points per period of the fastest mode, the largest
+  ``|eigenvalue|`` of ``A(s)``) and verified by refining it until no new sign change appears
+  (:func:`ltv_sign_changes`). The value is computed at two tolerances; the finer one is
+  rounded outward by their difference (an a-posteriori bound on the integrator's error, as
+  the coarse error dominates the fine one), so it never comes out under the exact support.
 """
 
 from __future__ import annotations
@@ -247,6 +253,138 @@ def cumulative_input_integral(
 
 # --- LTV: costate ODE --------------------------------------------------------------------------
 
+# Grid points per period of the fastest mode: sign changes of a sinusoid at frequency
+# ``omega`` are pi / omega apart, so each such gap holds 8 grid intervals.
+POINTS_PER_PERIOD = 16
+# Eigenvalue samples of A(s) over [0, t] that size the grid.
+EIGENVALUE_SAMPLES = 33
+# Refinement doublings before giving up on a stable set of sign changes.
+MAX_REFINEMENTS = 12
+# The fine tolerance is this factor below ODE_RTOL / ODE_ATOL.
+FINE_TOLERANCE_FACTOR = 1e-3
+
+
+def ltv_grid(system: TimeVaryingSystem, t: float, minimum: int = 200) -> np.ndarray:
+    """A uniform grid on ``[0, t]`` fine enough for the fastest mode of ``A(s)``.
+
+    The largest ``|eigenvalue|`` (and the 2-norm, for non-normal growth) of ``A(s)`` at
+    :data:`EIGENVALUE_SAMPLES` times bounds the rate ``omega`` at which the costate turns;
+    the grid has ``max(minimum, POINTS_PER_PERIOD * omega t / (2 pi))`` intervals.
+    """
+    samples = np.linspace(0.0, t, EIGENVALUE_SAMPLES)
+    rate = 0.0
+    for s in samples:
+        A = np.asarray(system.A(float(s)), dtype=np.float64)
+        rate = max(rate, float(np.abs(np.linalg.eigvals(A)).max()), float(np.linalg.norm(A, 2)))
+    intervals = max(int(minimum), math.ceil(POINTS_PER_PERIOD * rate * t / (2.0 * math.pi)))
+    return np.linspace(0.0, t, intervals + 1)
+
+
+def ltv_sign_changes(weights, t: float, grid: np.ndarray):
+    """Sign changes of every ``w_i`` of every direction on ``[0, t]``, verified by refinement.
+
+    Args:
+        weights: ``taus (q,) -> (q, k, m)`` the switching functions ``w(s) = B(s)^T c(s)``.
+        t: the final time.
+        grid: the starting grid (:func:`ltv_grid`).
+
+    Returns:
+        ``(roots, direction_index, component_index)`` (each (b,)) and the verified grid. The
+        grid is doubled until the doubled grid brackets exactly the same sign changes.
+
+    Raises:
+        NerfreachError: when :data:`MAX_REFINEMENTS` doublings do not settle.
+    """
+    values = weights(grid)
+    for _ in range(MAX_REFINEMENTS):
+        finer = np.empty(2 * grid.size - 1)
+        finer[0::2] = grid
+        finer[1::2] = (grid[:-1] + grid[1:]) / 2.0
+        finer_values = np.empty((finer.size,) + values.shape[1:])
+        finer_values[0::2] = values
+        finer_values[1::2] = weights(finer[1::2])
+        coarse_count = int(np.count_nonzero(values[:-1] * values[1:] < 0.0))
+        fine_count = int(np.count_nonzero(finer_values[:-1] * finer_values[1:] < 0.0))
+        grid, values = finer, finer_values
+        if fine_count == coarse_count:
+            break
+    else:
+        raise NerfreachError(
+            f"system: the input switches did not settle after {MAX_REFINEMENTS} grid doublings"
+        )
+    interval, direction, component = np.nonzero(values[:-1] * values[1:] < 0.0)
+    if interval.size == 0:
+        return (np.zeros(0), direction, component), grid
+
+    def evaluate(points: np.ndarray) -> np.ndarray:
+        return weights(points)[np.arange(points.size), direction, component]
+
+    roots = refine_roots(
+        evaluate,
+        grid[interval],
+        grid[interval + 1],
+        values[interval, direction, component],
+        values[interval + 1, direction, component],
+    )
+    return (roots, direction, component), grid
+
+
+def costate_weights(system: TimeVaryingSystem, solution, k: int, n: int):
+    """``taus (q,) -> (q, k, m)``: ``B(s)^T c(s)`` from a dense costate solution."""
+
+    def weights(taus: np.ndarray) -> np.ndarray:
+        taus = np.asarray(taus, dtype=np.float64)
+        C = np.asarray(solution(taus), dtype=np.float64).T.reshape(taus.size, k, n)
+        B = np.stack([np.asarray(system.B(float(s)), dtype=np.float64) for s in taus])
+        return C @ B
+
+    return weights
+
+
+def _ltv_support_once(system, initial_set, lower, upper, L, t, rtol, atol, grid):
+    """One evaluation of the ODE support value at the given tolerances: (k,) and the grid."""
+    k, n = L.shape
+    solution = costate_solution(system, L, t, dense_output=True, rtol=rtol, atol=atol).sol
+    weights = costate_weights(system, solution, k, n)
+    (roots, _, _), grid = ltv_sign_changes(weights, t, grid)
+    breaks = np.union1d(grid, roots)
+    starts, stops = breaks[:-1], breaks[1:]
+    keep = stops > starts
+    starts, stops = starts[keep], stops[keep]
+    half = (stops - starts) / 2.0
+    nodes = ((starts + half)[:, None] + half[:, None] * _GAUSS_NODES[None, :]).ravel()
+    integrand = box_support(lower, upper, weights(nodes)).reshape(starts.size, -1, k)
+    integral = np.einsum("pgk,g,p->k", integrand, _GAUSS_WEIGHTS, half)
+    initial_costates = np.asarray(solution(0.0), dtype=np.float64).reshape(k, n)
+    return set_support(initial_set, initial_costates) + integral, grid
+
+
+def ltv_support(
+    system: TimeVaryingSystem, initial_set, lower: np.ndarray, upper: np.ndarray, L, t: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ODE support values rounded outward, and their error bounds: (k,), (k,).
+
+    The value at tolerances ``FINE_TOLERANCE_FACTOR`` below ``(ODE_RTOL, ODE_ATOL)`` plus
+    ``|fine - coarse|`` (plus round-off of the sum): the coarse error bounds the fine one.
+    """
+    grid = ltv_grid(system, t)
+    coarse, grid = _ltv_support_once(
+        system, initial_set, lower, upper, L, t, ODE_RTOL, ODE_ATOL, grid
+    )
+    fine, _ = _ltv_support_once(
+        system,
+        initial_set,
+        lower,
+        upper,
+        L,
+        t,
+        ODE_RTOL * FINE_TOLERANCE_FACTOR,
+        ODE_ATOL * FINE_TOLERANCE_FACTOR,
+        grid,
+    )
+    bound = np.abs(fine - coarse) + 8.0 * np.finfo(float).eps * (1.0 + np.abs(fine))
+    return fine + bound, bound
+
 
 def costate_solution(
     system: TimeVaryingSystem,
@@ -255,6 +393,8 @@ def costate_solution(
     lower: np.ndarray | None = None,
     upper: np.ndarray | None = None,
     dense_output: bool = False,
+    rtol: float = ODE_RTOL,
+    atol: float = ODE_ATOL,
 ):
     """Integrates ``c' = -A(s)^T c`` from ``c(t) = l`` back to ``s = 0`` for every row ``l``.
 
@@ -279,8 +419,8 @@ def costate_solution(
         (t, 0.0),
         initial,
         method="DOP853",
-        rtol=ODE_RTOL,
-        atol=ODE_ATOL,
+        rtol=rtol,
+        atol=atol,
         dense_output=dense_output,
     )
     if not solution.success:
@@ -344,8 +484,5 @@ def support_function(
         tv_system = system if isinstance(system, TimeVaryingSystem) else None
         if tv_system is None:
             tv_system = TimeVaryingSystem.from_lti(system)
-        solution = costate_solution(tv_system, L, time, lower, upper)
-        final = solution.y[:, -1]
-        k = L.shape[0]
-        values = set_support(initial_set, final[: k * n].reshape(k, n)) + final[k * n :]
+        values, _ = ltv_support(tv_system, initial_set, lower, upper, L, time)
     return float(values[0]) if single else np.asarray(values)
