@@ -8,6 +8,8 @@ Usage::
         "run/trajectory.png", resolved.arena, resolved.obstacles, resolved.goal, resolved.body,
         positions,                                     # (K, 3) executed path
         reachable_sets=[(2.0, reach_polytope), ...],   # R(T) at a few times, world frame
+        route=corridor.route.waypoints,                # corridor mode: (K, 3) route
+        regions=corridor.regions,                      # and the corridor's regions
         title="S1, seed 0",
     )
     plot_timeseries(
@@ -40,6 +42,9 @@ from nerfreach.geometry import Polytope
 from nerfreach.io_utils import atomic_save
 
 __all__ = ["plot_timeseries", "plot_trajectory_3d", "polytope_faces"]
+
+REGION_COLOR = "#7b3fb5"
+"""Colour of the route and the corridor's regions."""
 
 
 def polytope_faces(polytope: Polytope, tol: float = 1e-7) -> list[np.ndarray]:
@@ -131,9 +136,12 @@ def plot_trajectory_3d(
     title: str = "",
     body_poses: int = 5,
     planned_positions=None,
+    route=None,
+    regions: Sequence[Polytope] = (),
     dpi: int = 120,
 ) -> Path:
-    """3-D view: obstacles, goal, the executed path, the body at a few poses, reachable sets.
+    """3-D view: obstacles, goal, the executed path, the body at a few poses, reachable sets,
+    and in corridor mode the route and the corridor's regions.
 
     Args:
         path: Output image (.png, .pdf or .svg).
@@ -148,6 +156,8 @@ def plot_trajectory_3d(
         title: Figure title.
         body_poses: Number of body poses drawn (0 for none).
         planned_positions: Optional (N+1, 3) plan drawn dashed (e.g. the last MPC plan).
+        route: Optional (K, 3) route polyline (corridor mode), drawn dotted in purple.
+        regions: The corridor's regions (polytopes in W), drawn faintly in purple.
         dpi: Resolution of raster output.
 
     Returns:
@@ -169,6 +179,20 @@ def plot_trajectory_3d(
     for obstacle in obstacles:
         _add_polytope(axes, obstacle, "#b5534f", alpha=0.25)
     _add_polytope(axes, goal, "#2e9e4f", alpha=0.45)
+    for region in regions:
+        _add_polytope(axes, region, REGION_COLOR, alpha=0.06, edge_alpha=0.25)
+    route_points = None
+    if route is not None:
+        route_points = _positions("route", route, allow_empty=True)
+        if len(route_points) >= 2:
+            axes.plot(
+                route_points[:, 0],
+                route_points[:, 1],
+                route_points[:, 2],
+                color=REGION_COLOR,
+                linestyle=":",
+                linewidth=1.6,
+            )
 
     colormap = _colormap("plasma")
     times = [float(time) for time, _ in reachable_sets]
@@ -210,6 +234,10 @@ def plot_trajectory_3d(
         Patch(color="#2e9e4f", alpha=0.6, label="goal set"),
         Patch(color="#3465a4", alpha=0.7, label="robot body"),
     ]
+    if route_points is not None and len(route_points) >= 2:
+        handles.append(Patch(color=REGION_COLOR, label="route"))
+    if len(regions):
+        handles.append(Patch(color=REGION_COLOR, alpha=0.2, label=f"corridor ({len(regions)})"))
     if reachable_sets:
         label = "reachable sets R(T) at t = " + ", ".join(f"{time:g}" for time in times[:6])
         if len(times) > 6:

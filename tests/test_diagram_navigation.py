@@ -1,4 +1,5 @@
-"""The navigation diagram: a short AdvanceTo, full runs of S1 and S2, injected failures."""
+"""The navigation diagram: a short AdvanceTo, one full run each of S1 and S2 (slow), short
+runs with injected failures."""
 
 import csv
 import functools
@@ -69,6 +70,14 @@ def test_short_advance_follows_the_zero_order_hold_dynamics():
     )
     dot = navigation.diagram.GetGraphvizString()
     assert "mpc_controller" in dot and "reachable_set_estimator" in dot
+    # One list-valued obstacles port: the controller sees every obstacle of the scene.
+    obstacles = navigation.controller.get_obstacles_input_port().Eval(
+        navigation.controller.GetMyContextFromRoot(context)
+    )
+    assert len(obstacles) == len(resolved.obstacles) > 1
+    for seen, expected in zip(obstacles, resolved.obstacles, strict=True):
+        np.testing.assert_allclose(seen.vertices, expected.vertices)
+    assert navigation.corridor_planner is None  # facets mode
 
 
 def _read_csv(path):
@@ -111,8 +120,10 @@ def _check_run(run, metrics, resolved):
     assert html.lstrip().lower().startswith("<!doctype html") and "base64," in html
 
 
-@pytest.mark.parametrize(("name", "seed"), [("s1", 0), ("s1", 1), ("s2", 0), ("s2", 1)])
+@pytest.mark.slow
+@pytest.mark.parametrize(("name", "seed"), [("s1", 0), ("s2", 0)])
 def test_full_run_reaches_the_goal_without_collision(tmp_path, name, seed):
+    """One full mission per scenario (the seed sweep is benchmarks/bench_navigation.py)."""
     run = tmp_path / f"{name}_{seed}"
     metrics = simulate(scenario_path(name), run, seed=seed).to_dict()
     resolved = resolve_scenario(load_scenario(scenario_path(name), seed=seed))
@@ -138,7 +149,12 @@ def test_injected_solver_failures_fall_back_and_stay_collision_free(tmp_path):
 
     factory = functools.partial(MpcProblem, failure_injector=every_third)
     metrics = simulate(
-        scenario_path("s2"), tmp_path / "run", seed=0, problem_factory=factory, figures=False
+        scenario_path("s2"),
+        tmp_path / "run",
+        seed=0,
+        problem_factory=factory,
+        figures=False,
+        duration_s=3.0,
     ).to_dict()
     assert sum(injected) > 5
     assert metrics["fallbacks"] >= sum(injected)

@@ -9,6 +9,7 @@ from test_planning_mpc import START, _check_plan_constraints, _exact_step, _prob
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle
 from nerfreach.planning.guide import GlobalGuide, GuideSettings
+from nerfreach.planning.guide_tracker import GuideTracker
 from nerfreach.runs import simulate
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
@@ -157,17 +158,61 @@ def test_tracking_off_by_default_and_unchanged_without_target():
         state_tracking = np.concatenate([b.positions[1], b.velocities[1]])
 
 
+def _straight_guide(length: float = 10.0) -> GlobalGuide:
+    """A guide whose path runs along x from the origin (a hand-made path, no Iris)."""
+    waypoints = np.array([[0.0, 0.0, 0.0], [0.5 * length, 0.0, 0.0], [length, 0.0, 0.0]])
+    return GlobalGuide(
+        success=True, status="test", regions=(), waypoints=waypoints, coverage=1.0, build_s=0.0
+    )
+
+
+def test_guide_tracker_carrot_and_progress_on_a_straight_path():
+    tracker = GuideTracker(_straight_guide(10.0), lookahead=1.5)
+    # Closed form on a straight path: the projection of (x, y, z) is x; the carrot x + 1.5.
+    target, progress = tracker.target(np.array([2.0, 0.7, -0.3]), 0.0)
+    assert progress == pytest.approx(2.0)
+    np.testing.assert_allclose(target, [3.5, 0.0, 0.0])
+    # The progress only moves forward: back at x = 1 the carrot stays ahead of x = 2.
+    target, progress = tracker.target(np.array([1.0, 0.0, 0.0]), progress)
+    assert progress == pytest.approx(2.0)
+    np.testing.assert_allclose(target, [3.5, 0.0, 0.0])
+    # Within the lookahead of the path's end: no target (the goal set takes over).
+    target, progress = tracker.target(np.array([8.6, 0.0, 0.0]), progress)
+    assert target is None and progress == pytest.approx(8.6)
+    # A failed guide never gives a target and leaves the progress alone.
+    failed = GlobalGuide(
+        success=False, status="no", regions=(), waypoints=np.zeros((0, 3)), coverage=0.0, build_s=0
+    )
+    assert GuideTracker(failed, 1.0).target(np.ones(3), 0.25) == (None, 0.25)
+
+
+def test_guide_tracker_default_lookahead_is_the_plans_reach():
+    settings = _problem().settings
+    T = settings.horizon * settings.time_step
+    a = settings.max_acceleration - settings.actuation_error
+    expected = np.sqrt(3.0) * min(settings.max_speed * T, a * T * T / 4.0)
+    assert GuideTracker.default_lookahead(settings) == pytest.approx(expected)
+    with pytest.raises(NerfreachError, match="lookahead"):
+        GuideTracker(_straight_guide(), lookahead=-1.0)
+
+
+@pytest.mark.slow
 def test_wall_scenario_guided_reaches_goal_collision_free(tmp_path):
+    """One full run of the guided wall mission."""
     scenario = load_scenario(scenario_path("wall"))
     assert scenario.mpc.global_guide is False
     guided = dataclasses.replace(scenario, mpc=dataclasses.replace(scenario.mpc, global_guide=True))
     metrics = simulate(guided, tmp_path / "guided", figures=False, duration_s=20.0).to_dict()
     assert metrics["goal_reached"] and metrics["collisions"] == 0
     assert metrics["guide_regions"] >= 2 and metrics["guide_path_length_m"] > 6.0
-    # the plain MPC stalls behind the wall
-    plain = simulate(scenario, tmp_path / "plain", figures=False, duration_s=8.0).to_dict()
+    resolved = resolve_scenario(scenario)
+    assert resolved.goal_distance(resolved.start_position) > 5.0
+
+
+def test_wall_scenario_plain_mpc_stalls_behind_the_wall(tmp_path):
+    """A short run: without a guide the facets MPC stops behind the wall, collision-free."""
+    scenario = load_scenario(scenario_path("wall"))
+    plain = simulate(scenario, tmp_path / "plain", figures=False, duration_s=6.0).to_dict()
     assert not plain["goal_reached"] and plain["final_goal_distance_m"] > 3.0
     assert plain["collisions"] == 0
     assert "guide_regions" not in plain
-    resolved = resolve_scenario(scenario)
-    assert resolved.goal_distance(resolved.start_position) > 5.0

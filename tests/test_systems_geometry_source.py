@@ -6,7 +6,7 @@ import trimesh
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, save_polytope_json
-from nerfreach.systems import NerfGeometrySource
+from nerfreach.systems import GeometrySetSource, NerfGeometrySource
 
 
 def _cube(half: float = 0.5) -> Polytope:
@@ -71,3 +71,27 @@ def test_bad_arguments_name_the_argument(tmp_path):
         NerfGeometrySource(tmp_path / "missing" / "hull.json", "obstacle")
     with pytest.raises(NerfreachError, match="p_PO"):
         NerfGeometrySource(_cube(), "obstacle", p_PO=[1.0, 2.0])
+
+
+def test_geometry_set_source_publishes_the_placed_list(tmp_path):
+    save_polytope_json(tmp_path / "hull.json", _cube(0.25), margin=0.0)
+    objects = [_cube(0.5), tmp_path / "hull.json", _cube(0.1)]
+    offsets = [[1.0, 2.0, 3.0], [-1.0, 0.0, 0.5], [0.0, 0.0, 0.0]]
+    source = GeometrySetSource(objects, translations=offsets)
+    assert source.get_name() == "obstacles" and source.role == "obstacle"
+    published = source.get_polytopes_output_port().Eval(source.CreateDefaultContext())
+    assert isinstance(published, list) and len(published) == 3
+    for polytope, half, offset in zip(published, (0.5, 0.25, 0.1), offsets, strict=True):
+        np.testing.assert_allclose(polytope.vertices.min(axis=0), np.asarray(offset) - half)
+        np.testing.assert_allclose(polytope.vertices.max(axis=0), np.asarray(offset) + half)
+    empty = GeometrySetSource([], name="none")
+    assert empty.get_polytopes_output_port().Eval(empty.CreateDefaultContext()) == []
+
+
+def test_geometry_set_source_bad_arguments_name_the_argument():
+    with pytest.raises(NerfreachError, match="translations"):
+        GeometrySetSource([_cube()], translations=[[0, 0, 0], [1, 1, 1]])
+    with pytest.raises(NerfreachError, match=r"translations\[0\]"):
+        GeometrySetSource([_cube()], translations=[[0, 0]])
+    with pytest.raises(NerfreachError, match="role"):
+        GeometrySetSource([_cube()], role="wall")

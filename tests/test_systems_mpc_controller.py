@@ -3,12 +3,14 @@
 import functools
 
 import numpy as np
+import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem, MpcSettings
+from nerfreach.planning.guide import GuideSettings
 from nerfreach.reach import Box, LinearSystem, error_sets
 from nerfreach.systems import MpcController
 
@@ -35,11 +37,7 @@ def _error_sets():
 def _fixed_controller(problem_factory=MpcProblem):
     """The controller alone in a diagram, with every input fixed; returns (sim, ctrl, log)."""
     builder = DiagramBuilder()
-    controller = builder.AddSystem(
-        MpcController(
-            SETTINGS, ARENA, num_obstacles=len(OBSTACLES), problem_factory=problem_factory
-        )
-    )
+    controller = builder.AddSystem(MpcController(SETTINGS, ARENA, problem_factory=problem_factory))
     log = LogVectorOutput(controller.get_control_output_port(), builder, 0.05)
     diagram = builder.Build()
     simulator = Simulator(diagram)
@@ -47,8 +45,7 @@ def _fixed_controller(problem_factory=MpcProblem):
     controller.get_state_input_port().FixValue(context, STATE)
     controller.get_body_input_port().FixValue(context, BODY)
     controller.get_goal_input_port().FixValue(context, GOAL)
-    for index, obstacle in enumerate(OBSTACLES):
-        controller.get_obstacle_input_port(index).FixValue(context, obstacle)
+    controller.get_obstacles_input_port().FixValue(context, OBSTACLES)
     controller.get_error_sets_input_port().FixValue(context, _error_sets())
     return simulator, controller, log
 
@@ -117,3 +114,35 @@ def test_initialization_rebuilds_the_problem_for_a_new_simulation():
     assert controller.problem is not first_problem
     context = controller.GetMyContextFromRoot(simulator.get_context())
     assert controller.get_statistics(context).num_ticks == 0
+
+
+def test_guide_progress_is_held_in_the_context():
+    """With a global guide the progress along its path is abstract state: it equals the
+    projection of the (fixed) state on the path, and a new initialization clears it."""
+    builder = DiagramBuilder()
+    controller = builder.AddSystem(
+        MpcController(
+            SETTINGS,
+            ARENA,
+            global_guide=True,
+            guide_settings=GuideSettings(max_regions=6, num_samples=400),
+            guide_lookahead=0.5,
+        )
+    )
+    simulator = Simulator(builder.Build())
+    context = controller.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    controller.get_state_input_port().FixValue(context, STATE)
+    controller.get_body_input_port().FixValue(context, BODY)
+    controller.get_goal_input_port().FixValue(context, GOAL)
+    controller.get_obstacles_input_port().FixValue(context, OBSTACLES)
+    simulator.AdvanceTo(0.25)
+    guide = controller.guide
+    assert guide is not None and guide.success, guide.status
+    context = controller.GetMyContextFromRoot(simulator.get_context())
+    assert controller.get_guide_progress(context) == pytest.approx(guide.project(STATE[:3]))
+    clone = controller.GetMyContextFromRoot(simulator.get_context().Clone())
+    simulator.get_mutable_context().SetTime(0.0)
+    simulator.Initialize()
+    context = controller.GetMyContextFromRoot(simulator.get_context())
+    assert controller.get_guide_progress(context) == 0.0
+    assert controller.get_guide_progress(clone) == pytest.approx(guide.project(STATE[:3]))

@@ -7,7 +7,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from nerfreach.errors import NerfreachError
-from nerfreach.systems import ActuationErrorSource, make_double_integrator_plant
+from nerfreach.systems import BoxNoiseSource, make_double_integrator_plant
 
 
 def test_plant_matrices_are_the_double_integrator():
@@ -56,10 +56,10 @@ def test_plant_rejects_bad_dimension():
         make_double_integrator_plant(0)
 
 
-def _logged_errors(source: ActuationErrorSource, duration: float) -> tuple[np.ndarray, np.ndarray]:
+def _logged_errors(source: BoxNoiseSource, duration: float) -> tuple[np.ndarray, np.ndarray]:
     builder = DiagramBuilder()
     builder.AddSystem(source)
-    log = LogVectorOutput(source.get_actuation_error_output_port(), builder, 0.05)
+    log = LogVectorOutput(source.get_noise_output_port(), builder, 0.05)
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.AdvanceTo(duration)
@@ -67,9 +67,9 @@ def _logged_errors(source: ActuationErrorSource, duration: float) -> tuple[np.nd
     return np.asarray(found.sample_times()), np.asarray(found.data()).T
 
 
-def test_actuation_error_is_inside_the_box_held_and_seeded():
+def test_box_noise_is_inside_the_box_held_and_seeded():
     half_widths = [0.1, 0.2, 0.05]
-    source = ActuationErrorSource(half_widths, period=0.1, seed=3)
+    source = BoxNoiseSource(half_widths, period=0.1, seed=3)
     times, values = _logged_errors(source, 1.0)
     assert np.all(np.abs(values) <= np.asarray(half_widths) + 1e-15)
     # Held over each period: mid-period samples (t = 0.1 k + 0.05) carry tick k's draw, and
@@ -80,14 +80,14 @@ def test_actuation_error_is_inside_the_box_held_and_seeded():
         np.testing.assert_array_equal(values[middle + 1], source.draw(k))
     # Redrawn each period, and reproducible.
     assert not np.allclose(source.draw(0), source.draw(1))
-    _, again = _logged_errors(ActuationErrorSource(half_widths, period=0.1, seed=3), 1.0)
+    _, again = _logged_errors(BoxNoiseSource(half_widths, period=0.1, seed=3), 1.0)
     np.testing.assert_array_equal(values, again)
-    _, other = _logged_errors(ActuationErrorSource(half_widths, period=0.1, seed=4), 1.0)
+    _, other = _logged_errors(BoxNoiseSource(half_widths, period=0.1, seed=4), 1.0)
     assert not np.allclose(values, other)
 
 
-def test_actuation_error_draws_are_uniform_in_the_box():
-    source = ActuationErrorSource([0.1, 0.1, 0.1], period=0.1, seed=0)
+def test_box_noise_draws_are_uniform_in_the_box():
+    source = BoxNoiseSource([0.1, 0.1, 0.1], period=0.1, seed=0)
     draws = np.array([source.draw(tick) for tick in range(4000)])
     assert np.all(np.abs(draws) <= 0.1)
     # Uniform on [-0.1, 0.1]: mean 0, variance 0.1^2 / 3 (4000 draws: a few standard errors).
@@ -95,8 +95,15 @@ def test_actuation_error_draws_are_uniform_in_the_box():
     np.testing.assert_allclose(draws.var(axis=0), 0.01 / 3.0, rtol=0.08)
 
 
-def test_actuation_error_rejects_bad_arguments():
+def test_box_noise_rejects_bad_arguments():
     with pytest.raises(NerfreachError, match="half_widths"):
-        ActuationErrorSource([-0.1, 0.1, 0.1], period=0.1)
+        BoxNoiseSource([-0.1, 0.1, 0.1], period=0.1)
     with pytest.raises(NerfreachError, match="period"):
-        ActuationErrorSource([0.1, 0.1, 0.1], period=0.0)
+        BoxNoiseSource([0.1, 0.1, 0.1], period=0.0)
+
+
+def test_box_noise_port_is_named_for_its_use():
+    source = BoxNoiseSource([0.1] * 6, period=0.1, port_name="estimation_error")
+    assert source.get_noise_output_port().get_name() == "estimation_error"
+    assert source.get_noise_output_port().size() == 6
+    assert BoxNoiseSource([0.1], period=0.1).get_noise_output_port().get_name() == "noise"

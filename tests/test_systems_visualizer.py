@@ -37,15 +37,14 @@ class _Plan:
 def _visualizer(meshcat, recording: bool):
     obstacles = [Polytope.box([2, 2, 2], [3, 3, 3]), Polytope.box([5, 1, 1], [6, 2, 4])]
     visualizer = NavigationVisualizer(
-        meshcat, num_obstacles=2, arena=Polytope.box([0] * 3, [8] * 3), recording=recording
+        meshcat, arena=Polytope.box([0] * 3, [8] * 3), recording=recording
     )
     simulator = Simulator(visualizer)
     context = simulator.get_mutable_context()
     visualizer.get_state_input_port().FixValue(context, np.array([1.0, 1.5, 2.0, 0.5, 0, 0]))
     visualizer.get_body_input_port().FixValue(context, Polytope.box([-0.2] * 3, [0.2] * 3))
     visualizer.get_goal_input_port().FixValue(context, Polytope.box([7] * 3, [7.5] * 3))
-    for index, obstacle in enumerate(obstacles):
-        visualizer.get_obstacle_input_port(index).FixValue(context, obstacle)
+    visualizer.get_obstacles_input_port().FixValue(context, obstacles)
     visualizer.get_plan_input_port().FixValue(context, _Plan([[1, 1.5, 2], [2, 2, 2], [3, 3, 2.5]]))
     visualizer.get_reachable_set_input_port().FixValue(
         context, Polytope.box([1.0, 1.3, 1.8], [1.6, 1.9, 2.3])

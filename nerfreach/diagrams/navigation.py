@@ -2,15 +2,16 @@
 
 ::
 
-    NerfGeometrySource(body, goal, obstacle_i) ──polytopes──────────────────────┐
-    ActuationErrorSource ──w──┐                                                 ▼
+    NerfGeometrySource(body, goal), GeometrySetSource(obstacles) ──polytopes────┐
+    BoxNoiseSource ──w──┐                                                       ▼
     MpcController ──u──► Multiplexer ──[u; w]──► plant (LinearSystem) ──x──► Adder ──x̂──► MPC
-          ▲   └──plan──► NavigationVisualizer     estimation error ──n──┘        │
-          │                  ▲                                                   ▼
-          └──────E(t_k)──────┴──R(T)─────────────────────── ReachableSetEstimator
+       ▲  ▲   └──plan──► NavigationVisualizer  BoxNoiseSource ──n──┘          │
+       │  │                  ▲   ▲                                            ▼
+       │  └──E(t_k)──────────┼───┴──R(T)──────────────────── ReachableSetEstimator
+       └──corridor── CorridorPlanner ──route, corridor──┘   (mode corridor; reads x̂, polytopes)
 
-The controller and the estimator see ``x̂ = x + n`` with ``n`` a seeded error inside E0; the
-logged trajectory is the true state ``x``.
+The controller, the estimator and the corridor planner see ``x̂ = x + n`` with ``n`` a
+seeded error inside E0; the logged trajectory is the true state ``x``.
 
 :func:`build_navigation_diagram` wires it from a resolved scenario; :func:`read_trajectory`
 collects the executed trajectory and :class:`GoalMonitor` stops a run at rest in the goal.
@@ -25,14 +26,15 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
-from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, LeafSystem
 from pydrake.systems.primitives import Adder, LogVectorOutput, Multiplexer, VectorLogSink
 
 from nerfreach.planning import MpcProblem
 from nerfreach.reach import Box, LinearSystem
 from nerfreach.scenarios import ResolvedScenario, Scenario
 from nerfreach.systems import (
-    ActuationErrorSource,
+    BoxNoiseSource,
+    GeometrySetSource,
     MpcController,
     NavigationVisualizer,
     NerfGeometrySource,
@@ -75,13 +77,16 @@ class NavigationDiagram:
     plant: object
     controller: MpcController
     estimator: ReachableSetEstimator
-    actuation_error: ActuationErrorSource
+    actuation_error: BoxNoiseSource
+    estimation_error: BoxNoiseSource
     body_source: NerfGeometrySource
     goal_source: NerfGeometrySource
-    obstacle_sources: list[NerfGeometrySource]
+    obstacle_source: GeometrySetSource
     visualizer: NavigationVisualizer | None
     state_log: VectorLogSink
     meshcat: Meshcat | None = None
+    corridor_planner: LeafSystem | None = None
+    """The route and corridor planner (``mpc.mode: corridor`` only)."""
 
     def set_initial_state(self, context: Context) -> None:
         """Puts the scenario's start state into the plant's part of the root ``context``."""
@@ -99,6 +104,10 @@ def build_navigation_diagram(
     estimation_error: bool = True,
 ) -> NavigationDiagram:
     """Wires the navigation diagram of a resolved scenario.
+
+    In corridor mode (``mpc.mode: corridor``) a :class:`~nerfreach.systems.CorridorPlanner`
+    reads the measured state and the geometry and feeds its corridor to the controller (and
+    its route and corridor to the visualizer).
 
     Args:
         resolved_scenario: the scenario as polytopes (:func:`nerfreach.scenarios.resolve_scenario`).
@@ -127,7 +136,21 @@ def build_navigation_diagram(
     error_half_width = dynamics.actuation_error if actuation_error else 0.0
     error_source = builder.AddNamedSystem(
         "actuation_error",
-        ActuationErrorSource([error_half_width] * 3, period=control_period, seed=seed),
+        BoxNoiseSource(
+            [error_half_width] * 3, period=control_period, seed=seed, port_name="actuation_error"
+        ),
+    )
+    estimation_half_widths = [dynamics.estimation_error_position] * 3 + [
+        dynamics.estimation_error_velocity
+    ] * 3
+    measurement_error = builder.AddNamedSystem(
+        "estimation_error",
+        BoxNoiseSource(
+            estimation_half_widths if estimation_error else [0.0] * 6,
+            period=control_period,
+            seed=seed + MEASUREMENT_SEED_OFFSET,
+            port_name="estimation_error",
+        ),
     )
     body_cloud, goal_cloud = _point_clouds(resolved.scenario)
     body_source = builder.AddSystem(
@@ -136,18 +159,15 @@ def build_navigation_diagram(
     goal_source = builder.AddSystem(
         NerfGeometrySource(resolved.goal, "goal", point_cloud=goal_cloud, name="goal")
     )
-    obstacle_sources = [
-        builder.AddSystem(NerfGeometrySource(obstacle, "obstacle", name=f"obstacle_{index}"))
-        for index, obstacle in enumerate(resolved.obstacles)
-    ]
+    obstacle_source = builder.AddSystem(
+        GeometrySetSource(resolved.obstacles, "obstacle", name="obstacles")
+    )
     estimator = builder.AddNamedSystem(
         "reachable_set_estimator",
         ReachableSetEstimator(
             system=LinearSystem.double_integrator(3),
             input_set=Box.symmetric([dynamics.max_acceleration] * 3),
-            estimation_error=Box.symmetric(
-                [dynamics.estimation_error_position] * 3 + [dynamics.estimation_error_velocity] * 3
-            ),
+            estimation_error=Box.symmetric(estimation_half_widths),
             actuation_error=Box.symmetric([dynamics.actuation_error] * 3),
             time_step=control_period,
             num_steps=horizon,
@@ -159,40 +179,54 @@ def build_navigation_diagram(
         MpcController(
             settings,
             resolved.arena,
-            num_obstacles=len(obstacle_sources),
             problem_factory=problem_factory,
             global_guide=bool(resolved.mpc.global_guide),
         ),
     )
     applied = builder.AddNamedSystem("applied_input", Multiplexer([3, 3]))
-    estimation_half_widths = [dynamics.estimation_error_position] * 3 + [
-        dynamics.estimation_error_velocity
-    ] * 3
-    measurement_error = builder.AddNamedSystem(
-        "estimation_error",
-        ActuationErrorSource(
-            estimation_half_widths if estimation_error else [0.0] * 6,
-            period=control_period,
-            seed=seed + MEASUREMENT_SEED_OFFSET,
-            port_name="estimation_error",
-        ),
-    )
     measured = builder.AddNamedSystem("measured_state", Adder(2, 6))
     builder.Connect(plant.get_output_port(), measured.get_input_port(0))
-    builder.Connect(measurement_error.get_output_port(), measured.get_input_port(1))
+    builder.Connect(measurement_error.get_noise_output_port(), measured.get_input_port(1))
 
     builder.Connect(controller.get_control_output_port(), applied.get_input_port(0))
-    builder.Connect(error_source.get_actuation_error_output_port(), applied.get_input_port(1))
+    builder.Connect(error_source.get_noise_output_port(), applied.get_input_port(1))
     builder.Connect(applied.get_output_port(0), plant.get_input_port())
     builder.Connect(measured.get_output_port(), estimator.get_state_input_port())
     builder.Connect(measured.get_output_port(), controller.get_state_input_port())
     builder.Connect(body_source.get_polytope_output_port(), controller.get_body_input_port())
     builder.Connect(goal_source.get_polytope_output_port(), controller.get_goal_input_port())
-    for index, source in enumerate(obstacle_sources):
-        builder.Connect(
-            source.get_polytope_output_port(), controller.get_obstacle_input_port(index)
-        )
+    builder.Connect(
+        obstacle_source.get_polytopes_output_port(), controller.get_obstacles_input_port()
+    )
     builder.Connect(estimator.get_error_sets_output_port(), controller.get_error_sets_input_port())
+
+    corridor_planner = None
+    if settings.mode == "corridor":
+        from nerfreach.systems.corridor_planner import CorridorPlanner
+
+        corridor_planner = builder.AddNamedSystem(
+            "corridor_planner",
+            CorridorPlanner(
+                resolved.arena,
+                resolved.route_settings,
+                resolved.corridor_settings,
+                check_period=control_period,
+            ),
+        )
+        builder.Connect(measured.get_output_port(), corridor_planner.get_state_input_port())
+        builder.Connect(
+            body_source.get_polytope_output_port(), corridor_planner.get_body_input_port()
+        )
+        builder.Connect(
+            goal_source.get_polytope_output_port(), corridor_planner.get_goal_input_port()
+        )
+        builder.Connect(
+            obstacle_source.get_polytopes_output_port(),
+            corridor_planner.get_obstacles_input_port(),
+        )
+        builder.Connect(
+            corridor_planner.get_corridor_output_port(), controller.get_corridor_input_port()
+        )
 
     visualizer = None
     if meshcat is not None:
@@ -200,7 +234,6 @@ def build_navigation_diagram(
             "visualizer",
             NavigationVisualizer(
                 meshcat,
-                num_obstacles=len(obstacle_sources),
                 arena=resolved.arena,
                 publish_period=control_period,
                 recording=recording,
@@ -209,10 +242,9 @@ def build_navigation_diagram(
         builder.Connect(plant.get_output_port(), visualizer.get_state_input_port())
         builder.Connect(body_source.get_polytope_output_port(), visualizer.get_body_input_port())
         builder.Connect(goal_source.get_polytope_output_port(), visualizer.get_goal_input_port())
-        for index, source in enumerate(obstacle_sources):
-            builder.Connect(
-                source.get_polytope_output_port(), visualizer.get_obstacle_input_port(index)
-            )
+        builder.Connect(
+            obstacle_source.get_polytopes_output_port(), visualizer.get_obstacles_input_port()
+        )
         builder.Connect(controller.get_plan_output_port(), visualizer.get_plan_input_port())
         builder.Connect(
             estimator.get_reachable_set_output_port(), visualizer.get_reachable_set_input_port()
@@ -225,6 +257,13 @@ def build_navigation_diagram(
             goal_source.get_point_cloud_output_port(),
             visualizer.get_goal_point_cloud_input_port(),
         )
+        if corridor_planner is not None:
+            builder.Connect(
+                corridor_planner.get_route_output_port(), visualizer.get_route_input_port()
+            )
+            builder.Connect(
+                corridor_planner.get_corridor_output_port(), visualizer.get_corridor_input_port()
+            )
 
     state_log = LogVectorOutput(plant.get_output_port(), builder, control_period)
     state_log.set_name("state_log")
@@ -238,12 +277,14 @@ def build_navigation_diagram(
         controller=controller,
         estimator=estimator,
         actuation_error=error_source,
+        estimation_error=measurement_error,
         body_source=body_source,
         goal_source=goal_source,
-        obstacle_sources=obstacle_sources,
+        obstacle_source=obstacle_source,
         visualizer=visualizer,
         state_log=state_log,
         meshcat=meshcat,
+        corridor_planner=corridor_planner,
     )
 
 

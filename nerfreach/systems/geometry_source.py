@@ -3,7 +3,8 @@
 Every object in a scene is the same kind of thing: a convex polytope (usually the hull a NeRF
 produced, ``hull.json``) with a role and a pose. The source publishes the object's polytope
 in the frame its role calls for, and the object's point cloud (when a ``point_cloud.ply``
-sits beside ``hull.json``) for drawing.
+sits beside ``hull.json``) for drawing. :class:`GeometrySetSource` publishes many objects of
+one role (the obstacles) as one list.
 """
 
 from __future__ import annotations
@@ -133,6 +134,85 @@ class NerfGeometrySource(LeafSystem):
     def CalcPointCloud(self, context: Context, output: AbstractValue) -> None:
         """Writes the placed point cloud."""
         output.set_value(self._point_cloud)
+
+
+class GeometrySetSource(LeafSystem):
+    """Publishes a list of objects of one role (usually the obstacles) as polytopes.
+
+    The list-valued counterpart of :class:`NerfGeometrySource`, so that a scene with a
+    thousand obstacles is one system and one port rather than a thousand. Each object is
+    given as a :class:`NerfGeometrySource` accepts it (a Polytope or a ``hull.json`` path),
+    already placed in the parent frame of its role, or with a translation each.
+
+    .. pydrake_system::
+
+        name: GeometrySetSource
+        output_ports:
+        - polytopes
+
+    ``polytopes`` holds a list of :class:`~nerfreach.geometry.Polytope` (the same list
+    object every time: the scene is static).
+
+    Args:
+        objects: the objects.
+        role: one of ``"ego"``, ``"obstacle"``, ``"goal"`` (default ``"obstacle"``).
+        translations: one translation per object (default none).
+        name: the system's name (default ``"<role>s"``).
+    """
+
+    def __init__(
+        self,
+        objects: Sequence[Polytope | str | os.PathLike],
+        role: str = "obstacle",
+        translations: Sequence[Sequence[float]] | np.ndarray | None = None,
+        name: str | None = None,
+    ) -> None:
+        super().__init__()
+        if role not in ROLES:
+            raise NerfreachError(f"role: expected one of {', '.join(ROLES)}, got {role!r}")
+        self._role = role
+        objects = list(objects)
+        if translations is not None and len(translations) != len(objects):
+            raise NerfreachError(
+                f"translations: expected one per object ({len(objects)}), got {len(translations)}"
+            )
+        polytopes = []
+        for index, item in enumerate(objects):
+            polytope, _ = _load_object(item, np.zeros((0, 3)))
+            if translations is not None:
+                offset = np.asarray(translations[index], dtype=float).reshape(-1)
+                if offset.shape != (polytope.dim,) or not np.all(np.isfinite(offset)):
+                    raise NerfreachError(
+                        f"translations[{index}]: expected {polytope.dim} finite numbers, "
+                        f"got {offset.tolist()}"
+                    )
+                polytope = polytope.translate(offset)
+            polytopes.append(polytope)
+        self._polytopes = polytopes
+        self.set_name(name or f"{role}s")
+        self._polytopes_port = self.DeclareAbstractOutputPort(
+            "polytopes",
+            alloc=lambda: AbstractValue.Make(list(self._polytopes)),
+            calc=self.CalcPolytopes,
+        )
+
+    @property
+    def role(self) -> str:
+        """The objects' role."""
+        return self._role
+
+    @property
+    def polytopes(self) -> list[Polytope]:
+        """The published polytopes (a copy of the list)."""
+        return list(self._polytopes)
+
+    def get_polytopes_output_port(self):
+        """Returns the output port ``polytopes``."""
+        return self._polytopes_port
+
+    def CalcPolytopes(self, context: Context, output: AbstractValue) -> None:
+        """Writes the list of placed polytopes."""
+        output.set_value(self._polytopes)
 
 
 def _load_object(

@@ -3,8 +3,9 @@
 Every control period the controller reads the state, solves the MPC
 (:meth:`nerfreach.planning.MpcProblem.solve`, which falls back to the shifted previous plan
 when a solve fails) and holds the plan's first input until the next tick: the control is
-discrete state behind a state output port, a zero-order hold. The plan and the controller's
-statistics (solve times, fallbacks) are abstract state updated in the same event.
+discrete state behind a state output port, a zero-order hold. The plan, the controller's
+statistics (solve times, fallbacks) and the progress along a global guide are abstract state
+updated in the same event, so a Simulator reset or a cloned context starts from its own.
 
 Drake updates discrete and abstract state together only in an *unrestricted* update, so the
 tick is a periodic unrestricted update event (a discrete update event may write discrete
@@ -15,23 +16,29 @@ fallback); a new initialization rebuilds it, so each simulation starts afresh.
 
 With ``global_guide=True`` the initialization also builds a
 :class:`~nerfreach.planning.guide.GlobalGuide` (Iris regions and a GCS path from the state at
-initialization to the goal's centre, in the C-space of the problem's obstacles), and each
-tick passes the guide's carrot as the MPC's ``target`` until the rest of the path is within
-the lookahead (then the goal set itself). Like the problem, the guide and the progress along
-it are the controller's workspace, rebuilt at initialization.
+initialization to the goal's centre, in the C-space of the problem's obstacles) and a
+:class:`~nerfreach.planning.guide_tracker.GuideTracker`; each tick passes the tracker's
+carrot as the MPC's ``target`` until the rest of the path is within the lookahead (then the
+goal set itself).
+
+In corridor mode (``settings.mode == "corridor"``) the ``corridor`` input carries the
+:class:`~nerfreach.planning.corridor.Corridor` of a
+:class:`~nerfreach.systems.CorridorPlanner`; each tick hands it to the problem
+(``MpcProblem.set_corridor``) when it differs from the one the problem holds.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
-from nerfreach.geometry import Polytope
+from nerfreach.geometry import Polytope, pontryagin_difference
 from nerfreach.planning import MpcProblem, MpcSettings
 from nerfreach.planning.guide import GlobalGuide, GuideSettings
+from nerfreach.planning.guide_tracker import GuideTracker
 
 
 @dataclass(frozen=True)
@@ -50,6 +57,10 @@ class ControllerStatistics:
     controls: tuple[tuple[float, ...], ...] = ()
     """The control held from each tick to the next (the plan's first input)."""
 
+    holds: tuple[bool, ...] = ()
+    """Whether the tick's fallback was the position hold (the last verified plan had run
+    out, or there was none): a subset of ``fallbacks``."""
+
     def __deepcopy__(self, memo) -> ControllerStatistics:
         # Immutable (tuples of numbers): Drake clones abstract state with deepcopy at every
         # update; sharing the value keeps a tick O(1) instead of O(ticks so far).
@@ -62,11 +73,21 @@ class ControllerStatistics:
 
     @property
     def num_fallbacks(self) -> int:
-        """Number of ticks that fell back to the previous plan."""
+        """Number of ticks that fell back (to the shifted verified plan or the hold)."""
         return int(sum(self.fallbacks))
 
+    @property
+    def num_holds(self) -> int:
+        """Number of fallback ticks that held position."""
+        return int(sum(self.holds))
+
     def appended(
-        self, time: float, solve_ms: float, fallback: bool, control: np.ndarray
+        self,
+        time: float,
+        solve_ms: float,
+        fallback: bool,
+        control: np.ndarray,
+        hold: bool = False,
     ) -> ControllerStatistics:
         """Returns these statistics with one more tick."""
         return replace(
@@ -75,6 +96,7 @@ class ControllerStatistics:
             solve_ms=(*self.solve_ms, float(solve_ms)),
             fallbacks=(*self.fallbacks, bool(fallback)),
             controls=(*self.controls, tuple(float(value) for value in control)),
+            holds=(*self.holds, bool(hold)),
         )
 
     def solve_ms_summary(self) -> dict[str, float]:
@@ -89,16 +111,6 @@ class ControllerStatistics:
         }
 
 
-@dataclass
-class _Geometry:
-    """The geometry inputs the MpcProblem was built from."""
-
-    body: Polytope | None = None
-    goal: Polytope | None = None
-    obstacles: list = field(default_factory=list)
-    error_sets: object = None
-
-
 class MpcController(LeafSystem):
     """Receding-horizon MPC tick at the control period; the control is a zero-order hold.
 
@@ -109,41 +121,39 @@ class MpcController(LeafSystem):
         - state
         - body
         - goal
-        - obstacle_0
-        - ...
-        - obstacle_{n-1}
+        - obstacles
         - error_sets
+        - corridor (optional)
         output_ports:
         - control
         - plan
 
-    ``state`` is ``[p; v]``; ``body`` the robot body S in the robot frame; ``goal`` and
-    ``obstacle_i`` polytopes in W; ``error_sets`` the :class:`~nerfreach.reach.ErrorSets`
-    from the :class:`~nerfreach.systems.ReachableSetEstimator` (may be left unconnected:
-    no uncertainty). ``control`` is the commanded acceleration (3); ``plan`` the latest
-    :class:`~nerfreach.planning.Plan` (None before the first tick).
+    ``state`` is ``[p; v]``; ``body`` the robot body S in the robot frame; ``goal`` a
+    polytope and ``obstacles`` a list of polytopes in W; ``error_sets`` the
+    :class:`~nerfreach.reach.ErrorSets` from the
+    :class:`~nerfreach.systems.ReachableSetEstimator` (may be left unconnected: no
+    uncertainty); ``corridor`` a :class:`~nerfreach.planning.corridor.Corridor` or None (read
+    in corridor mode only; may be left unconnected). ``control`` is the commanded
+    acceleration (3); ``plan`` the latest :class:`~nerfreach.planning.Plan` (None before the
+    first tick).
 
     Args:
         settings: the MPC settings (its ``time_step`` is the control period).
         arena: the arena Ω (the whole body stays inside it).
-        num_obstacles: number of ``obstacle_i`` input ports.
         problem_factory: builds the problem from ``(settings, arena, body, goal, obstacles,
             error_sets)`` (and ``target_tracking=True`` with a global guide); default
             :class:`~nerfreach.planning.MpcProblem`. Tests pass a wrapper to inject solver
             failures.
         global_guide: build a global guide at initialization and track its carrot.
         guide_settings: the guide's settings (default ``GuideSettings(max_speed=v_max)``).
-        guide_lookahead: carrot distance along the path (m); default the farthest a plan
-            can end from its start (rest to rest, per-axis bounds, along a diagonal),
-            ``√3 min(v_max T, (u_max − w_max) T²/4)``, ``T = N h``, so that the carrot stays
-            at the edge of the plan's reach and the robot keeps its speed.
+        guide_lookahead: carrot distance along the path (m); default
+            :meth:`~nerfreach.planning.guide_tracker.GuideTracker.default_lookahead`.
     """
 
     def __init__(
         self,
         settings: MpcSettings,
         arena: Polytope,
-        num_obstacles: int,
         problem_factory=MpcProblem,
         global_guide: bool = False,
         guide_settings: GuideSettings | None = None,
@@ -157,35 +167,33 @@ class MpcController(LeafSystem):
             if guide_settings is None
             else guide_settings
         )
-        if guide_lookahead is None:
-            T = settings.duration
-            reach = min(settings.max_speed * T, settings.nominal_acceleration * T * T / 4.0)
-            guide_lookahead = float(np.sqrt(3.0)) * reach
-        self._guide_lookahead = float(guide_lookahead)
-        self._guide: GlobalGuide | None = None
-        self._guide_progress = 0.0
+        self._guide_lookahead = float(
+            GuideTracker.default_lookahead(settings) if guide_lookahead is None else guide_lookahead
+        )
+        self._corridor_mode = settings.mode == "corridor"
         self._arena = arena
         self._problem_factory = problem_factory
+        # The solver's workspace, rebuilt at each initialization (see the module docstring).
         self._problem = None
-        self._geometry = _Geometry()
+        self._tracker: GuideTracker | None = None
+        self._problem_corridor = None
         self._control_period = float(settings.time_step)
 
         self._state_port = self.DeclareVectorInputPort("state", 6)
         self._body_port = self.DeclareAbstractInputPort("body", AbstractValue.Make(None))
         self._goal_port = self.DeclareAbstractInputPort("goal", AbstractValue.Make(None))
-        self._obstacle_ports = [
-            self.DeclareAbstractInputPort(f"obstacle_{index}", AbstractValue.Make(None))
-            for index in range(num_obstacles)
-        ]
+        self._obstacles_port = self.DeclareAbstractInputPort("obstacles", AbstractValue.Make([]))
         self._error_sets_port = self.DeclareAbstractInputPort(
             "error_sets", AbstractValue.Make(None)
         )
+        self._corridor_port = self.DeclareAbstractInputPort("corridor", AbstractValue.Make(None))
 
         self._control_index = self.DeclareDiscreteState(3)
         self._plan_index = self.DeclareAbstractState(AbstractValue.Make(None))
         self._statistics_index = self.DeclareAbstractState(
             AbstractValue.Make(ControllerStatistics())
         )
+        self._guide_progress_index = self.DeclareAbstractState(AbstractValue.Make(0.0))
         self.DeclareInitializationUnrestrictedUpdateEvent(self.Initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self._control_period, offset_sec=0.0, update=self.UpdatePlan
@@ -199,6 +207,11 @@ class MpcController(LeafSystem):
         return self._control_period
 
     @property
+    def settings(self) -> MpcSettings:
+        """The MPC settings."""
+        return self._settings
+
+    @property
     def problem(self):
         """The MpcProblem built at initialization (None before)."""
         return self._problem
@@ -207,7 +220,7 @@ class MpcController(LeafSystem):
     def guide(self) -> GlobalGuide | None:
         """The global guide built at initialization (None without ``global_guide``); when its
         ``success`` is False the MPC runs unguided."""
-        return self._guide
+        return None if self._tracker is None else self._tracker.guide
 
     @property
     def guide_lookahead(self) -> float:
@@ -226,13 +239,17 @@ class MpcController(LeafSystem):
         """Returns the input port ``goal``."""
         return self._goal_port
 
-    def get_obstacle_input_port(self, index: int):
-        """Returns the input port ``obstacle_<index>``."""
-        return self._obstacle_ports[index]
+    def get_obstacles_input_port(self):
+        """Returns the input port ``obstacles`` (a list of polytopes)."""
+        return self._obstacles_port
 
     def get_error_sets_input_port(self):
         """Returns the input port ``error_sets``."""
         return self._error_sets_port
+
+    def get_corridor_input_port(self):
+        """Returns the optional input port ``corridor``."""
+        return self._corridor_port
 
     def get_control_output_port(self):
         """Returns the output port ``control`` (a zero-order hold of the plan's first input)."""
@@ -250,75 +267,74 @@ class MpcController(LeafSystem):
         """Returns the latest plan held in this system's ``context`` (None before a tick)."""
         return context.get_abstract_state(self._plan_index).get_value()
 
+    def get_guide_progress(self, context: Context) -> float:
+        """Returns the arc length (m) reached along the guide's path, held in ``context``."""
+        return float(context.get_abstract_state(self._guide_progress_index).get_value())
+
     def Initialize(self, context: Context, state: State) -> None:
-        """Builds the MpcProblem from the geometry inputs; clears plan and statistics."""
+        """Builds the MpcProblem (and the guide) from the inputs; clears plan and statistics."""
         self._build_problem(context)
         state.get_mutable_discrete_state(self._control_index).SetFromVector(np.zeros(3))
         state.get_mutable_abstract_state(self._plan_index).set_value(None)
         state.get_mutable_abstract_state(self._statistics_index).set_value(ControllerStatistics())
+        state.get_mutable_abstract_state(self._guide_progress_index).set_value(0.0)
 
     def UpdatePlan(self, context: Context, state: State) -> None:
         """One MPC tick: solve (or fall back), hold the first input, store plan and stats."""
         if self._problem is None:
             self._build_problem(context)
         x = np.asarray(self._state_port.Eval(context), dtype=float)
-        plan = self._problem.solve(x, context.get_time(), **self._target_argument(x[:3]))
+        if self._corridor_mode:
+            connected = self._corridor_port.HasValue(context)
+            corridor = self._corridor_port.Eval(context) if connected else None
+            if corridor is not self._problem_corridor:
+                self._problem.set_corridor(corridor)
+                self._problem_corridor = corridor
+        target = None
+        if self._tracker is not None:
+            target, progress = self._tracker.target(x[:3], self.get_guide_progress(context))
+            state.get_mutable_abstract_state(self._guide_progress_index).set_value(progress)
+        extra = {} if target is None else {"target": target}
+        plan = self._problem.solve(x, context.get_time(), **extra)
         control = np.asarray(plan.inputs[0], dtype=float)
         state.get_mutable_discrete_state(self._control_index).SetFromVector(control)
         state.get_mutable_abstract_state(self._plan_index).set_value(plan)
         statistics = self.get_statistics(context)
         state.get_mutable_abstract_state(self._statistics_index).set_value(
-            statistics.appended(context.get_time(), plan.solve_ms, plan.fallback, control)
+            statistics.appended(
+                context.get_time(),
+                plan.solve_ms,
+                plan.fallback,
+                control,
+                hold=plan.hold_point is not None,
+            )
         )
-
-    def _read_geometry(self, context: Context) -> _Geometry:
-        return _Geometry(
-            body=self._body_port.Eval(context),
-            goal=self._goal_port.Eval(context),
-            obstacles=[port.Eval(context) for port in self._obstacle_ports],
-            error_sets=(
-                self._error_sets_port.Eval(context)
-                if self._error_sets_port.HasValue(context)
-                else None
-            ),
-        )
-
-    def _target_argument(self, position: np.ndarray) -> dict:
-        """``{"target": carrot}`` while the guide leads the MPC, else ``{}``."""
-        guide = self._guide
-        if guide is None or not guide.success:
-            return {}
-        self._guide_progress = max(self._guide_progress, guide.project(position))
-        if guide.path_length - self._guide_progress <= self._guide_lookahead:
-            return {}  # the rest of the path is within reach: the goal set takes over
-        return {"target": guide.carrot(position, self._guide_lookahead, self._guide_progress)}
 
     def _build_problem(self, context: Context) -> None:
-        geometry = self._read_geometry(context)
+        body = self._body_port.Eval(context)
+        goal = self._goal_port.Eval(context)
+        error_sets = (
+            self._error_sets_port.Eval(context) if self._error_sets_port.HasValue(context) else None
+        )
         extra = {"target_tracking": True} if self._global_guide else {}
         self._problem = self._problem_factory(
             self._settings,
             self._arena,
-            geometry.body,
-            geometry.goal,
-            geometry.obstacles,
-            geometry.error_sets,
+            body,
+            goal,
+            list(self._obstacles_port.Eval(context)),
+            error_sets,
             **extra,
         )
-        self._geometry = geometry
-        self._guide = None
-        self._guide_progress = 0.0
+        self._problem_corridor = None
+        self._tracker = None
         if self._global_guide:
-            body = geometry.body
-            arena_A = np.asarray(self._arena.A, dtype=float)
-            free = Polytope.from_halfspaces(
-                arena_A, np.asarray(self._arena.b) - body.support(arena_A)
-            )
             start = np.asarray(self._state_port.Eval(context), dtype=float)[:3]
-            self._guide = GlobalGuide.build(
-                free,
+            guide = GlobalGuide.build(
+                pontryagin_difference(self._arena, body),
                 self._problem.cspace_obstacles,
                 start,
-                geometry.goal.center(),
+                goal.center(),
                 self._guide_settings,
             )
+            self._tracker = GuideTracker(guide, self._guide_lookahead)

@@ -2,8 +2,8 @@
 
 State ``x = [p; v]`` (position then velocity of the robot's reference point R in the world
 frame W), input the commanded acceleration ``u``. With actuation error the plant takes
-``[u; w]`` and applies ``u + w`` (``B = [B B]``), where ``w`` lies in the box ``W``; the
-:class:`ActuationErrorSource` supplies a seeded, piecewise-constant ``w`` inside ``W``.
+``[u; w]`` and applies ``u + w`` (``B = [B B]``), where ``w`` lies in the box ``W``; a
+:class:`BoxNoiseSource` supplies a seeded, piecewise-constant ``w`` inside ``W``.
 
 The matrices come from :meth:`nerfreach.reach.LinearSystem.double_integrator`, so the plant
 and the reachability core describe the same dynamics.
@@ -52,11 +52,11 @@ def make_double_integrator_plant(
     return plant
 
 
-class ActuationErrorSource(LeafSystem):
-    """A seeded, piecewise-constant actuation error ``w`` drawn uniformly inside a box ``W``.
+class BoxNoiseSource(LeafSystem):
+    """A seeded, piecewise-constant error drawn uniformly inside a box.
 
-    Any bounded error box fits the same mould: the navigation diagram also uses one, with
-    ``port_name="estimation_error"``, for the measurement error inside ``E0``.
+    The navigation diagram uses two: the actuation error ``w`` inside ``W`` (output port
+    ``actuation_error``) and the measurement error ``n`` inside ``E0`` (``estimation_error``).
 
     The value is held in discrete state and redrawn every ``period`` seconds (offset 0). The
     draw at tick ``k`` depends only on ``(seed, k)``, so a run is reproducible and a fresh
@@ -64,12 +64,14 @@ class ActuationErrorSource(LeafSystem):
 
     .. pydrake_system::
 
-        name: ActuationErrorSource
+        name: BoxNoiseSource
         output_ports:
-        - actuation_error
+        - noise
+
+    The output port is named ``port_name`` (default ``noise``).
 
     Args:
-        half_widths: half widths of the box ``W`` (per axis, >= 0).
+        half_widths: half widths of the box (per axis, >= 0).
         period: seconds between draws (use the control period, so that ``u + w`` is constant
             between control ticks and the executed trajectory is piecewise quadratic).
         seed: the random seed.
@@ -81,7 +83,7 @@ class ActuationErrorSource(LeafSystem):
         half_widths: Sequence[float],
         period: float,
         seed: int = 0,
-        port_name: str = "actuation_error",
+        port_name: str = "noise",
     ) -> None:
         super().__init__()
         half_widths = np.asarray(half_widths, dtype=float).reshape(-1)
@@ -95,23 +97,23 @@ class ActuationErrorSource(LeafSystem):
         self._period = float(period)
         self._seed = int(seed)
         size = half_widths.size
-        self._error_state_index = self.DeclareDiscreteState(size)
-        self.DeclareInitializationDiscreteUpdateEvent(self.UpdateActuationError)
+        self._noise_index = self.DeclareDiscreteState(size)
+        self.DeclareInitializationDiscreteUpdateEvent(self.UpdateNoise)
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=self._period, offset_sec=0.0, update=self.UpdateActuationError
+            period_sec=self._period, offset_sec=0.0, update=self.UpdateNoise
         )
-        self._actuation_error_port = self.DeclareStateOutputPort(port_name, self._error_state_index)
+        self._noise_port = self.DeclareStateOutputPort(port_name, self._noise_index)
 
-    def get_actuation_error_output_port(self):
-        """Returns the error output port (size = number of axes)."""
-        return self._actuation_error_port
+    def get_noise_output_port(self):
+        """Returns the output port (size = number of axes)."""
+        return self._noise_port
 
     def draw(self, tick: int) -> np.ndarray:
-        """Returns the error ``w`` held over tick ``tick`` (uniform in ``W``, seeded)."""
+        """Returns the error held over tick ``tick`` (uniform in the box, seeded)."""
         generator = np.random.default_rng([self._seed, int(tick)])
         return generator.uniform(-self._half_widths, self._half_widths)
 
-    def UpdateActuationError(self, context: Context, discrete_state: DiscreteValues) -> None:
+    def UpdateNoise(self, context: Context, discrete_state: DiscreteValues) -> None:
         """Draws the error for the tick that starts at the context's time."""
         tick = int(round(context.get_time() / self._period))
-        discrete_state.get_mutable_vector(self._error_state_index).SetFromVector(self.draw(tick))
+        discrete_state.get_mutable_vector(self._noise_index).SetFromVector(self.draw(tick))

@@ -2,8 +2,10 @@
 
 Obstacles, the goal and the arena are drawn once (an initialization publish event); the robot
 body, the current plan, the reachable set at the lookahead and the executed path are drawn
-by a periodic publish event. Polytopes are drawn as ``VPolytope(vertices).ToShapeConvex()``
-(``HPolyhedron.ToShapeWithPose`` is not implemented in Drake 1.51).
+by a periodic publish event, and so are the route (a polyline) and the corridor's regions
+(translucent) whenever a new one arrives (corridor mode, DESIGN §6b). Polytopes are drawn
+as ``VPolytope(vertices).ToShapeConvex()`` (``HPolyhedron.ToShapeWithPose`` is not
+implemented in Drake 1.51).
 
 Meshcat animations can move objects and change their properties but cannot add objects, so
 in recording mode every tick's plan, reachable set and path segment is its own object whose
@@ -31,6 +33,8 @@ BODY_COLOR = Rgba(0.15, 0.35, 0.95, 1.0)
 REACHABLE_SET_COLOR = Rgba(1.0, 0.72, 0.1, 0.45)
 TRAIL_COLOR = Rgba(1.0, 0.72, 0.1, 0.18)
 PLAN_COLOR = Rgba(0.95, 0.45, 0.05, 1.0)
+ROUTE_COLOR = Rgba(0.55, 0.1, 0.7, 1.0)
+REGION_COLOR = Rgba(0.45, 0.3, 0.9, 0.12)
 PATH_COLOR = Rgba(0.1, 0.1, 0.35, 1.0)
 ARENA_COLOR = Rgba(0.3, 0.3, 0.3, 1.0)
 POINT_CLOUD_COLOR = Rgba(0.1, 0.1, 0.1, 1.0)
@@ -61,23 +65,25 @@ class NavigationVisualizer(LeafSystem):
         - state
         - body
         - goal
-        - obstacle_0
-        - ...
-        - obstacle_{n-1}
+        - obstacles
         - plan
         - reachable_set
         - body_point_cloud (optional)
         - goal_point_cloud (optional)
+        - route (optional)
+        - corridor (optional)
 
     ``state`` is ``[p; v]``; ``body`` the robot body S in the robot frame R (drawn at
-    ``p_WR = p``); ``goal`` and ``obstacle_i`` polytopes in W; ``plan`` a
+    ``p_WR = p``); ``goal`` a polytope and ``obstacles`` a list of polytopes in W; ``plan`` a
     :class:`~nerfreach.planning.Plan` (or None before the first tick); ``reachable_set`` the
     robot's reachable positions at the lookahead, a Polytope in W. The point-cloud ports take
     ``(N, 3)`` arrays (in R for the body, in W for the goal) and may stay unconnected.
+    ``route`` takes a :class:`~nerfreach.planning.route.Route` (anything with ``waypoints``,
+    ``(K, 3)``) and ``corridor`` a :class:`~nerfreach.planning.corridor.Corridor` (anything
+    with ``regions``, polytopes in W); either may be None or unconnected.
 
     Args:
         meshcat: the Meshcat instance to draw into.
-        num_obstacles: number of ``obstacle_i`` ports.
         arena: the arena polytope (drawn as its edges), or None.
         publish_period: seconds between drawings of the moving items.
         recording: when true, draws one object per tick and animates visibility (see the
@@ -89,7 +95,6 @@ class NavigationVisualizer(LeafSystem):
     def __init__(
         self,
         meshcat: Meshcat,
-        num_obstacles: int,
         arena: Polytope | None = None,
         publish_period: float = 0.1,
         recording: bool = True,
@@ -108,10 +113,7 @@ class NavigationVisualizer(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("state", 6)
         self._body_port = self.DeclareAbstractInputPort("body", AbstractValue.Make(_empty()))
         self._goal_port = self.DeclareAbstractInputPort("goal", AbstractValue.Make(_empty()))
-        self._obstacle_ports = [
-            self.DeclareAbstractInputPort(f"obstacle_{index}", AbstractValue.Make(_empty()))
-            for index in range(num_obstacles)
-        ]
+        self._obstacles_port = self.DeclareAbstractInputPort("obstacles", AbstractValue.Make([]))
         self._plan_port = self.DeclareAbstractInputPort("plan", AbstractValue.Make(None))
         self._reachable_set_port = self.DeclareAbstractInputPort(
             "reachable_set", AbstractValue.Make(_empty())
@@ -122,10 +124,16 @@ class NavigationVisualizer(LeafSystem):
         self._goal_point_cloud_port = self.DeclareAbstractInputPort(
             "goal_point_cloud", AbstractValue.Make(np.zeros((0, 3)))
         )
+        self._route_port = self.DeclareAbstractInputPort("route", AbstractValue.Make(None))
+        self._corridor_port = self.DeclareAbstractInputPort("corridor", AbstractValue.Make(None))
         self.DeclareInitializationPublishEvent(self.DrawScene)
         self.DeclarePeriodicPublishEvent(self._publish_period, 0.0, self.DrawMotion)
+        # What has been drawn into Meshcat (the drawing, not the system's state).
         self._previous_position: np.ndarray | None = None
         self._transient_paths: list[str] = []
+        self._drawn_route = None
+        self._drawn_corridor = None
+        self._corridor_version = 0
 
     # Port accessors, in the style of Drake's systems.
     def get_state_input_port(self):
@@ -140,9 +148,9 @@ class NavigationVisualizer(LeafSystem):
         """Returns the input port ``goal``."""
         return self._goal_port
 
-    def get_obstacle_input_port(self, index: int):
-        """Returns the input port ``obstacle_<index>``."""
-        return self._obstacle_ports[index]
+    def get_obstacles_input_port(self):
+        """Returns the input port ``obstacles`` (a list of polytopes)."""
+        return self._obstacles_port
 
     def get_plan_input_port(self):
         """Returns the input port ``plan``."""
@@ -160,12 +168,23 @@ class NavigationVisualizer(LeafSystem):
         """Returns the optional input port ``goal_point_cloud``."""
         return self._goal_point_cloud_port
 
+    def get_route_input_port(self):
+        """Returns the optional input port ``route``."""
+        return self._route_port
+
+    def get_corridor_input_port(self):
+        """Returns the optional input port ``corridor``."""
+        return self._corridor_port
+
     def DrawScene(self, context: Context) -> EventStatus:
         """Draws what does not move: arena, obstacles, goal, the body shape, point clouds."""
         meshcat = self._meshcat
         meshcat.Delete(ROOT)
         self._previous_position = None
         self._transient_paths = []
+        self._drawn_route = None
+        self._drawn_corridor = None
+        self._corridor_version = 0
         if self._arena is not None:
             starts, ends = _edges(self._arena)
             meshcat.SetLineSegments(f"{ROOT}/arena", starts, ends, 1.0, ARENA_COLOR)
@@ -174,10 +193,8 @@ class NavigationVisualizer(LeafSystem):
             center = 0.5 * (lower + upper)
             extent = float(np.max(upper - lower))
             meshcat.SetCameraPose(center + extent * np.array([-0.75, -1.05, 0.65]), center)
-        for index, port in enumerate(self._obstacle_ports):
-            meshcat.SetObject(
-                f"{ROOT}/obstacles/{index}", polytope_shape(port.Eval(context)), OBSTACLE_COLOR
-            )
+        for index, obstacle in enumerate(self._obstacles_port.Eval(context)):
+            meshcat.SetObject(f"{ROOT}/obstacles/{index}", polytope_shape(obstacle), OBSTACLE_COLOR)
         meshcat.SetObject(
             f"{ROOT}/goal/hull", polytope_shape(self._goal_port.Eval(context)), GOAL_COLOR
         )
@@ -205,6 +222,7 @@ class NavigationVisualizer(LeafSystem):
         meshcat.SetTransform(f"{ROOT}/robot", RigidTransform(p_WR), time)
         plan = self._plan_port.Eval(context)
         reachable_set = self._reachable_set_port.Eval(context)
+        self._draw_corridor(context, time)
         if self._recording:
             self._draw_recorded(tick, time, p_WR, plan, reachable_set)
         else:
@@ -224,6 +242,42 @@ class NavigationVisualizer(LeafSystem):
                 )
         self._previous_position = p_WR.copy()
         return EventStatus.Succeeded()
+
+    def _draw_corridor(self, context: Context, time: float) -> None:
+        """Draws the route and the corridor's regions when either differs from the drawn one.
+
+        Live: redrawn in place. Recording: each new version is its own set of objects, shown
+        from ``time`` on, and the previous version is hidden then.
+        """
+        route = self._route_port.Eval(context) if self._route_port.HasValue(context) else None
+        corridor = (
+            self._corridor_port.Eval(context) if self._corridor_port.HasValue(context) else None
+        )
+        if route is self._drawn_route and corridor is self._drawn_corridor:
+            return
+        meshcat = self._meshcat
+        if self._recording:
+            if self._corridor_version > 0:
+                meshcat.SetProperty(
+                    f"{ROOT}/corridor/{self._corridor_version - 1}", "visible", False, time
+                )
+            prefix = f"{ROOT}/corridor/{self._corridor_version}"
+        else:
+            meshcat.Delete(f"{ROOT}/corridor")
+            prefix = f"{ROOT}/corridor"
+        self._corridor_version += 1
+        waypoints = np.zeros((0, 3)) if route is None else np.asarray(route.waypoints, dtype=float)
+        if len(waypoints) >= 2:
+            meshcat.SetLine(f"{prefix}/route", waypoints.T, 3.0, ROUTE_COLOR)
+        regions = () if corridor is None else tuple(corridor.regions)
+        for index, region in enumerate(regions):
+            meshcat.SetObject(f"{prefix}/regions/{index}", polytope_shape(region), REGION_COLOR)
+        if self._recording and (len(waypoints) >= 2 or regions):
+            if time > 0:
+                meshcat.SetProperty(prefix, "visible", False, 0.0)
+            meshcat.SetProperty(prefix, "visible", True, time)
+        self._drawn_route = route
+        self._drawn_corridor = corridor
 
     def _draw_recorded(
         self, tick: int, time: float, p_WR: np.ndarray, plan, reachable_set: Polytope
