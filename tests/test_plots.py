@@ -113,3 +113,48 @@ def test_bad_paths_and_arrays(tmp_path):
         plot_timeseries(tmp_path / "s.png", times, times, np.zeros((5, 3)), times)
     with pytest.raises(NerfreachError, match="clearances"):
         plot_timeseries(tmp_path / "s.png", times, times, np.zeros((100, 3)), times[:5])
+
+
+def _purple_pixels(path) -> int:
+    """Pixels near the route's colour #7b3fb5 (123, 63, 181)."""
+    image = imread(path)[..., :3] * 255.0
+    return int(np.sum(np.linalg.norm(image - np.array([123.0, 63.0, 181.0]), axis=-1) < 40.0))
+
+
+def test_route_and_corridor_are_drawn(tmp_path):
+    arena, obstacles, goal, body, _, positions, _ = scene()
+    route = np.array([[0.5, 0.5, 0.5], [4.0, 6.0, 5.0], [7.5, 7.5, 7.5]])
+    regions = [Polytope.box([0.2] * 3, [4.5, 6.5, 5.5]), Polytope.box([3.5, 5.5, 4.5], [7.9] * 3)]
+    common = dict(body_poses=0, dpi=80)
+    plain = plot_trajectory_3d(
+        tmp_path / "plain.png", arena, obstacles, goal, body, positions, **common
+    )
+    drawn = plot_trajectory_3d(
+        tmp_path / "corridor.png",
+        arena,
+        obstacles,
+        goal,
+        body,
+        positions,
+        route=route,
+        regions=regions,
+        **common,
+    )
+    assert_not_blank(drawn)
+    assert _purple_pixels(drawn) > _purple_pixels(plain) + 100
+    # An empty route (no route found) draws nothing and is no error.
+    empty = plot_trajectory_3d(
+        tmp_path / "empty.png",
+        arena,
+        obstacles,
+        goal,
+        body,
+        positions,
+        route=np.zeros((0, 3)),
+        **common,
+    )
+    assert _purple_pixels(empty) < _purple_pixels(drawn)
+    with pytest.raises(NerfreachError, match="route"):
+        plot_trajectory_3d(
+            tmp_path / "bad.png", arena, obstacles, goal, body, positions, route=[1, 2]
+        )

@@ -98,3 +98,56 @@ def test_live_drawing_redraws_in_place(meshcat):
     assert meshcat.HasPath(f"{ROOT}/reachable_set")
     assert not meshcat.HasPath(f"{ROOT}/plan/0")
     assert not meshcat.HasPath(f"{ROOT}/reachable_set/1")
+
+
+class _Route:
+    """Stands in for a planning.route.Route: the visualizer reads ``waypoints`` only."""
+
+    def __init__(self, waypoints):
+        self.waypoints = np.asarray(waypoints, dtype=float)
+
+
+class _Corridor:
+    """Stands in for a planning.corridor.Corridor: the visualizer reads ``regions`` only."""
+
+    def __init__(self, regions):
+        self.regions = tuple(regions)
+
+
+def test_route_and_corridor_are_drawn_once_per_version(meshcat):
+    simulator = _visualizer(meshcat, recording=True)
+    visualizer = simulator.get_system()
+    context = simulator.get_mutable_context()
+    regions = [Polytope.box([0.5, 0.5, 0.5], [4, 3, 3]), Polytope.box([3, 2, 1], [7, 7, 7])]
+    visualizer.get_route_input_port().FixValue(
+        context, _Route([[1, 1.5, 2], [3.5, 2.5, 2], [7, 7, 7]])
+    )
+    visualizer.get_corridor_input_port().FixValue(context, _Corridor(regions))
+    meshcat.StartRecording(frames_per_second=10.0)
+    simulator.AdvanceTo(0.25)
+    for path in ("corridor/0/route", "corridor/0/regions/0", "corridor/0/regions/1"):
+        assert meshcat.HasPath(f"{ROOT}/{path}"), path
+    assert not meshcat.HasPath(f"{ROOT}/corridor/1")  # same objects: not drawn again
+    # A re-plan (new objects) is drawn as the next version.
+    visualizer.get_route_input_port().FixValue(context, _Route([[1, 1.5, 2], [7, 7, 7]]))
+    visualizer.get_corridor_input_port().FixValue(context, _Corridor(regions[:1]))
+    simulator.AdvanceTo(0.35)
+    assert meshcat.HasPath(f"{ROOT}/corridor/1/route")
+    assert meshcat.HasPath(f"{ROOT}/corridor/1/regions/0")
+    assert not meshcat.HasPath(f"{ROOT}/corridor/1/regions/1")
+    meshcat.StopRecording()
+    meshcat.DeleteRecording()
+
+
+def test_live_corridor_is_redrawn_in_place(meshcat):
+    simulator = _visualizer(meshcat, recording=False)
+    visualizer = simulator.get_system()
+    context = simulator.get_mutable_context()
+    visualizer.get_route_input_port().FixValue(context, _Route([[1, 1.5, 2], [7, 7, 7]]))
+    visualizer.get_corridor_input_port().FixValue(
+        context, _Corridor([Polytope.box([0.5] * 3, [7.5] * 3)])
+    )
+    simulator.AdvanceTo(0.15)
+    assert meshcat.HasPath(f"{ROOT}/corridor/route")
+    assert meshcat.HasPath(f"{ROOT}/corridor/regions/0")
+    assert not meshcat.HasPath(f"{ROOT}/corridor/0")
