@@ -1,0 +1,412 @@
+"""A safe corridor along the route: convex free regions grown with Drake ``Iris`` (§6b).
+
+Regions are grown in the C-space of body positions against the explicit C-space
+obstacles C_i = O_i ⊕ (−S) (``Iris`` with convex obstacles: exact, no sampling), each
+inside the free arena Ω ⊖ S intersected with a box of half-side ``region_radius`` around
+its seed, so only the obstacles whose bounding box meets that box are passed to Iris (the
+region cannot reach the others). The first seed is the route's start; each next seed is
+the route point ``overlap_backoff`` (arc length) before the point where the previous
+region stops containing the route (found exactly by clipping the route's segments against
+the region). Each seed lies in both the previous and the next region, so consecutive
+regions intersect, and region k contains the route from its seed to its exit, so the
+route lies in the union of the regions, region by region in order.
+
+The regions are not shrunk by any tube: the corridor MPC shrinks each region's rows by the
+tube support and the chord margin (``nerfreach.planning`` corridor mode).
+
+Example::
+
+    corridor = plan_corridor(free_arena, cspace_obstacles, start, goal,
+                             RouteSettings(), CorridorSettings())
+    if corridor.status == "ok":
+        corridor.regions                       # tuple of Polytope (unit rows)
+        corridor.region_sequence_of(position)  # latest region containing the position
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linprog
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope, normalized_halfspaces
+from nerfreach.planning.route import ObstacleSet, Route, RouteSettings, plan_route
+
+__all__ = [
+    "CORRIDOR_STATUSES",
+    "Corridor",
+    "CorridorSettings",
+    "build_corridor",
+    "chebyshev_radius",
+    "plan_corridor",
+    "should_replan",
+]
+
+CORRIDOR_STATUSES = ("ok", "corridor incomplete", "no route", "start blocked", "goal blocked")
+"""The values of :attr:`Corridor.status` ("ok", "corridor incomplete" or the route's status)."""
+
+_CONTAINMENT_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class CorridorSettings:
+    """Settings of :func:`build_corridor`. Lengths in metres."""
+
+    max_regions: int = 64
+    """Region budget (>= 1); the corridor is "corridor incomplete" when it runs out."""
+    region_radius: float = 1.5
+    """Half-side of the box around each seed that bounds its region (> 0). Only the
+    obstacles whose bounding box meets it are passed to Iris."""
+    overlap_backoff: float = 0.3
+    """The next seed lies this far (arc length along the route) before the previous
+    region's exit point, at most half the arc that region covers (> 0): the overlap of
+    consecutive regions then contains a piece of the route."""
+    iteration_limit: int = 3
+    """Iris iterations per region (>= 1)."""
+    termination_threshold: float = 2e-2
+    """Iris stops when the inscribed ellipsoid's volume grows by less than this fraction."""
+    min_progress: float = 0.02
+    """Each new region must extend the covered route by at least this much (m, > 0);
+    when no seed does (three are tried: ``overlap_backoff`` before the exit, just past it
+    and midway back to the previous seed), the corridor is "corridor incomplete"."""
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_regions, int) and self.max_regions >= 1):
+            raise NerfreachError(
+                f"CorridorSettings.max_regions: expected an integer >= 1, got {self.max_regions!r}"
+            )
+        for name in ("region_radius", "overlap_backoff", "min_progress", "termination_threshold"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise NerfreachError(
+                    f"CorridorSettings.{name}: expected a number > 0, got {value!r}"
+                )
+        if not (isinstance(self.iteration_limit, int) and self.iteration_limit >= 1):
+            raise NerfreachError(
+                "CorridorSettings.iteration_limit: expected an integer >= 1, got "
+                f"{self.iteration_limit!r}"
+            )
+
+
+@dataclass(frozen=True)
+class Corridor:
+    """Convex free regions along a route (see the module docstring).
+
+    Attributes:
+        regions: unit-row H-polytopes inside Ω ⊖ S, clear of every C_i (not shrunk).
+        route: the route they cover.
+        status: "ok" (the route lies in the union), "corridor incomplete" (the region
+            budget ran out or Iris failed; the regions cover the route only up to
+            ``covered_arc``), or the route's status when there is no route.
+        build_ms: wall time of the corridor (the route's own time excluded), milliseconds.
+        seeds: ``(K, 3)`` the seed of each region (a route point).
+        arcs: ``(K, 2)`` for each region, the arc lengths of its seed and of its exit: the
+            route between them lies in the region.
+        detail: a short note (why, when incomplete).
+    """
+
+    regions: tuple[Polytope, ...]
+    route: Route
+    status: str
+    build_ms: float
+    seeds: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    arcs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    detail: str = ""
+
+    def __post_init__(self) -> None:
+        if self.status not in CORRIDOR_STATUSES:
+            raise NerfreachError(
+                f"Corridor.status: expected one of {', '.join(CORRIDOR_STATUSES)}, "
+                f"got {self.status!r}"
+            )
+        for name, width in (("seeds", 3), ("arcs", 2)):
+            array = np.array(getattr(self, name), dtype=float).reshape(-1, width)
+            array.flags.writeable = False
+            object.__setattr__(self, name, array)
+        object.__setattr__(self, "regions", tuple(self.regions))
+
+    @property
+    def ok(self) -> bool:
+        """Whether the route lies in the union of the regions (``status == "ok"``)."""
+        return self.status == "ok"
+
+    @property
+    def num_regions(self) -> int:
+        """Number of regions."""
+        return len(self.regions)
+
+    @property
+    def covered_arc(self) -> float:
+        """Arc length up to which the route lies in the union of the regions (m)."""
+        return float(self.arcs[-1, 1]) if len(self.arcs) else 0.0
+
+    @property
+    def route_ms(self) -> float:
+        """The route's build time, milliseconds."""
+        return float(self.route.build_ms)
+
+    def regions_containing(self, position: np.ndarray, tol: float = 1e-9) -> list[int]:
+        """Indices of all regions that contain ``position`` (``A p <= b + tol``), ascending."""
+        position = np.asarray(position, dtype=float).reshape(3)
+        return [i for i, region in enumerate(self.regions) if region.contains(position, tol)]
+
+    def region_sequence_of(self, position: np.ndarray, tol: float = 1e-9) -> int:
+        """The latest (highest-index) region containing ``position``; -1 when none does."""
+        containing = self.regions_containing(position, tol)
+        return containing[-1] if containing else -1
+
+    def progress(self, position: np.ndarray) -> float:
+        """Arc length along the route of the route point closest to ``position`` (m)."""
+        return self.route.project(position)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def chebyshev_radius(A: np.ndarray, b: np.ndarray) -> float:
+    """Radius of the largest ball in ``{x : A x <= b}`` (rows normalised here) by one LP.
+
+    Returns ``-inf`` when the set is empty; a radius <= 0 means no interior. An unbounded
+    set with room gives a large radius (capped at 1e6).
+    """
+    A, b = normalized_halfspaces(np.asarray(A, dtype=float), np.asarray(b, dtype=float))
+    count, dim = A.shape
+    objective = np.zeros(dim + 1)
+    objective[-1] = -1.0
+    result = linprog(
+        objective,
+        A_ub=np.hstack([A, np.ones((count, 1))]),
+        b_ub=b,
+        bounds=[(None, None)] * dim + [(None, 1e6)],
+        method="highs",
+    )
+    if result.status == 2:
+        return -math.inf
+    if result.status != 0 or result.x is None:
+        raise NerfreachError(f"chebyshev_radius: the LP failed ({result.message})")
+    return float(result.x[-1])
+
+
+def _contained_interval(region: Polytope, route: Route, arc: float) -> tuple[float, float]:
+    """The arc interval ``[entry, exit]`` around ``arc`` in which the route stays in
+    ``region`` (exact clipping of the route's segments; ``A p <= b + 1e-9``).
+
+    The route point at ``arc`` must lie in the region (else ``(arc, arc)``).
+    """
+    points, lengths = route.waypoints, route.arc_lengths
+    total = route.length()
+    if len(points) < 2:
+        return 0.0, total
+    A, b = np.asarray(region.A), np.asarray(region.b) + _CONTAINMENT_TOLERANCE
+    if not np.all(A @ route.point_at(arc) <= b):
+        return arc, arc
+    first = int(np.clip(np.searchsorted(lengths, arc, side="right") - 1, 0, len(points) - 2))
+
+    def clip(index: int) -> tuple[float, float]:
+        start = points[index]
+        rate = A @ (points[index + 1] - start)
+        room = b - A @ start
+        leaving, entering = rate > 1e-15, rate < -1e-15
+        high = float(np.min(room[leaving] / rate[leaving])) if leaving.any() else math.inf
+        low = float(np.max(room[entering] / rate[entering])) if entering.any() else -math.inf
+        return low, high
+
+    exit_arc = total
+    for index in range(first, len(points) - 1):
+        length = lengths[index + 1] - lengths[index]
+        if length <= 0:
+            continue
+        begin = (arc - lengths[index]) / length if index == first else 0.0
+        _, high = clip(index)
+        if high < 1.0:
+            exit_arc = float(lengths[index] + max(high, begin) * length)
+            break
+    entry_arc = 0.0
+    for index in range(first, -1, -1):
+        length = lengths[index + 1] - lengths[index]
+        if length <= 0:
+            continue
+        end = (arc - lengths[index]) / length if index == first else 1.0
+        low, _ = clip(index)
+        if low > 0.0:
+            entry_arc = float(lengths[index] + min(low, end) * length)
+            break
+    return entry_arc, exit_arc
+
+
+def _domain_rows(
+    free_arena: Polytope, seed: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of Ω ⊖ S ∩ box(seed ± radius) and the box's corners."""
+    lower, upper = seed - radius, seed + radius
+    A = np.vstack([np.asarray(free_arena.A), np.eye(3), -np.eye(3)])
+    b = np.concatenate([np.asarray(free_arena.b), upper, -lower])
+    return A, b, lower, upper
+
+
+def build_corridor(
+    route: Route,
+    free_arena: Polytope,
+    cspace_obstacles: Sequence[Polytope],
+    settings: CorridorSettings | None = None,
+    *,
+    obstacle_set: ObstacleSet | None = None,
+) -> Corridor:
+    """Grows the regions along ``route`` (see the module docstring); never raises for a
+    missing route or a failed Iris (see ``status``).
+
+    Args:
+        route: a route from :func:`nerfreach.planning.route.plan_route`.
+        free_arena: Ω ⊖ S.
+        cspace_obstacles: C_i = O_i ⊕ (−S), uninflated.
+        settings: the corridor settings (default ``CorridorSettings()``).
+        obstacle_set: the obstacles already stacked (saves the stacking when given).
+    """
+    from pydrake.geometry.optimization import HPolyhedron, Iris, IrisOptions
+
+    began = time.perf_counter()
+    settings = CorridorSettings() if settings is None else settings
+
+    def result(status: str, regions=(), seeds=(), arcs=(), detail="") -> Corridor:
+        return Corridor(
+            regions=tuple(regions),
+            route=route,
+            status=status,
+            build_ms=1e3 * (time.perf_counter() - began),
+            seeds=np.asarray(seeds, dtype=float).reshape(-1, 3),
+            arcs=np.asarray(arcs, dtype=float).reshape(-1, 2),
+            detail=detail,
+        )
+
+    if not route.found:
+        return result(route.status, detail=route.detail)
+    obstacles = ObstacleSet(cspace_obstacles) if obstacle_set is None else obstacle_set
+    hpolyhedra: dict[int, HPolyhedron] = {}
+    options = IrisOptions()
+    options.require_sample_point_is_contained = True
+    options.iteration_limit = settings.iteration_limit
+    options.termination_threshold = settings.termination_threshold
+    total = route.length()
+    regions: list[Polytope] = []
+    seeds: list[np.ndarray] = []
+    arcs: list[tuple[float, float]] = []
+
+    def grow(arc: float) -> tuple[Polytope, np.ndarray, float, float]:
+        """The Iris region seeded at the route point at ``arc`` and its route interval."""
+        seed = route.point_at(arc)
+        A, b, lower, upper = _domain_rows(free_arena, seed, settings.region_radius)
+        sets = []
+        for index in obstacles.near_box(lower, upper):
+            index = int(index)
+            if index not in hpolyhedra:
+                hpolyhedra[index] = HPolyhedron(*obstacles.rows(index))
+            sets.append(hpolyhedra[index])
+        found = Iris(sets, seed, HPolyhedron(A, b), options)
+        region = Polytope.from_halfspaces(found.A(), found.b())
+        entry, exit_arc = _contained_interval(region, route, arc)
+        return region, seed, entry, exit_arc
+
+    def failure(detail: str) -> Corridor:
+        return result("corridor incomplete", regions, seeds, arcs, detail)
+
+    try:
+        region, seed, _, covered = grow(0.0)
+    except Exception as error:  # Iris reports failures as RuntimeError
+        return failure(f"Iris failed at the start: {_first_line(error)}")
+    regions.append(region)
+    seeds.append(seed)
+    arcs.append((0.0, covered))
+    previous_seed = 0.0
+    while covered < total - 1e-9:
+        if len(regions) >= settings.max_regions:
+            return failure(
+                f"max_regions={settings.max_regions} regions cover the route up to "
+                f"{covered:.3f} of {total:.3f} m"
+            )
+        span = covered - previous_seed
+        candidates = (
+            covered - min(settings.overlap_backoff, 0.5 * span),  # inside the last region
+            min(covered + settings.min_progress, total),  # just past its exit
+            0.5 * (previous_seed + covered),
+        )
+        accepted = None
+        errors = []
+        for arc in candidates:
+            try:
+                region, seed, entry, exit_arc = grow(arc)
+            except Exception as error:  # Iris reports failures as RuntimeError
+                errors.append(_first_line(error))
+                continue
+            # Contiguous coverage (the new region reaches back into the covered part, so
+            # the two regions share route points) and real progress.
+            if entry <= covered - 1e-9 and exit_arc >= min(covered + settings.min_progress, total):
+                accepted = (region, seed, arc, exit_arc)
+                break
+        if accepted is None:
+            return failure(
+                f"no seed near arc {covered:.3f} m extends the corridor"
+                + (f" (Iris: {errors[0]})" if errors else "")
+            )
+        region, seed, arc, exit_arc = accepted
+        regions.append(region)
+        seeds.append(seed)
+        arcs.append((arc, exit_arc))
+        previous_seed, covered = arc, exit_arc
+    return result("ok", regions, seeds, arcs, f"{len(regions)} regions")
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
+
+
+def plan_corridor(
+    free_arena: Polytope,
+    cspace_obstacles: Sequence[Polytope],
+    start: np.ndarray,
+    goal: Polytope,
+    route_settings: RouteSettings | None = None,
+    corridor_settings: CorridorSettings | None = None,
+) -> Corridor:
+    """The route (:func:`~nerfreach.planning.route.plan_route`) and its corridor.
+
+    Without a route the corridor has no regions and carries the route's status.
+    """
+    route = plan_route(free_arena, cspace_obstacles, start, goal, route_settings)
+    return build_corridor(route, free_arena, cspace_obstacles, corridor_settings)
+
+
+def should_replan(
+    corridor: Corridor,
+    position: np.ndarray,
+    progress_history: Sequence[float],
+    *,
+    window: int = 30,
+    min_progress: float = 0.05,
+    end_slack: float = 0.1,
+    retry_without_corridor: bool = False,
+    tol: float = 1e-6,
+) -> bool:
+    """Whether to plan the route and the corridor again.
+
+    True when the robot is outside every region, or when the route progress
+    (``corridor.progress`` per tick, oldest first) grew by less than ``min_progress`` over
+    the last ``window`` ticks while the robot is more than ``end_slack`` from the route's
+    end. A corridor without regions (no route) gives ``retry_without_corridor``: the scene
+    is static, so re-planning each tick would only repeat the same answer.
+    """
+    if not corridor.regions:
+        return bool(retry_without_corridor)
+    if corridor.region_sequence_of(position, tol) < 0:
+        return True
+    if window < 1 or len(progress_history) < window:
+        return False
+    recent = np.asarray(progress_history[-window:], dtype=float)
+    if recent[-1] >= corridor.route.length() - end_slack:
+        return False
+    return bool(recent.max() - recent[0] < min_progress)
