@@ -8,7 +8,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_planning_mpc import ARENA, BODY, GOAL, OBSTACLES, SETTINGS, START
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, distance
@@ -30,9 +29,12 @@ def _step(state, u, w_pieces, dt):
     return np.concatenate([p, v]), np.array(dense)
 
 
-def _clearance(positions, obstacles=OBSTACLES):
-    """Smallest polytope distance between the body at ``positions`` and the obstacles."""
-    return min(distance(BODY.translate(p), obstacle) for p in positions for obstacle in obstacles)
+def _clearance(scene, positions, obstacles=None):
+    """Smallest polytope distance between the body at ``positions`` and the obstacles (the
+    scene's unless given)."""
+    obstacles = scene.obstacles if obstacles is None else obstacles
+    body = scene.body
+    return min(distance(body.translate(p), obstacle) for p in positions for obstacle in obstacles)
 
 
 def _simulate_hold_axis(envelope, r_p, r_v, w_max, d_p, d_v, h, ticks, rng, adversary):
@@ -60,8 +62,8 @@ def _simulate_hold_axis(envelope, r_p, r_v, w_max, d_p, d_v, h, ticks, rng, adve
 
 
 @pytest.mark.parametrize("stiffness, damping", [(6.0, None), (4.0, 4.0), (2.0, 2.0)])
-def test_hold_envelope_bounds_simulated_worst_cases(stiffness, damping):
-    s = replace(SETTINGS, hold_stiffness=stiffness, hold_damping=damping)
+def test_hold_envelope_bounds_simulated_worst_cases(mpc_scene, stiffness, damping):
+    s = replace(mpc_scene.settings, hold_stiffness=stiffness, hold_damping=damping)
     kp, kd = s.hold_gains
     r_p, r_v, w, d_p, d_v, h = 0.13, 0.11, 0.05, 0.01, 0.01, 0.1
     envelope = hold_envelope(
@@ -91,7 +93,8 @@ def test_steady_state_bound_is_about_w_over_kp_for_a_critically_damped_hold():
         assert envelope.position_bound[0] > 0.1  # the start's transient dominates early
 
 
-def test_hold_law_and_settings_checks():
+def test_hold_law_and_settings_checks(mpc_scene):
+    SETTINGS = mpc_scene.settings
     np.testing.assert_allclose(
         hold_input(np.array([1.0, 0, 0, 0, 0.5, 0]), np.zeros(3), 4.0, 2.0, 1.5),
         [-1.5, -1.0, 0.0],
@@ -104,12 +107,12 @@ def test_hold_law_and_settings_checks():
         replace(SETTINGS, hold_damping=-1.0)
 
 
-def _run(problem, ticks, fail_from, seed, error=None):
+def _run(scene, problem, ticks, fail_from, seed, error=None):
     """Closed loop: solves from tick ``fail_from`` on all fail (injected); the plant gets
     the plan's first input plus an actuation error in W (random, or ``error(tick)``)."""
     rng = np.random.default_rng(seed)
     s = problem.settings
-    state = START.copy()
+    state = scene.start.copy()
     states, plans, dense = [state], [], []
     for tick in range(ticks):
         plan = problem.solve(state, time=tick * s.time_step)
@@ -124,7 +127,9 @@ def _run(problem, ticks, fail_from, seed, error=None):
     return np.array(states), plans, dense
 
 
-def test_all_solves_failing_after_tick_k_stay_collision_free_and_near_the_hold_point():
+def test_all_solves_failing_after_tick_k_stay_collision_free_and_near_the_hold_point(mpc_scene):
+    SETTINGS, ARENA, BODY = mpc_scene.settings, mpc_scene.arena, mpc_scene.body
+    GOAL, OBSTACLES = mpc_scene.goal, list(mpc_scene.obstacles)
     k, ticks = 12, 12 + 5 * SETTINGS.horizon  # five horizons after the last verified plan
     for seed in range(3):
         problem = MpcProblem(
@@ -132,7 +137,7 @@ def test_all_solves_failing_after_tick_k_stay_collision_free_and_near_the_hold_p
         )
         envelope = problem.hold_envelope
         assert envelope.saturation_free
-        states, plans, dense = _run(problem, ticks, k, seed)
+        states, plans, dense = _run(mpc_scene, problem, ticks, k, seed)
         verified = plans[k - 1]
         assert verified.success and all(plan.fallback for plan in plans[k:])
         assert np.linalg.norm(states[k][3:]) > 0.3  # the failures start mid-flight
@@ -150,7 +155,7 @@ def test_all_solves_failing_after_tick_k_stay_collision_free_and_near_the_hold_p
                 deviation = np.abs(dense[tick] - verified.positions[-1]).max()
                 assert deviation <= envelope.position_bound.max()
         # The error tube and then the hold keep the robot clear the whole time.
-        assert _clearance(np.vstack(dense)) > 0.0
+        assert _clearance(mpc_scene, np.vstack(dense)) > 0.0
         for position in np.vstack(dense):
             assert ARENA.contains(BODY.translate(position).vertices).all()
         # After a few horizons of holding, the deviation is down near the steady state.
@@ -158,9 +163,10 @@ def test_all_solves_failing_after_tick_k_stay_collision_free_and_near_the_hold_p
         assert late <= envelope.steady_state_position_bound.max() + 0.01
 
 
-def test_hold_keeps_a_robot_resting_at_a_wall_clear_where_zero_input_would_collide():
+def test_hold_keeps_a_robot_resting_at_a_wall_clear_where_zero_input_would_collide(mpc_scene):
     """The goal lies behind a wall: the robot comes to rest at the wall's inflated boundary.
     Then every solve fails and the actuation error pushes toward the wall at full strength."""
+    SETTINGS, ARENA, BODY = mpc_scene.settings, mpc_scene.arena, mpc_scene.body
     wall = Polytope.box([3.0, 0.0, 0.0], [3.4, 5.0, 5.0])
     goal = Polytope.box([4.0, 2.0, 2.0], [4.6, 2.6, 2.6])
     settled = 45
@@ -177,13 +183,20 @@ def test_hold_keeps_a_robot_resting_at_a_wall_clear_where_zero_input_would_colli
     push = np.array([s.actuation_error, 0.0, 0.0])  # toward the wall (+x)
     ticks = settled + 5 * s.horizon
     states, plans, dense = _run(
-        problem, ticks, settled, 0, error=lambda tick: push if tick >= settled else np.zeros(3)
+        mpc_scene,
+        problem,
+        ticks,
+        settled,
+        0,
+        error=lambda tick: push if tick >= settled else np.zeros(3),
     )
     verified = plans[settled - 1]
     assert verified.success
-    assert _clearance([verified.positions[-1]], [wall]) < 0.2  # at rest close to the wall
+    assert (
+        _clearance(mpc_scene, [verified.positions[-1]], [wall]) < 0.2
+    )  # at rest close to the wall
     # With the hold: clear of the wall for five horizons of adversarial error.
-    assert _clearance(np.vstack(dense), [wall]) > 0.0
+    assert _clearance(mpc_scene, np.vstack(dense), [wall]) > 0.0
     # The old fallback (zero input once the plan ran out) from the same state drifts in.
     end = settled - 1 + s.horizon
     state = states[end]
@@ -191,4 +204,4 @@ def test_hold_keeps_a_robot_resting_at_a_wall_clear_where_zero_input_would_colli
     for _ in range(ticks - end):
         state, dense_zero = _step(state, np.zeros(3), push[None], s.time_step)
         positions.append(dense_zero)
-    assert _clearance(np.vstack(positions), [wall]) <= 0.0
+    assert _clearance(mpc_scene, np.vstack(positions), [wall]) <= 0.0

@@ -4,7 +4,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from test_planning_mpc import START, _check_plan_constraints, _exact_step, _problem
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle
@@ -98,58 +97,57 @@ def test_no_path_is_a_result_not_an_exception():
         inside.point_at(0.0)
 
 
-def test_mpc_with_a_target_keeps_every_constraint():
+def test_mpc_with_a_target_keeps_every_constraint(mpc_scene):
     """Closed loop toward targets (then the goal set): every verified plan satisfies every
     constraint, re-derived from the settings; the osqp and drake backends agree."""
     positions = {}
     for backend in ("osqp", "drake"):
-        problem = _problem(
-            dataclasses.replace(_problem().settings, solver_backend=backend),
+        problem = mpc_scene.problem(
+            dataclasses.replace(mpc_scene.settings, solver_backend=backend),
             target_tracking=True,
         )
         rng = np.random.default_rng(0)
-        state = START.copy()
+        state = mpc_scene.start.copy()
         trace = []
         for tick in range(36):
             target = np.array([4.5, 0.8, 0.8]) if tick < 24 else None
             plan = problem.solve(state, tick * 0.1, target=target)
             assert plan.success, plan.status
-            _check_plan_constraints(problem, plan, state)
-            state = _exact_step(state, plan.inputs[0] + rng.uniform(-0.05, 0.05, 3), 0.1)
+            mpc_scene.check_plan_constraints(problem, plan, state)
+            state = mpc_scene.exact_step(state, plan.inputs[0] + rng.uniform(-0.05, 0.05, 3), 0.1)
             trace.append(state[:3])
         positions[backend] = np.array(trace)
         assert positions[backend][23, 0] > 3.4  # went toward the target (x), not the goal
     np.testing.assert_allclose(positions["osqp"], positions["drake"], atol=2e-2)
 
 
-def test_tracking_workspace_is_the_program():
+def test_tracking_workspace_is_the_program(mpc_scene):
     """After tracking ticks (and a switch back), the workspace's P, q and constant equal the
     MathematicalProgram's costs."""
-    problem = _problem(target_tracking=True)
-    workspace = problem._workspace
+    problem = mpc_scene.problem(target_tracking=True)
     rng = np.random.default_rng(2)
-    state = START.copy()
+    state = mpc_scene.start.copy()
     for tick, target in enumerate([np.array([3.0, 1.0, 0.5])] * 3 + [None, np.array([1, 2, 3.0])]):
         plan = problem.solve(state, tick * 0.1, target=target)
         state = np.concatenate([plan.positions[1], plan.velocities[1]])
         prog = problem.program
+        qp = problem.qp_matrices()
         for _ in range(2):
             x = rng.normal(size=prog.num_vars())
             cost = sum(prog.EvalBinding(binding, x)[0] for binding in prog.GetAllCosts())
-            P = workspace.P().toarray()
+            P = qp.P.toarray()
             P = P + np.triu(P, 1).T
-            np.testing.assert_allclose(
-                0.5 * x @ P @ x + workspace.q() @ x + workspace.cost_constant, cost, rtol=1e-12
-            )
+            np.testing.assert_allclose(0.5 * x @ P @ x + qp.q @ x + qp.constant, cost, rtol=1e-12)
 
 
-def test_tracking_off_by_default_and_unchanged_without_target():
+def test_tracking_off_by_default_and_unchanged_without_target(mpc_scene):
+    start = mpc_scene.start
     with pytest.raises(NerfreachError, match="target_tracking"):
-        _problem().solve(START, 0.0, target=np.ones(3))
+        mpc_scene.problem().solve(start, 0.0, target=np.ones(3))
     with pytest.raises(NerfreachError, match="target"):
-        _problem(target_tracking=True).solve(START, 0.0, target=np.ones(2))
-    plain, tracking = _problem(), _problem(target_tracking=True)
-    state_plain = state_tracking = START.copy()
+        mpc_scene.problem(target_tracking=True).solve(start, 0.0, target=np.ones(2))
+    plain, tracking = mpc_scene.problem(), mpc_scene.problem(target_tracking=True)
+    state_plain = state_tracking = start.copy()
     for tick in range(5):
         a = plain.solve(state_plain, tick * 0.1)
         b = tracking.solve(state_tracking, tick * 0.1)
@@ -186,8 +184,8 @@ def test_guide_tracker_carrot_and_progress_on_a_straight_path():
     assert GuideTracker(failed, 1.0).target(np.ones(3), 0.25) == (None, 0.25)
 
 
-def test_guide_tracker_default_lookahead_is_the_plans_reach():
-    settings = _problem().settings
+def test_guide_tracker_default_lookahead_is_the_plans_reach(mpc_scene):
+    settings = mpc_scene.settings
     T = settings.horizon * settings.time_step
     a = settings.max_acceleration - settings.actuation_error
     expected = np.sqrt(3.0) * min(settings.max_speed * T, a * T * T / 4.0)

@@ -86,9 +86,10 @@ class GuideSettings:
 
 def _halfspaces(value: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     """``(A, b)`` with unit rows of a Polytope or HPolyhedron."""
-    A, b = getattr(value, "A", None), getattr(value, "b", None)
-    if callable(A):  # HPolyhedron
-        A, b = A(), b()
+    if isinstance(value, HPolyhedron):
+        A, b = value.A(), value.b()
+    else:
+        A, b = getattr(value, "A", None), getattr(value, "b", None)
     if A is None or b is None:
         raise NerfreachError(f"{name}: expected a polytope (A, b) or an HPolyhedron")
     A = np.asarray(A, dtype=float)
@@ -234,7 +235,7 @@ class GlobalGuide:
                 seed_point = samples[rng.choice(np.flatnonzero(~covered))]
             try:
                 region = Iris(obstacle_sets, seed_point, domain, options)
-            except Exception as error:  # noqa: BLE001 - Iris reports failures as RuntimeError
+            except Exception as error:
                 covered[np.all(samples == seed_point, axis=1)] = True
                 if len(regions) == 0:
                     return failure(f"Iris failed at the start: {error}")
@@ -258,7 +259,7 @@ class GlobalGuide:
         gcs_options.max_rounded_paths = 5
         try:
             trajectory, result = gcs.SolvePath(source, target, gcs_options)
-        except Exception as error:  # noqa: BLE001 - a failed solve must not stop a run
+        except Exception as error:
             return failure(f"GCS failed: {error}", regions, coverage)
         if not result.is_success():
             return failure(

@@ -2,11 +2,12 @@
 
 ``OsqpWorkspace`` reads P, q, A, l, u once from the MathematicalProgram's bindings (given as
 ``RowBlock`` s) into one persistent ``osqp.OSQP`` workspace (set up at the first tick); each
-tick writes the obstacle rows' coefficients into the preallocated CSC data array (one indexed
-assignment; ``update(Ax=..., Ax_idx=...)`` only when a facet changed), the initial-state and
-obstacle bounds (``update(l=..., u=...)``), and warm-starts from the shifted previous primal
-(the shifted plan) and dual solution (duals of step-indexed rows moved along the horizon;
-obstacle rows keep theirs only where the same facet is imposed again).
+tick writes the separation rows' coefficients (obstacle facets or region rows) into the
+preallocated CSC data array (one indexed assignment; ``update(Ax=..., Ax_idx=...)`` only when
+a row changed), the initial-state and separation bounds (``update(l=..., u=...)``), and
+warm-starts from the shifted previous primal (the shifted plan) and dual solution (duals of
+step-indexed rows moved along the horizon; separation rows keep theirs only where the same
+row is imposed again).
 
 Both backends (this one and Drake's ``OsqpSolver``) use the same OSQP options
 (``osqp_options``: ``_OSQP_BASE_OPTIONS``, then the settings' tolerances and
@@ -27,6 +28,7 @@ from nerfreach.errors import NerfreachError
 from nerfreach.planning.settings import MpcSettings
 
 __all__ = [
+    "SEPARATION_BLOCK",
     "OsqpWorkspace",
     "QpAnswer",
     "RowBlock",
@@ -35,6 +37,10 @@ __all__ = [
     "refinement_overrides",
 ]
 
+
+SEPARATION_BLOCK = "separation"
+"""Name of the row block whose coefficients change each tick (the obstacle facets of mode
+"facets", the region rows of mode "corridor"); its pattern is given to the workspace."""
 
 # OSQP settings used by both backends unless MpcSettings overrides them (tolerances,
 # max_iter, solver_options); tuned on benchmarks/bench_mpc.py. A fixed adaptive-rho interval
@@ -139,16 +145,16 @@ class OsqpWorkspace:
     P, q, A, l, u are read once from the MathematicalProgram's bindings (every cost and
     constraint of the program; anything that is not a linear constraint or a quadratic or
     linear cost is refused), rows stacked in the order of ``blocks``. Per tick only the
-    obstacle block's coefficients (``set_obstacle_coefficients``) and the bounds of the
-    initial-state and obstacle rows change; the workspace is set up at the first solve (so
-    OSQP's scaling sees real obstacle normals) and updated in place afterwards.
+    separation block's coefficients (``set_separation_coefficients``) and the bounds of the
+    initial-state and separation rows change; the workspace is set up at the first solve (so
+    OSQP's scaling sees real row normals) and updated in place afterwards.
     """
 
     def __init__(
         self,
         prog: MathematicalProgram,
         blocks: list[RowBlock],
-        obstacle_pattern: tuple[np.ndarray, np.ndarray] | None,
+        separation_pattern: tuple[np.ndarray, np.ndarray] | None,
         options: dict[str, float | int],
     ) -> None:
         try:
@@ -183,9 +189,9 @@ class OsqpWorkspace:
                 prog.FindDecisionVariableIndices(block.binding.variables()), dtype=int
             )
             count = evaluator.num_constraints()
-            if block.name == "obstacles":
-                assert obstacle_pattern is not None
-                block_rows, block_cols = obstacle_pattern
+            if block.name == SEPARATION_BLOCK:
+                assert separation_pattern is not None
+                block_rows, block_cols = separation_pattern
                 block_data = np.zeros(len(block_rows))
                 block_source = np.arange(len(block_rows))
             elif isinstance(evaluator, BoundingBoxConstraint):
@@ -226,8 +232,8 @@ class OsqpWorkspace:
         self._A_indptr = indptr
         source_sorted = np.concatenate(source)[order]
         mask = source_sorted >= 0
-        self._obstacle_positions = np.empty(int(mask.sum()), dtype=np.int64)
-        self._obstacle_positions[source_sorted[mask]] = np.flatnonzero(mask)
+        self._separation_positions = np.empty(int(mask.sum()), dtype=np.int64)
+        self._separation_positions[source_sorted[mask]] = np.flatnonzero(mask)
         self.lower = np.concatenate(lower)
         self.upper = np.concatenate(upper)
         self._shift_blocks = shift_blocks
@@ -235,14 +241,14 @@ class OsqpWorkspace:
         self._solver: Any = None
         self._matrix_changed = False
 
-    def A(self) -> sp.csc_matrix:  # noqa: N802 - the matrix's name
+    def A(self) -> sp.csc_matrix:
         """The stacked constraint matrix as it stands (a copy)."""
         return sp.csc_matrix(
             (self._A_data.copy(), self._A_indices, self._A_indptr),
             shape=(self.num_rows, self.num_vars),
         )
 
-    def P(self) -> sp.csc_matrix:  # noqa: N802 - the matrix's name
+    def P(self) -> sp.csc_matrix:
         """The cost Hessian's upper triangle."""
         return self._P.copy()
 
@@ -272,13 +278,13 @@ class OsqpWorkspace:
             self._cost_changed["q"] = True
         self.cost_constant = float(constant)
 
-    def set_obstacle_coefficients(self, values: np.ndarray) -> None:
-        """Writes the obstacle block's coefficients (in ``obstacle_pattern`` order)."""
-        if len(self._obstacle_positions) == 0:
+    def set_separation_coefficients(self, values: np.ndarray) -> None:
+        """Writes the separation block's coefficients (in ``separation_pattern`` order)."""
+        if len(self._separation_positions) == 0:
             return
-        current = self._A_data[self._obstacle_positions]
+        current = self._A_data[self._separation_positions]
         if not np.array_equal(current, values):
-            self._A_data[self._obstacle_positions] = values
+            self._A_data[self._separation_positions] = values
             self._matrix_changed = True
 
     def shift_duals(self, duals: np.ndarray, shift: int) -> np.ndarray:
@@ -321,7 +327,7 @@ class OsqpWorkspace:
         else:
             if self._matrix_changed:
                 self._solver.update(
-                    Ax=self._A_data[self._obstacle_positions], Ax_idx=self._obstacle_positions
+                    Ax=self._A_data[self._separation_positions], Ax_idx=self._separation_positions
                 )
                 self._matrix_changed = False
             self._solver.update(l=self.lower, u=self.upper)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
 
@@ -21,13 +21,23 @@ __all__ = [
     "MPC_MODES",
     "MPC_PRESETS",
     "OSQP_OPTION_NAMES",
+    "SOLVER_BACKENDS",
+    "InitialGuess",
+    "MpcMode",
     "MpcSettings",
     "Plan",
+    "SolverBackend",
 ]
 
 
-MPC_MODES = ("facets", "corridor")
+MpcMode = Literal["facets", "corridor"]
+InitialGuess = Literal["rest", "straight"]
+SolverBackend = Literal["osqp", "drake", "cvxpy"]
+
+MPC_MODES: tuple[str, ...] = get_args(MpcMode)
 """The values of ``MpcSettings.mode``."""
+SOLVER_BACKENDS: tuple[str, ...] = get_args(SolverBackend)
+"""The values of ``MpcSettings.solver_backend``."""
 
 OSQP_OPTION_NAMES = frozenset(
     {
@@ -108,7 +118,7 @@ class MpcSettings:
     """Largest |v_N,i| accepted by the check of the terminal rest constraint (m/s)."""
     cull_margin: float = 0.5
     """Extra distance beyond the horizon's reach before an obstacle's rows are disabled."""
-    initial_guess: str = "rest"
+    initial_guess: InitialGuess = "rest"
     """Reference path at the first tick: "rest" (stay at the start: always feasible when the
     start is) or "straight" (straight line toward the goal's center)."""
     solver_tolerance: float = 1e-3
@@ -147,17 +157,18 @@ class MpcSettings:
     last verified plan stays clear under the hold for as long as it lasts. With the default
     settings the envelope exceeds the tube at the horizon end by a few millimetres (the error
     at that time may point outward at full speed)."""
-    solver_backend: str = "osqp"
+    solver_backend: SolverBackend = "osqp"
     """"osqp": the ``osqp`` package with one persistent workspace, set up once from the
     MathematicalProgram's matrices and updated in place each tick (bounds and the obstacle
     rows' coefficients), warm-started from the shifted previous primal and dual solution.
     "drake": Drake's ``OsqpSolver`` on the MathematicalProgram (Drake 1.51 sets OSQP up anew
-    on every solve and ignores the initial guess). Both solve the same QP."""
+    on every solve and ignores the initial guess). "cvxpy": ``nerfreach.planning.cvxpy_backend``
+    on the same stacked matrices as the workspace. All solve the same QP."""
     warm_start: bool = True
     """Warm-start the "osqp" backend from the shifted previous solution (False: each tick
     starts from zero; for comparison). Drake's OsqpSolver ignores initial guesses."""
 
-    mode: str = "facets"
+    mode: MpcMode = "facets"
     """How obstacles enter the QP. "facets": per obstacle and segment, the facet of the
     inflated C-space obstacle that best separates the previous plan (the paper's form,
     DESIGN §6). "corridor": the rows of convex free regions along a route (DESIGN §6b),
@@ -276,9 +287,9 @@ class MpcSettings:
             "a number > 0",
         )
         check(
-            self.solver_backend in ("osqp", "drake"),
+            self.solver_backend in SOLVER_BACKENDS,
             "solver_backend",
-            '"osqp" or "drake"',
+            " or ".join(f'"{b}"' for b in SOLVER_BACKENDS),
         )
         check(isinstance(self.warm_start, bool), "warm_start", "True or False")
         check(self.mode in MPC_MODES, "mode", " or ".join(f'"{m}"' for m in MPC_MODES))
@@ -373,6 +384,8 @@ class Plan:
         iterations: OSQP iterations (−1 when not solved; first solve plus refinement).
         hold_point: for a fallback that holds position (the last verified plan has run
             out, or there was none), the point held; None otherwise.
+        region_indices: ``(N,)`` int, mode "corridor": the corridor region σ(k) that segment
+            k keeps to (non-decreasing); −1 in mode "facets" (and where no region applies).
     """
 
     success: bool
@@ -391,9 +404,12 @@ class Plan:
     solver_ms: float = 0.0
     iterations: int = -1
     hold_point: np.ndarray | None = None
+    region_indices: np.ndarray = None  # type: ignore[assignment]  # None: all −1
     _field_names: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
+        if self.region_indices is None:
+            object.__setattr__(self, "region_indices", np.full(len(self.inputs), -1))
         names = Plan._field_names
         if not names:
             names = Plan._field_names = tuple(field.name for field in fields(self))

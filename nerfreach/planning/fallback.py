@@ -1,0 +1,176 @@
+"""The MPC's safe fallback: the last verified plan shifted, then the bounded position hold.
+
+A failed or unverified solve returns a fallback (``Plan.fallback``): while the last verified
+plan lasts, that plan shifted to the current time (it ends at rest and was verified when it
+was made; its inputs are applied open-loop, its error tube covers the deviation); after it
+has run out, a position hold at its rest point ``p_hold`` from the measured state
+(``nerfreach.planning.hold``). ``hold_envelope_of`` bounds ``|p − p_hold|`` per axis for all
+later time; the last segment of every plan is inflated by that box as well as by the tube
+(``MpcSettings.hold_terminal_margin``), so a robot whose solves keep failing stays
+collision-free indefinitely, not just for one horizon.
+
+Before the first verified plan (the first tick, or after ``reset``) the fallback holds the
+measured position, and nothing has verified that hold: the guarantee starts at the first
+verified plan (``MpcProblem.guarantee_from_tick``).
+"""
+
+from __future__ import annotations
+
+import time as _time
+
+import numpy as np
+
+from nerfreach.planning.hold import HoldEnvelope, hold_envelope, hold_input
+from nerfreach.planning.rollout import rollout, shift_plan
+from nerfreach.planning.settings import MpcSettings, Plan
+from nerfreach.reach import ErrorSets
+
+__all__ = [
+    "Fallback",
+    "hold_envelope_of",
+    "hold_rollout",
+]
+
+
+def hold_envelope_of(settings: MpcSettings, error_sets: ErrorSets) -> HoldEnvelope:
+    """The hold's envelope, started from E(t_N) of the error sets (plus the rest tolerance on
+    v_N), with the settings' estimation error at every tick."""
+    s = settings
+    N = s.horizon
+    axes = np.vstack([np.eye(3), -np.eye(3)])
+    position = np.asarray(error_sets.position_support(axes), dtype=float).reshape(N + 1, 6)
+    r_p = np.maximum(position[N, :3], position[N, 3:])
+    lifted = np.hstack([np.zeros((6, 3)), axes])  # velocity directions in [p; v]
+    velocity = np.asarray(error_sets.support(lifted), dtype=float).reshape(N + 1, 6)
+    r_v = np.maximum(velocity[N, :3], velocity[N, 3:])
+    stiffness, damping = s.hold_gains
+    return hold_envelope(
+        stiffness,
+        damping,
+        s.time_step,
+        r_p,
+        r_v + s.rest_tolerance,
+        s.actuation_error,
+        s.estimation_error_position,
+        s.estimation_error_velocity,
+        max_input=s.nominal_acceleration,
+    )
+
+
+def hold_rollout(
+    settings: MpcSettings, state: np.ndarray, hold_point: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """States (N+1, 6) and inputs (N, 3) of the hold law in closed loop from ``state``
+    (nominal: no error); only ``inputs[0]``, the law at the measured state, is applied."""
+    s = settings
+    N, h = s.horizon, s.time_step
+    stiffness, damping = s.hold_gains
+    states = np.empty((N + 1, 6))
+    inputs = np.empty((N, 3))
+    states[0] = state
+    for k in range(N):
+        inputs[k] = hold_input(states[k], hold_point, stiffness, damping, s.nominal_acceleration)
+        states[k + 1] = rollout(states[k], inputs[k][None], h)[-1]
+    return states, inputs
+
+
+class Fallback:
+    """The last verified plan, the hold point, and the fallback plans made from them.
+
+    Args:
+        settings: the MPC settings.
+        num_obstacles: M, for the shape of the fallback's ``separating_*`` fields.
+    """
+
+    def __init__(self, settings: MpcSettings, num_obstacles: int) -> None:
+        self._settings = settings
+        self._num_obstacles = int(num_obstacles)
+        self.last_verified: Plan | None = None
+        self._hold_point: np.ndarray | None = None
+        self.count = 0
+
+    def verified(self, plan: Plan) -> None:
+        """Records a plan that passed the exact check."""
+        self.last_verified = plan
+        self._hold_point = None
+
+    def reset(self) -> None:
+        """Forgets the last verified plan and the hold point."""
+        self.last_verified = None
+        self._hold_point = None
+
+    def plan(
+        self,
+        state: np.ndarray,
+        time: float,
+        start: float,
+        status: str,
+        solver_ms: float,
+        iterations: int,
+    ) -> Plan:
+        """The last verified plan shifted to ``time`` while it lasts, then a position hold at
+        its rest point (see ``hold_envelope_of``); a hold at the current position when no plan
+        was ever verified. ``start``: the tick's ``perf_counter`` at its beginning."""
+        self.count += 1
+        s = self._settings
+        N, M, h = s.horizon, self._num_obstacles, s.time_step
+        verified = self.last_verified
+        shift = -1
+        if verified is not None:
+            shift = int(round((time - verified.times[0]) / h))
+        hold_point = None
+        if verified is not None and 0 <= shift < N:
+            states, inputs = shift_plan(
+                verified.positions, verified.velocities, verified.inputs, shift, h
+            )
+            status = f"{status}; fallback: last verified plan shifted by {shift}"
+        elif verified is not None and shift >= N:
+            hold_point = verified.positions[-1].copy()
+            states, inputs = hold_rollout(s, state, hold_point)
+            status = (
+                f"{status}; fallback: position hold at the last verified plan's rest point, "
+                f"{shift - N} ticks past its end"
+            )
+        else:
+            if self._hold_point is None:
+                self._hold_point = state[:3].copy()
+            hold_point = self._hold_point.copy()
+            states, inputs = hold_rollout(s, state, hold_point)
+            status = f"{status}; fallback: no verified plan, position hold"
+        if verified is not None and shift >= 0:
+            step = min(shift, N)
+
+            def pad(array: np.ndarray) -> np.ndarray:
+                rest = np.repeat(array[-1:], step, axis=0)
+                return np.concatenate([array[step:], rest], axis=0)
+
+            facets = pad(verified.separating_facets)
+            normals = pad(verified.separating_normals)
+            offsets = pad(verified.separating_offsets)
+            active = verified.active_obstacles.copy()
+            regions = pad(verified.region_indices)
+        else:
+            facets = np.full((N, M), -1)
+            normals = np.zeros((N, M, 3))
+            offsets = np.full((N, M), -np.inf)
+            active = np.zeros(M, dtype=bool)
+            regions = np.full(N, -1)
+        return Plan(
+            success=False,
+            positions=states[:, :3],
+            velocities=states[:, 3:],
+            inputs=inputs,
+            times=time + h * np.arange(N + 1),
+            solve_ms=1e3 * (_time.perf_counter() - start),
+            fallback=True,
+            cost=float("nan"),
+            separating_facets=facets,
+            separating_normals=normals,
+            separating_offsets=offsets,
+            active_obstacles=active,
+            status=status,
+            solver_ms=solver_ms,
+            iterations=iterations,
+            hold_point=hold_point,
+            region_indices=regions,
+        )

@@ -1,0 +1,546 @@
+"""The MPC's quadratic program: built once as a Drake MathematicalProgram, updated per tick.
+
+``MpcProgram`` holds the single definition of the QP (DESIGN §6) and its solver backends
+(``MpcSettings.solver_backend``):
+
+* ``"osqp"`` (default): the program's matrices are read once into one persistent OSQP
+  workspace (``nerfreach.planning.osqp_workspace``), updated in place and warm-started from
+  the shifted previous primal and dual solution each tick; the MathematicalProgram itself is
+  brought up to date lazily (``MpcProgram.program``).
+* ``"drake"``: Drake's ``OsqpSolver`` on the MathematicalProgram (Drake 1.51 sets OSQP up anew
+  on every solve and ignores the initial guess).
+* ``"cvxpy"``: ``nerfreach.planning.cvxpy_backend.solve_qp_cvxpy(P, q, A, l, u)`` on the same
+  stacked matrices as the workspace (``MpcProgram.qp_matrices``).
+
+Per tick, with ``x_0 = [p_0; v_0]`` the current state::
+
+    minimize    goal_weight ||p_N + e − y||²  + running_goal_weight Σ_{k=1..N} ||p_k − y||²
+              + input_weight Σ_k ||u_k||²     + velocity_weight Σ_k ||v_k||²
+    subject to  p_{k+1} = p_k + h v_k + h²/2 u_k,  v_{k+1} = v_k + h u_k   (exact ZOH)
+                |u_k,i| <= u_max − w_max            (u ∈ U ⊖ W, room for actuation error)
+                |v_k,i| <= v_max (k = 1..N−1),  v_N = 0   (terminal rest)
+                y ∈ G,  e ∈ Π E(t_N)               (paper's min d(G, R(t_N)))
+                a^T p_k <= arena limit_k(a)        for each arena facet a
+                a_rk^T p_k >= l_rk,  a_rk^T p_{k+1} >= l_rk   (the tick's separation rows)
+
+The separation rows (``R`` rows per segment, coefficients and lower bounds set each tick) are
+the obstacle facets of mode ``"facets"`` or the region rows of mode ``"corridor"``
+(``nerfreach.planning.constraints``); a row with ``l = −inf`` is inactive. Every inequality
+row is tightened by ``constraint_tightening`` (the exact check of ``plan_check`` is not).
+
+Target tracking (``target_tracking=True``): ``set_target(r)`` makes the goal terms pull toward
+the point ``r`` instead, ``goal_weight ||p_N − r||² + running_goal_weight Σ_k ||p_k − r||²``
+(y and e then only keep to their sets). The program holds both sets of cost terms; a switch
+sets their coefficients (``UpdateCoefficients``; for the workspace P's values at a mode
+switch, q each tracking tick).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from pydrake.solvers import MathematicalProgram, OsqpSolver, SolutionResult, SolverOptions
+
+from nerfreach.errors import NerfreachError
+from nerfreach.planning.osqp_workspace import (
+    SEPARATION_BLOCK,
+    OsqpWorkspace,
+    QpAnswer,
+    RowBlock,
+    osqp_options,
+    program_costs,
+    refinement_overrides,
+)
+from nerfreach.planning.settings import MpcSettings
+
+__all__ = [
+    "MpcProgram",
+    "QpMatrices",
+    "separation_pattern",
+]
+
+
+def separation_pattern(num_rows: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, cols)`` of the separation block's fixed sparsity pattern: row ``2(rN + k) + s``
+    holds ``a_rk^T p_{k+s}`` (columns of ``p_{k+s}`` in the raveled ``p`` block), entries in
+    ``(r, k, s, d)`` order."""
+    r, k, s, d = np.meshgrid(
+        np.arange(num_rows), np.arange(horizon), np.arange(2), np.arange(3), indexing="ij"
+    )
+    rows = (2 * (r * horizon + k) + s).ravel()
+    cols = (3 * (k + s) + d).ravel()
+    return rows.astype(int), cols.astype(int)
+
+
+@dataclass(frozen=True)
+class QpMatrices:
+    """The tick's QP as OSQP takes it: minimize ``0.5 x'Px + q'x + constant`` subject to
+    ``l <= A x <= u`` (P: upper triangle, CSC)."""
+
+    P: sp.csc_matrix
+    q: np.ndarray
+    A: sp.csc_matrix
+    lower: np.ndarray
+    upper: np.ndarray
+    constant: float
+
+
+class MpcProgram:
+    """The MPC's QP for one problem: variables, fixed rows, per-tick rows, costs, backends.
+
+    Args:
+        settings: the MPC settings (horizon, weights, bounds, tightening, backend).
+        arena_rows: ``(A, limits)``: ``A p_k <= limits[k]`` for k = 0..N (untightened).
+        goal_rows: ``(A, b)``: the goal point y keeps to ``A y <= b``.
+        goal_center: the point the regularization pulls y toward.
+        error_template: ``(D, ρ)``: the terminal error point e keeps to ``D e <= ρ``.
+        separation_rows: ``R``, rows per segment of the separation block (0: none).
+        target_tracking: also build the target cost terms.
+        answer_hook: test hook applied to every backend answer before it is returned.
+    """
+
+    def __init__(
+        self,
+        settings: MpcSettings,
+        arena_rows: tuple[np.ndarray, np.ndarray],
+        goal_rows: tuple[np.ndarray, np.ndarray],
+        goal_center: np.ndarray,
+        error_template: tuple[np.ndarray, np.ndarray],
+        separation_rows: int,
+        *,
+        target_tracking: bool = False,
+        answer_hook: Callable[[QpAnswer], QpAnswer] | None = None,
+    ) -> None:
+        self._settings = settings
+        self._horizon = settings.horizon
+        self._arena_A, self._arena_limits = arena_rows
+        self._goal_A, self._goal_b = goal_rows
+        self._goal_center = np.asarray(goal_center, dtype=float)
+        self._error_directions, self._error_support = error_template
+        self._num_separation = int(separation_rows)
+        self._target_tracking = bool(target_tracking)
+        self._answer_hook = answer_hook
+        self._pattern = separation_pattern(self._num_separation, self._horizon)
+        self._osqp_options = osqp_options(settings)
+        self._refinement_overrides = refinement_overrides(settings)
+        self._solver = OsqpSolver()
+        self._options = SolverOptions()
+        self._refinement_options = SolverOptions()
+        solver_id = self._solver.id()
+        for name, value in self._osqp_options.items():
+            self._options.SetOption(solver_id, name, value)
+        for name, value in {**self._osqp_options, **self._refinement_overrides}.items():
+            self._refinement_options.SetOption(solver_id, name, value)
+        self._cvxpy_solve: Callable[..., QpAnswer] | None = None
+        if settings.solver_backend == "cvxpy":
+            try:
+                from nerfreach.planning.cvxpy_backend import solve_qp_cvxpy
+            except ImportError as error:
+                raise NerfreachError(
+                    'MpcSettings.solver_backend: "cvxpy" needs nerfreach.planning.cvxpy_backend '
+                    f'and the cvxpy package ({error}); use "osqp" or "drake"'
+                ) from error
+            self._cvxpy_solve = solve_qp_cvxpy
+        self._target: np.ndarray | None = None
+        self._program_target: np.ndarray | None = None
+        self._pending: tuple[np.ndarray | None, np.ndarray | None, np.ndarray] | None = None
+        self.build()
+
+    # ----------------------------------------------------------------- construction
+
+    def build(self) -> None:
+        """Builds a fresh MathematicalProgram (and workspace): every row at its build value."""
+        s = self._settings
+        N, h, R = self._horizon, s.time_step, self._num_separation
+        tight = s.constraint_tightening
+        prog = MathematicalProgram()
+        p = prog.NewContinuousVariables(N + 1, 3, "p")
+        v = prog.NewContinuousVariables(N + 1, 3, "v")
+        u = prog.NewContinuousVariables(N, 3, "u")
+        y = prog.NewContinuousVariables(3, "y")
+        e = prog.NewContinuousVariables(3, "e")
+        self._num_vars = prog.num_vars()
+        num_p = 3 * (N + 1)
+        # Index arrays of each (row-major raveled) variable block in the decision vector.
+        self._slices = {
+            name: np.asarray(prog.FindDecisionVariableIndices(block.ravel()), dtype=int)
+            for name, block in (("p", p), ("v", v), ("u", u), ("y", y), ("e", e))
+        }
+
+        # Dynamics (exact ZOH), one sparse equality over [p, v, u].
+        rows, cols, vals = [], [], []
+        r = 0
+        for k in range(N):
+            for d in range(3):
+                pk, pk1 = 3 * k + d, 3 * (k + 1) + d
+                vk, vk1 = num_p + 3 * k + d, num_p + 3 * (k + 1) + d
+                uk = 2 * num_p + 3 * k + d
+                rows += [r] * 4
+                cols += [pk1, pk, vk, uk]
+                vals += [1.0, -1.0, -h, -0.5 * h * h]
+                r += 1
+                rows += [r] * 3
+                cols += [vk1, vk, uk]
+                vals += [1.0, -1.0, -h]
+                r += 1
+        dynamics = sp.csc_matrix((vals, (rows, cols)), shape=(6 * N, 2 * num_p + 3 * N))
+        dyn_vars = np.concatenate([p.ravel(), v.ravel(), u.ravel()])
+        blocks = [
+            RowBlock(
+                "dynamics",
+                prog.AddLinearEqualityConstraint(dynamics, np.zeros(6 * N), dyn_vars),
+                ((N, 6), 0),
+            )
+        ]
+
+        # Initial state: bounds updated every tick.
+        self._initial_binding = prog.AddBoundingBoxConstraint(
+            np.zeros(6), np.zeros(6), np.concatenate([p[0], v[0]])
+        )
+        blocks.append(RowBlock("initial", self._initial_binding))
+        u_nom = max(s.nominal_acceleration - tight, 0.5 * s.nominal_acceleration)
+        blocks.append(
+            RowBlock("inputs", prog.AddBoundingBoxConstraint(-u_nom, u_nom, u.ravel()), ((N, 3), 0))
+        )
+        if N >= 2:
+            v_lim = max(s.max_speed - tight, 0.0)
+            binding = prog.AddBoundingBoxConstraint(-v_lim, v_lim, v[1:N].ravel())
+            blocks.append(RowBlock("speeds", binding, ((N - 1, 3), 0)))
+        blocks.append(RowBlock("rest", prog.AddBoundingBoxConstraint(0.0, 0.0, v[N])))
+
+        # Arena rows on every p_k.
+        arena_rows = sp.kron(sp.identity(N + 1), sp.csr_matrix(self._arena_A)).tocsc()
+        upper = (self._arena_limits - tight).ravel()
+        binding = prog.AddLinearConstraint(
+            arena_rows, np.full(upper.shape, -np.inf), upper, p.ravel()
+        )
+        blocks.append(RowBlock("arena", binding, ((N + 1, len(self._arena_A)), 0)))
+
+        # Goal point and terminal error point.
+        binding = prog.AddLinearConstraint(
+            self._goal_A, np.full(len(self._goal_b), -np.inf), self._goal_b, y
+        )
+        blocks.append(RowBlock("goal", binding))
+        binding = prog.AddLinearConstraint(
+            self._error_directions,
+            np.full(len(self._error_support), -np.inf),
+            self._error_support,
+            e,
+        )
+        blocks.append(RowBlock("terminal_error", binding))
+
+        # Separation rows: coefficients and lower bounds set each tick.
+        self._separation_binding = None
+        if R:
+            pattern_rows, pattern_cols = self._pattern
+            marker = sp.coo_matrix(
+                (np.arange(1, len(pattern_rows) + 1, dtype=float), (pattern_rows, pattern_cols)),
+                shape=(2 * N * R, num_p),
+            ).tocsc()
+            self._separation_perm = marker.data.astype(int) - 1
+            self._separation_indices = marker.indices.copy()
+            self._separation_indptr = marker.indptr.copy()
+            A0 = sp.csc_matrix(
+                (np.zeros(len(pattern_rows)), self._separation_indices, self._separation_indptr),
+                shape=(2 * N * R, num_p),
+            )
+            self._separation_binding = prog.AddLinearConstraint(
+                A0, np.full(2 * N * R, -np.inf), np.full(2 * N * R, np.inf), p.ravel()
+            )
+            blocks.append(RowBlock(SEPARATION_BLOCK, self._separation_binding, ((R, N, 2), 1)))
+
+        # Costs.
+        eye = np.eye(3)
+        goal_costs = []  # (binding, Q): the goal terms, zeroed while a target is tracked
+        if s.goal_weight > 0:
+            # ||p_N + e − y||² over [p_N, e, y]
+            G = np.hstack([eye, eye, -eye])
+            Q = 2 * s.goal_weight * G.T @ G
+            binding = prog.AddQuadraticCost(Q, np.zeros(9), np.concatenate([p[N], e, y]), True)
+            goal_costs.append((binding, Q))
+        if s.running_goal_weight > 0:
+            Rm = np.hstack([eye, -eye])
+            Q = 2 * s.running_goal_weight * Rm.T @ Rm
+            for k in range(1, N + 1):
+                binding = prog.AddQuadraticCost(Q, np.zeros(6), np.concatenate([p[k], y]), True)
+                goal_costs.append((binding, Q))
+        self._goal_costs = goal_costs
+        self._target_binding = None
+        if self._target_tracking:
+            # Σ_k w_k ||p_k − r||² over p_1..p_N (w_k: running weight, plus the terminal one at
+            # N), zero until a target is given. Its Hessian lies on diagonal entries that the
+            # goal terms already fill, so the workspace's P keeps its pattern.
+            weights = np.full(N, s.running_goal_weight)
+            weights[-1] += s.goal_weight
+            self._target_weights = weights
+            self._target_binding = prog.AddQuadraticCost(
+                np.zeros((3 * N, 3 * N)), np.zeros(3 * N), p[1:].ravel(), True
+            )
+        if s.input_weight > 0:
+            prog.AddQuadraticCost(
+                2 * s.input_weight * np.eye(3 * N), np.zeros(3 * N), u.ravel(), True
+            )
+        if s.regularization_weight > 0:
+            weight = 2 * s.regularization_weight
+            prog.AddQuadraticCost(weight * eye, np.zeros(3), e, True)
+            prog.AddQuadraticCost(weight * eye, -weight * self._goal_center, y, True)
+        if s.velocity_weight > 0:
+            prog.AddQuadraticCost(
+                2 * s.velocity_weight * np.eye(3 * N), np.zeros(3 * N), v[1:].ravel(), True
+            )
+        self._prog = prog
+        self._row_blocks = tuple(blocks)
+        self._program_target = None
+        self._workspace_tracking = False
+        self._pending = None
+        self._workspace: OsqpWorkspace | None = None
+        if s.solver_backend in ("osqp", "cvxpy"):
+            self._workspace = OsqpWorkspace(
+                prog, list(blocks), self._pattern if R else None, self._osqp_options
+            )
+            if self._target_tracking:
+                # Both objectives read from the program: the goal one as set up, the target
+                # one (at r = 0; q and the constant are affine in r) after switching the
+                # terms' coefficients, then back.
+                self._goal_objective = program_costs(prog)
+                self._set_program_target(np.zeros(3))
+                self._target_objective = program_costs(prog)
+                self._set_program_target(None)
+
+    # ----------------------------------------------------------------- per tick
+
+    @property
+    def num_vars(self) -> int:
+        """Number of decision variables."""
+        return self._num_vars
+
+    @property
+    def num_separation_rows(self) -> int:
+        """``R``: separation rows per segment."""
+        return self._num_separation
+
+    def variable_indices(self, name: str) -> np.ndarray:
+        """Indices in the decision vector of the variable block ``name`` ("p", "v", "u", "y",
+        "e"; each raveled row-major, e.g. ``p`` as ``(N+1, 3)``)."""
+        if name not in self._slices:
+            raise NerfreachError(f"variable: expected one of {sorted(self._slices)}, got {name!r}")
+        return self._slices[name]
+
+    @property
+    def row_blocks(self) -> tuple[RowBlock, ...]:
+        """The program's constraint bindings, in the order of the stacked rows."""
+        return self._row_blocks
+
+    def set_tick(
+        self, coefficients: np.ndarray | None, lower: np.ndarray | None, state: np.ndarray
+    ) -> None:
+        """Writes a tick's separation rows (``coefficients`` in the pattern's ``(r, k, s, d)``
+        order, ``lower`` per row; None when ``R == 0``) and the initial state."""
+        workspace = self._workspace
+        if workspace is None:
+            self._update_program(coefficients, lower, state)
+            return
+        self._pending = (coefficients, lower, state)  # the program, when looked at
+        if self._num_separation and coefficients is not None and lower is not None:
+            workspace.set_separation_coefficients(coefficients)
+            workspace.lower[workspace.block_rows[SEPARATION_BLOCK]] = lower
+        initial = workspace.block_rows["initial"]
+        workspace.lower[initial] = state
+        workspace.upper[initial] = state
+
+    def set_target(self, target: np.ndarray | None) -> None:
+        """Sets the point the goal terms pull toward this tick (None: the goal set)."""
+        if target is not None and not self._target_tracking:
+            raise NerfreachError("target: this MpcProblem was built without target_tracking=True")
+        self._target = None if target is None else np.asarray(target, dtype=float).copy()
+        if not self._target_tracking:
+            return
+        if self._workspace is None:
+            if not _same_target(self._program_target, self._target):
+                self._set_program_target(self._target)
+        else:
+            self._set_workspace_target(self._target)
+
+    def solve(
+        self,
+        guess: np.ndarray,
+        duals: np.ndarray | None,
+        refine: QpAnswer | None = None,
+    ) -> QpAnswer:
+        """Solves the tick's QP with the configured backend, warm-started from ``guess`` and
+        ``duals`` (the persistent workspace only); with ``refine`` (an earlier answer of this
+        tick), the refinement solve: warm-started from it, at ``refinement_tolerance`` with
+        polishing."""
+        answer = self._solve(guess, duals, refine)
+        if self._answer_hook is not None:
+            answer = self._answer_hook(answer)
+        return answer
+
+    def _solve(
+        self, guess: np.ndarray, duals: np.ndarray | None, refine: QpAnswer | None
+    ) -> QpAnswer:
+        workspace = self._workspace
+        if self._cvxpy_solve is not None:
+            qp = self.qp_matrices()
+            options = dict(self._osqp_options)
+            if refine is not None:
+                options.update(self._refinement_overrides)
+            answer = self._cvxpy_solve(
+                qp.P,
+                qp.q,
+                qp.A,
+                qp.lower,
+                qp.upper,
+                eps_abs=float(options["eps_abs"]),
+                eps_rel=float(options["eps_rel"]),
+                max_iter=int(options["max_iter"]),
+                polish=bool(options["polishing"]),
+            )
+            answer.cost = float(answer.cost) + qp.constant
+            return answer
+        if workspace is None:
+            options = self._options if refine is None else self._refinement_options
+            result = self._solver.Solve(self._prog, guess, options)
+            try:
+                iterations = int(result.get_solver_details().iter)
+            except Exception:  # pragma: no cover - details always exist for OSQP
+                iterations = -1
+            outcome = result.get_solution_result()
+            return QpAnswer(
+                solution=result.GetSolution(),
+                duals=None,
+                cost=float(result.get_optimal_cost()),
+                iterations=iterations,
+                solved=result.is_success(),
+                iteration_limit=outcome == SolutionResult.kIterationLimit,
+                status=outcome.name,
+            )
+        if refine is not None:
+            return workspace.solve(refine.solution, refine.duals, self._refinement_overrides)
+        if not self._settings.warm_start:
+            return workspace.solve(None, None)
+        return workspace.solve(guess, duals)
+
+    def shift_duals(self, duals: np.ndarray, shift: int) -> np.ndarray | None:
+        """``duals`` of a solve ``shift`` steps ago moved along the horizon (None without a
+        persistent workspace)."""
+        if self._workspace is None:
+            return None
+        return self._workspace.shift_duals(duals, shift)
+
+    def separation_row_indices(self) -> np.ndarray:
+        """Indices of the separation rows in the stacked constraints (empty without any)."""
+        if self._workspace is None or not self._num_separation:
+            return np.zeros(0, dtype=int)
+        return self._workspace.block_rows[SEPARATION_BLOCK]
+
+    # ----------------------------------------------------------------- inspection
+
+    @property
+    def program(self) -> MathematicalProgram:
+        """The MathematicalProgram, holding the last tick's coefficients and bounds; it is the
+        single definition of the QP that every backend solves."""
+        if self._pending is not None:
+            self._update_program(*self._pending)
+            self._pending = None
+        if self._target_tracking and not _same_target(self._program_target, self._target):
+            self._set_program_target(self._target)
+        return self._prog
+
+    def qp_matrices(self) -> QpMatrices:
+        """The tick's stacked QP (P, q, A, l, u, constant), rows in ``row_blocks`` order, as
+        the persistent workspace holds it (read from the program for the "drake" backend)."""
+        workspace = self._workspace
+        if workspace is None:
+            prog = self.program
+            workspace = OsqpWorkspace(
+                prog,
+                list(self._row_blocks),
+                self._pattern if self._num_separation else None,
+                self._osqp_options,
+            )
+            if self._num_separation:
+                binding = self._separation_binding
+                assert binding is not None
+                matrix = binding.evaluator().get_sparse_A().tocsc()
+                workspace.set_separation_coefficients(
+                    np.asarray(matrix[self._pattern[0], self._pattern[1]]).ravel()
+                )
+        return QpMatrices(
+            P=workspace.P(),
+            q=workspace.q(),
+            A=workspace.A(),
+            lower=workspace.lower.copy(),
+            upper=workspace.upper.copy(),
+            constant=workspace.cost_constant,
+        )
+
+    # ----------------------------------------------------------------- helpers
+
+    def _update_program(
+        self, coefficients: np.ndarray | None, lower: np.ndarray | None, state: np.ndarray
+    ) -> None:
+        """Writes a tick's separation rows and initial state into the MathematicalProgram."""
+        N, R = self._horizon, self._num_separation
+        if R and coefficients is not None and lower is not None:
+            assert self._separation_binding is not None
+            A = sp.csc_matrix(
+                (
+                    coefficients[self._separation_perm],
+                    self._separation_indices,
+                    self._separation_indptr,
+                ),
+                shape=(2 * N * R, 3 * (N + 1)),
+            )
+            self._separation_binding.evaluator().UpdateCoefficients(
+                A, lower, np.full(2 * N * R, np.inf)
+            )
+        self._initial_binding.evaluator().set_bounds(state, state)
+
+    def _set_program_target(self, target: np.ndarray | None) -> None:
+        """Sets the goal and target terms' coefficients in the program (``target=None``: the
+        goal terms as built, the target terms zero)."""
+        scale = 1.0 if target is None else 0.0
+        for binding, Q in self._goal_costs:
+            binding.evaluator().UpdateCoefficients(scale * Q, np.zeros(len(Q)), 0.0, True)
+        if self._target_binding is not None:
+            N = self._horizon
+            if target is None:
+                Q, b, c = np.zeros((3 * N, 3 * N)), np.zeros(3 * N), 0.0
+            else:
+                weights = self._target_weights
+                Q = np.diag(np.repeat(2.0 * weights, 3))
+                b = (-2.0 * weights[:, None] * target[None, :]).ravel()
+                c = float(weights.sum() * (target @ target))
+            self._target_binding.evaluator().UpdateCoefficients(Q, b, c, True)
+        self._program_target = None if target is None else target.copy()
+
+    def _set_workspace_target(self, target: np.ndarray | None) -> None:
+        """Writes the objective for ``target`` into the persistent workspace (P's values only
+        when the mode changes; q and the constant each tracking tick)."""
+        workspace = self._workspace
+        assert workspace is not None
+        if target is None:
+            if self._workspace_tracking:
+                workspace.set_costs(*self._goal_objective)
+                self._workspace_tracking = False
+            return
+        P, q, constant = self._target_objective
+        weights = self._target_weights
+        q = q.copy()
+        q[self._slices["p"][3:]] += (-2.0 * weights[:, None] * target[None, :]).ravel()
+        constant = constant + float(weights.sum() * (target @ target))
+        if self._workspace_tracking:
+            workspace.set_linear_cost(q, constant)
+        else:
+            workspace.set_costs(P, q, constant)
+            self._workspace_tracking = True
+
+
+def _same_target(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return bool(np.array_equal(a, b))

@@ -1,0 +1,128 @@
+"""Shared test scenes (fixtures). Planning: the MPC scene of the planning tests (``mpc_scene``)
+with its independent references (exact dynamics by the matrix exponential, constraints
+re-derived from the error sets)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from nerfreach.geometry import Polytope
+from nerfreach.planning import MpcProblem, MpcSettings, Plan
+from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
+
+
+def exact_step(state: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+    """x(t) for x' = A x + B u, via the matrix exponential of the augmented system."""
+    A = np.zeros((9, 9))
+    A[0:3, 3:6] = np.eye(3)
+    A[3:6, 6:9] = np.eye(3)
+    return (scipy.linalg.expm(A * dt) @ np.concatenate([state, u]))[:6]
+
+
+def settings_error_sets(settings: MpcSettings) -> ErrorSets:
+    """The error sets of the settings' boxes, built here (not by the MPC)."""
+    estimation = Box.symmetric(
+        [settings.estimation_error_position] * 3 + [settings.estimation_error_velocity] * 3
+    )
+    actuation = Box.symmetric([settings.actuation_error] * 3)
+    return error_sets(
+        LinearSystem.double_integrator(3),
+        estimation,
+        actuation,
+        settings.time_step,
+        settings.horizon,
+    )
+
+
+class MpcScene:
+    """A 5 m box with two cuboids between start and goal, and a small asymmetric body."""
+
+    exact_step = staticmethod(exact_step)
+    error_sets = staticmethod(settings_error_sets)
+
+    def __init__(self) -> None:
+        self.settings = MpcSettings(horizon=15, time_step=0.1, max_acceleration=2.0, max_speed=1.5)
+        self.arena = Polytope.box([0, 0, 0], [5, 5, 5])
+        self.arena_upper = 5.0
+        self.body = Polytope.box([-0.2, -0.25, -0.15], [0.25, 0.2, 0.15])
+        self.goal = Polytope.box([4.0, 4.0, 4.0], [4.6, 4.6, 4.6])
+        self.obstacles = (
+            Polytope.box([1.6, 1.5, 1.4], [3.0, 3.1, 3.2]),
+            Polytope.box([3.2, 3.4, 2.8], [4.2, 4.8, 3.6]),
+        )
+        self.start = np.array([0.6, 0.6, 0.6, 0.0, 0.0, 0.0])
+        self.start.flags.writeable = False
+
+    def problem(self, settings: MpcSettings | None = None, **kwargs) -> MpcProblem:
+        """The MPC of this scene (error sets built by the test, from the settings)."""
+        settings = self.settings if settings is None else settings
+        return MpcProblem(
+            settings,
+            self.arena,
+            self.body,
+            self.goal,
+            list(self.obstacles),
+            settings_error_sets(settings),
+            **kwargs,
+        )
+
+    def check_plan_constraints(self, problem: MpcProblem, plan: Plan, state: np.ndarray) -> None:
+        """Re-derives every constraint from the settings and error sets and checks the plan."""
+        s = problem.settings
+        N, h = s.horizon, s.time_step
+        es = settings_error_sets(s)
+        # dynamics: positions/velocities are the exact response to the inputs from the state
+        x = state.copy()
+        assert np.allclose(plan.positions[0], state[:3])
+        assert np.allclose(plan.velocities[0], state[3:])
+        for k in range(N):
+            x = exact_step(x, plan.inputs[k], h)
+            np.testing.assert_allclose(plan.positions[k + 1], x[:3], atol=1e-9)
+            np.testing.assert_allclose(plan.velocities[k + 1], x[3:], atol=1e-9)
+        assert np.all(np.abs(plan.inputs) <= s.max_acceleration - s.actuation_error + 1e-12)
+        assert np.all(np.abs(plan.velocities[1:]) <= s.max_speed + 1e-12)
+        assert np.all(np.abs(plan.velocities[-1]) <= s.rest_tolerance)
+        # arena: body + tube + chord margin inside the box, at both ends of each segment
+        axes = np.vstack([np.eye(3), -np.eye(3)])
+        # The last segment also covers the fallback hold's envelope box around the rest point.
+        hold_box = problem.hold_envelope.position_bound
+
+        def with_hold(tube, normals):
+            tube = np.array(tube, dtype=float)
+            tube[-1] = np.maximum(tube[-1], np.abs(normals) @ hold_box)
+            return tube
+
+        tube = with_hold(es.position_tube_support(axes), axes)  # (N, 6)
+        body_support = (axes @ self.body.vertices.T).max(axis=1)
+        arena_b = np.concatenate([[self.arena_upper] * 3, [0.0] * 3])
+        eps = s.exact_chord_deviation
+        for k in range(N):
+            limit = arena_b - body_support - tube[k] - eps
+            for point in (plan.positions[k], plan.positions[k + 1]):
+                assert np.all(axes @ point <= limit + 1e-12)
+        # separating half-spaces, offsets re-derived
+        for i, cspace in enumerate(problem.cspace_obstacles):
+            A = cspace.A / np.linalg.norm(cspace.A, axis=1, keepdims=True)
+            b = cspace.b / np.linalg.norm(cspace.A, axis=1)
+            tube_i = with_hold(es.position_tube_support(-A), A)  # (N, m)
+            for k in range(N):
+                j = plan.separating_facets[k, i]
+                if j < 0:
+                    # culled: the whole plan must still be beyond some inflated facet of C_i
+                    offsets = b + tube_i[k] + np.abs(A).sum(axis=1) * eps
+                    ends = np.minimum(A @ plan.positions[k], A @ plan.positions[k + 1])
+                    assert (ends - offsets).max() > 0
+                    continue
+                offset = b[j] + tube_i[k, j] + np.abs(A[j]).sum() * eps
+                np.testing.assert_allclose(plan.separating_offsets[k, i], offset, atol=1e-12)
+                np.testing.assert_allclose(plan.separating_normals[k, i], A[j], atol=1e-12)
+                assert A[j] @ plan.positions[k] >= offset
+                assert A[j] @ plan.positions[k + 1] >= offset
+
+
+@pytest.fixture(scope="session")
+def mpc_scene() -> MpcScene:
+    """The planning tests' MPC scene (see ``MpcScene``)."""
+    return MpcScene()
