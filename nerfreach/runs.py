@@ -79,6 +79,22 @@ class GuideMetrics:
 
 
 @dataclass(frozen=True)
+class CorridorMetrics:
+    """The route and corridor planner's figures (``mpc.mode: corridor``)."""
+
+    route_status: str
+    """The current route's status ("found", "no route", ...)."""
+    route_ms: float
+    """Wall time of the first route search (ms)."""
+    corridor_regions: int
+    """Regions of the corridor in use at the end of the run."""
+    corridor_ms: float
+    """Wall time of the first corridor along the route (ms)."""
+    replans: int
+    """Re-plans after the first plan."""
+
+
+@dataclass(frozen=True)
 class RunMetrics:
     """The measured figures of one run; :meth:`to_dict` is ``metrics.json``."""
 
@@ -103,12 +119,22 @@ class RunMetrics:
     max_integration_gap_m: float
     guide: GuideMetrics | None = None
     """Present with ``mpc.global_guide`` (keys ``guide_*`` of ``metrics.json``)."""
+    mode: str = "facets"
+    """The MPC's mode (``mpc.mode``): "facets" or "corridor"."""
+    guarantee_from_tick: int | None = None
+    """The first tick whose plan passed the exact check: from then on every applied input
+    comes from a verified plan or the bounded hold after one (None: never)."""
+    safe_fallback_ticks: int = 0
+    """Fallback ticks from ``guarantee_from_tick`` on (backed by a verified plan)."""
+    corridor: CorridorMetrics | None = None
+    """Present in corridor mode (keys ``route_status``, ``route_ms``, ``corridor_regions``,
+    ``corridor_ms``, ``replans`` of ``metrics.json``)."""
 
     def to_dict(self) -> dict[str, Any]:
         """The metrics as written to ``metrics.json`` (``guide_*`` keys only with a guide)."""
         result: dict[str, Any] = {}
         for field in dataclasses.fields(self):
-            if field.name == "guide":
+            if field.name in ("guide", "corridor"):
                 continue
             value = getattr(self, field.name)
             result[field.name] = value.to_dict() if isinstance(value, SolveTimes) else value
@@ -117,12 +143,14 @@ class RunMetrics:
             result["guide_regions"] = self.guide.regions
             result["guide_path_length_m"] = self.guide.path_length_m
             result["guide_build_s"] = self.guide.build_s
+        if self.corridor is not None:
+            result.update(dataclasses.asdict(self.corridor))
         return result
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunMetrics:
         """Reads :meth:`to_dict`'s output back (e.g. a stored ``metrics.json``)."""
-        names = {field.name for field in dataclasses.fields(cls)} - {"guide"}
+        names = {field.name for field in dataclasses.fields(cls)} - {"guide", "corridor"}
         values = {name: data[name] for name in names if name in data}
         values["mpc_solve_ms"] = SolveTimes(**data["mpc_solve_ms"])
         if "guide_status" in data:
@@ -131,6 +159,10 @@ class RunMetrics:
                 regions=data["guide_regions"],
                 path_length_m=data["guide_path_length_m"],
                 build_s=data["guide_build_s"],
+            )
+        if "route_status" in data:
+            values["corridor"] = CorridorMetrics(
+                **{field.name: data[field.name] for field in dataclasses.fields(CorridorMetrics)}
             )
         return cls(**values)
 
@@ -232,6 +264,22 @@ def run_navigation(
                 build_s=float(guide.build_s),
             ),
         )
+    planner = navigation.corridor_planner
+    if planner is not None:
+        planner_state = planner.get_planner_state(planner.GetMyContextFromRoot(context))
+        first = planner_state.events[0]
+        route = planner_state.route
+        corridor = planner_state.corridor
+        metrics = dataclasses.replace(
+            metrics,
+            corridor=CorridorMetrics(
+                route_status=str(route.status),
+                route_ms=float(first.route_ms),
+                corridor_regions=len(corridor.regions),
+                corridor_ms=float(first.corridor_ms),
+                replans=int(planner_state.replans),
+            ),
+        )
     return RunResult(
         metrics=metrics,
         trajectory=trajectory,
@@ -329,6 +377,12 @@ def draw_run_figures(out_dir: Path, resolved: ResolvedScenario, result: RunResul
             reachable_sets.append((float(time), reachable_set))
             next_time += FIGURE_REACH_PERIOD_S
     title = f"{resolved.name}, seed {resolved.seed}"
+    route, regions = None, ()
+    planner = result.navigation.corridor_planner
+    if planner is not None:
+        planner_state = planner.get_planner_state(planner.GetMyContextFromRoot(result.context))
+        route = planner_state.route.waypoints
+        regions = planner_state.corridor.regions
     plot_trajectory_3d(
         Path(out_dir) / "trajectory.png",
         resolved.arena,
@@ -337,6 +391,8 @@ def draw_run_figures(out_dir: Path, resolved: ResolvedScenario, result: RunResul
         resolved.body,
         trajectory.positions,
         reachable_sets=reachable_sets,
+        route=route,
+        regions=regions,
         title=f"{title}: path and R(T = {estimator.lookahead:g} s)",
     )
     plot_timeseries(
@@ -376,6 +432,9 @@ def _metrics(
     reached = [resolved.goal_reached(position) for position in trajectory.positions]
     time_to_goal = float(trajectory.times[reached.index(True)]) if any(reached) else None
     min_clearance = report.min_clearance_m
+    verified = [index for index, fallback in enumerate(statistics.fallbacks) if not fallback]
+    guarantee_from_tick = verified[0] if verified else None
+    safe_fallback_ticks = int(sum(statistics.fallbacks[guarantee_from_tick:])) if verified else 0
     return RunMetrics(
         scenario=resolved.name,
         seed=int(resolved.seed),
@@ -393,4 +452,7 @@ def _metrics(
         final_speed_mps=float(np.linalg.norm(trajectory.velocities[-1])),
         arena_violations=int(report.arena_violations),
         max_integration_gap_m=float(report.max_integration_gap_m),
+        mode=str(resolved.mpc_settings().mode),
+        guarantee_from_tick=guarantee_from_tick,
+        safe_fallback_ticks=safe_fallback_ticks,
     )

@@ -28,6 +28,9 @@ METRICS_JSON_KEYS = [
     "final_speed_mps",
     "arena_violations",
     "max_integration_gap_m",
+    "mode",
+    "guarantee_from_tick",
+    "safe_fallback_ticks",
 ]
 WALL_CLOCK_KEYS = ("sim_wall_s", "realtime_factor", "mpc_solve_ms")
 

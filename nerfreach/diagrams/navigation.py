@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
-from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import Adder, LogVectorOutput, Multiplexer, VectorLogSink
 
 from nerfreach.planning import MpcProblem
@@ -34,6 +34,7 @@ from nerfreach.reach import Box, LinearSystem
 from nerfreach.scenarios import ResolvedScenario, Scenario
 from nerfreach.systems import (
     BoxNoiseSource,
+    CorridorPlanner,
     GeometrySetSource,
     MpcController,
     NavigationVisualizer,
@@ -85,7 +86,7 @@ class NavigationDiagram:
     visualizer: NavigationVisualizer | None
     state_log: VectorLogSink
     meshcat: Meshcat | None = None
-    corridor_planner: LeafSystem | None = None
+    corridor_planner: CorridorPlanner | None = None
     """The route and corridor planner (``mpc.mode: corridor`` only)."""
 
     def set_initial_state(self, context: Context) -> None:
@@ -202,8 +203,6 @@ def build_navigation_diagram(
 
     corridor_planner = None
     if settings.mode == "corridor":
-        from nerfreach.systems.corridor_planner import CorridorPlanner
-
         corridor_planner = builder.AddNamedSystem(
             "corridor_planner",
             CorridorPlanner(

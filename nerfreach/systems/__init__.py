@@ -10,6 +10,7 @@
 - :class:`NavigationVisualizer`: Meshcat drawing, live and recorded.
 """
 
+from nerfreach.systems.corridor_planner import CorridorPlanner, CorridorPlannerState, PlanningEvent
 from nerfreach.systems.geometry_source import (
     ROLES,
     GeometrySetSource,
@@ -25,10 +26,13 @@ __all__ = [
     "ROLES",
     "BoxNoiseSource",
     "ControllerStatistics",
+    "CorridorPlanner",
+    "CorridorPlannerState",
     "GeometrySetSource",
     "MpcController",
     "NavigationVisualizer",
     "NerfGeometrySource",
+    "PlanningEvent",
     "ReachableSetEstimator",
     "make_double_integrator_plant",
     "point_cloud_of",
