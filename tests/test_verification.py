@@ -75,9 +75,12 @@ def test_inter_sample_apex_is_caught_by_the_exact_integration():
     dense_times, dense_positions, gap = dense_trajectory(times, positions, velocities, inputs, 20)
     np.testing.assert_allclose(dense_positions[:, 2], 5 * dense_times - 5 * dense_times**2)
     assert gap == pytest.approx(0.0, abs=1e-12)
-    # At the samples alone the body is 0.95 m below the ceiling.
+    # At the samples alone the body is 0.95 m below the ceiling; the certificate between
+    # them still finds the contact in the one gap.
     sparse = check_clearance(times, positions, velocities, inputs, body, [ceiling], dense_factor=1)
-    assert sparse.collisions == 0 and sparse.min_clearance_m == pytest.approx(0.95)
+    assert sparse.sample_clearance_m == pytest.approx([0.95, 0.95])
+    assert sparse.collisions == 1 and sparse.min_clearance_m == 0.0
+    assert sparse.min_clearance_lower_m == 0.0
 
 
 def test_boxes_against_the_closed_form_at_every_dense_time():
@@ -110,11 +113,115 @@ def test_boxes_against_the_closed_form_at_every_dense_time():
         ]
     )
     np.testing.assert_allclose(report.dense_clearance_m, expected.min(axis=0), atol=1e-9)
-    np.testing.assert_allclose(report.per_obstacle_min_m, expected.min(axis=1), atol=1e-9)
+    # Per obstacle: the smallest exact value found, at the dense samples or between them.
+    assert np.all(report.per_obstacle_min_m <= expected.min(axis=1) + 1e-9)
     np.testing.assert_allclose(report.sample_clearance_m, expected.min(axis=0)[::5], atol=1e-9)
     np.testing.assert_allclose(report.sample_times, times)
-    assert report.collisions == int(np.sum(expected.min(axis=0) <= 1e-9))
-    assert report.min_clearance_m == pytest.approx(expected.min(), abs=1e-9)
+    # Brute force: the closed form at 400 points per period along the exact ZOH motion.
+    fine_times, fine_positions, _ = dense_trajectory(times, positions, velocities, inputs, 400)
+    fine = np.stack(
+        [
+            box_distance(
+                fine_positions + body_low,
+                fine_positions + body_high,
+                obstacle.vertices.min(axis=0),
+                obstacle.vertices.max(axis=0),
+            )
+            for obstacle in obstacles
+        ]
+    ).min(axis=0)
+    assert report.uncertified_gaps == 0
+    assert report.min_clearance_lower_m <= fine.min() + 1e-12
+    assert report.min_clearance_m - report.min_clearance_lower_m <= 1e-4 + 1e-12
+    # 400 points per 0.1 s at < 4 m/s: the brute-force minimum is within 1 mm of the truth.
+    # The truth lies in [lower, min_clearance_m] and below the brute-force minimum.
+    assert report.min_clearance_m <= fine.min() + 1e-4 + 1e-12
+    dense_colliding = expected.min(axis=0) <= 1e-9
+    assert report.collisions >= int(dense_colliding.sum())
+
+
+def _plate_pass(plate_y_max: float):
+    """A 2 cm cube crossing x = 0.5 .. 0.52 at 10 m/s, sampled every 0.1 s (1 m apart).
+
+    The dense samples (10 per period) sit at x = 0.055 + 0.1 k, so the body is never over
+    the plate at a dense time: the nearest dense distances are 2.5 cm and more.
+    """
+    times = np.arange(0.0, 0.3 + 1e-12, 0.1)
+    start, velocity = np.array([0.055, 0.0, 0.0]), np.array([10.0, 0.0, 0.0])
+    positions = start + times[:, None] * velocity
+    velocities = np.tile(velocity, (len(times), 1))
+    inputs = np.zeros((len(times) - 1, 3))
+    plate = Polytope.box([0.5, -1.0, -1.0], [0.52, plate_y_max, 1.0])
+    return times, positions, velocities, inputs, cube([0, 0, 0], 0.01), [plate]
+
+
+def test_crossing_between_dense_samples_is_a_collision():
+    times, positions, velocities, inputs, body, obstacles = _plate_pass(1.0)
+    report = check_clearance(times, positions, velocities, inputs, body, obstacles)
+    dense = check_clearance(
+        times, positions, velocities, inputs, body, obstacles, dense_clearances=True
+    )
+    assert dense.dense_clearance_m.min() >= 0.025 - 1e-9  # the samples see no contact
+    assert report.collisions == 1 and report.collision_intervals == 1
+    assert report.min_clearance_m == 0.0 and report.min_clearance_lower_m == 0.0
+    assert report.certificate_evaluations >= 1
+
+
+def test_near_miss_between_dense_samples_is_certified_clear():
+    """1 mm past the plate's edge between dense samples: clear, and the minimum is 1 mm."""
+    times, positions, velocities, inputs, body, obstacles = _plate_pass(-0.011)
+    report = check_clearance(times, positions, velocities, inputs, body, obstacles)
+    assert report.collisions == 0 and report.uncertified_gaps == 0
+    assert report.sample_clearance_m.min() > 0.02
+    assert report.min_clearance_lower_m <= 0.001 + 1e-12
+    assert report.min_clearance_m >= 0.001 - 1e-12
+    assert report.min_clearance_m - report.min_clearance_lower_m <= 1e-4 + 1e-12
+    assert 0.0445 <= report.min_clearance_time_s <= 0.0465  # x in [0.5 - 0.01, 0.52 + 0.01]
+
+
+def test_certificate_against_brute_force_dense_sampling():
+    """Random accelerating trajectories with boxes placed near them: the certified bracket
+    holds the minimum of 2000 closed-form samples per period, and contact agrees with it."""
+    generator = np.random.default_rng(11)
+    half = 0.05
+    body = cube([0, 0, 0], half)
+    outcomes = []
+    for trial in range(8):
+        times = np.arange(0.0, 1.0 + 1e-9, 0.1)
+        inputs = generator.uniform(-6.0, 6.0, size=(len(times) - 1, 3))
+        positions = np.zeros((len(times), 3))
+        velocities = np.zeros((len(times), 3))
+        velocities[0] = generator.uniform(-2.0, 2.0, 3) + [2.0, 2.0, 2.0]
+        for k in range(len(times) - 1):
+            positions[k + 1] = positions[k] + velocities[k] * 0.1 + inputs[k] * 0.005
+            velocities[k + 1] = velocities[k] + inputs[k] * 0.1
+        _, fine_positions, _ = dense_trajectory(times, positions, velocities, inputs, 2000)
+        picks = fine_positions[generator.integers(0, len(fine_positions), 4)]
+        centres = picks + generator.uniform(-0.35, 0.35, (4, 3))
+        sizes = generator.uniform(0.02, 0.2, (4, 3))
+        obstacles = [Polytope.box(c - h, c + h) for c, h in zip(centres, sizes, strict=True)]
+        report = check_clearance(
+            times, positions, velocities, inputs, body, obstacles, dense_factor=2
+        )
+        fine = np.min(
+            [
+                box_distance(
+                    fine_positions - half,
+                    fine_positions + half,
+                    obstacle.vertices.min(axis=0),
+                    obstacle.vertices.max(axis=0),
+                )
+                for obstacle in obstacles
+            ],
+            axis=0,
+        )
+        assert report.uncertified_gaps == 0, trial
+        assert report.min_clearance_lower_m <= fine.min() + 1e-12, trial
+        assert (report.collisions > 0) == (fine.min() <= 1e-9), trial
+        if report.collisions == 0:
+            assert report.min_clearance_m <= fine.min() + 1e-4 + 1e-12, trial
+        outcomes.append(report.collisions > 0)
+    assert any(outcomes) and not all(outcomes)  # both kinds of trajectory were tested
 
 
 def sample_polytope(polytope: Polytope, count: int, generator) -> np.ndarray:

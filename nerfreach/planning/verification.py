@@ -13,14 +13,31 @@ on ``[t_k, t_{k+1})`` the position is ``p(t) = p_k + v_k s + u_k s^2 / 2`` with
 ``s = t − t_k`` (pass the applied acceleration, actuation error included, when it is known;
 ``max_integration_gap_m`` reports how far this extrapolation lands from the next recorded
 position). At ``dense_factor`` points per interval the exact Euclidean distance between the
-robot body translated to ``p(t)`` and every obstacle is ``nerfreach.geometry.distance`` of
-the two polytopes (its GJK, called on the translated vertex arrays). Two lower bounds cull
-the obstacle/time pairs that cannot change a minimum or be a collision: the largest
-separation along a set of directions, ``max_d d^T p − h_O(d) − h_S(−d)`` over the facet
-normals of both and 26 axis directions, and, once a pair has been evaluated, the
-1-Lipschitz bound ``d(t') >= d(t) − |p(t') − p(t)|``. Every pair whose bound is at most the
-contact tolerance is evaluated exactly, so the collision count and the minima are exact over
-the dense samples. ``sample_clearance_m`` (exact, at the recorded samples) is for plots;
+robot body translated to ``p(t)`` and every obstacle is computed (:func:`nerfreach.geometry.
+polytope_distance`, on the translated vertex arrays). Two lower bounds cull the pairs that
+cannot change a minimum or be a collision: the largest separation along a set of directions
+and, once a pair has been evaluated, the 1-Lipschitz bound ``d(t') >= d(t) − |p(t') − p(t)|``.
+
+**Certificate between the samples.** The distance is 1-Lipschitz in the position, so over a
+gap ``[a, a + Δ]`` between dense times it is at least each of
+
+* ``d(a) − |v(a)| Δ − |u| Δ² / 2`` and ``d(a + Δ) − |v(a + Δ)| Δ − |u| Δ² / 2`` (the exact
+  displacement bound of ``p(t)`` from either end), and
+* ``(d(a) + d(a + Δ) − V Δ) / 2`` with ``V = max(|v(a)|, |v(a + Δ)|)``, the largest speed on
+  the gap (``|v(t)|`` is convex in t since ``v`` is affine), and
+* once exact: ``d(a) + min_s g . (p(a + s) − p(a))`` (and the same from the other end), with
+  ``g = (x − y) / d`` the gradient at the closest points: the distance of the translated
+  body is the distance of a point to the convex C-space obstacle, a convex function of the
+  position, so its tangent plane is below it everywhere (exact when sliding along a face).
+
+Gaps whose bound is at most ``max(contact_tolerance, best − clearance_resolution)`` are
+bisected, with exact distances at the new times, until the bound clears it, a contact is
+found, or the piece is shorter than ``min_gap_s`` (counted in ``uncertified_gaps``). So, when
+``uncertified_gaps == 0``: ``collisions == 0`` proves the continuous trajectory stays clear of
+every obstacle, and the true minimum distance lies in
+``[min_clearance_lower_m, min_clearance_m]``, an interval at most ``clearance_resolution``
+wide (``min_clearance_m`` is attained at ``min_clearance_time_s``).
+``sample_clearance_m`` (exact, at the recorded samples) is for plots;
 ``dense_clearances=True`` adds the exact nearest distance at every dense time.
 """
 
@@ -45,10 +62,11 @@ class ClearanceReport:
     """Smallest body-obstacle distance over all dense times (0 when touching/overlapping)."""
 
     collisions: int
-    """Number of dense samples at which some obstacle is at distance <= contact tolerance."""
+    """Dense samples at which some obstacle is at distance <= contact tolerance, plus gaps
+    between two clear dense samples in which the certificate found such a contact."""
 
     collision_intervals: int
-    """Number of contiguous runs of colliding dense samples."""
+    """Number of contiguous runs of colliding dense samples and gaps."""
 
     per_obstacle_min_m: np.ndarray
     """(M,) smallest distance to each obstacle."""
@@ -86,6 +104,15 @@ class ClearanceReport:
     max_arena_violation_m: float = 0.0
     """Largest facet violation of the arena by the body (when an arena was given)."""
 
+    min_clearance_lower_m: float = np.inf
+    """Certified lower bound on the distance over the continuous trajectory (0 in contact)."""
+
+    uncertified_gaps: int = 0
+    """Gap pieces shorter than ``min_gap_s`` whose bound still allowed contact (0: proof)."""
+
+    certificate_evaluations: int = 0
+    """Exact distances evaluated between the dense samples by the certificate."""
+
     def to_dict(self) -> dict:
         """JSON-ready summary (``inf`` becomes ``None``)."""
 
@@ -104,6 +131,9 @@ class ClearanceReport:
             "arena_violations": int(self.arena_violations),
             "max_arena_violation_m": float(self.max_arena_violation_m),
             "dense_samples": int(len(self.dense_times)),
+            "min_clearance_lower_m": finite(self.min_clearance_lower_m),
+            "uncertified_gaps": int(self.uncertified_gaps),
+            "certificate_evaluations": int(self.certificate_evaluations),
         }
 
 
@@ -208,6 +238,33 @@ def _distance(vertices_p: np.ndarray, vertices_q: np.ndarray) -> float:
     return max(0.0, float(gjk(vertices_p, vertices_q)[0]))
 
 
+def _distance_and_gradient(
+    vertices_p: np.ndarray, vertices_q: np.ndarray
+) -> tuple[float, np.ndarray | None]:
+    """The distance and its gradient ``(x - y) / d`` with respect to a translation of P.
+
+    ``d(p) = dist(p, Q ⊕ (−P))`` is convex in the translation p, so ``d(p') >= d(p) +
+    g . (p' − p)`` for every p' (None when the sets touch: no gradient, 0 is the bound).
+    """
+    value, x, y = gjk(vertices_p, vertices_q)
+    value = max(0.0, float(value))
+    if value <= 0.0:
+        return 0.0, None
+    return value, (x - y) / value
+
+
+def _tangent_bound(value, gradient, velocity, accel_vector, width) -> float:
+    """``min over s in [0, width]`` of ``value + g . (velocity s + accel s^2 / 2)``."""
+    if gradient is None:
+        return value
+    alpha = float(gradient @ velocity)
+    beta = float(gradient @ accel_vector)
+    lowest = min(0.0, alpha * width + beta * width * width / 2.0)
+    if beta > 0.0 and 0.0 < -alpha / beta < width:
+        lowest = min(lowest, -alpha * alpha / (2.0 * beta))
+    return value + lowest
+
+
 def _nearest(samples: np.ndarray, bounds: np.ndarray, evaluate) -> np.ndarray:
     """Exact distance to the nearest obstacle at each of ``samples`` (inf if none)."""
     result = np.full(len(samples), np.inf)
@@ -223,6 +280,31 @@ def _nearest(samples: np.ndarray, bounds: np.ndarray, evaluate) -> np.ndarray:
     return result
 
 
+def _dense_motion(times, velocities, inputs, dense_times, dense_factor: int):
+    """Velocities and held accelerations at the dense times: (D, 3), (D, 3)."""
+    times = np.asarray(times, dtype=float)
+    velocities = np.asarray(velocities, dtype=float)
+    inputs = np.asarray(inputs, dtype=float)
+    count = len(times)
+    if count == 1:
+        return velocities.copy(), np.zeros((1, 3))
+    interval = np.minimum(np.arange(len(dense_times)) // dense_factor, count - 2)
+    held = inputs[: count - 1][interval]
+    offsets = dense_times - times[interval]
+    dense_velocities = velocities[interval] + held * offsets[:, None]
+    dense_velocities[-1] = velocities[-1]
+    return dense_velocities, held
+
+
+def _gap_bound(d_a, d_b, speed_a, speed_b, accel, width):
+    """Lower bound on a 1-Lipschitz-in-position distance over a gap (module docstring)."""
+    drift = accel * width * width / 2.0
+    return np.maximum(
+        np.maximum(d_a - speed_a * width - drift, d_b - speed_b * width - drift),
+        (d_a + d_b - np.maximum(speed_a, speed_b) * width) / 2.0,
+    )
+
+
 def check_clearance(
     times,
     positions,
@@ -234,8 +316,10 @@ def check_clearance(
     contact_tolerance: float = 1e-9,
     arena: Polytope | None = None,
     dense_clearances: bool = False,
+    clearance_resolution: float = 1e-4,
+    min_gap_s: float = 1e-9,
 ) -> ClearanceReport:
-    """Exact distances of the translated body to every obstacle along the ZOH trajectory.
+    """Exact distances of the translated body to every obstacle, certified between samples.
 
     Args:
         times: (K,) sample times, strictly increasing.
@@ -249,15 +333,25 @@ def check_clearance(
         arena: When given, also counts the dense samples at which the body leaves it.
         dense_clearances: Also compute the exact nearest-obstacle distance at every dense
             time (``dense_clearance_m``); the minima and collisions are exact either way.
+        clearance_resolution: Width (m) to which the certificate brackets the continuous
+            minimum distance (``min_clearance_lower_m`` .. ``min_clearance_m``).
+        min_gap_s: Shortest gap piece the certificate bisects into.
 
     Returns:
         The :class:`ClearanceReport`.
 
     Raises:
-        NerfreachError: inconsistent shapes, non-finite values, non-increasing times.
+        NerfreachError: inconsistent shapes, non-finite values, non-increasing times, a
+            resolution or gap that is not positive.
     """
     dense_times, dense_positions, gap = dense_trajectory(
         times, positions, velocities, inputs, dense_factor
+    )
+    for name, value in (("clearance_resolution", clearance_resolution), ("min_gap_s", min_gap_s)):
+        if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0.0):
+            raise NerfreachError(f"{name}: expected a positive number, got {value!r}")
+    dense_velocities, dense_inputs = _dense_motion(
+        times, velocities, inputs, dense_times, int(dense_factor)
     )
     obstacles = list(obstacles)
     sample_count, obstacle_count = len(dense_times), len(obstacles)
@@ -271,11 +365,17 @@ def check_clearance(
     obstacle_vertices = [np.asarray(obstacle.vertices, dtype=float) for obstacle in obstacles]
     exact = np.full((obstacle_count, sample_count), np.nan)
 
+    gradients: dict[tuple[int, int], np.ndarray | None] = {}
+
+    def distance_at(obstacle_index: int, position: np.ndarray):
+        return _distance_and_gradient(body_vertices + position, obstacle_vertices[obstacle_index])
+
     def evaluate(obstacle_index: int, sample: int) -> float:
         value = exact[obstacle_index, sample]
         if np.isnan(value):
-            moved = body_vertices + dense_positions[sample]
-            value = _distance(moved, obstacle_vertices[obstacle_index])
+            value, gradients[obstacle_index, sample] = distance_at(
+                obstacle_index, dense_positions[sample]
+            )
             exact[obstacle_index, sample] = value
             # The distance is 1-Lipschitz in the position: tighten the other samples' bounds.
             reach = value - np.linalg.norm(dense_positions - dense_positions[sample], axis=1)
@@ -298,6 +398,7 @@ def check_clearance(
     # Per-obstacle minima over the dense samples: exact values in increasing order of that
     # obstacle's bounds, until the smallest remaining bound is no better than the best value.
     per_obstacle = np.full(obstacle_count, np.inf)
+    per_obstacle_time = np.full(obstacle_count, np.inf)
     for obstacle_index in range(obstacle_count):
         known = exact[obstacle_index]
         best = float(np.nanmin(known)) if np.any(~np.isnan(known)) else np.inf
@@ -308,15 +409,93 @@ def check_clearance(
                 break
             best = min(best, evaluate(obstacle_index, sample))
         per_obstacle[obstacle_index] = best
+        if np.isfinite(best):
+            known = np.where(np.isnan(exact[obstacle_index]), np.inf, exact[obstacle_index])
+            per_obstacle_time[obstacle_index] = dense_times[int(np.argmin(known))]
+
+    colliding_pairs = ~np.isnan(exact) & (np.nan_to_num(exact, nan=np.inf) <= contact_tolerance)
+    colliding = colliding_pairs.any(axis=0)
+
+    # Certificate between the dense samples (module docstring).
+    gap_colliding = np.zeros(max(sample_count - 1, 0), dtype=bool)
+    lower_bound = float(per_obstacle.min()) if obstacle_count else np.inf
+    uncertified = 0
+    evaluations = 0
+    if obstacle_count and sample_count > 1:
+        best = float(per_obstacle.min())
+        widths = np.diff(dense_times)
+        speeds = np.linalg.norm(dense_velocities, axis=1)
+        accels = np.linalg.norm(dense_inputs[:-1], axis=1)
+        gap_bounds = _gap_bound(
+            bounds[:, :-1], bounds[:, 1:], speeds[:-1], speeds[1:], accels, widths
+        )
+        skip = colliding[:-1] | colliding[1:]  # counted at a sample already
+        suspect = gap_bounds <= max(contact_tolerance, best - clearance_resolution)
+        if np.any(~suspect):
+            lower_bound = min(lower_bound, float(gap_bounds[~suspect].min()))
+        for obstacle_index, gap_index in zip(*np.nonzero(suspect), strict=True):
+            if skip[gap_index] or gap_colliding[gap_index]:
+                continue
+            o, j = int(obstacle_index), int(gap_index)
+            start = dense_times[j]
+            p0, v0, u0 = dense_positions[j], dense_velocities[j], dense_inputs[j]
+            accel = float(accels[j])
+            d_start, d_stop = evaluate(o, j), evaluate(o, j + 1)
+            stack = [(0.0, float(widths[j]), d_start, gradients[o, j], d_stop, gradients[o, j + 1])]
+            while stack:
+                left, right, d_left, g_left, d_right, g_right = stack.pop()
+                width = right - left
+                v_left, v_right = v0 + u0 * left, v0 + u0 * right
+                bound = max(
+                    float(
+                        _gap_bound(
+                            d_left,
+                            d_right,
+                            float(np.linalg.norm(v_left)),
+                            float(np.linalg.norm(v_right)),
+                            accel,
+                            width,
+                        )
+                    ),
+                    _tangent_bound(d_left, g_left, v_left, u0, width),
+                    _tangent_bound(d_right, g_right, -v_right, u0, width),
+                )
+                target = max(contact_tolerance, best - clearance_resolution)
+                if bound > target:
+                    lower_bound = min(lower_bound, bound)
+                    continue
+                if width <= min_gap_s:
+                    lower_bound = min(lower_bound, max(bound, 0.0))
+                    if bound <= contact_tolerance:
+                        uncertified += 1
+                    continue
+                middle = (left + right) / 2.0
+                position = p0 + v0 * middle + 0.5 * u0 * middle * middle
+                d_middle, g_middle = distance_at(o, position)
+                evaluations += 1
+                if d_middle < per_obstacle[o]:
+                    per_obstacle[o], per_obstacle_time[o] = d_middle, start + middle
+                best = min(best, d_middle)
+                if d_middle <= contact_tolerance:
+                    gap_colliding[j] = True
+                    lower_bound = 0.0
+                    break
+                stack.append((middle, right, d_middle, g_middle, d_right, g_right))
+                stack.append((left, middle, d_left, g_left, d_middle, g_middle))
+        if colliding.any():
+            lower_bound = 0.0
+        lower_bound = min(lower_bound, float(per_obstacle.min()))
 
     dense_clearance = None
     if dense_clearances:
         dense_clearance = _nearest(np.arange(sample_count), bounds, evaluate)
 
-    colliding_pairs = ~np.isnan(exact) & (np.nan_to_num(exact, nan=np.inf) <= contact_tolerance)
-    colliding = colliding_pairs.any(axis=0)
-    collisions = int(colliding.sum())
-    intervals = int(np.sum(colliding[1:] & ~colliding[:-1]) + (1 if colliding[:1].any() else 0))
+    # Events in time order: sample 0, gap 0, sample 1, ... (gaps only between clear samples).
+    events = np.zeros(2 * sample_count - 1, dtype=bool)
+    events[0::2] = colliding
+    events[1::2] = gap_colliding | (colliding[:-1] & colliding[1:])
+    collisions = int(colliding.sum() + gap_colliding.sum())
+    intervals = int(np.sum(events[1:] & ~events[:-1]) + (1 if events[:1].any() else 0))
     penetration = 0.0
     for obstacle_index in np.nonzero(colliding_pairs.any(axis=1))[0]:
         region = cspace_obstacle(obstacles[int(obstacle_index)], body)
@@ -327,8 +506,7 @@ def check_clearance(
     if obstacle_count:
         closest = int(np.argmin(per_obstacle))
         min_clearance = float(per_obstacle[closest])
-        known = np.where(np.isnan(exact[closest]), np.inf, exact[closest])
-        min_time = float(dense_times[int(np.argmin(known))])
+        min_time = float(per_obstacle_time[closest])
     else:
         min_clearance, closest, min_time = np.inf, -1, np.inf
 
@@ -357,4 +535,7 @@ def check_clearance(
         max_integration_gap_m=gap,
         arena_violations=arena_violations,
         max_arena_violation_m=max_arena_violation,
+        min_clearance_lower_m=lower_bound,
+        uncertified_gaps=uncertified,
+        certificate_evaluations=evaluations,
     )
