@@ -55,9 +55,25 @@ def _run_train(args: argparse.Namespace) -> int:
         device=args.device,
         seed=args.seed,
         max_iterations=args.iterations,
+        metres_per_unit=args.metres_per_unit,
     )
     _print_summary(summary)
+    return _strict_status(args, summary)
+
+
+def _strict_status(args: argparse.Namespace, summary: dict) -> int:
+    """Exit status 1 under ``--strict`` when the run flagged itself as failed."""
+    if args.strict and summary.get("failed"):
+        reasons = summary.get("flags") or [summary.get("warning", "failed")]
+        print(f"nerfreach {args.command}: failed (--strict): {reasons[0]}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _crop_argument(text: str):
+    from nerfreach.nerf.crop import parse_crop
+
+    return parse_crop(text)
 
 
 def _run_extract(args: argparse.Namespace) -> int:
@@ -69,23 +85,30 @@ def _run_extract(args: argparse.Namespace) -> int:
         margin=args.margin,
         max_facets=args.max_facets,
         ground_truth=args.ground_truth,
+        crop=_crop_argument(args.crop),
+        metres_per_unit=args.metres_per_unit,
+        known_size=args.known_size,
     )
     _print_summary(summary)
-    return 0
+    return _strict_status(args, summary)
 
 
 def _run_hull(args: argparse.Namespace) -> int:
     from nerfreach.nerf.extract import hull_from_point_cloud
 
+    crop = _crop_argument(args.crop)
     summary = hull_from_point_cloud(
         args.points,
         args.out,
         margin=args.margin if args.margin is not None else 0.0,
         max_facets=args.max_facets,
         ground_truth=args.ground_truth,
+        crop=None if isinstance(crop, str) else crop,
+        metres_per_unit=args.metres_per_unit,
+        known_size=args.known_size,
     )
     _print_summary(summary)
-    return 0
+    return _strict_status(args, summary)
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
@@ -156,6 +179,17 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--iterations", type=_positive_int, default=None, help="override the preset's count"
     )
+    train.add_argument(
+        "--metres-per-unit",
+        type=float,
+        default=None,
+        help="scale of the dataset's units (COLMAP poses have none); extract writes metres",
+    )
+    train.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 1 when the held-out PSNR is below the failure threshold",
+    )
     train.set_defaults(run=_run_train)
 
     for name, source, source_help, help_text in (
@@ -186,6 +220,29 @@ def build_parser() -> argparse.ArgumentParser:
         )
         sub.add_argument(
             "--ground-truth", type=Path, default=None, help="mesh to score the hull against"
+        )
+        sub.add_argument(
+            "--crop",
+            default="auto" if name == "extract" else "none",
+            help="oriented box in ns-export's convention: cx,cy,cz,roll,pitch,yaw,sx,sy,sz "
+            "(radians, full side lengths) or a JSON file with center, rotation, scale; "
+            "'none', or 'auto' (extract's default: found without ground truth)",
+        )
+        units = sub.add_mutually_exclusive_group()
+        units.add_argument(
+            "--metres-per-unit", type=float, default=None, help="scale of the input's units"
+        )
+        units.add_argument(
+            "--known-size",
+            type=float,
+            default=None,
+            help="the object's longest side in metres (sets the scale)",
+        )
+        sub.add_argument(
+            "--strict",
+            action="store_true",
+            help="exit 1 when the result is flagged (failed model, crop cuts the object, "
+            "coverage below 1)",
         )
         sub.set_defaults(run=_run_extract if name == "extract" else _run_hull)
 

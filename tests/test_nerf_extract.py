@@ -6,17 +6,13 @@ import json
 
 import numpy as np
 import pytest
-from test_nerf_field_fixtures import BOX_LOWER, BOX_UPPER, box_mesh
+from nerf_box import BOX_LOWER, BOX_UPPER, box_mesh
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.nerf.extract import (
-    hull_from_point_cloud,
-    intersection_over_union,
-    load_object_polytope,
-    read_ply,
-    write_ply,
-)
+from nerfreach.nerf.extract import hull_from_point_cloud, load_object_polytope
+from nerfreach.nerf.point_cloud import read_ply, write_ply
+from nerfreach.nerf.quality import intersection_over_union
 
 
 def _box_cloud(count: int = 3000) -> np.ndarray:
@@ -33,7 +29,8 @@ def test_ply_round_trip_with_colours(tmp_path):
     points = _box_cloud(100)
     colours = np.random.default_rng(1).random((len(points), 3))
     write_ply(tmp_path / "cloud.ply", points, colours)
-    read_points, read_colours = read_ply(tmp_path / "cloud.ply")
+    cloud = read_ply(tmp_path / "cloud.ply")
+    read_points, read_colours = cloud.points, cloud.colours
     assert np.allclose(read_points, points, atol=1e-6)
     assert np.allclose(read_colours, np.round(colours * 255) / 255, atol=1e-6)
 
@@ -87,9 +84,9 @@ def test_too_few_points_and_unreadable_files_are_one_line_errors(tmp_path):
 
 
 def test_silhouette_check_passes_the_true_hull_and_catches_a_shrunken_one():
-    from test_nerf_field_fixtures import box_dataset
+    from nerf_box import box_dataset
 
-    from nerfreach.nerf.extract import silhouette_margin
+    from nerfreach.nerf.silhouette import silhouette_margin
 
     dataset = box_dataset(views=12, size=32)
     masks = dataset.images[..., 3] > 0.5
@@ -112,7 +109,7 @@ def test_silhouette_check_passes_the_true_hull_and_catches_a_shrunken_one():
 
 
 def test_ray_margin_matches_brute_force_over_the_ray():
-    from nerfreach.nerf.extract import _ray_margins
+    from nerfreach.nerf.silhouette import ray_margins
 
     rng = np.random.default_rng(3)
     polytope = Polytope.from_points(rng.normal(size=(40, 3)) * [0.3, 0.2, 0.1])
@@ -122,4 +119,4 @@ def test_ray_margin_matches_brute_force_over_the_ray():
     t = np.linspace(0.0, 5.0, 20001)
     points = origins[:, None, :] + t[None, :, None] * directions[:, None, :]
     brute = np.maximum((points @ polytope.A.T - polytope.b).max(axis=2).min(axis=1), 0.0)
-    assert np.allclose(_ray_margins(polytope, origins, directions), brute, atol=2e-4)
+    assert np.allclose(ray_margins(polytope, origins, directions), brute, atol=2e-4)

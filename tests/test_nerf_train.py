@@ -8,14 +8,15 @@ import shutil
 import numpy as np
 import pytest
 import torch
-from test_nerf_field_fixtures import BOX_LOWER, BOX_UPPER, box_dataset, box_mesh
+from nerf_box import BOX_LOWER, BOX_UPPER, box_dataset, box_mesh
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, load_polytope_json
 from nerfreach.nerf import trainer as trainer_module
 from nerfreach.nerf.config import FieldConfig, TrainerConfig
-from nerfreach.nerf.extract import extract_object, intersection_over_union
-from nerfreach.nerf.trainer import load_model, train_model
+from nerfreach.nerf.extract import extract_object
+from nerfreach.nerf.quality import intersection_over_union
+from nerfreach.nerf.trainer import load_model, read_checkpoint, train_model
 
 torch.set_num_threads(1)
 
@@ -76,8 +77,8 @@ def test_extraction_gives_a_covering_hull_with_modest_iou(trained, tmp_path):
     assert {"iou", "chamfer_m", "coverage", "facets"} <= set(metrics)
     # the default margin: one voxel plus the field's depth spread, or the silhouette residual
     voxel = load_model(model_dir).field.voxel_size
-    expected = max(voxel + summary["depth_spread_m"], summary["silhouette_margin_m"])
-    assert hull_json["margin"] == pytest.approx(expected) and hull_json["margin"] >= voxel
+    expected = max(0.5 * voxel + summary["depth_spread_m"], summary["silhouette_margin_m"])
+    assert hull_json["margin"] == pytest.approx(expected) and hull_json["margin"] >= voxel / 2
     assert 0.0 <= summary["depth_spread_m"] < 2 * voxel
     assert summary["silhouette_foreground_pixels"] > 0
     # independent reference: the exact box, and Monte Carlo containment of its surface
@@ -111,9 +112,9 @@ def test_facet_budget_is_respected(trained, tmp_path):
 
 
 def trimesh_points(path):
-    from nerfreach.nerf.extract import read_ply
+    from nerfreach.nerf.point_cloud import read_ply
 
-    return read_ply(path)[0]
+    return read_ply(path).points
 
 
 def test_resume_continues_from_the_saved_step(dataset, tmp_path):
@@ -136,11 +137,11 @@ def test_resume_continues_from_the_saved_step(dataset, tmp_path):
             train_model(dataset, resumed, config=config, progress=False)
     finally:
         trainer_module.render_rays = original
-    assert torch.load(resumed / "checkpoint.pt", weights_only=False)["step"] == 15
+    assert read_checkpoint(resumed / "checkpoint.pt")[1]["step"] == 15
     summary = train_model(dataset, resumed, config=config, progress=False)
     assert summary["resumed"] and summary["step"] == 30
-    first = torch.load(direct / "checkpoint.pt", weights_only=False)["field"]
-    second = torch.load(resumed / "checkpoint.pt", weights_only=False)["field"]
+    first = read_checkpoint(direct / "checkpoint.pt")[0]["field"]
+    second = read_checkpoint(resumed / "checkpoint.pt")[0]["field"]
     for key in first:
         assert torch.allclose(first[key].float(), second[key].float(), atol=1e-4), key
 
@@ -158,8 +159,7 @@ def test_interrupt_keeps_the_last_checkpoint_and_reraises(dataset, tmp_path, mon
     monkeypatch.setattr(trainer_module, "render_rays", interrupting)
     with pytest.raises(KeyboardInterrupt):
         train_model(dataset, tmp_path, config=_small_config(40, checkpoint_every=5), progress=False)
-    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
-    assert state["step"] == 10
+    assert read_checkpoint(tmp_path / "checkpoint.pt")[1]["step"] == 10
     assert not list(tmp_path.glob(".checkpoint*"))  # no temporary left behind
     monkeypatch.setattr(trainer_module, "render_rays", original)
     summary = train_model(dataset, tmp_path, config=_small_config(12), progress=False)
@@ -187,3 +187,66 @@ def test_bad_arguments_are_errors(dataset, tmp_path):
     with pytest.raises(NerfreachError, match="unreadable"):
         load_model(tmp_path / "broken")
     shutil.rmtree(tmp_path / "broken")
+
+
+class _RunsCode:
+    """Unpickling this runs ``touch`` on a marker file (what a hostile checkpoint could do)."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_checkpoint_with_a_pickled_callable_is_refused_without_running_it(trained, tmp_path):
+    model_dir, _ = trained
+    state, _ = read_checkpoint(model_dir / "checkpoint.pt")
+    marker = tmp_path / "ran"
+    state["payload"] = _RunsCode(marker)
+    (tmp_path / "shared").mkdir()
+    torch.save(state, tmp_path / "shared" / "checkpoint.pt")
+    with pytest.raises(NerfreachError, match="refused") as error:
+        load_model(tmp_path / "shared")
+    assert "\n" not in str(error.value) and "system" in str(error.value)
+    assert not marker.exists()
+    # the saved checkpoint itself holds only tensors and plain data
+    assert torch.load(model_dir / "checkpoint.pt", weights_only=True)["format"]
+
+
+def test_cli_refuses_the_crafted_checkpoint_in_one_line(trained, tmp_path, capsys):
+    from nerfreach.cli import main
+
+    model_dir, _ = trained
+    state, _ = read_checkpoint(model_dir / "checkpoint.pt")
+    state["payload"] = _RunsCode(tmp_path / "ran")
+    (tmp_path / "shared").mkdir()
+    torch.save(state, tmp_path / "shared" / "checkpoint.pt")
+    status = main(["extract", str(tmp_path / "shared"), "--out", str(tmp_path / "object")])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(lines) == 1 and "refused" in lines[0]
+    assert not (tmp_path / "ran").exists()
+
+
+def test_a_failed_run_says_so_and_strict_exits_nonzero(dataset, tmp_path, capsys):
+    import dataclasses
+
+    from nerfreach.cli import main
+
+    config = dataclasses.replace(_small_config(iterations=3), min_held_out_psnr=60.0)
+    summary = train_model(dataset, tmp_path / "model", config=config, progress=False)
+    assert summary["failed"] is True and "held-out PSNR" in summary["warning"]
+    assert json.loads((tmp_path / "model" / "train_metrics.json").read_text())["failed"]
+    assert "FAILED RUN" in capsys.readouterr().err
+    # extraction carries the flag into its JSON files; --strict turns it into exit status 1
+    status = main(
+        ["extract", str(tmp_path / "model"), "--out", str(tmp_path / "object"), "--strict"]
+    )
+    assert status == 1
+    hull = json.loads((tmp_path / "object" / "hull.json").read_text())
+    metrics = json.loads((tmp_path / "object" / "metrics.json").read_text())
+    assert metrics["failed"] and any("FAILED MODEL" in flag for flag in hull["flags"])
+    status = main(["extract", str(tmp_path / "model"), "--out", str(tmp_path / "again")])
+    assert status == 0  # without --strict the flags are reported, not fatal

@@ -96,11 +96,28 @@ class TrainerConfig:
     learning_rate_decay: float = 0.1
     """Factor by which the learning rates decay (exponentially) over the whole run."""
     background: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Known background colour composited behind the object (images are RGBA)."""
+    """Known background colour composited behind the object where the images carry alpha
+    (or masks); ignored for images without alpha."""
+    background_model: str = "auto"
+    """What lies behind the object: ``colour`` (the known ``background``), ``grid`` (a coarse
+    grid over contracted far space, :mod:`nerfreach.nerf.background`), or ``auto``: ``colour``
+    when the images carry alpha or masks, ``grid`` otherwise."""
+    background_resolution: int = 48
+    """Nodes per axis of the contracted background grid."""
+    background_samples: int = 24
+    """Samples per ray in the background grid."""
+    learning_rate_background: float = 0.1
+    """Adam learning rate of the background grid."""
     checkpoint_every: int = 200
     """Write a checkpoint every this many steps (and at the end)."""
     eval_chunk_rays: int = 8192
     """Rays per chunk when rendering whole images without gradients."""
+    eval_max_views: int = 8
+    """At most this many held-out views are rendered (evenly spread over the held-out set)."""
+    eval_max_seconds: float = 90.0
+    """Held-out rendering stops after the view that passes this time (at least one view)."""
+    min_held_out_psnr: float = 20.0
+    """A run whose held-out PSNR is below this is flagged as failed (``--strict`` exits 1)."""
     field: FieldConfig = dataclass_field(default_factory=FieldConfig)
     """The radiance field."""
     sampling: SamplingConfig = dataclass_field(default_factory=SamplingConfig)
@@ -129,8 +146,11 @@ class TrainerConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> TrainerConfig:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict` (keys this version does not know are errors)."""
         data = dict(data)
+        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise NerfreachError(f"trainer config: unknown keys {sorted(unknown)}")
         data["growth_iterations"] = tuple(data["growth_iterations"])
         data["occupancy_update_iterations"] = tuple(data["occupancy_update_iterations"])
         data["background"] = tuple(data["background"])
@@ -156,5 +176,17 @@ class ExtractConfig:
     """Neighbours of open3d's statistical outlier removal (0 disables it)."""
     outlier_std_ratio: float = 3.0
     """Standard-deviation ratio of the statistical outlier removal."""
-    surface_samples: int = 20000
-    """Ground-truth surface samples for Chamfer distance and coverage."""
+    max_depth_views: int = 64
+    """At most this many training views are rendered for expected-depth points (evenly spread)."""
+    max_depth_pixels: int = 160 * 160
+    """Each of those views is rendered on a pixel lattice of at most this many rays (a stride
+    over the training resolution), so extraction time does not grow with the image size."""
+    crop_density_threshold: float = 0.5
+    """Automatic crop: grid nodes whose one-voxel opacity exceeds this are matter."""
+    plane_distance_voxels: float = 1.5
+    """Automatic crop: points within this many voxels of a fitted plane are its inliers."""
+    plane_min_fraction: float = 0.2
+    """Automatic crop: a plane is a support (floor, table, wall) when it holds at least this
+    fraction of the matter and its inliers spread beyond the rest (a slab, not a face)."""
+    crop_padding_voxels: float = 2.0
+    """Automatic crop: the box around the kept component is padded by this many voxels."""

@@ -7,10 +7,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from nerfreach.io_utils import atomic_save  # noqa: E402
+from nerfreach.io_utils import atomic_save
 
 
 def _save(figure, path: Path) -> Path:
@@ -60,8 +60,13 @@ def save_point_cloud_hull(
     path,
     title: str = "point cloud and inflated convex hull",
     max_points: int = 20000,
+    crop_corners: np.ndarray | None = None,
 ) -> Path:
-    """The point cloud with its hull's triangles (like the paper's Figs. 5-6), 2 views."""
+    """The point cloud with its hull's triangles (like the paper's Figs. 5-6), 2 views.
+
+    With ``crop_corners`` ((8, 3), index bits x, y, z as in ``CropBox.corners``), the crop
+    box's edges are drawn too.
+    """
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     points = np.asarray(points)
@@ -70,6 +75,10 @@ def save_point_cloud_hull(
     figure = plt.figure(figsize=(10, 4.6))
     lower = np.minimum(points.min(axis=0), hull_vertices.min(axis=0))
     upper = np.maximum(points.max(axis=0), hull_vertices.max(axis=0))
+    if crop_corners is not None:
+        lower = np.minimum(lower, crop_corners.min(axis=0))
+        upper = np.maximum(upper, crop_corners.max(axis=0))
+    edges = [(a, a | bit) for a in range(8) for bit in (1, 2, 4) if not a & bit]
     center, half = (lower + upper) / 2, float((upper - lower).max()) / 2
     for column, (elevation, azimuth) in enumerate([(25, -60), (75, 30)]):
         axis = figure.add_subplot(1, 2, column + 1, projection="3d")
@@ -83,6 +92,10 @@ def save_point_cloud_hull(
                 linewidths=0.3,
             )
         )
+        if crop_corners is not None:
+            for first, second in edges:
+                segment = crop_corners[[first, second]]
+                axis.plot(*segment.T, color="tab:green", linewidth=0.8)
         for setter, value in zip(
             (axis.set_xlim, axis.set_ylim, axis.set_zlim), center, strict=True
         ):
@@ -92,5 +105,6 @@ def save_point_cloud_hull(
         axis.set_xlabel("x (m)")
         axis.set_ylabel("y (m)")
         axis.set_zlabel("z (m)")
-    figure.suptitle(f"{title}: {len(points)} points, {len(hull_faces)} hull triangles")
+    crop_text = ", crop box in green" if crop_corners is not None else ""
+    figure.suptitle(f"{title}: {len(points)} points, {len(hull_faces)} hull triangles{crop_text}")
     return _save(figure, path)

@@ -2,11 +2,19 @@
 
 ``train_model(dataset, out)`` writes into ``out``:
 
-- ``checkpoint.pt``: field, optimiser, step, history, the training cameras (written
-  atomically every ``checkpoint_every`` steps and at the end; an existing one is resumed);
+- ``checkpoint.pt``: tensors (field, background, optimiser, masks) and one JSON string with
+  the settings, step, history and training cameras (written atomically every
+  ``checkpoint_every`` steps and at the end; an existing one is resumed). It is read with
+  ``torch.load(weights_only=True)``: a checkpoint carrying any other pickled object is
+  refused, so opening a shared model cannot run code;
 - ``cameras.json``: the training cameras (what extraction re-renders from);
 - ``train_metrics.json``: held-out PSNR and the run's figures;
 - ``held_out_views.png`` (held-out views beside their renderings), ``training_curve.png``.
+
+Images with alpha (or masks) are composited over the known background colour and their
+alpha trains the opacity; images without alpha are rendered in front of a background grid
+over contracted far space (:mod:`nerfreach.nerf.background`). A held-out PSNR below
+``min_held_out_psnr`` is reported in one line and flagged (``failed``) in the metrics.
 
 Training is seeded: ray batches come from a generator seeded by ``(seed, step)``, so a resumed
 run draws the same batches as an uninterrupted one.
@@ -14,24 +22,31 @@ run draws the same batches as an uninterrupted one.
 
 from __future__ import annotations
 
+import json
 import math
+import pickle
+import re
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as functional
 from torch import nn
 
 from nerfreach.errors import NerfreachError
 from nerfreach.io_utils import atomic_save, atomic_write_json
+from nerfreach.nerf.background import BackgroundField
 from nerfreach.nerf.config import TrainerConfig
 from nerfreach.nerf.field import VoxelRadianceField, grid_shape_for
-from nerfreach.nerf.rendering import render_rays, segment_sum
+from nerfreach.nerf.losses import RayBatch, training_loss
+from nerfreach.nerf.rendering import render_rays
 from nerfreach.nerf.sampling import all_camera_rays, carve_occupancy, intersect_box, scene_bounds
 
 CHECKPOINT_NAME = "checkpoint.pt"
+CHECKPOINT_FORMAT = "nerfreach-checkpoint-2"
+"""Checkpoints hold tensors and one JSON string (``meta``) and load with ``weights_only``."""
 
 
 def resolve_device(device: str | torch.device) -> torch.device:
@@ -94,16 +109,71 @@ class TrainedModel:
     step: int
     model_dir: Path
     masks: np.ndarray | None = None
-    """(V, H, W) bool foreground masks (alpha > 0.5) of the training views, when recorded."""
+    """(V, H, W) bool foreground masks (alpha > 0.5) of the training views, when the images
+    carry alpha or masks."""
+    background: BackgroundField | None = None
+    """The far-space background grid, for images without alpha."""
+    metres_per_unit: float | None = None
+    """The scale of the dataset's units, when training was told it."""
+    held_out_psnr: float | None = None
+    """The held-out PSNR measured after training (None before the evaluation)."""
+
+
+def read_checkpoint(path: Path) -> tuple[dict, dict]:
+    """The tensors and the ``meta`` JSON of a checkpoint, read with ``weights_only=True``.
+
+    Raises:
+        NerfreachError: one line when the file carries pickled Python objects (refused,
+            never run), is not a checkpoint of this version, or is unreadable.
+    """
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        found = re.search(r"GLOBAL ([\w.]+)", str(error))
+        if found:
+            raise NerfreachError(
+                f"checkpoint {path}: refused: it carries a pickled Python object "
+                f"({found.group(1)}), not only tensors; loading it could run code"
+            ) from None
+        raise NerfreachError(f"checkpoint {path}: unreadable (not a checkpoint)") from None
+    except Exception as error:  # a truncated or foreign file
+        raise NerfreachError(f"checkpoint {path}: unreadable ({type(error).__name__})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        found = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise NerfreachError(
+            f"checkpoint {path}: format {found!r}, expected {CHECKPOINT_FORMAT!r} (retrain)"
+        )
+    try:
+        meta = json.loads(state["meta"])
+    except (KeyError, TypeError, ValueError):
+        raise NerfreachError(f"checkpoint {path}: no readable 'meta' JSON") from None
+    return state, meta
 
 
 def _build_field(state: dict, config: TrainerConfig, device: torch.device) -> VoxelRadianceField:
-    field = VoxelRadianceField(state["lower"], state["upper"], config.field)
+    field = VoxelRadianceField(state["lower"].numpy(), state["upper"].numpy(), config.field)
     field.density = nn.Parameter(state["field"]["density"].clone())
     field.features = nn.Parameter(state["field"]["features"].clone())
     field.occupancy = state["field"]["occupancy"].clone()
     field.load_state_dict(state["field"])
     return field.to(device)
+
+
+def _make_background(field: VoxelRadianceField, config: TrainerConfig) -> BackgroundField:
+    return BackgroundField(
+        field.lower.cpu(),
+        field.upper.cpu(),
+        resolution=config.background_resolution,
+        samples=config.background_samples,
+    ).to(field.lower.device)
+
+
+def _build_background(state: dict, field, config: TrainerConfig) -> BackgroundField | None:
+    if "background" not in state:
+        return None
+    background = _make_background(field, config)
+    background.load_state_dict(state["background"])
+    return background
 
 
 def load_model(model_dir: str | Path, device: str = "cpu") -> TrainedModel:
@@ -114,41 +184,49 @@ def load_model(model_dir: str | Path, device: str = "cpu") -> TrainedModel:
         raise NerfreachError(f"model directory {model_dir}: not a folder")
     if not path.is_file():
         raise NerfreachError(f"model directory {model_dir}: no {CHECKPOINT_NAME} (train it first)")
+    state, meta = read_checkpoint(path)
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        config = TrainerConfig.from_dict(state["config"])
+        config = TrainerConfig.from_dict(meta["config"])
         field = _build_field(state, config, resolve_device(device))
+        background = _build_background(state, field, config)
+        cameras = Cameras.from_record(meta["cameras"])
     except NerfreachError:
         raise
-    except Exception as error:  # a truncated or foreign file
+    except Exception as error:  # a checkpoint whose parts do not fit together
         raise NerfreachError(f"checkpoint {path}: unreadable ({type(error).__name__})") from None
-    gt = state.get("ground_truth_mesh")
+    gt = meta.get("ground_truth_mesh")
     masks = state.get("masks")
     return TrainedModel(
-        masks=None if masks is None else np.asarray(masks, bool),
+        masks=None if masks is None else masks.numpy().astype(bool),
         field=field,
         config=config,
-        cameras=Cameras.from_record(state["cameras"]),
+        cameras=cameras,
         ground_truth_mesh=Path(gt) if gt else None,
-        step=int(state["step"]),
+        step=int(meta["step"]),
         model_dir=model_dir,
+        background=background,
+        metres_per_unit=meta.get("metres_per_unit"),
+        held_out_psnr=meta.get("held_out_psnr"),
     )
 
 
-def _make_optimizer(field: VoxelRadianceField, config: TrainerConfig) -> torch.optim.Adam:
-    return torch.optim.Adam(
-        [
-            {"params": [field.density], "lr": config.learning_rate_density, "name": "density"},
-            {"params": [field.features], "lr": config.learning_rate_features, "name": "features"},
+def _make_optimizer(
+    field: VoxelRadianceField, config: TrainerConfig, background: BackgroundField | None
+) -> torch.optim.Adam:
+    groups = [
+        {"params": [field.density], "lr": config.learning_rate_density, "name": "density"},
+        {"params": [field.features], "lr": config.learning_rate_features, "name": "features"},
+        {"params": field.decoder.parameters(), "lr": config.learning_rate_decoder, "name": "mlp"},
+    ]
+    if background is not None:
+        groups.append(
             {
-                "params": field.decoder.parameters(),
-                "lr": config.learning_rate_decoder,
-                "name": "mlp",
-            },
-        ],
-        betas=(0.9, 0.99),
-        eps=1e-15,
-    )
+                "params": background.parameters(),
+                "lr": config.learning_rate_background,
+                "name": "background",
+            }
+        )
+    return torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15)
 
 
 def _set_learning_rates(optimizer, config: TrainerConfig, step: int) -> None:
@@ -157,6 +235,7 @@ def _set_learning_rates(optimizer, config: TrainerConfig, step: int) -> None:
         "density": config.learning_rate_density,
         "features": config.learning_rate_features,
         "mlp": config.learning_rate_decoder,
+        "background": config.learning_rate_background,
     }
     for group in optimizer.param_groups:
         group["lr"] = base[group["name"]] * factor
@@ -171,29 +250,43 @@ def _voxels_at(config: TrainerConfig, stage: int) -> int:
     return int(round(config.field.num_voxels_initial * ratio ** (stage / stages)))
 
 
-def _total_variation(density: torch.Tensor) -> torch.Tensor:
-    grid = density[0, 0]
-    return (
-        (grid[1:] - grid[:-1]).square().mean()
-        + (grid[:, 1:] - grid[:, :-1]).square().mean()
-        + (grid[:, :, 1:] - grid[:, :, :-1]).square().mean()
-    )
-
-
 def psnr_from_mse(mse: float) -> float:
     """Peak signal-to-noise ratio (dB) of images in [0, 1]."""
     return float(-10.0 * math.log10(max(mse, 1e-12)))
 
 
+def has_alpha(images: np.ndarray) -> bool:
+    """Whether RGBA images carry a silhouette (alpha or a mask): some alpha below 0.5."""
+    return bool((images[..., 3] < 0.5).any())
+
+
+def _background_colours(background, config: TrainerConfig, origins, directions, jitter=None):
+    """Per-ray colour behind the object: the background grid, or the known colour."""
+    if background is not None:
+        return background.render(origins, directions, jitter)
+    return torch.tensor(config.background, dtype=torch.float32, device=origins.device)
+
+
 @torch.no_grad()
 def render_views(
-    field: VoxelRadianceField, cameras, indices, config: TrainerConfig, device
+    field: VoxelRadianceField,
+    cameras,
+    indices,
+    config: TrainerConfig,
+    device,
+    background: BackgroundField | None = None,
+    max_seconds: float | None = None,
 ) -> dict[str, np.ndarray]:
-    """Renders whole views: rgb (V, H, W, 3), opacity (V, H, W), z-depth (V, H, W)."""
-    background = torch.tensor(config.background, dtype=torch.float32, device=device)
+    """Renders whole views: rgb (V, H, W, 3), opacity (V, H, W), z-depth (V, H, W).
+
+    With ``max_seconds``, stops after the view that passes that time (at least one view).
+    """
     height, width = cameras.height, cameras.width
+    started = time.perf_counter()
     rgbs, opacities, depths = [], [], []
     for index in indices:
+        if max_seconds is not None and rgbs and time.perf_counter() - started > max_seconds:
+            break
         origins, directions, z_scale = all_camera_rays(cameras, [index])
         origins = torch.as_tensor(origins, dtype=torch.float32, device=device)
         directions = torch.as_tensor(directions, dtype=torch.float32, device=device)
@@ -201,8 +294,9 @@ def render_views(
         rgb, opacity, depth = [], [], []
         for start in range(0, origins.shape[0], config.eval_chunk_rays):
             chunk = slice(start, start + config.eval_chunk_rays)
+            behind = _background_colours(background, config, origins[chunk], directions[chunk])
             output, _ = render_rays(
-                field, origins[chunk], directions[chunk], config.sampling, background
+                field, origins[chunk], directions[chunk], config.sampling, behind
             )
             rgb.append(output.rgb)
             opacity.append(output.opacity)
@@ -213,9 +307,12 @@ def render_views(
     return {"rgb": np.stack(rgbs), "opacity": np.stack(opacities), "depth": np.stack(depths)}
 
 
-def _composited_targets(images: np.ndarray, background) -> np.ndarray:
-    alpha = images[..., 3:4]
-    return images[..., :3] * alpha + np.asarray(background, np.float32) * (1.0 - alpha)
+def _targets(images: np.ndarray, background, alpha: bool) -> np.ndarray:
+    """Target colours: composited over the known background when the images carry alpha."""
+    if not alpha:
+        return images[..., :3]
+    weight = images[..., 3:4]
+    return images[..., :3] * weight + np.asarray(background, np.float32) * (1.0 - weight)
 
 
 def _load_dataset_argument(dataset):
@@ -224,6 +321,22 @@ def _load_dataset_argument(dataset):
 
         return load_dataset(dataset)
     return dataset
+
+
+def _spread(indices: np.ndarray, count: int) -> np.ndarray:
+    """At most ``count`` of ``indices``, evenly spread."""
+    if indices.size <= count:
+        return indices
+    return indices[np.round(np.linspace(0, indices.size - 1, count)).astype(int)]
+
+
+def _check_scale(metres_per_unit: float | None) -> float | None:
+    if metres_per_unit is None:
+        return None
+    value = float(metres_per_unit)
+    if not (np.isfinite(value) and value > 0):
+        raise NerfreachError(f"metres_per_unit: expected a positive number, got {metres_per_unit}")
+    return value
 
 
 def train_model(
@@ -236,6 +349,7 @@ def train_model(
     max_iterations: int | None = None,
     progress: bool = True,
     config: TrainerConfig | None = None,
+    metres_per_unit: float | None = None,
 ) -> dict:
     """Trains (or resumes) a radiance field on ``dataset`` and writes the model folder ``out``.
 
@@ -249,9 +363,12 @@ def train_model(
         max_iterations: overrides the preset's number of steps.
         progress: show a tqdm bar with loss and PSNR.
         config: explicit settings instead of a preset.
+        metres_per_unit: the scale of the dataset's units (COLMAP poses have none); recorded
+            in the model, and extraction writes the hull in metres with it.
 
     Returns:
-        The summary written to ``out/train_metrics.json``.
+        The summary written to ``out/train_metrics.json``; ``failed`` is true (with a
+        ``warning`` line) when the held-out PSNR is below ``config.min_held_out_psnr``.
     """
     from tqdm import tqdm
 
@@ -259,39 +376,47 @@ def train_model(
     out = Path(out)
     torch_device = resolve_device(device)
     config = config or TrainerConfig.preset(preset)
+    metres_per_unit = _check_scale(metres_per_unit)
     if max_iterations is not None:
         if int(max_iterations) < 0:
             raise NerfreachError(f"max_iterations: expected >= 0, got {max_iterations}")
         config = TrainerConfig.from_dict({**config.to_dict(), "iterations": int(max_iterations)})
+    if config.background_model not in ("auto", "colour", "grid"):
+        raise NerfreachError(
+            "background_model: expected 'auto', 'colour' or 'grid',"
+            f" got {config.background_model!r}"
+        )
     dataset = _load_dataset_argument(dataset)
     train_views = np.asarray(dataset.train_indices, dtype=np.int64)
     test_views = np.asarray(dataset.test_indices, dtype=np.int64)
     if train_views.size == 0:
         raise NerfreachError(f"dataset {dataset.source}: no training views")
     has_depth = use_depth and dataset.depths is not None and bool((dataset.depths > 0).any())
+    alpha = has_alpha(dataset.images[train_views])
+    model_kind = config.background_model
+    if model_kind == "auto":
+        model_kind = "colour" if alpha else "grid"
     checkpoint_path = out / CHECKPOINT_NAME
     out.mkdir(parents=True, exist_ok=True)
 
     # ----------------------------------------------------------------- set-up or resume
     resumed = checkpoint_path.is_file()
     if resumed:
-        try:
-            state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-        except Exception as error:
-            raise NerfreachError(
-                f"checkpoint {checkpoint_path}: unreadable ({type(error).__name__})"
-            ) from None
-        saved_config = TrainerConfig.from_dict(state["config"])
+        state, meta = read_checkpoint(checkpoint_path)
+        saved_config = TrainerConfig.from_dict(meta["config"])
         config = TrainerConfig.from_dict(
             {**saved_config.to_dict(), "iterations": config.iterations}
         )
         field = _build_field(state, config, torch_device)
+        background = _build_background(state, field, config)
         silhouette = state["silhouette"].to(torch_device)
-        optimizer = _make_optimizer(field, config)
+        optimizer = _make_optimizer(field, config, background)
         optimizer.load_state_dict(state["optimizer"])
-        step, stage = int(state["step"]), int(state["stage"])
-        history = state["history"]
-        elapsed_before = float(state.get("train_seconds", 0.0))
+        step, stage = int(meta["step"]), int(meta["stage"])
+        history = meta["history"]
+        elapsed_before = float(meta.get("train_seconds", 0.0))
+        if metres_per_unit is None:
+            metres_per_unit = meta.get("metres_per_unit")
     else:
         torch.manual_seed(seed)
         bounds = scene_bounds(dataset, train_views, config.sampling.carve_resolution)
@@ -303,44 +428,61 @@ def train_model(
         field.occupancy = silhouette.clone()
         field = field.to(torch_device)
         silhouette = silhouette.to(torch_device)
-        optimizer = _make_optimizer(field, config)
+        background = _make_background(field, config) if model_kind == "grid" else None
+        optimizer = _make_optimizer(field, config, background)
         step, stage, history, elapsed_before = 0, 0, [], 0.0
+    masks = torch.as_tensor(dataset.images[train_views, :, :, 3] > 0.5) if alpha else None
 
-    def save_checkpoint() -> None:
-        state = {
+    def checkpoint_meta(extra: dict | None = None) -> str:
+        meta = {
             "step": step,
             "stage": stage,
             "config": config.to_dict(),
-            "lower": field.lower.cpu().numpy(),
-            "upper": field.upper.cpu().numpy(),
-            "field": {k: v.detach().cpu() for k, v in field.state_dict().items()},
-            "silhouette": silhouette.cpu(),
-            "optimizer": optimizer.state_dict(),
             "history": history,
             "seed": seed,
             "use_depth": has_depth,
+            "has_alpha": alpha,
             "cameras": _camera_record(dataset, train_views),
-            "masks": torch.as_tensor(dataset.images[train_views, :, :, 3] > 0.5),
             "ground_truth_mesh": str(dataset.ground_truth_mesh)
             if dataset.ground_truth_mesh
             else None,
             "dataset_source": str(dataset.source),
             "train_seconds": elapsed_before + time.perf_counter() - started,
+            "metres_per_unit": metres_per_unit,
+            **(extra or {}),
         }
+        return json.dumps(meta)
+
+    def save_checkpoint(extra: dict | None = None) -> None:
+        state = {
+            "format": CHECKPOINT_FORMAT,
+            "meta": checkpoint_meta(extra),
+            "lower": field.lower.cpu(),
+            "upper": field.upper.cpu(),
+            "field": {k: v.detach().cpu() for k, v in field.state_dict().items()},
+            "silhouette": silhouette.cpu(),
+            "optimizer": optimizer.state_dict(),
+        }
+        if background is not None:
+            state["background"] = {k: v.detach().cpu() for k, v in background.state_dict().items()}
+        if masks is not None:
+            state["masks"] = masks
         atomic_save(checkpoint_path, lambda temporary: torch.save(state, temporary))
 
     # ------------------------------------------------------------------ training rays
     origins, directions, z_scale = all_camera_rays(dataset, train_views)
-    targets = _composited_targets(dataset.images[train_views], config.background).reshape(-1, 3)
+    targets = _targets(dataset.images[train_views], config.background, alpha).reshape(-1, 3)
     alphas = dataset.images[train_views, :, :, 3].reshape(-1)
-    depth_targets = dataset.depths[train_views].reshape(-1) if has_depth else np.zeros_like(alphas)
+    depth_targets = dataset.depths[train_views].reshape(-1) if has_depth else None
     as_tensor = lambda a: torch.as_tensor(np.asarray(a, np.float32), device=torch_device)  # noqa: E731
     origins, directions, z_scale = as_tensor(origins), as_tensor(directions), as_tensor(z_scale)
-    targets, alphas, depth_targets = as_tensor(targets), as_tensor(alphas), as_tensor(depth_targets)
-    t_near, t_far = intersect_box(origins, directions, field.lower, field.upper)
-    useful = torch.nonzero(t_far > t_near).squeeze(-1)
-    background = torch.tensor(config.background, dtype=torch.float32, device=torch_device)
-    loss_config = config.loss
+    targets, alphas = as_tensor(targets), as_tensor(alphas)
+    depth_targets = None if depth_targets is None else as_tensor(depth_targets)
+    if background is None:
+        t_near, t_far = intersect_box(origins, directions, field.lower, field.upper)
+        useful = torch.nonzero(t_far > t_near).squeeze(-1)
+    else:  # every pixel sees something: the object or the background
+        useful = torch.arange(origins.shape[0], device=torch_device)
 
     # ---------------------------------------------------------------------- the loop
     bar = tqdm(
@@ -356,7 +498,7 @@ def train_model(
             if stage < len(config.growth_iterations) and step >= config.growth_iterations[stage]:
                 stage += 1
                 field.grow(_voxels_at(config, stage))
-                optimizer = _make_optimizer(field, config)
+                optimizer = _make_optimizer(field, config, background)
             if step in config.occupancy_update_iterations and step > 0:
                 field.update_occupancy(config.sampling.occupancy_threshold, silhouette)
             _set_learning_rates(optimizer, config, step)
@@ -364,35 +506,24 @@ def train_model(
             pick = torch.randint(0, useful.numel(), (config.rays_per_batch,), generator=generator)
             offsets = torch.rand(config.rays_per_batch, generator=generator).to(torch_device)
             batch = useful[pick.to(torch_device)]
-            output, samples = render_rays(
-                field, origins[batch], directions[batch], config.sampling, background, offsets
+            behind = _background_colours(
+                background, config, origins[batch], directions[batch], offsets
             )
-            rgb_loss = functional.mse_loss(output.rgb, targets[batch])
-            loss = loss_config.rgb * rgb_loss
-            loss = loss + loss_config.opacity * functional.mse_loss(output.opacity, alphas[batch])
-            if loss_config.background_entropy > 0:
-                opacity = output.opacity.clamp(1e-5, 1 - 1e-5)
-                entropy = -(opacity * opacity.log() + (1 - opacity) * (1 - opacity).log())
-                loss = loss + loss_config.background_entropy * entropy.mean()
-            if has_depth and samples.ray_index.numel() > 0:
-                depth_batch = depth_targets[batch]
-                sample_depth = samples.distances * z_scale[batch][samples.ray_index]
-                target = depth_batch[samples.ray_index]
-                error = ((sample_depth - target) / field.voxel_size).square()
-                error = error.clamp(max=loss_config.depth_clamp) * (target > 0)
-                per_ray = segment_sum(output.weights * error, samples.ray_index, batch.numel())
-                # Light that passes the ray's true depth counts as the largest error.
-                per_ray = per_ray + (1.0 - output.opacity) * loss_config.depth_clamp
-                has_target = depth_batch > 0
-                count = has_target.sum().clamp_min(1)
-                loss = loss + loss_config.depth * (per_ray * has_target).sum() / count
-            if loss_config.total_variation > 0 and step % loss_config.total_variation_every == 0:
-                loss = loss + loss_config.total_variation * _total_variation(field.density)
+            output, samples = render_rays(
+                field, origins[batch], directions[batch], config.sampling, behind, offsets
+            )
+            rays = RayBatch(
+                rgb=targets[batch],
+                alpha=alphas[batch] if alpha else None,
+                depth=None if depth_targets is None else depth_targets[batch],
+                z_scale=z_scale[batch],
+            )
+            loss, parts = training_loss(output, samples, rays, field, config.loss, step)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             step += 1
-            psnr = psnr_from_mse(float(rgb_loss.detach()))
+            psnr = psnr_from_mse(float(parts["rgb"]))
             if step % 10 == 0 or step == config.iterations:
                 history.append({"step": step, "loss": float(loss.detach()), "psnr": psnr})
                 bar.set_postfix(loss=f"{float(loss.detach()):.4f}", psnr=f"{psnr:.1f}")
@@ -405,13 +536,19 @@ def train_model(
     train_seconds = elapsed_before + time.perf_counter() - started
 
     # ------------------------------------------------------------------ evaluation
+    evaluation_started = time.perf_counter()
     views = test_views if test_views.size else train_views[: min(4, train_views.size)]
-    rendered = render_views(field, dataset, views, config, torch_device)
-    truth = _composited_targets(dataset.images[views], config.background)
+    views = _spread(views, config.eval_max_views)
+    rendered = render_views(
+        field, dataset, views, config, torch_device, background, config.eval_max_seconds
+    )
+    views = views[: len(rendered["rgb"])]
+    truth = _targets(dataset.images[views], config.background, alpha)
     per_view = [
         psnr_from_mse(float(np.mean((r - t) ** 2)))
         for r, t in zip(rendered["rgb"], truth, strict=True)
     ]
+    held_out_psnr = float(np.mean(per_view))
     atomic_write_json(out / "cameras.json", _camera_record(dataset, train_views))
     from nerfreach.nerf import figures
 
@@ -421,6 +558,7 @@ def train_model(
         ),
         "training_curve": str(figures.save_training_curve(history, out / "training_curve.png")),
     }
+    failed = held_out_psnr < config.min_held_out_psnr
     summary = {
         "model": str(out),
         "checkpoint": str(checkpoint_path),
@@ -428,18 +566,33 @@ def train_model(
         "resumed": resumed,
         "preset": preset,
         "use_depth": has_depth,
+        "has_alpha": alpha,
+        "background_model": "grid" if background is not None else "colour",
         "device": str(torch_device),
         "seed": seed,
-        "held_out_psnr": float(np.mean(per_view)),
+        "held_out_psnr": held_out_psnr,
         "held_out_psnr_per_view": per_view,
         "held_out_views": views.tolist(),
+        "held_out_resolution": [int(dataset.width), int(dataset.height)],
+        "evaluation_seconds": time.perf_counter() - evaluation_started,
+        "min_held_out_psnr": config.min_held_out_psnr,
+        "failed": failed,
         "final_train_psnr": history[-1]["psnr"] if history else None,
         "grid_shape": list(field.grid_shape),
         "voxel_size_m": field.voxel_size,
         "scene_lower": field.lower.cpu().tolist(),
         "scene_upper": field.upper.cpu().tolist(),
+        "metres_per_unit": metres_per_unit,
         "train_seconds": train_seconds,
         "pictures": pictures,
     }
+    if failed:
+        message = (
+            f"FAILED RUN: held-out PSNR {held_out_psnr:.1f} dB < {config.min_held_out_psnr:.0f} dB:"
+            f" the field does not reproduce the held-out views (see {out / 'held_out_views.png'})"
+        )
+        print(f"warning: {message}", file=sys.stderr)
+        summary["warning"] = message
+    save_checkpoint({"held_out_psnr": held_out_psnr, "failed": failed})
     atomic_write_json(out / "train_metrics.json", summary)
     return summary

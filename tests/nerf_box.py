@@ -1,7 +1,8 @@
 """An analytic test fixture: a ray-cast coloured box as a CameraDataset (no renderer).
 
-Imported by the NeRF field/training/extraction tests; the box's true geometry is known
-exactly, so IoU and coverage have an independent reference.
+Imported by the NeRF training and extraction tests (a helper module, which pytest does not
+collect); the box's true geometry is known exactly, so IoU and coverage have an
+independent reference.
 """
 
 from __future__ import annotations

@@ -1,0 +1,285 @@
+"""The object, not the room: an oriented crop box and the default crop found without ground truth.
+
+The box follows nerfstudio's ``ns-export`` convention (``--obb-center``, ``--obb-rotation``,
+``--obb-scale``): a centre, roll-pitch-yaw angles in radians with ``R = Rz(yaw) Ry(pitch)
+Rx(roll)``, and the full side lengths; a point ``p`` is inside when
+``|R^T (p - center)| <= scale / 2`` on every axis.
+
+The default crop (:func:`automatic_crop`):
+
+- images with alpha or masks: the silhouette-carved scene box (the field holds nothing else);
+- images without: the matter of the field (grid nodes of high opacity) inside every training
+  camera's frustum (the region all cameras look at); up to two supporting planes (floor,
+  table, wall) found with open3d's ``segment_plane`` and removed with what lies behind them
+  (a plane counts as a support when it holds enough of the matter and spreads beyond the
+  rest of it: a slab, not one face of the object); then the largest connected component of
+  what is left, boxed with a small padding. The removed planes are part of the crop: points
+  behind them are dropped, and the object is completed down to its support.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from nerfreach.errors import NerfreachError
+from nerfreach.nerf.config import ExtractConfig
+
+
+def rotation_from_rpy(rpy) -> np.ndarray:
+    """``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (nerfstudio's ``OrientedBox.from_params``)."""
+    roll, pitch, yaw = (float(v) for v in rpy)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+@dataclass(frozen=True)
+class CropBox:
+    """An oriented box (ns-export convention) plus supporting planes removed with it."""
+
+    center: np.ndarray
+    """(3,) centre."""
+    rotation: np.ndarray
+    """(3,) roll, pitch, yaw in radians."""
+    scale: np.ndarray
+    """(3,) full side lengths (all positive)."""
+    planes: tuple[tuple[float, float, float, float], ...] = ()
+    """Removed supports ``(n, d)``: points with ``n . p < d`` are dropped (``n`` points to the
+    object)."""
+    method: str = "given"
+    """How the crop was chosen."""
+    details: dict = field(default_factory=dict)
+    """Figures of the automatic search (matter nodes, plane inliers, component size)."""
+
+    def __post_init__(self) -> None:
+        for name in ("center", "rotation", "scale"):
+            value = np.asarray(getattr(self, name), float).reshape(-1)
+            if value.shape != (3,) or not np.isfinite(value).all():
+                raise NerfreachError(f"crop {name}: expected 3 finite numbers, got {value}")
+            object.__setattr__(self, name, value)
+        if not (self.scale > 0).all():
+            raise NerfreachError(f"crop scale: expected 3 positive side lengths, got {self.scale}")
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The box's rotation matrix R (box axes as columns)."""
+        return rotation_from_rpy(self.rotation)
+
+    def local(self, points: np.ndarray) -> np.ndarray:
+        """Points (K, 3) in the box frame."""
+        return (np.asarray(points, float) - self.center) @ self.matrix
+
+    def in_box(self, points: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        """(K,) bool: inside the box (grown by ``tol``), planes not applied."""
+        return (np.abs(self.local(points)) <= self.scale / 2 + tol).all(axis=1)
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """(K,) bool: inside the box and in front of every removed plane."""
+        keep = self.in_box(points)
+        for *normal, offset in self.planes:
+            keep &= np.asarray(points, float) @ np.asarray(normal) >= offset
+        return keep
+
+    def corners(self) -> np.ndarray:
+        """(8, 3) corners (for drawing)."""
+        signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+        return self.center + (signs * self.scale / 2) @ self.matrix.T
+
+    def to_dict(self) -> dict:
+        """JSON-ready; :func:`parse_crop` reads it back from a file."""
+        return {
+            "center": self.center.tolist(),
+            "rotation": self.rotation.tolist(),
+            "scale": self.scale.tolist(),
+            "planes": [list(plane) for plane in self.planes],
+            "method": self.method,
+            **({"details": self.details} if self.details else {}),
+        }
+
+
+def parse_crop(text: str) -> CropBox | str:
+    """A crop from the command line: ``auto``, ``none``, a JSON file with ``center``,
+    ``rotation`` and ``scale`` (as written into ``metrics.json``), or nine comma-separated
+    numbers ``cx,cy,cz,roll,pitch,yaw,sx,sy,sz``. Returns ``"auto"``/``"none"`` as strings."""
+    if text in ("auto", "none"):
+        return text
+    path = Path(text)
+    if path.suffix.lower() == ".json" or path.is_file():
+        if not path.is_file():
+            raise NerfreachError(f"crop {path}: file not found")
+        try:
+            data = json.loads(path.read_text())
+            data = data.get("crop", data)
+            return CropBox(
+                center=data["center"],
+                rotation=data.get("rotation", (0.0, 0.0, 0.0)),
+                scale=data["scale"],
+                planes=tuple(tuple(float(v) for v in p) for p in data.get("planes", ())),
+                method=f"file {path}",
+            )
+        except (ValueError, KeyError, TypeError, AttributeError) as error:
+            raise NerfreachError(
+                f"crop {path}: expected JSON with center, rotation and scale ({error!r})"
+            ) from None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 9:
+        raise NerfreachError(
+            "crop: expected auto, none, a JSON file or cx,cy,cz,roll,pitch,yaw,sx,sy,sz;"
+            f" got {text!r}"
+        )
+    return CropBox(center=values[:3], rotation=values[3:6], scale=values[6:])
+
+
+def _in_all_frusta(cameras, points: np.ndarray) -> np.ndarray:
+    from nerfreach.nerf.sampling import project_points
+
+    keep = np.ones(len(points), bool)
+    for view in range(len(cameras.fx)):
+        uv, depth = project_points(cameras, view, points)
+        keep &= (
+            (depth > 1e-6)
+            & (uv[:, 0] >= 0)
+            & (uv[:, 0] <= cameras.width)
+            & (uv[:, 1] >= 0)
+            & (uv[:, 1] <= cameras.height)
+        )
+    return keep
+
+
+def _in_plane_extent(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Points projected into the plane's 2-D frame."""
+    helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
+    first = np.cross(normal, helper)
+    first /= np.linalg.norm(first)
+    second = np.cross(normal, first)
+    return np.stack([points @ first, points @ second], axis=1)
+
+
+def _find_support(points: np.ndarray, distance: float, config: ExtractConfig):
+    """A supporting plane ``(n, d)`` of ``points`` (n toward the rest), or None."""
+    import open3d
+
+    if len(points) < 50:
+        return None
+    cloud = open3d.geometry.PointCloud(open3d.utility.Vector3dVector(points))
+    open3d.utility.random.seed(0)  # RANSAC draws from open3d's generator
+    (a, b, c, d), inliers = cloud.segment_plane(
+        distance_threshold=distance, ransac_n=3, num_iterations=400
+    )
+    inliers = np.asarray(inliers, int)
+    if len(inliers) < config.plane_min_fraction * len(points):
+        return None
+    normal = np.array([a, b, c], float)
+    scale = np.linalg.norm(normal)
+    normal, offset = normal / scale, -d / scale
+    rest = np.setdiff1d(np.arange(len(points)), inliers)
+    if len(rest) < 10:
+        return None
+    signed = points[rest] @ normal - offset
+    if np.count_nonzero(signed > 0) < np.count_nonzero(signed < 0):
+        normal, offset = -normal, -offset
+        signed = -signed
+    above = rest[signed > distance]
+    if len(above) < 10:
+        return None
+    plane_2d = _in_plane_extent(points[inliers], normal)
+    rest_2d = _in_plane_extent(points[above], normal)
+    plane_area = np.prod(np.ptp(plane_2d, axis=0))
+    rest_area = np.prod(np.ptp(rest_2d, axis=0))
+    if plane_area <= 1.5 * rest_area:  # a face of the object, not a support beyond it
+        return None
+    return normal, float(offset), int(len(inliers))
+
+
+def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
+    """The default crop of a trained model, found without ground truth (module docstring)."""
+    from scipy import ndimage
+
+    config = config or ExtractConfig()
+    field_ = model.field
+    lower = field_.lower.cpu().numpy().astype(float)
+    upper = field_.upper.cpu().numpy().astype(float)
+    if model.masks is not None:
+        return CropBox(
+            center=(lower + upper) / 2,
+            rotation=(0.0, 0.0, 0.0),
+            scale=upper - lower,
+            method="scene box (the images carry alpha: the field holds only the object)",
+        )
+    voxel = field_.voxel_size
+    nodes, opacity = field_.density_nodes()
+    nodes, opacity = nodes.numpy().astype(float), opacity.numpy()
+    shape = field_.grid_shape
+    matter = opacity > config.crop_density_threshold
+    index = np.flatnonzero(matter)
+    index = index[_in_all_frusta(model.cameras, nodes[index])]
+    details = {"matter_nodes": int(matter.sum()), "in_all_views": int(len(index))}
+    if len(index) == 0:
+        raise NerfreachError(
+            f"model directory {model.model_dir}: no matter in the region all cameras see "
+            "(train longer, or give --crop)"
+        )
+    planes = []
+    distance = config.plane_distance_voxels * voxel
+    for _ in range(2):
+        support = _find_support(nodes[index], distance, config)
+        if support is None:
+            break
+        normal, offset, inliers = support
+        planes.append((*normal.tolist(), offset + distance))
+        index = index[nodes[index] @ normal >= offset + distance]
+        details[f"plane_{len(planes)}_inliers"] = inliers
+    grid = np.zeros(int(np.prod(shape)), bool)
+    grid[index] = True
+    grid = grid.reshape(shape)
+    joined = ndimage.binary_dilation(grid, iterations=1)
+    labels, count = ndimage.label(joined, structure=np.ones((3, 3, 3)))
+    sizes = ndimage.sum(grid, labels, index=np.arange(1, count + 1))
+    largest = int(np.argmax(sizes)) + 1
+    component = (labels == largest) & grid
+    details.update({"components": int(count), "component_nodes": int(component.sum())})
+    if planes:
+        details["support_gap"] = distance
+    points = nodes[component.reshape(-1)]
+    pad = config.crop_padding_voxels * voxel
+    box_lower, box_upper = points.min(axis=0) - pad, points.max(axis=0) + pad
+    return CropBox(
+        center=(box_lower + box_upper) / 2,
+        rotation=(0.0, 0.0, 0.0),
+        scale=box_upper - box_lower,
+        planes=tuple(planes),
+        method="automatic (matter in all views, supports removed, largest component)",
+        details=details,
+    )
+
+
+def complete_to_supports(points: np.ndarray, crop: CropBox, reach: float) -> np.ndarray:
+    """Adds, for kept points within ``reach`` of a removed support, their projection onto the
+    support itself (an object resting on a floor reaches down to it). A support lies
+    ``details["support_gap"]`` behind its plane (the inlier band that was removed)."""
+    gap = float(crop.details.get("support_gap", 0.0))
+    extra = []
+    for *normal, offset in crop.planes:
+        normal = np.asarray(normal)
+        height = points @ normal - offset
+        near = points[height <= reach]
+        if len(near):
+            extra.append(near - np.outer(near @ normal - (offset - gap), normal))
+    return np.vstack([points, *extra]) if extra else points

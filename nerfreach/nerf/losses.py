@@ -1,0 +1,101 @@
+"""The training losses of the radiance field, one function per term.
+
+:func:`training_loss` adds them with the weights of :class:`~nerfreach.nerf.config.LossConfig`
+and returns the parts separately, so the trainer logs each one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as functional
+
+from nerfreach.nerf.config import LossConfig
+from nerfreach.nerf.rendering import RenderOutput, segment_sum
+
+
+@dataclass
+class RayBatch:
+    """What the images say about one batch of rays."""
+
+    rgb: torch.Tensor
+    """(R, 3) target colours (composited over the known background where there is one)."""
+    alpha: torch.Tensor | None
+    """(R,) target opacity (image alpha or mask), or None where the images carry none."""
+    depth: torch.Tensor | None
+    """(R,) target z-depth in metres (0 = unknown), or None without depth."""
+    z_scale: torch.Tensor
+    """(R,) factor from distance along the ray to z-depth."""
+
+
+def photometric(output: RenderOutput, batch: RayBatch) -> torch.Tensor:
+    """Mean squared error of the composited colour."""
+    return functional.mse_loss(output.rgb, batch.rgb)
+
+
+def opacity(output: RenderOutput, batch: RayBatch) -> torch.Tensor:
+    """Mean squared error between accumulated opacity and the image alpha (0 without one)."""
+    if batch.alpha is None:
+        return output.opacity.new_zeros(())
+    return functional.mse_loss(output.opacity, batch.alpha)
+
+
+def opacity_entropy(output: RenderOutput) -> torch.Tensor:
+    """Mean binary entropy of the accumulated opacity (pushes it to 0 or 1)."""
+    value = output.opacity.clamp(1e-5, 1 - 1e-5)
+    return -(value * value.log() + (1 - value) * (1 - value).log()).mean()
+
+
+def depth(
+    output: RenderOutput, samples, batch: RayBatch, voxel_size: float, clamp: float
+) -> torch.Tensor:
+    """Mean over rays with a depth target of ``sum_i w_i min(((z_i - z) / voxel)^2, clamp)``
+    plus ``clamp`` times the transmittance left past the last sample (light that passes the
+    true surface counts as the largest error)."""
+    if batch.depth is None or samples.ray_index.numel() == 0:
+        return output.opacity.new_zeros(())
+    rays = batch.depth.shape[0]
+    sample_depth = samples.distances * batch.z_scale[samples.ray_index]
+    target = batch.depth[samples.ray_index]
+    error = ((sample_depth - target) / voxel_size).square().clamp(max=clamp) * (target > 0)
+    per_ray = segment_sum(output.weights * error, samples.ray_index, rays)
+    per_ray = per_ray + (1.0 - output.opacity) * clamp
+    has_target = batch.depth > 0
+    return (per_ray * has_target).sum() / has_target.sum().clamp_min(1)
+
+
+def total_variation(density: torch.Tensor) -> torch.Tensor:
+    """Mean squared difference of neighbouring cells of a (1, 1, X, Y, Z) grid."""
+    grid = density[0, 0]
+    return (
+        (grid[1:] - grid[:-1]).square().mean()
+        + (grid[:, 1:] - grid[:, :-1]).square().mean()
+        + (grid[:, :, 1:] - grid[:, :, :-1]).square().mean()
+    )
+
+
+def training_loss(
+    output: RenderOutput,
+    samples,
+    batch: RayBatch,
+    field,
+    config: LossConfig,
+    step: int,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The weighted sum of the terms, and each term (unweighted, detached) by name."""
+    parts = {"rgb": photometric(output, batch)}
+    total = config.rgb * parts["rgb"]
+    if batch.alpha is not None and config.opacity > 0:
+        parts["opacity"] = opacity(output, batch)
+        total = total + config.opacity * parts["opacity"]
+    if config.background_entropy > 0:
+        parts["entropy"] = opacity_entropy(output)
+        total = total + config.background_entropy * parts["entropy"]
+    if batch.depth is not None and config.depth > 0:
+        parts["depth"] = depth(output, samples, batch, field.voxel_size, config.depth_clamp)
+        total = total + config.depth * parts["depth"]
+    if config.total_variation > 0 and step % config.total_variation_every == 0:
+        parts["tv"] = total_variation(field.density)
+        total = total + config.total_variation * parts["tv"]
+    return total, {name: value.detach() for name, value in parts.items()}

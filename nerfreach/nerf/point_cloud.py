@@ -1,0 +1,220 @@
+"""Point clouds: from a trained field, cleaned with open3d, and the project's one PLY reader.
+
+The cloud of a field comes from the field only: expected depth rendered from the training
+cameras and back-projected where the accumulated opacity is high, together with the
+density-grid nodes whose one-voxel opacity is high (the captured depth images are never
+used). Rendering is capped (``ExtractConfig.max_depth_views`` views, each on a lattice of at
+most ``max_depth_pixels`` rays), so its cost does not grow with the capture's resolution.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from nerfreach.errors import NerfreachError
+from nerfreach.nerf.config import ExtractConfig
+
+
+@dataclass(frozen=True)
+class PointCloud:
+    """Points with optional colours, and what the field says about their accuracy."""
+
+    points: np.ndarray
+    """(K, 3) float64 positions."""
+    colours: np.ndarray | None = None
+    """(K, 3) colours in [0, 1], or None."""
+    depth_spread_m: float = 0.0
+    """Median over the back-projected (opaque) rays of the standard deviation of the
+    ray-termination distance: how far a back-projected point may sit from the surface."""
+    raw_points: int = 0
+    """Points before cleaning (0 = not recorded)."""
+    rendered_views: int = 0
+    """Training views rendered for expected-depth points."""
+    pixel_stride: int = 1
+    """Stride of the pixel lattice those views were rendered on."""
+
+    def __len__(self) -> int:
+        return int(len(self.points))
+
+    def select(self, keep: np.ndarray) -> PointCloud:
+        """The points where ``keep`` (a (K,) bool mask) is set."""
+        colours = None if self.colours is None else self.colours[keep]
+        return replace(self, points=self.points[keep], colours=colours)
+
+    def scaled(self, factor: float) -> PointCloud:
+        """Positions multiplied by ``factor`` (a change of units)."""
+        return replace(
+            self, points=self.points * factor, depth_spread_m=self.depth_spread_m * factor
+        )
+
+
+def _lattice_rays(cameras, index: int, stride: int):
+    """Rays through every ``stride``-th pixel (rows and columns) of one view."""
+    from nerfreach.nerf.sampling import camera_rays
+
+    offset = stride // 2
+    rows, cols = np.meshgrid(
+        np.arange(offset, cameras.height, stride),
+        np.arange(offset, cameras.width, stride),
+        indexing="ij",
+    )
+    if hasattr(cameras, "rays"):  # cameras with a lens model undistort their pixels
+        return cameras.rays(index, rows.ravel(), cols.ravel())
+    return camera_rays(
+        cameras.camera_to_world[index],
+        cameras.fx[index],
+        cameras.fy[index],
+        cameras.cx[index],
+        cameras.cy[index],
+        rows.ravel(),
+        cols.ravel(),
+    )
+
+
+def depth_views(count: int, config: ExtractConfig) -> np.ndarray:
+    """The training views rendered for depth points: at most ``max_depth_views``, spread."""
+    if count <= config.max_depth_views:
+        return np.arange(count)
+    return np.unique(np.round(np.linspace(0, count - 1, config.max_depth_views)).astype(int))
+
+
+@torch.no_grad()
+def field_point_cloud(model, config: ExtractConfig | None = None) -> PointCloud:
+    """The cloud of a :class:`~nerfreach.nerf.trainer.TrainedModel` (uncleaned).
+
+    Args:
+        model: the trained model (its field and training cameras).
+        config: which points to take and the rendering caps.
+    """
+    from nerfreach.nerf.rendering import render_rays, segment_sum
+
+    config = config or ExtractConfig()
+    field, trainer_config = model.field, model.config
+    device = field.lower.device
+    background = torch.tensor(trainer_config.background, dtype=torch.float32, device=device)
+    points, colours, spreads = [], [], []
+    cameras = model.cameras
+    views = depth_views(len(cameras.fx), config)
+    pixels = cameras.width * cameras.height
+    stride = max(1, math.ceil(math.sqrt(pixels / max(1, config.max_depth_pixels))))
+    if config.use_depth_points:
+        for index in views:
+            origins, directions, _ = _lattice_rays(cameras, int(index), stride)
+            origins = torch.as_tensor(origins, dtype=torch.float32, device=device)
+            directions = torch.as_tensor(directions, dtype=torch.float32, device=device)
+            for start in range(0, origins.shape[0], trainer_config.eval_chunk_rays):
+                chunk = slice(start, start + trainer_config.eval_chunk_rays)
+                output, samples = render_rays(
+                    field, origins[chunk], directions[chunk], trainer_config.sampling, background
+                )
+                keep = output.opacity > config.opacity_threshold
+                if not keep.any():
+                    continue
+                if samples.ray_index.numel() > 0:
+                    offset = samples.distances - output.distance[samples.ray_index]
+                    variance = segment_sum(
+                        output.weights * offset.square(), samples.ray_index, keep.numel()
+                    ) / output.opacity.clamp_min(1e-6)
+                    spreads.append(variance[keep].clamp_min(0).sqrt().cpu().numpy())
+                hit = origins[chunk][keep] + directions[chunk][keep] * output.distance[keep, None]
+                points.append(hit.cpu().numpy())
+                colours.append(output.rgb[keep].clamp(0, 1).cpu().numpy())
+    if config.use_grid_points:
+        nodes, opacity = field.density_nodes()
+        dense = nodes[opacity > config.density_threshold]
+        if dense.shape[0] > 0:
+            down = torch.tensor([[0.0, 0.0, -1.0]], device=device)
+            rgb = field.color(dense.to(device), down.expand(dense.shape[0], 3)).cpu().numpy()
+            points.append(dense.numpy())
+            colours.append(rgb)
+    spread = float(np.median(np.concatenate(spreads))) if spreads else 0.0
+    rendered = len(views) if config.use_depth_points else 0
+    if not points:
+        return PointCloud(np.zeros((0, 3)), None, spread, 0, rendered, stride)
+    cloud = np.concatenate(points).astype(np.float64)
+    return PointCloud(
+        points=cloud,
+        colours=np.concatenate(colours).astype(np.float64),
+        depth_spread_m=spread,
+        raw_points=len(cloud),
+        rendered_views=rendered,
+        pixel_stride=stride,
+    )
+
+
+def clean_point_cloud(
+    cloud: PointCloud, voxel_size: float, config: ExtractConfig | None = None
+) -> PointCloud:
+    """Voxel down-sampling then statistical outlier removal (open3d)."""
+    import open3d
+
+    config = config or ExtractConfig()
+    o3d_cloud = open3d.geometry.PointCloud(open3d.utility.Vector3dVector(cloud.points))
+    if cloud.colours is not None:
+        o3d_cloud.colors = open3d.utility.Vector3dVector(np.clip(cloud.colours, 0, 1))
+    if voxel_size > 0:
+        o3d_cloud = o3d_cloud.voxel_down_sample(voxel_size)
+    if config.outlier_neighbors > 0 and len(o3d_cloud.points) > config.outlier_neighbors + 1:
+        o3d_cloud, _ = o3d_cloud.remove_statistical_outlier(
+            nb_neighbors=config.outlier_neighbors, std_ratio=config.outlier_std_ratio
+        )
+    colours = np.asarray(o3d_cloud.colors) if o3d_cloud.has_colors() else None
+    return replace(
+        cloud,
+        points=np.asarray(o3d_cloud.points),
+        colours=colours,
+        raw_points=cloud.raw_points or len(cloud),
+    )
+
+
+def write_ply(path, points: np.ndarray, colours: np.ndarray | None = None) -> Path:
+    """Binary little-endian PLY with float x, y, z and (optionally) uchar red, green, blue."""
+    from nerfreach.io_utils import atomic_write_bytes
+
+    points = np.asarray(points, np.float32)
+    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    if colours is not None:
+        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    records = np.zeros(len(points), dtype=fields)
+    records["x"], records["y"], records["z"] = points.T
+    if colours is not None:
+        rgb = np.clip(np.round(np.asarray(colours) * 255), 0, 255).astype(np.uint8)
+        records["red"], records["green"], records["blue"] = rgb.T
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(points)}"]
+    header += [f"property float {n}" for n in "xyz"]
+    if colours is not None:
+        header += [f"property uchar {n}" for n in ("red", "green", "blue")]
+    header.append("end_header")
+    return atomic_write_bytes(path, ("\n".join(header) + "\n").encode("ascii") + records.tobytes())
+
+
+def read_ply(path) -> PointCloud:
+    """The points (and colours, if any) of a PLY point cloud or of a PLY mesh's vertices.
+
+    This is the project's one PLY reader (open3d; ASCII or binary, as ``ns-export`` writes).
+    Non-finite points are dropped.
+    """
+    import open3d
+
+    path = Path(path)
+    if not path.is_file():
+        raise NerfreachError(f"point cloud {path}: file not found")
+    with open(path, "rb") as stream:
+        if stream.read(3) != b"ply":
+            raise NerfreachError(f"point cloud {path}: not a PLY file (no 'ply' magic)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        o3d_cloud = open3d.io.read_point_cloud(str(path), format="ply")
+    points = np.asarray(o3d_cloud.points, dtype=np.float64)
+    colours = np.asarray(o3d_cloud.colors, dtype=np.float64) if o3d_cloud.has_colors() else None
+    finite = np.isfinite(points).all(axis=1) if points.size else np.ones(0, bool)
+    if not finite.all():
+        points = points[finite]
+        colours = None if colours is None else colours[finite]
+    return PointCloud(points=points.reshape(-1, 3), colours=colours, raw_points=len(points))

@@ -1,0 +1,154 @@
+"""Crop boxes (ns-export convention), the automatic crop of a room, units and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from nerf_box import box_dataset
+
+from nerfreach.cli import main
+from nerfreach.errors import NerfreachError
+from nerfreach.nerf.config import ExtractConfig, FieldConfig
+from nerfreach.nerf.crop import CropBox, automatic_crop, parse_crop, rotation_from_rpy
+from nerfreach.nerf.extract import hull_from_point_cloud, load_object_folder
+from nerfreach.nerf.field import VoxelRadianceField
+from nerfreach.nerf.point_cloud import write_ply
+from nerfreach.nerf.trainer import TrainedModel
+
+
+def test_rotation_matches_rotations_about_the_axes():
+    # independent reference: rotate e_x by yaw about z, then check each elementary rotation
+    yaw = 0.7
+    assert np.allclose(rotation_from_rpy((0, 0, yaw)) @ [1, 0, 0], [np.cos(yaw), np.sin(yaw), 0])
+    pitch = 0.3
+    assert np.allclose(
+        rotation_from_rpy((0, pitch, 0)) @ [0, 0, 1], [np.sin(pitch), 0, np.cos(pitch)]
+    )
+    roll = -0.4
+    assert np.allclose(rotation_from_rpy((roll, 0, 0)) @ [0, 1, 0], [0, np.cos(roll), np.sin(roll)])
+    r = rotation_from_rpy((roll, pitch, yaw))
+    assert np.allclose(
+        r,
+        rotation_from_rpy((0, 0, yaw))
+        @ rotation_from_rpy((0, pitch, 0))
+        @ rotation_from_rpy((roll, 0, 0)),
+    )
+    assert np.allclose(r.T @ r, np.eye(3))
+
+
+def test_oriented_box_contains_exactly_its_rotated_points():
+    rng = np.random.default_rng(0)
+    box = CropBox(center=(0.1, -0.2, 0.3), rotation=(0.2, -0.5, 1.1), scale=(0.4, 0.2, 0.1))
+    local = rng.uniform(-1, 1, size=(4000, 3)) * 0.3
+    world = local @ box.matrix.T + box.center
+    expected = (np.abs(local) <= box.scale / 2).all(axis=1)
+    assert np.array_equal(box.contains(world), expected) and expected.any() and not expected.all()
+    # the corners are the extreme points of the box, on its faces
+    assert np.allclose(np.abs(box.local(box.corners())), box.scale / 2)
+
+
+def test_parse_crop_forms_and_bad_scale(tmp_path):
+    assert parse_crop("auto") == "auto" and parse_crop("none") == "none"
+    box = parse_crop("0,0,0,0,0,0.5,1,2,3")
+    assert np.allclose(box.scale, [1, 2, 3]) and np.allclose(box.rotation, [0, 0, 0.5])
+    (tmp_path / "crop.json").write_text(json.dumps({"crop": box.to_dict()}))
+    again = parse_crop(str(tmp_path / "crop.json"))
+    assert np.allclose(again.center, box.center) and np.allclose(again.scale, box.scale)
+    with pytest.raises(NerfreachError, match="crop scale") as error:
+        parse_crop("0,0,0,0,0,0,1,0,1")
+    assert "\n" not in str(error.value)
+    with pytest.raises(NerfreachError, match="cx,cy,cz"):
+        parse_crop("1,2,3")
+
+
+def test_cli_crop_with_non_positive_scale_exits_2(tmp_path, capsys):
+    write_ply(tmp_path / "cloud.ply", np.random.default_rng(0).normal(size=(50, 3)))
+    status = main(
+        [
+            "hull",
+            str(tmp_path / "cloud.ply"),
+            "--out",
+            str(tmp_path / "o"),
+            "--crop",
+            "0,0,0,0,0,0,1,-1,1",
+        ]
+    )
+    error = capsys.readouterr().err.strip()
+    assert status == 2 and len(error.splitlines()) == 1 and "crop scale" in error
+
+
+def test_units_scale_the_hull_to_metres(tmp_path):
+    rng = np.random.default_rng(1)
+    points = rng.uniform(-1, 1, size=(500, 3)) * [2.0, 1.0, 0.5]
+    plain = hull_from_point_cloud(points, tmp_path / "plain", clean=False)
+    scaled = hull_from_point_cloud(points, tmp_path / "scaled", clean=False, metres_per_unit=0.1)
+    assert scaled["hull_volume_m3"] == pytest.approx(plain["hull_volume_m3"] * 1e-3, rel=1e-9)
+    hull = json.loads((tmp_path / "scaled" / "hull.json").read_text())
+    assert hull["metres_per_unit"] == 0.1 and hull["units"] == "m"
+    known = hull_from_point_cloud(points, tmp_path / "known", clean=False, known_size=0.5)
+    extent = np.ptp(load_object_folder(tmp_path / "known").points, axis=0).max()
+    assert extent == pytest.approx(0.5, rel=1e-6)
+    assert known["metres_per_unit"] == pytest.approx(0.5 / np.ptp(points, axis=0).max())
+    with pytest.raises(NerfreachError, match="metres_per_unit"):
+        hull_from_point_cloud(points, tmp_path / "bad", metres_per_unit=0.0)
+
+
+def test_crop_keeps_only_points_inside_and_is_recorded(tmp_path):
+    rng = np.random.default_rng(2)
+    inside = rng.uniform(-0.1, 0.1, size=(300, 3))
+    outside = rng.uniform(0.5, 1.0, size=(100, 3))
+    box = CropBox(center=(0, 0, 0), rotation=(0, 0, 0.3), scale=(0.5, 0.5, 0.5))
+    summary = hull_from_point_cloud(
+        np.vstack([inside, outside]), tmp_path / "o", clean=False, crop=box
+    )
+    assert summary["points"] == 300
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert np.allclose(metrics["crop"]["rotation"], [0, 0, 0.3]) and metrics["failed"] is False
+
+
+def _room_model() -> TrainedModel:
+    """A field holding a box-shaped object on a floor slab that spans the whole scene box,
+    seen by cameras without alpha (so the automatic crop must find the object)."""
+    dataset = box_dataset(views=12, size=32)
+    lower, upper = np.array([-0.5, -0.5, -0.3]), np.array([0.5, 0.5, 0.5])
+    field = VoxelRadianceField(lower, upper, FieldConfig(), num_voxels=50**3)
+    axes = [np.linspace(lower[i], upper[i], field.grid_shape[i]) for i in range(3)]
+    x, y, z = np.meshgrid(*axes, indexing="ij")
+    obj = (np.abs(x) <= 0.12) & (np.abs(y) <= 0.08) & (z >= -0.05) & (z <= 0.1)
+    floor = (z >= -0.1) & (z < -0.05)
+    raw = np.where(obj | floor, 20.0, -20.0)
+    field.density = torch.nn.Parameter(torch.tensor(raw, dtype=torch.float32)[None, None])
+    return TrainedModel(
+        field=field,
+        config=None,
+        cameras=dataset,
+        ground_truth_mesh=None,
+        step=0,
+        model_dir=None,
+        masks=None,
+    )
+
+
+def test_automatic_crop_finds_the_object_and_removes_its_support():
+    model = _room_model()
+    crop = automatic_crop(model, ExtractConfig())
+    assert len(crop.planes) >= 1
+    normal = np.asarray(crop.planes[0][:3])
+    assert abs(abs(normal[2]) - 1.0) < 1e-3  # the floor, not a face of the object
+    voxel = model.field.voxel_size
+    rng = np.random.default_rng(3)
+    object_points = rng.uniform([-0.12, -0.08, -0.03], [0.12, 0.08, 0.1], size=(2000, 3))
+    floor_points = np.column_stack(
+        [rng.uniform(-0.45, 0.45, (2000, 2)), rng.uniform(-0.1, -0.07, 2000)]
+    )
+    assert crop.contains(object_points).all()
+    assert not crop.contains(floor_points).any()
+    # the box hugs the object (within the padding and one node), not the room
+    lower = crop.center - crop.scale / 2
+    upper = crop.center + crop.scale / 2
+    pad = ExtractConfig().crop_padding_voxels * voxel + 2 * voxel
+    assert np.all(upper[:2] <= np.array([0.12, 0.08]) + pad)
+    assert np.all(lower[:2] >= -np.array([0.12, 0.08]) - pad)
