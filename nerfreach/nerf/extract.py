@@ -5,7 +5,7 @@ The cloud (:mod:`nerfreach.nerf.point_cloud`) is cropped to the object
 ``known_size`` of the object), hulled (:class:`nerfreach.geometry.Polytope`), optionally
 reduced to a facet budget (:func:`nerfreach.geometry.simplify`) and inflated by a margin.
 
-The object folder (this module is the one place that knows its layout):
+The object folder (its reader is :mod:`nerfreach.nerf.object_folder`):
 ``point_cloud.ply``, ``hull.obj``, ``hull.json`` (``A``, ``b``, ``vertices``, ``margin``,
 ``metres_per_unit``, ``flags``), ``point_cloud_hull.png`` (with the crop box),
 ``metrics.json`` (the crop, the units, the flags and, with a ground truth, ``iou``,
@@ -21,16 +21,22 @@ from __future__ import annotations
 import dataclasses
 import sys
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.geometry import Polytope, load_polytope_json, save_polytope_json, simplify
+from nerfreach.geometry import Polytope, save_polytope_json, simplify
 from nerfreach.io_utils import atomic_write_json, atomic_write_text
 from nerfreach.nerf.config import ExtractConfig
 from nerfreach.nerf.crop import CropBox, automatic_crop, complete_to_supports
+from nerfreach.nerf.object_folder import (
+    CLOUD_NAME,
+    HULL_NAME,
+    ObjectFolder,
+    load_object_folder,
+    load_object_polytope,
+)
 from nerfreach.nerf.point_cloud import (
     PointCloud,
     clean_point_cloud,
@@ -40,9 +46,6 @@ from nerfreach.nerf.point_cloud import (
 )
 from nerfreach.nerf.quality import hull_metrics, load_ground_truth
 from nerfreach.nerf.silhouette import silhouette_margin
-
-HULL_NAME = "hull.json"
-CLOUD_NAME = "point_cloud.ply"
 
 __all__ = [
     "CLOUD_NAME",
@@ -55,49 +58,6 @@ __all__ = [
     "read_ply",
     "write_ply",
 ]
-
-
-# --------------------------------------------------------------------- the object folder
-
-
-@dataclass(frozen=True)
-class ObjectFolder:
-    """An object as ``extract``/``hull`` wrote it: its hull and (when present) its cloud."""
-
-    polytope: Polytope
-    """The inflated hull (metres)."""
-    points: np.ndarray
-    """(K, 3) point cloud beside the hull ((0, 3) when there is none)."""
-    hull_path: Path
-    """The ``hull.json`` read."""
-
-
-def load_object_folder(path, point_cloud=None) -> ObjectFolder:
-    """Reads an object folder or a ``hull.json`` and the ``point_cloud.ply`` beside it.
-
-    Args:
-        path: the folder, or its ``hull.json``.
-        point_cloud: None (the PLY beside the hull, if any), a PLY path, or an (K, 3) array.
-    """
-    hull_path = Path(path)
-    if hull_path.is_dir():
-        hull_path = hull_path / HULL_NAME
-    if not hull_path.is_file():
-        raise NerfreachError(f"object {path}: no such hull file {hull_path}")
-    polytope = load_polytope_json(hull_path)
-    if point_cloud is None:
-        beside = hull_path.with_name(CLOUD_NAME)
-        points = read_ply(beside).points if beside.is_file() else np.zeros((0, polytope.dim))
-    elif isinstance(point_cloud, (str, Path)):
-        points = read_ply(point_cloud).points
-    else:
-        points = np.asarray(point_cloud, dtype=float).reshape(-1, polytope.dim)
-    return ObjectFolder(polytope=polytope, points=points, hull_path=hull_path)
-
-
-def load_object_polytope(object_dir_or_hull_json) -> Polytope:
-    """The hull of an object folder (its ``hull.json``) or of a hull.json file."""
-    return load_object_folder(object_dir_or_hull_json, point_cloud=np.zeros((0, 3))).polytope
 
 
 # ------------------------------------------------------------------------ the hull

@@ -15,7 +15,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from nerfreach.errors import NerfreachError
 from nerfreach.nerf.config import ExtractConfig
@@ -84,7 +83,6 @@ def depth_views(count: int, config: ExtractConfig) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, count - 1, config.max_depth_views)).astype(int))
 
 
-@torch.no_grad()
 def field_point_cloud(model, config: ExtractConfig | None = None) -> PointCloud:
     """The cloud of a :class:`~nerfreach.nerf.trainer.TrainedModel` (uncleaned).
 
@@ -92,9 +90,17 @@ def field_point_cloud(model, config: ExtractConfig | None = None) -> PointCloud:
         model: the trained model (its field and training cameras).
         config: which points to take and the rendering caps.
     """
+    import torch
+
+    with torch.no_grad():
+        return _field_point_cloud(model, config or ExtractConfig())
+
+
+def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
+    import torch
+
     from nerfreach.nerf.rendering import render_rays, segment_sum
 
-    config = config or ExtractConfig()
     field, trainer_config = model.field, model.config
     device = field.lower.device
     background = torch.tensor(trainer_config.background, dtype=torch.float32, device=device)

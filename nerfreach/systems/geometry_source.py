@@ -11,14 +11,15 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
 from nerfreach.errors import NerfreachError
-from nerfreach.geometry import Polytope, load_polytope_json
+from nerfreach.geometry import Polytope
+from nerfreach.nerf.object_folder import load_object_folder
+from nerfreach.nerf.point_cloud import read_ply
 
 ROLES = ("ego", "obstacle", "goal")
 """The roles an object can play. ``ego`` is the robot's own body."""
@@ -26,17 +27,7 @@ ROLES = ("ego", "obstacle", "goal")
 
 def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
     """Reads the points of a PLY point cloud (or mesh vertices) as an ``(N, 3)`` array."""
-    import trimesh
-
-    path = Path(path)
-    try:
-        loaded = trimesh.load(path, process=False)
-    except Exception as error:  # trimesh raises many kinds of error for bad files
-        raise NerfreachError(f"{path}: not a readable point cloud ({error})") from error
-    points = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise NerfreachError(f"{path}: expected 3-D points, got an array of shape {points.shape}")
-    return points
+    return read_ply(path).points
 
 
 class NerfGeometrySource(LeafSystem):
@@ -221,23 +212,11 @@ def _load_object(
 ) -> tuple[Polytope, np.ndarray]:
     """Returns the object's polytope and point cloud, both in the object frame."""
     if isinstance(object_polytope, Polytope):
-        polytope = object_polytope
-        default_cloud_path = None
-    else:
-        hull_path = Path(object_polytope)
-        if hull_path.is_dir():
-            hull_path = hull_path / "hull.json"
-        if not hull_path.is_file():
-            raise NerfreachError(f"object_polytope: no such hull file {hull_path}")
-        polytope = load_polytope_json(hull_path)
-        default_cloud_path = hull_path.with_name("point_cloud.ply")
-    if point_cloud is None:
-        if default_cloud_path is not None and default_cloud_path.is_file():
-            cloud = read_point_cloud(default_cloud_path)
-        else:
-            cloud = np.zeros((0, polytope.dim))
-    elif isinstance(point_cloud, (str, os.PathLike)):
-        cloud = read_point_cloud(point_cloud)
-    else:
-        cloud = np.asarray(point_cloud, dtype=float).reshape(-1, polytope.dim)
-    return polytope, cloud
+        if point_cloud is None:
+            return object_polytope, np.zeros((0, object_polytope.dim))
+        if isinstance(point_cloud, (str, os.PathLike)):
+            return object_polytope, read_point_cloud(point_cloud)
+        cloud = np.asarray(point_cloud, dtype=float).reshape(-1, object_polytope.dim)
+        return object_polytope, cloud
+    loaded = load_object_folder(object_polytope, point_cloud)
+    return loaded.polytope, loaded.points
