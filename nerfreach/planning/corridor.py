@@ -59,7 +59,7 @@ class CorridorSettings:
 
     max_regions: int = 64
     """Region budget (>= 1); the corridor is "corridor incomplete" when it runs out."""
-    region_radius: float = 1.5
+    region_radius: float = 1.0
     """Half-side of the box around each seed that bounds its region (> 0). Only the
     obstacles whose bounding box meets it are passed to Iris."""
     overlap_backoff: float = 0.3

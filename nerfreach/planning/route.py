@@ -421,7 +421,9 @@ def _coarse_distance(grid: _Grid, clearance: float, targets: dict[int, float], b
     padded = np.zeros(tuple(int(v) * block for v in coarse_shape), dtype=bool)
     padded[: shape[0], : shape[1], : shape[2]] = grid.slack > clearance
     cx, cy, cz = coarse_shape
-    passable = padded.reshape(cx, block, cy, block, cz, block).any(axis=(1, 3, 5))
+    passable: np.ndarray = np.asarray(
+        padded.reshape(cx, block, cy, block, cz, block).any(axis=(1, 3, 5))
+    )
     index = np.arange(passable.size).reshape(coarse_shape)
     rows, cols, weights = [], [], []
     for offset in _OFFSETS:

@@ -28,20 +28,37 @@ from nerfreach.errors import NerfreachError
 from nerfreach.scenarios.schema import (
     OBJECT_KINDS,
     RESERVED_KEYS,
+    WALL_AXES,
     ObjectSpec,
     Scenario,
     field_names,
 )
 
+MPC_MODES = ("facets", "corridor")
+"""The values of ``mpc.mode`` (the same as ``nerfreach.planning.MPC_MODES``; a test keeps
+them equal, so loading a scenario does not import the planner)."""
+
 __all__ = ["PACKAGED_SCENARIOS", "load_scenario", "scenario_path", "validate_scenario"]
 
-PACKAGED_SCENARIOS = ("s1", "s2", "wall")
+PACKAGED_SCENARIOS = (
+    "s1",
+    "s2",
+    "wall",
+    "forest",
+    "window",
+    "slalom",
+    "bugtrap",
+    "maze",
+    "clutter100",
+    "clutter1000",
+    "noroute",
+)
 """Names of the scenario files shipped in this package."""
 
 
 def scenario_path(name: str) -> Path:
-    """The path of a packaged scenario file ("s1", "s2" or "wall"; a ".yaml" suffix is
-    optional)."""
+    """The path of a packaged scenario file (one of :data:`PACKAGED_SCENARIOS`; a ".yaml"
+    suffix is optional)."""
     stem = name[:-5] if name.endswith(".yaml") else name
     path = Path(__file__).resolve().parent / f"{stem}.yaml"
     if stem not in PACKAGED_SCENARIOS or not path.is_file():
@@ -71,7 +88,7 @@ def load_scenario(path: str | os.PathLike, seed: int | None = None) -> Scenario:
         raise NerfreachError(f"scenario file {path} does not exist")
     try:
         raw = yaml_load(filename=str(path))
-    except Exception as error:  # noqa: BLE001 - yaml raises several parser error types
+    except Exception as error:  # yaml raises several parser error types
         raise NerfreachError(f"{path}: not valid YAML: {_first_line(error)}") from None
     if not isinstance(raw, dict):
         raise NerfreachError(
@@ -80,7 +97,7 @@ def load_scenario(path: str | os.PathLike, seed: int | None = None) -> Scenario:
     _check_raw(raw, Scenario, "", path)
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(path), defaults=Scenario())
-    except Exception as error:  # noqa: BLE001 - Drake raises RuntimeError/ValueError/...
+    except Exception as error:  # Drake raises RuntimeError/ValueError/...
         raise NerfreachError(f"{path}: {_first_line(error)}") from None
     folder = path.resolve().parent
     scenario = dataclasses.replace(
@@ -242,6 +259,54 @@ def _check_object(scenario: Scenario, where: str, spec: ObjectSpec, allowed: tup
             _fail(scenario, f"{where}.path", f"file {spec.path} does not exist")
 
 
+def _check_pair(scenario: Scenario, where: str, value: list[float], positive: bool = False):
+    if len(value) != 2 or not all(math.isfinite(float(item)) for item in value):
+        _fail(scenario, where, f"expected 2 finite numbers [u, v], got {_describe(value)}")
+    if positive and any(item <= 0 for item in value):
+        _fail(scenario, where, f"expected each entry > 0, got {value}")
+
+
+def _check_walls(scenario: Scenario) -> None:
+    for index, wall in enumerate(scenario.walls):
+        where = f"walls[{index}]"
+        if wall.axis not in WALL_AXES:
+            _fail(
+                scenario,
+                f"{where}.axis",
+                f"expected one of {', '.join(WALL_AXES)}, got {wall.axis!r}",
+            )
+        _check_scalar(scenario, f"{where}.position", wall.position, -math.inf, strict=True)
+        _check_scalar(scenario, f"{where}.thickness", wall.thickness, 0.0, strict=True)
+        for number, opening in enumerate(wall.openings):
+            _check_pair(scenario, f"{where}.openings[{number}].center", opening.center)
+            _check_pair(scenario, f"{where}.openings[{number}].size", opening.size, True)
+
+
+def _check_pillars(scenario: Scenario) -> None:
+    pillars = scenario.pillars
+    if pillars.count < 0:
+        _fail(scenario, "pillars.count", f"expected >= 0, got {pillars.count}")
+    _check_scalar(scenario, "pillars.side", pillars.side, 0.0, strict=True)
+    _check_scalar(scenario, "pillars.height", pillars.height, 0.0, strict=False)
+    _check_pair(scenario, "pillars.lower", pillars.lower)
+    _check_pair(scenario, "pillars.upper", pillars.upper)
+    for axis, (low, high) in enumerate(zip(pillars.lower, pillars.upper, strict=True)):
+        if high < low:
+            _fail(
+                scenario,
+                "pillars.upper",
+                f"expected each entry >= pillars.lower (axis {axis}: {high:g} < {low:g})",
+            )
+    _check_scalar(scenario, "pillars.min_spacing", pillars.min_spacing, 0.0, strict=False)
+    _check_scalar(scenario, "pillars.clearance", pillars.clearance, 0.0, strict=False)
+    if pillars.max_tries < pillars.count:
+        _fail(
+            scenario,
+            "pillars.max_tries",
+            f"expected >= count ({pillars.count}), got {pillars.max_tries}",
+        )
+
+
 def validate_scenario(scenario: Scenario) -> None:
     """Checks every field's value (not the geometry; see ``resolve_scenario`` for that).
 
@@ -284,6 +349,8 @@ def validate_scenario(scenario: Scenario) -> None:
             "random_obstacles.max_tries",
             f"expected >= count ({random.count}), got {random.max_tries}",
         )
+    _check_walls(scenario)
+    _check_pillars(scenario)
     dynamics = scenario.dynamics
     _check_scalar(scenario, "dynamics.actuation_error", dynamics.actuation_error, 0.0, False)
     _check_scalar(
@@ -317,6 +384,24 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_scalar(scenario, "mpc.control_period_s", mpc.control_period_s, 0.0, strict=True)
     for name in ("goal_weight", "running_goal_weight", "input_weight"):
         _check_scalar(scenario, f"mpc.{name}", getattr(mpc, name), 0.0, strict=False)
+    if mpc.mode not in MPC_MODES:
+        _fail(scenario, "mpc.mode", f"expected one of {', '.join(MPC_MODES)}, got {mpc.mode!r}")
+    _check_scalar(scenario, "mpc.route_resolution", mpc.route_resolution, 0.0, strict=True)
+    _check_scalar(scenario, "mpc.route_clearance", mpc.route_clearance, 0.0, strict=False)
+    _check_scalar(
+        scenario,
+        "mpc.route_preferred_clearance",
+        mpc.route_preferred_clearance,
+        mpc.route_clearance,
+        strict=False,
+    )
+    if mpc.corridor_max_regions < 1:
+        _fail(
+            scenario, "mpc.corridor_max_regions", f"expected >= 1, got {mpc.corridor_max_regions}"
+        )
+    _check_scalar(
+        scenario, "mpc.corridor_region_radius", mpc.corridor_region_radius, 0.0, strict=True
+    )
     _check_scalar(scenario, "duration_s", scenario.duration_s, 0.0, strict=True)
     _check_scalar(scenario, "goal_tolerance_m", scenario.goal_tolerance_m, 0.0, strict=False)
     _check_scalar(scenario, "reach_lookahead_s", scenario.reach_lookahead_s, 0.0, strict=True)

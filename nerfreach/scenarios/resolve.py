@@ -13,13 +13,18 @@ Usage::
     resolved.start_state    # (6,) [position; velocity]
     resolved.dynamics, resolved.mpc, resolved.duration_s, resolved.reach_lookahead_s
     resolved.mpc_settings()   # nerfreach.planning.MpcSettings built from the scenario
+    resolved.route_settings, resolved.corridor_settings   # corridor mode's settings
     resolved.goal_reached(position)
     resolved.scene_dict()     # {"arena": {A, b, vertices}, "body", "goal", "obstacles": [...]}
 
 Checks (one-line ``NerfreachError`` naming the field): the body does not fit in the arena;
 the start position is outside the arena shrunk by the body or inside an obstacle's C-space
 obstacle (obstacle ⊕ −body); the goal set does not meet the free arena or lies inside the
-obstacles; a random cuboid cannot be placed within ``random_obstacles.max_tries`` draws.
+obstacles; a random cuboid or a pillar cannot be placed within ``max_tries`` draws.
+
+Obstacles come in this order: the explicit ``obstacles``, the ``walls`` (each split into
+boxes around its openings, labelled ``walls[i].part[j]``), the ``pillars`` and the
+``random_obstacles``.
 """
 
 from __future__ import annotations
@@ -34,9 +39,22 @@ import numpy as np
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle, load_polytope_json
 from nerfreach.scenarios.loading import validate_scenario
-from nerfreach.scenarios.schema import DynamicsSpec, MpcSpec, ObjectSpec, Scenario
+from nerfreach.scenarios.schema import (
+    WALL_AXES,
+    DynamicsSpec,
+    MpcSpec,
+    ObjectSpec,
+    Scenario,
+    WallSpec,
+)
 
-__all__ = ["ResolvedScenario", "free_box", "object_polytope", "resolve_scenario"]
+__all__ = [
+    "ResolvedScenario",
+    "free_box",
+    "object_polytope",
+    "resolve_scenario",
+    "wall_boxes",
+]
 
 _GOAL_SAMPLES = 256
 """Points of the goal set tested for being free (vertices, centre and interior points)."""
@@ -110,8 +128,47 @@ class ResolvedScenario:
         return Polytope.box(self.free_lower, self.free_upper)
 
     def cspace_obstacles(self) -> list[Polytope]:
-        """C_i = O_i ⊕ (−S) for every obstacle (exact; computed on each call)."""
-        return [cspace_obstacle(obstacle, self.body) for obstacle in self.obstacles]
+        """C_i = O_i ⊕ (−S) for every obstacle (exact; computed once, a new list each call).
+
+        A box obstacle with a box body gives a box, built directly.
+        """
+        key = (id(self.body), tuple(id(obstacle) for obstacle in self.obstacles))
+        cached = self.__dict__.get("_cspace_cache")
+        if cached is not None and cached[0] == key:
+            return list(cached[1])
+        cache: list[Polytope] = []
+        body_box = _box_corners(self.body)
+        for obstacle in self.obstacles:
+            obstacle_box = _box_corners(obstacle) if body_box is not None else None
+            if body_box is not None and obstacle_box is not None:
+                cache.append(
+                    Polytope.box(obstacle_box[0] - body_box[1], obstacle_box[1] - body_box[0])
+                )
+            else:
+                cache.append(cspace_obstacle(obstacle, self.body))
+        self.__dict__["_cspace_cache"] = (key, cache)
+        return list(cache)
+
+    @property
+    def route_settings(self):
+        """The route search's ``nerfreach.planning.route.RouteSettings`` (corridor mode)."""
+        from nerfreach.planning.route import RouteSettings
+
+        return RouteSettings(
+            resolution=float(self.mpc.route_resolution),
+            clearance=float(self.mpc.route_clearance),
+            preferred_clearance=float(self.mpc.route_preferred_clearance),
+        )
+
+    @property
+    def corridor_settings(self):
+        """The corridor's ``nerfreach.planning.corridor.CorridorSettings`` (corridor mode)."""
+        from nerfreach.planning.corridor import CorridorSettings
+
+        return CorridorSettings(
+            max_regions=int(self.mpc.corridor_max_regions),
+            region_radius=float(self.mpc.corridor_region_radius),
+        )
 
     def goal_distance(self, position: np.ndarray) -> float:
         """Euclidean distance from ``position`` to the goal set (0 inside)."""
@@ -138,6 +195,7 @@ class ResolvedScenario:
             "goal_weight": self.mpc.goal_weight,
             "running_goal_weight": self.mpc.running_goal_weight,
             "input_weight": self.mpc.input_weight,
+            "mode": self.mpc.mode,
         }
         accepted = {item.name for item in dataclasses.fields(MpcSettings)}
         return MpcSettings(**{key: value for key, value in values.items() if key in accepted})
@@ -237,6 +295,125 @@ def free_box(arena_lower, arena_upper, body: Polytope) -> tuple[np.ndarray, np.n
     lower = np.asarray(arena_lower, dtype=float) - vertices.min(axis=0)
     upper = np.asarray(arena_upper, dtype=float) - vertices.max(axis=0)
     return lower, upper
+
+
+def _box_corners(polytope: Polytope) -> tuple[np.ndarray, np.ndarray] | None:
+    """(lower, upper) when ``polytope`` is an axis-aligned box, else None."""
+    A = np.asarray(polytope.A)
+    if polytope.num_facets != 6 or polytope.num_vertices != 8:
+        return None
+    if not np.all(np.sum(np.abs(A) > 1e-12, axis=1) == 1):
+        return None
+    vertices = np.asarray(polytope.vertices)
+    return vertices.min(axis=0), vertices.max(axis=0)
+
+
+def wall_boxes(
+    wall: WallSpec, arena_lower: np.ndarray, arena_upper: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The wall as axis-aligned boxes ``(lower, upper)``: its slab across the arena minus
+    the openings (clipped to the arena), cut into strips along the wall's first in-plane
+    axis and merged along the second."""
+    normal = WALL_AXES.index(wall.axis)
+    u_axis, v_axis = [axis for axis in range(3) if axis != normal]
+    low_u, high_u = float(arena_lower[u_axis]), float(arena_upper[u_axis])
+    low_v, high_v = float(arena_lower[v_axis]), float(arena_upper[v_axis])
+    holes = []
+    for opening in wall.openings:
+        cu, cv = (float(value) for value in opening.center)
+        su, sv = (float(value) / 2.0 for value in opening.size)
+        hole = (
+            max(cu - su, low_u),
+            min(cu + su, high_u),
+            max(cv - sv, low_v),
+            min(cv + sv, high_v),
+        )
+        if hole[0] < hole[1] and hole[2] < hole[3]:
+            holes.append(hole)
+    cuts_u = sorted({low_u, high_u, *(h[0] for h in holes), *(h[1] for h in holes)})
+    cuts_v = sorted({low_v, high_v, *(h[2] for h in holes), *(h[3] for h in holes)})
+    strips: list[tuple[float, float, float, float]] = []  # (u0, u1, v0, v1)
+    for u0, u1 in zip(cuts_u[:-1], cuts_u[1:], strict=True):
+        mid_u = 0.5 * (u0 + u1)
+        start = None
+        for v0, v1 in zip(cuts_v[:-1], cuts_v[1:], strict=True):
+            mid_v = 0.5 * (v0 + v1)
+            solid = not any(h[0] < mid_u < h[1] and h[2] < mid_v < h[3] for h in holes)
+            if solid and start is None:
+                start = v0
+            if not solid and start is not None:
+                strips.append((u0, u1, start, v0))
+                start = None
+        if start is not None:
+            strips.append((u0, u1, start, cuts_v[-1]))
+    # Merge neighbouring strips with the same v-interval.
+    merged: list[list[float]] = []
+    for u0, u1, v0, v1 in strips:
+        for item in merged:
+            if item[1] == u0 and item[2] == v0 and item[3] == v1:
+                item[1] = u1
+                break
+        else:
+            merged.append([u0, u1, v0, v1])
+    boxes = []
+    half = float(wall.thickness) / 2.0
+    for u0, u1, v0, v1 in merged:
+        lower, upper = np.zeros(3), np.zeros(3)
+        lower[normal], upper[normal] = wall.position - half, wall.position + half
+        lower[u_axis], upper[u_axis] = u0, u1
+        lower[v_axis], upper[v_axis] = v0, v1
+        boxes.append((lower, upper))
+    return boxes
+
+
+def _pillars(
+    scenario: Scenario, body: Polytope, start: np.ndarray, goal: Polytope
+) -> list[Polytope]:
+    """Seeded rejection sampling of full- (or given-) height square pillars with a minimum
+    spacing between centres, whose C-space box keeps clear of the start and the goal."""
+    spec = scenario.pillars
+    if spec.count == 0:
+        return []
+    arena_lower = np.asarray(scenario.arena.lower, dtype=float)
+    arena_upper = np.asarray(scenario.arena.upper, dtype=float)
+    bottom = arena_lower[2]
+    top = arena_upper[2] if spec.height == 0 else bottom + spec.height
+    goal_vertices = np.asarray(goal.vertices, dtype=float)
+    goal_lower, goal_upper = goal_vertices.min(axis=0), goal_vertices.max(axis=0)
+    body_vertices = np.asarray(body.vertices, dtype=float)
+    body_min, body_max = body_vertices.min(axis=0), body_vertices.max(axis=0)
+    # A seed of its own, so that adding pillars does not change the random cuboids.
+    generator = np.random.default_rng([scenario.seed, 1])
+    half = spec.side / 2.0
+    centres: list[np.ndarray] = []
+    pillars: list[Polytope] = []
+    tries = 0
+    while len(pillars) < spec.count:
+        if tries >= spec.max_tries:
+            _fail(
+                scenario,
+                "pillars",
+                f"placed only {len(pillars)} of {spec.count} pillars in max_tries="
+                f"{spec.max_tries} draws (min_spacing={spec.min_spacing:g} m, clearance="
+                f"{spec.clearance:g} m from the start and the goal); lower count or spacing, "
+                "or enlarge the rectangle",
+            )
+        tries += 1
+        centre = generator.uniform(spec.lower, spec.upper)
+        if centres and np.min(np.linalg.norm(np.asarray(centres) - centre, axis=1)) < (
+            spec.min_spacing
+        ):
+            continue
+        lower = np.array([centre[0] - half, centre[1] - half, bottom])
+        upper = np.array([centre[0] + half, centre[1] + half, top])
+        cspace_lower, cspace_upper = lower - body_max, upper - body_min
+        if _box_box_distance(cspace_lower, cspace_upper, start, start) <= spec.clearance:
+            continue
+        if _box_box_distance(cspace_lower, cspace_upper, goal_lower, goal_upper) <= spec.clearance:
+            continue
+        centres.append(centre)
+        pillars.append(Polytope.box(lower, upper))
+    return pillars
 
 
 def _box_box_distance(lower_a, upper_a, lower_b, upper_b) -> float:
@@ -350,6 +527,10 @@ def resolve_scenario(scenario: Scenario) -> ResolvedScenario:
     for index, spec in enumerate(scenario.obstacles):
         obstacles.append(object_polytope(spec, f"obstacles[{index}]", origin))
         labels.append(f"obstacles[{index}]")
+    for index, wall in enumerate(scenario.walls):
+        for part, (lower, upper) in enumerate(wall_boxes(wall, arena_lower, arena_upper)):
+            obstacles.append(Polytope.box(lower, upper))
+            labels.append(f"walls[{index}].part[{part}]")
 
     # The goal set must have free points: inside Ω ⊖ S and outside every C-space obstacle.
     samples = _goal_samples(goal)
@@ -384,6 +565,10 @@ def resolve_scenario(scenario: Scenario) -> ResolvedScenario:
             f"the goal set lies inside {', '.join(blocking)} (C-space obstacles with the robot "
             "body): no free goal position",
         )
+
+    pillars = _pillars(scenario, body, start, goal)
+    obstacles.extend(pillars)
+    labels.extend(f"pillars[{index}]" for index in range(len(pillars)))
 
     random_cuboids = _random_cuboids(scenario, body, start, goal)
     obstacles.extend(random_cuboids)

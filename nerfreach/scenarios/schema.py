@@ -14,8 +14,10 @@ A scenario file looks like::
       - {kind: box, size: [1, 1, 2], position: [4, 4, 1]}
       - {kind: hull, path: objects/tree/hull.json, position: [2, 5, 0]}
     random_obstacles: {count: 8, min_size: [0.5, 0.5, 0.5], max_size: [2.5, 2.5, 2.5]}
+    pillars: {count: 0}        # seeded full-height pillars with a minimum spacing
+    walls: []                  # walls across the arena with rectangular openings
     dynamics: {max_acceleration: 2.0, max_speed: 2.0, actuation_error: 0.05}
-    mpc: {horizon: 20, control_period_s: 0.1}
+    mpc: {horizon: 20, control_period_s: 0.1, mode: facets}
     duration_s: 30
 
 Programmatic changes use :func:`dataclasses.replace`, e.g. the demo's NeRF body::
@@ -28,17 +30,24 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "OBJECT_KINDS",
+    "WALL_AXES",
     "ArenaSpec",
     "DynamicsSpec",
     "MpcSpec",
     "ObjectSpec",
+    "OpeningSpec",
+    "PillarsSpec",
     "RandomObstacles",
     "Scenario",
     "StartSpec",
+    "WallSpec",
 ]
 
 OBJECT_KINDS = ("point", "box", "hull", "builtin", "mesh")
 """The kinds of :class:`ObjectSpec`."""
+
+WALL_AXES = ("x", "y", "z")
+"""The values of :attr:`WallSpec.axis`."""
 
 
 def _zeros() -> list[float]:
@@ -135,6 +144,82 @@ class RandomObstacles:
 
 
 @dataclass
+class PillarsSpec:
+    """A seeded generator of vertical pillars (square cuboids) with a minimum spacing.
+
+    Pillar centres are drawn uniformly in the rectangle [``lower``, ``upper``] of the x-y
+    plane; a draw is rejected when its centre is closer than ``min_spacing`` (in x-y) to an
+    earlier pillar's, or when its C-space obstacle (pillar ⊕ −body, by bounding boxes)
+    comes within ``clearance`` of the start or the goal set. After ``max_tries`` rejected
+    draws in total the scenario is an error. Pillars are added after the explicit
+    obstacles and the walls.
+    """
+
+    count: int = 0
+    """Number of pillars (>= 0)."""
+
+    side: float = 0.3
+    """Edge of the pillars' square cross-section, metres (> 0)."""
+
+    height: float = 0.0
+    """Pillar height from the arena's floor, metres (>= 0); 0 means the arena's full
+    height (floor to ceiling, so nothing can pass above or below)."""
+
+    lower: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """Lower corner [x, y] of the rectangle the centres are drawn in, metres."""
+
+    upper: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    """Upper corner [x, y] of that rectangle (each >= the lower one), metres."""
+
+    min_spacing: float = 1.25
+    """Smallest distance between two pillar centres in the x-y plane, metres (>= 0)."""
+
+    clearance: float = 0.3
+    """Free distance kept around the start and the goal set in C-space, metres (>= 0)."""
+
+    max_tries: int = 10000
+    """Total number of draws before giving up (>= count)."""
+
+
+@dataclass
+class OpeningSpec:
+    """A rectangular opening (window, slot) in a :class:`WallSpec`.
+
+    Coordinates are in the wall's plane: ``(u, v)`` are the two world axes other than the
+    wall's normal, in order (normal x: (y, z); normal y: (x, z); normal z: (x, y)). An
+    opening may reach past the arena's sides (a slot open to the side).
+    """
+
+    center: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """Centre [u, v] of the opening, metres."""
+
+    size: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    """Width and height [u, v] of the opening, metres (each > 0)."""
+
+
+@dataclass
+class WallSpec:
+    """A wall across the whole arena, normal to one axis, with rectangular openings.
+
+    The wall is the slab ``|x_axis − position| <= thickness / 2`` over the arena's full
+    extent in the two other axes, minus the openings; it becomes a few axis-aligned boxes
+    (labelled ``walls[i].part[j]``). Without openings it separates the arena in two.
+    """
+
+    axis: str = "x"
+    """The wall's normal: "x", "y" or "z"."""
+
+    position: float = 0.0
+    """Coordinate of the wall's mid-plane along ``axis``, metres."""
+
+    thickness: float = 0.2
+    """Wall thickness, metres (> 0)."""
+
+    openings: list[OpeningSpec] = field(default_factory=list)
+    """The openings (may be empty)."""
+
+
+@dataclass
 class DynamicsSpec:
     """Double-integrator limits and the uncertainty model (boxes, per axis)."""
 
@@ -178,6 +263,32 @@ class MpcSpec:
     input_weight: float = 0.05
     """Weight of the input effort sum ||u_k||^2 (>= 0)."""
 
+    mode: str = "facets"
+    """The MPC's obstacle constraints (``nerfreach.planning.MPC_MODES``): "facets" (the
+    paper's form, one separating facet per obstacle and step) or "corridor" (DESIGN §6b: a
+    route through the free C-space, convex Iris regions along it, and per step the rows of
+    one region shrunk by the error tube; the rows do not grow with the obstacle count)."""
+
+    route_resolution: float = 0.1
+    """Corridor mode: grid spacing of the route search, metres (> 0). A C-space passage of
+    width w is found when w/2 exceeds about route_clearance + route_resolution; the search
+    halves the spacing once when it finds no route."""
+
+    route_clearance: float = 0.02
+    """Corridor mode: the least clearance of the route from the C-space obstacles, metres
+    (>= 0). Use the error tube a few steps ahead (the route carries no safety)."""
+
+    route_preferred_clearance: float = 0.25
+    """Corridor mode: the clearance the route prefers, so that it runs through the middle
+    of passages, metres (>= route_clearance)."""
+
+    corridor_max_regions: int = 64
+    """Corridor mode: region budget of the corridor (>= 1)."""
+
+    corridor_region_radius: float = 1.0
+    """Corridor mode: each region lies in a box of this half-side around its seed, metres
+    (> 0); only the obstacles that meet the box are passed to Iris."""
+
     global_guide: bool = False
     """Track a global guide (DESIGN §6, last bullet): at initialization the controller grows
     Iris regions in the free C-space and finds a path from the start to the goal through them
@@ -216,7 +327,13 @@ class Scenario:
     """Explicit obstacles, any kind except "point" (an obstacle may come from a NeRF hull)."""
 
     random_obstacles: RandomObstacles = field(default_factory=RandomObstacles)
-    """Random cuboid obstacles, added after the explicit ones."""
+    """Random cuboid obstacles, added after the explicit ones, the walls and the pillars."""
+
+    walls: list[WallSpec] = field(default_factory=list)
+    """Walls across the arena with openings, added after the explicit obstacles."""
+
+    pillars: PillarsSpec = field(default_factory=PillarsSpec)
+    """Seeded vertical pillars with a minimum spacing, added after the walls."""
 
     dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
     """Limits and uncertainty."""
