@@ -126,3 +126,58 @@ class MpcScene:
 def mpc_scene() -> MpcScene:
     """The planning tests' MPC scene (see ``MpcScene``)."""
     return MpcScene()
+
+
+class CorridorScene:
+    """An L-shaped corridor by hand: a block fills the inner corner of a 6 × 6 × 3 m room;
+    two boxes (along x, then along y) are the regions, clear of the block's C-space obstacle;
+    the route runs along both."""
+
+    exact_step = staticmethod(exact_step)
+    error_sets = staticmethod(settings_error_sets)
+
+    def __init__(self) -> None:
+        from nerfreach.planning.corridor import Corridor
+        from nerfreach.planning.route import Route
+
+        self.settings = MpcSettings(mode="corridor")
+        self.arena = Polytope.box([0, 0, 0], [6, 6, 3])
+        self.body = Polytope.box([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2])
+        self.goal = Polytope.box([4.6, 4.6, 0.6], [5.4, 5.4, 1.4])
+        self.obstacles = (Polytope.box([0.0, 2.0, 0.0], [4.0, 6.0, 3.0]),)
+        self.regions = (
+            Polytope.box([0.3, 0.3, 0.3], [5.7, 1.7, 2.7]),
+            Polytope.box([4.3, 0.3, 0.3], [5.7, 5.7, 2.7]),
+        )
+        route = Route("found", np.array([[1.0, 1.0, 1.0], [5.0, 1.0, 1.0], [5.0, 5.0, 1.0]]), 0.0)
+        self.corridor = Corridor(
+            self.regions,
+            route,
+            "ok",
+            0.0,
+            seeds=np.array([[1.0, 1.0, 1.0], [5.0, 1.0, 1.0]]),
+            arcs=np.array([[0.0, 4.7], [4.0, 8.0]]),
+        )
+        self.start = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+        self.start.flags.writeable = False
+
+    def problem(self, settings: MpcSettings | None = None, obstacles=None, **kwargs) -> MpcProblem:
+        """The corridor MPC of this scene with the corridor set."""
+        settings = self.settings if settings is None else settings
+        problem = MpcProblem(
+            settings,
+            self.arena,
+            self.body,
+            self.goal,
+            list(self.obstacles if obstacles is None else obstacles),
+            settings_error_sets(settings),
+            **kwargs,
+        )
+        problem.set_corridor(self.corridor)
+        return problem
+
+
+@pytest.fixture(scope="session")
+def corridor_scene() -> CorridorScene:
+    """The planning tests' hand-made corridor scene (see ``CorridorScene``)."""
+    return CorridorScene()

@@ -7,16 +7,27 @@ facets), ``program`` (the QP as a MathematicalProgram, built once, with its back
 persistent workspace of ``osqp_workspace``), ``plan_check`` (the exact check of every
 answer), ``fallback`` and ``hold`` (the safe fallback: the last verified plan shifted, then
 the bounded position hold, ``hold_envelope``). ``guide`` is the optional global guide (Iris
-regions and a GCS path whose carrot the MPC can track, ``GlobalGuide``); ``verification``
-is the independent clearance check of an executed trajectory.
+regions and a GCS path whose carrot the MPC can track, ``GlobalGuide``); ``route`` (a grid
+search in C-space, ``plan_route``) and ``corridor`` (Iris regions along it, ``plan_corridor``)
+feed mode "corridor" of the MPC (``MpcProblem.set_corridor``; its rows: ``region_rows``).
+``verification`` is the independent clearance check of an executed trajectory.
 """
 
+from nerfreach.planning.corridor import (
+    Corridor,
+    CorridorSettings,
+    build_corridor,
+    plan_corridor,
+    should_replan,
+)
 from nerfreach.planning.guide import GlobalGuide, GuideSettings
 from nerfreach.planning.hold import HoldEnvelope, hold_envelope, hold_input, hold_spectral_radius
 from nerfreach.planning.mpc import MpcProblem, default_error_sets
 from nerfreach.planning.osqp_workspace import QpAnswer
 from nerfreach.planning.program import MpcProgram, QpMatrices
+from nerfreach.planning.region_rows import RegionRows
 from nerfreach.planning.rollout import rollout
+from nerfreach.planning.route import Route, RouteSettings, plan_route
 from nerfreach.planning.separation import (
     InflatedObstacles,
     SeparatingFacets,
@@ -30,6 +41,8 @@ __all__ = [
     "MPC_MODES",
     "MPC_PRESETS",
     "SOLVER_BACKENDS",
+    "Corridor",
+    "CorridorSettings",
     "GlobalGuide",
     "GuideSettings",
     "HoldEnvelope",
@@ -40,13 +53,20 @@ __all__ = [
     "Plan",
     "QpAnswer",
     "QpMatrices",
+    "RegionRows",
+    "Route",
+    "RouteSettings",
     "SeparatingFacets",
+    "build_corridor",
     "chord_margins",
     "default_error_sets",
     "hold_envelope",
     "hold_input",
     "hold_spectral_radius",
     "inflate_obstacles",
+    "plan_corridor",
+    "plan_route",
     "rollout",
     "select_separating_facets",
+    "should_replan",
 ]

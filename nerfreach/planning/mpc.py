@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import time as _time
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.solvers import MathematicalProgram
@@ -77,10 +78,14 @@ from nerfreach.planning.hold import HoldEnvelope
 from nerfreach.planning.osqp_workspace import QpAnswer
 from nerfreach.planning.plan_check import check_answer
 from nerfreach.planning.program import MpcProgram, QpMatrices
+from nerfreach.planning.region_rows import RegionRows
 from nerfreach.planning.rollout import rollout, shift_plan
 from nerfreach.planning.separation import InflatedObstacles
 from nerfreach.planning.settings import MpcSettings, Plan
 from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
+
+if TYPE_CHECKING:
+    from nerfreach.planning.corridor import Corridor
 
 __all__ = [
     "MpcProblem",
@@ -101,6 +106,16 @@ def default_error_sets(settings: MpcSettings) -> ErrorSets:
     return error_sets(
         LinearSystem.double_integrator(3), estimation, actuation, s.time_step, s.horizon
     )
+
+
+def _corridor_lookahead(settings: MpcSettings) -> float:
+    """Carrot distance along the route in mode "corridor": the farthest a plan can end from
+    its start (rest to rest, per-axis bounds, along a diagonal),
+    ``√3 min(v_max T, (u_max − w_max) T²/4)`` with ``T = N h``, so that the carrot stays at
+    the edge of the plan's reach and the robot keeps its speed along the route."""
+    T = settings.duration
+    reach = min(settings.max_speed * T, settings.nominal_acceleration * T * T / 4.0)
+    return float(np.sqrt(3.0)) * reach
 
 
 class MpcProblem:
@@ -179,11 +194,20 @@ class MpcProblem:
         self._tube_support = tube_support_function(error_sets, N, hold_box)
         self._margins = row_margins(settings)
 
-        self._obstacle_rows = ObstacleRows(
-            obstacles, body, settings, self._tube_support, self._margins
-        )
-        M = self._obstacle_rows.num_obstacles
+        for i, obstacle in enumerate(obstacles):
+            unit_halfspaces(obstacle, f"obstacles[{i}]")
+        self._corridor_mode = settings.mode == "corridor"
+        self._obstacle_table: ObstacleRows | None = None
+        # Mode "facets": one separation row per obstacle; mode "corridor": none until a
+        # corridor is set (then the largest facet count of its regions).
+        M = 0 if self._corridor_mode else len(obstacles)
         self._num_obstacles = M
+        self._region_rows: RegionRows | None = None
+        self._corridor: Corridor | None = None
+        self._corridor_changed = False
+        self._corridor_status = "no corridor set"
+        self._route_progress = 0.0
+        self._lookahead = _corridor_lookahead(settings)
         self._arena_A, self._arena_limits = arena_rows(
             arena, body, self._tube_support, self._margins
         )
@@ -195,6 +219,8 @@ class MpcProblem:
 
         self._goal_rows = (goal_A, goal_b)
         self._answer_hook = answer_hook
+        if self._corridor_mode:
+            self._target_tracking = True  # the corridor's carrot is a target
         self._program = self._make_program(M)
         self._previous_duals: tuple[float, np.ndarray, np.ndarray] | None = None
         self._previous: Plan | None = None
@@ -222,6 +248,15 @@ class MpcProblem:
         return self._settings
 
     @property
+    def _obstacle_rows(self) -> ObstacleRows:
+        """The obstacle rows (built on first use in mode "corridor", which imposes none)."""
+        if self._obstacle_table is None:
+            self._obstacle_table = ObstacleRows(
+                self._obstacles, self._body, self._settings, self._tube_support, self._margins
+            )
+        return self._obstacle_table
+
+    @property
     def cspace_obstacles(self) -> list[Polytope]:
         """C_i = O_i ⊕ (−S), one per obstacle (uninflated)."""
         return list(self._obstacle_rows.cspace)
@@ -230,6 +265,51 @@ class MpcProblem:
     def inflated_obstacles(self) -> InflatedObstacles:
         """The padded facet table with the per-segment inflated offsets."""
         return self._obstacle_rows.inflated
+
+    @property
+    def corridor(self) -> Corridor | None:
+        """The corridor in use (mode "corridor"; None before ``set_corridor``)."""
+        return self._corridor
+
+    @property
+    def region_rows(self) -> RegionRows | None:
+        """The corridor's shrunk region rows (None without a usable corridor)."""
+        return self._region_rows
+
+    def set_corridor(self, corridor: Corridor | None) -> None:
+        """Mode "corridor": the regions that the plans keep to from the next tick on.
+
+        A corridor without regions (no route) or None makes every tick return the safe
+        fallback with a status naming the reason. A new corridor keeps the last verified plan
+        (for the fallback) and the previous plan (as the reference); the assignment σ starts
+        afresh from the latest region that holds the start.
+        """
+        if not self._corridor_mode:
+            raise NerfreachError(
+                f'set_corridor: needs MpcSettings.mode "corridor", got "{self._settings.mode}"'
+            )
+        self._corridor = corridor
+        self._corridor_changed = True
+        self._previous_duals = None
+        self._route_progress = 0.0
+        regions = () if corridor is None else tuple(corridor.regions)
+        if not regions:
+            self._region_rows = None
+            self._corridor_status = (
+                "no corridor set" if corridor is None else f"no corridor ({corridor.status})"
+            )
+            return
+        rows = RegionRows(
+            regions,
+            self._horizon,
+            self._tube_support,
+            self._margins,
+            num_rows=self._program.num_separation_rows,
+        )
+        self._region_rows = rows
+        self._corridor_status = f"corridor {corridor.status}" if corridor is not None else ""
+        if rows.num_rows != self._program.num_separation_rows:
+            self._program = self._make_program(rows.num_rows)
 
     @property
     def arena_limits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -310,9 +390,16 @@ class MpcProblem:
 
     # ----------------------------------------------------------------- the tick
 
-    def active_obstacles(self, position: np.ndarray) -> np.ndarray:
-        """``(M,)`` bool: False for obstacles that the horizon cannot reach from ``position``."""
-        return self._obstacle_rows.active(np.asarray(position, dtype=float))
+    def active_obstacles(
+        self, position: np.ndarray, velocity: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``(M,)`` bool: False for obstacles that the horizon cannot reach from ``position``
+        (with the measured ``velocity``, whose per-axis speed may exceed ``max_speed``). All
+        False in mode "corridor" (no obstacle rows)."""
+        if self._corridor_mode:
+            return np.zeros(len(self._obstacles), dtype=bool)
+        speed = None if velocity is None else float(np.max(np.abs(velocity)))
+        return self._obstacle_rows.active(np.asarray(position, dtype=float), speed)
 
     def initial_state_violations(self, state: np.ndarray) -> list[str]:
         """Names of the segment-0 constraints that ``state`` itself violates (its position
@@ -323,7 +410,12 @@ class MpcProblem:
         arena_slack = self._arena_limits[0] - self._arena_A @ position
         if np.any(arena_slack < 0):
             problems.append(f"arena (by {-arena_slack.min():.4g} m)")
-        problems += self._obstacle_rows.start_violations(position)
+        if not self._corridor_mode:
+            problems += self._obstacle_rows.start_violations(position)
+        elif self._region_rows is None:
+            problems.append(self._corridor_status)
+        else:
+            problems += self._region_rows.start_violations(position)
         return problems
 
     def _check_state(self, state: np.ndarray) -> np.ndarray:
@@ -400,13 +492,30 @@ class MpcProblem:
         self._tick += 1
 
         reference, guess = self._reference(state, time)
-        active = self.active_obstacles(state[:3])
-        rows, selection = self._obstacle_rows.tick_rows(reference, active)
+        if self._corridor_mode:
+            if self._region_rows is None:
+                status = f"corridor mode: {self._corridor_status}"
+                held = self._fallback.plan(state, time, start, status, 0.0, -1)
+                self._previous = held
+                return held
+            sigma = self._region_rows.assign(reference, self._first_region(time))
+            rows = self._region_rows.tick_rows(sigma)
+            active = np.zeros(0, dtype=bool)
+            facets = np.zeros((N, 0), dtype=int)
+            normals, offsets = np.zeros((N, 0, 3)), np.zeros((N, 0))
+            if target is None:
+                target = self._carrot(state[:3])
+            self._corridor_changed = False
+        else:
+            sigma = np.full(N, -1)
+            active = self.active_obstacles(state[:3], state[3:])
+            rows, selection = self._obstacle_rows.tick_rows(reference, active)
+            facets, normals, offsets = rows.keys, selection.normals, selection.offsets
 
         if self._rebuild_each_tick:
             self._program.build()
         program = self._program
-        if self._num_obstacles:
+        if program.num_separation_rows:
             program.set_tick(rows.coefficients(), rows.lower_bounds(s.constraint_tightening), state)
         else:
             program.set_tick(None, None, state)
@@ -453,13 +562,14 @@ class MpcProblem:
                     solve_ms=1e3 * (_time.perf_counter() - start),
                     fallback=False,
                     cost=answer.cost,
-                    separating_facets=rows.keys,
-                    separating_normals=selection.normals,
-                    separating_offsets=selection.offsets,
+                    separating_facets=facets,
+                    separating_normals=normals,
+                    separating_offsets=offsets,
                     active_obstacles=active,
                     status=status,
                     solver_ms=solver_ms,
                     iterations=iterations,
+                    region_indices=sigma,
                 )
                 self._previous_solution = answer.solution
                 self._fallback.verified(plan)
@@ -469,6 +579,32 @@ class MpcProblem:
             plan = self._fallback.plan(state, time, start, status, solver_ms, iterations)
         self._previous = plan
         return plan
+
+    def _first_region(self, time: float) -> int | None:
+        """The previous plan's region at the current step (None: none, or a new corridor)."""
+        previous = self._previous
+        if previous is None or self._corridor_changed:
+            return None
+        shift = self._shift_of(time)
+        if shift < 0:
+            return None
+        region = int(previous.region_indices[min(shift, self._horizon - 1)])
+        return region if region >= 0 else None
+
+    def _carrot(self, position: np.ndarray) -> np.ndarray | None:
+        """The corridor's target: the route point ``lookahead`` beyond the progress along the
+        route (which only moves forward), within the part the regions cover; None (the goal
+        set) once the rest of a fully covered route is within the lookahead."""
+        corridor = self._corridor
+        if corridor is None or len(corridor.route.waypoints) == 0:
+            return None
+        route = corridor.route
+        self._route_progress = max(self._route_progress, float(route.project(position)))
+        length = float(route.length())
+        covered = length if corridor.ok else min(float(corridor.covered_arc), length)
+        if corridor.ok and length - self._route_progress <= self._lookahead:
+            return None
+        return np.asarray(route.point_at(min(self._route_progress + self._lookahead, covered)))
 
     def _shifted_duals(self, time: float, rows: TickRows) -> np.ndarray | None:
         """The last solve's duals moved to ``time``; a separation row's dual is kept only

@@ -1,0 +1,225 @@
+"""The corridor MPC (mode "corridor") against independent references: region rows re-derived
+from the error sets, continuous-time positions with worst-case and sampled errors inside the
+assigned region, collisions by polytope distance at dense times."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope, distance
+from nerfreach.planning import MpcProblem, MpcSettings
+from nerfreach.planning.corridor import Corridor
+from nerfreach.planning.route import Route
+
+
+def _closed_loop(scene, problem, steps, seed):
+    """plan.inputs[0] + w (w uniform in W, constant per period) exactly integrated."""
+    rng = np.random.default_rng(seed)
+    s = problem.settings
+    state = scene.start.copy()
+    states, plans, applied = [state], [], []
+    for tick in range(steps):
+        plan = problem.solve(state, time=tick * s.time_step)
+        u = plan.inputs[0] + rng.uniform(-s.actuation_error, s.actuation_error, 3)
+        state = scene.exact_step(state, u, s.time_step)
+        plans.append(plan)
+        applied.append(u)
+        states.append(state)
+    return np.array(states), plans, np.array(applied)
+
+
+@pytest.fixture(scope="module")
+def corridor_run(corridor_scene):
+    problem = corridor_scene.problem()
+    states, plans, applied = _closed_loop(corridor_scene, problem, steps=110, seed=0)
+    return problem, states, plans, applied
+
+
+def _error_offsets(settings, times, direction, rng, samples):
+    """Position errors e(t) at ``times`` of the error dynamics (x̃0 in E0, w(t) in W):
+    the worst case along ``direction`` (corners and inputs with the direction's signs, which
+    maximize ``direction · e(t)`` for every t: the impulse responses are nonnegative), then
+    random ones (x̃0 uniform, w piecewise constant on 10 pieces per period)."""
+    d_p, d_v, w = (
+        settings.estimation_error_position,
+        settings.estimation_error_velocity,
+        settings.actuation_error,
+    )
+    sign = np.sign(direction)
+    t = times[:, None]
+    worst = d_p * sign + d_v * sign * t + 0.5 * w * sign * t * t
+    out = [worst]
+    end = times.max()
+    for _ in range(samples):
+        p0 = rng.uniform(-d_p, d_p, 3)
+        v0 = rng.uniform(-d_v, d_v, 3)
+        pieces = rng.uniform(-w, w, (int(np.ceil(end / 0.01)) + 1, 3))
+        # exact double integral of a piecewise-constant input on a 0.01 s grid
+        grid = np.arange(len(pieces)) * 0.01
+        e = np.empty((len(times), 3))
+        for n, tau in enumerate(times):
+            count = int(np.floor(tau / 0.01))
+            starts = grid[:count]
+            weights = (tau - starts) * 0.01 - 0.5 * 0.01 * 0.01  # ∫ over each full piece
+            partial = tau - count * 0.01
+            e[n] = p0 + v0 * tau + weights @ pieces[:count] + 0.5 * partial**2 * pieces[count]
+        out.append(e)
+    return out
+
+
+def test_corridor_plans_keep_continuous_positions_inside_their_regions(
+    corridor_scene, corridor_run
+):
+    """Every verified plan, on every segment, at dense times, with worst-case and sampled
+    errors from E0 and W: the true position lies in the (unshrunk) assigned region."""
+    problem, _, plans, _ = corridor_run
+    s = problem.settings
+    h, N = s.time_step, s.horizon
+    rng = np.random.default_rng(3)
+    regions = corridor_scene.regions
+    closest = np.inf
+    checked = 0
+    for plan in plans:
+        if plan.fallback:
+            continue
+        checked += 1
+        sigma = plan.region_indices
+        assert np.all(np.diff(sigma) >= 0) and sigma.min() >= 0
+        for k in range(0, N, 3 if checked % 4 else 1):
+            taus = np.linspace(0.0, h, 9)
+            state = np.concatenate([plan.positions[k], plan.velocities[k]])
+            u = plan.inputs[k]
+            nominal = state[:3] + taus[:, None] * state[3:] + 0.5 * taus[:, None] ** 2 * u
+            region = regions[sigma[k]]
+            A, b = region.A, region.b
+            for j in range(len(b)):
+                for e in _error_offsets(s, k * h + taus, A[j], rng, samples=1 if j else 2):
+                    values = (nominal + e) @ A[j]
+                    assert np.all(values <= b[j] + 1e-12), (k, j)
+                    closest = min(closest, float((b[j] - values).min()))
+    assert checked >= 0.9 * len(plans)
+    # Not vacuous: the plans press against the regions' walls at the L's corner.
+    assert closest < 0.03
+
+
+def test_corridor_rows_are_the_shrunk_regions(corridor_scene, corridor_run):
+    """Both ends of each segment lie in the assigned region shrunk by the tube (the last
+    segment also by the hold's envelope) and the chord margin, re-derived here; σ switches
+    only where the segment's ends lie in both regions."""
+    problem, _, plans, _ = corridor_run
+    s = problem.settings
+    es = corridor_scene.error_sets(s)
+    hold_box = problem.hold_envelope.position_bound
+    eps = s.exact_chord_deviation
+    switches = 0
+    for plan in plans:
+        if plan.fallback:
+            continue
+        for k, r in enumerate(plan.region_indices):
+            A, b = corridor_scene.regions[r].A, corridor_scene.regions[r].b
+            tube = np.asarray(es.position_tube_support(A))[k]
+            if k == s.horizon - 1:
+                tube = np.maximum(tube, np.abs(A) @ hold_box)
+            limit = b - tube - np.abs(A).sum(axis=1) * eps
+            for point in (plan.positions[k], plan.positions[k + 1]):
+                assert np.all(A @ point <= limit)
+            if k and plan.region_indices[k - 1] != r:
+                # the switch point p_k lies in both regions
+                switches += 1
+                previous = corridor_scene.regions[plan.region_indices[k - 1]]
+                assert previous.contains(plan.positions[k])
+                assert corridor_scene.regions[r].contains(plan.positions[k])
+    assert switches >= 1
+
+
+def test_corridor_mode_reaches_the_goal_around_the_corner_without_collision(
+    corridor_scene, corridor_run
+):
+    problem, states, plans, applied = corridor_run
+    assert corridor_scene.goal.contains(states[-1][:3])
+    assert problem.fallback_count <= 2
+    assert plans[-1].region_indices[0] == 1  # in the second region at the end
+    worst = np.inf
+    for state, u in zip(states[:-1], applied, strict=True):
+        for t in np.linspace(0.0, 0.1, 5, endpoint=False):
+            p = state[:3] + t * state[3:] + 0.5 * t * t * u
+            worst = min(
+                worst, distance(corridor_scene.body.translate(p), corridor_scene.obstacles[0])
+            )
+    assert worst > 0.0
+
+
+def test_no_corridor_gives_the_safe_hold_with_its_status(corridor_scene):
+    s = corridor_scene.settings
+    problem = MpcProblem(
+        s, corridor_scene.arena, corridor_scene.body, corridor_scene.goal, [], None
+    )
+    moving = np.array([1.0, 1.0, 1.0, 0.3, 0.0, 0.0])
+    plan = problem.solve(moving, 0.0)
+    assert plan.fallback and "no corridor set" in plan.status and "position hold" in plan.status
+    np.testing.assert_array_equal(plan.hold_point, moving[:3])
+    assert plan.inputs[0, 0] < 0  # the hold brakes
+    none = Corridor((), Route("no route", np.zeros((0, 3)), 0.0), "no route", 0.0)
+    problem.set_corridor(none)
+    plan = problem.solve(moving, 0.1)
+    assert plan.fallback and "no corridor (no route)" in plan.status
+    assert problem.initial_state_violations(moving) == ["no corridor (no route)"]
+    assert problem.fallback_count == 2
+    with pytest.raises(NerfreachError, match="set_corridor"):
+        corridor_scene.problem(replace(s, mode="facets"))
+
+
+def test_rows_per_step_do_not_grow_with_the_obstacles(corridor_scene):
+    rng = np.random.default_rng(0)
+    clutter = [
+        Polytope.box(c - 0.05, c + 0.05)
+        for c in rng.uniform([0.0, 2.2, 0.0], [4.0, 6.0, 3.0], (300, 3))
+    ]
+    few = corridor_scene.problem()
+    many = corridor_scene.problem(obstacles=list(corridor_scene.obstacles) + clutter)
+    for problem in (few, many):
+        problem.solve(corridor_scene.start, 0.0)
+    assert few.qp.num_separation_rows == many.qp.num_separation_rows == 6
+    assert few.qp_matrices().A.shape == many.qp_matrices().A.shape
+
+
+def test_region_assignment_switches_only_inside_both_regions(corridor_scene):
+    """σ from a hand-made reference path: non-decreasing, and a segment moves to the next
+    region only when both its ends lie in that region shrunk for the segment (brute force)."""
+    problem = corridor_scene.problem()
+    rows = problem.region_rows
+    N = problem.settings.horizon
+    s = problem.settings
+    es = corridor_scene.error_sets(s)
+    hold_box = problem.hold_envelope.position_bound
+    eps = s.exact_chord_deviation
+
+    def inside(region, k, point):
+        A, b = corridor_scene.regions[region].A, corridor_scene.regions[region].b
+        tube = np.asarray(es.position_tube_support(A))[k]
+        if k == N - 1:
+            tube = np.maximum(tube, np.abs(A) @ hold_box)
+        return bool(np.all(A @ point <= b - tube - np.abs(A).sum(axis=1) * eps))
+
+    t = np.linspace(0.0, 1.0, N + 1)[:, None]
+    reference = np.array([3.5, 1.0, 1.0]) + t * np.array([1.5, 3.0, 0.0])
+    sigma = rows.assign(reference, None)
+    assert np.all(np.diff(sigma) >= 0)
+    assert sigma[0] == 0 and sigma[-1] == 1
+    for k in range(N):
+        expected_next = inside(1, k, reference[k]) and inside(1, k, reference[k + 1])
+        if k and sigma[k] != sigma[k - 1]:
+            assert expected_next
+        if sigma[k] == 0:
+            # staying is only allowed while the next region does not hold the segment
+            assert not expected_next
+    with pytest.raises(NerfreachError, match=r"corridor.regions\[0\]"):
+        MpcProblem(
+            MpcSettings(mode="corridor"),
+            corridor_scene.arena,
+            corridor_scene.body,
+            corridor_scene.goal,
+            [],
+        ).set_corridor(type("Fake", (), {"regions": ("box",), "status": "ok"})())
