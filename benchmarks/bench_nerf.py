@@ -1,7 +1,7 @@
 """Benchmark: train the ``fast`` radiance field on the default quadrotor and extract its hull.
 
 48 views at 128x128 of ``nerfreach.nerf.objects.quadrotor_mesh`` (captured with
-``nerfreach.nerf.capture.capture_dataset`` into a temporary folder, or read from
+``nerfreach.diagrams.capture.capture_dataset`` into a temporary folder, or read from
 ``--dataset``). For RGB-D and for RGB only, each in its own process (so peak memory is its
 own), prints the wall time of train + extract, held-out PSNR, hull IoU, Chamfer distance,
 coverage, facets and peak memory, with the targets beside them.
@@ -71,7 +71,7 @@ def _run_mode(dataset: Path, mode: str, threads: int, iterations: int | None) ->
 def _dataset(argument: Path | None, scratch: Path) -> Path:
     if argument is not None:
         return argument
-    from nerfreach.nerf.capture import capture_dataset
+    from nerfreach.diagrams.capture import capture_dataset
     from nerfreach.nerf.objects import write_object
 
     mesh = write_object("quadrotor", scratch / "quadrotor.obj")

@@ -22,6 +22,13 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _jpeg_quality(text: str) -> int:
+    value = int(text)
+    if not 1 <= value <= 100:
+        raise argparse.ArgumentTypeError(f"expected a JPEG quality in 1..100, got {text}")
+    return value
+
+
 def _non_negative_float(text: str) -> float:
     value = float(text)
     if not value >= 0.0:
@@ -29,8 +36,35 @@ def _non_negative_float(text: str) -> float:
     return value
 
 
+_DISTORT_ORDER = {
+    "OPENCV": (("k1", "k2", "p1", "p2"), ("k1", "k2", "p1", "p2", "k3")),
+    "FULL_OPENCV": (("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"),),
+    "OPENCV_FISHEYE": (("k1", "k2", "k3", "k4"),),
+}
+"""--distort's coefficient orders per camera model (OpenCV's distCoeffs order)."""
+
+
+def _distortion_argument(text: str | None, camera_model: str) -> dict | None:
+    if text is None:
+        return None
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        raise NerfreachError(f"--distort: expected comma-separated numbers, got {text!r}") from None
+    for order in _DISTORT_ORDER[camera_model]:
+        if len(values) == len(order):
+            return dict(zip(order, values, strict=True))
+    orders = _DISTORT_ORDER[camera_model]
+    expected = " or ".join(",".join(order) for order in orders)
+    counts = " or ".join(str(len(order)) for order in orders)
+    raise NerfreachError(
+        f"--distort: camera model {camera_model} takes {expected} ({counts} numbers), "
+        f"got {len(values)}"
+    )
+
+
 def _run_capture(args: argparse.Namespace) -> int:
-    from nerfreach.nerf.capture import capture_dataset
+    from nerfreach.diagrams.capture import capture_dataset
 
     transforms = capture_dataset(
         args.mesh,
@@ -39,6 +73,10 @@ def _run_capture(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height,
         seed=args.seed,
+        background=args.background,
+        camera_model=args.camera_model,
+        distortion=_distortion_argument(args.distort, args.camera_model),
+        jpeg_quality=args.jpeg,
     )
     print(f"wrote {transforms}")
     return 0
@@ -162,6 +200,30 @@ def build_parser() -> argparse.ArgumentParser:
     capture.add_argument("--width", type=_positive_int, default=128, help="image width (px)")
     capture.add_argument("--height", type=_positive_int, default=128, help="image height (px)")
     capture.add_argument("--seed", type=int, default=0, help="seed of the view jitter")
+    capture.add_argument(
+        "--background",
+        choices=["white", "room"],
+        default="white",
+        help="white: RGBA images with alpha and depth; room: the object inside a textured "
+        "room, RGB only (no alpha, no depth), as a real capture",
+    )
+    capture.add_argument(
+        "--distort",
+        default=None,
+        metavar="K1,K2,P1,P2",
+        help="lens distortion to warp the images with (OpenCV's order; OPENCV also takes "
+        "k1,k2,p1,p2,k3, FULL_OPENCV 8 numbers, OPENCV_FISHEYE k1,k2,k3,k4); written into "
+        "transforms.json. Write --distort=-0.1,... when the first is negative",
+    )
+    capture.add_argument(
+        "--camera-model",
+        choices=sorted(_DISTORT_ORDER),
+        default="OPENCV",
+        help="the lens model of --distort",
+    )
+    capture.add_argument(
+        "--jpeg", type=_jpeg_quality, default=None, metavar="Q", help="save JPEGs of quality Q"
+    )
     capture.set_defaults(run=_run_capture)
 
     train = subcommands.add_parser(

@@ -95,7 +95,7 @@ def run_demo(
     Returns:
         A dict of the main output paths.
     """
-    from nerfreach.nerf.capture import capture_dataset
+    from nerfreach.diagrams.capture import capture_dataset
     from nerfreach.nerf.extract import extract_object
     from nerfreach.nerf.objects import write_object
     from nerfreach.nerf.trainer import train_model
@@ -125,7 +125,14 @@ def run_demo(
             "views": settings.views,
             "size": settings.image_size,
             "seed": settings.seed,
-            "code": _source_hash("nerf/capture.py", "nerf/dataset.py", "diagrams/capture.py"),
+            "code": _source_hash(
+                "nerf/capture.py",
+                "nerf/cameras.py",
+                "nerf/dataset.py",
+                "nerf/room.py",
+                "nerf/formats/nerfstudio.py",
+                "diagrams/capture.py",
+            ),
         },
         lambda: capture_dataset(
             mesh_path,

@@ -13,14 +13,13 @@ import pytest
 import trimesh
 from PIL import Image
 
+from nerfreach.diagrams.capture import capture_dataset, capture_dataset_at_poses
 from nerfreach.errors import NerfreachError
 from nerfreach.nerf import capture as capture_module
 from nerfreach.nerf.capture import (
     OPENGL_FROM_DRAKE_CAMERA,
     bounding_sphere,
     camera_distance,
-    capture_dataset,
-    capture_dataset_at_poses,
     look_at,
     opengl_to_drake,
     sphere_directions,
@@ -357,3 +356,76 @@ def test_cli_capture(tmp_path, quadrotor_obj, capsys):
     assert status == 0 and (out / "transforms.json").is_file()
     assert main(["capture", str(tmp_path / "missing.obj"), "--out", str(tmp_path / "x")]) == 2
     assert "error:" in capsys.readouterr().err
+
+
+DISTORTION = {"k1": -0.15, "k2": 0.03, "p1": 0.002, "p2": -0.001}
+
+
+def _silhouette_mismatch(dataset, triangles, index, cameras) -> tuple[int, int]:
+    """Pixels where the ray cast through ``cameras``' pixel centres disagrees with alpha."""
+    origins, directions, _ = cameras.rays(index)
+    hits = np.isfinite(_first_hits(origins[0], directions, triangles))
+    alpha = dataset.images[index, ..., 3].reshape(-1) > 0.5
+    return int(np.sum(hits != alpha)), int(alpha.sum())
+
+
+def test_distorted_capture_matches_rays_through_undistorted_pixels(tmp_path):
+    """The OpenCV-warped silhouettes agree with rays undistorted per pixel; pinhole rays don't."""
+    crate = write_object("crate", tmp_path / "crate.obj")
+    # A wide field of view, so that the object sits where the lens moves pixels by several px.
+    transforms = capture_dataset(
+        crate, tmp_path / "ds", views=3, width=96, height=72, distortion=DISTORTION,
+        field_of_view_deg=90.0, progress=False,
+    )  # fmt: skip
+    meta = json.loads(transforms.read_text())
+    assert meta["camera_model"] == "OPENCV"
+    assert {key: meta[key] for key in DISTORTION} == DISTORTION
+    dataset = load_dataset(transforms)
+    assert dataset.is_distorted.all()
+    pinhole = dataset.select(np.arange(dataset.num_views))
+    pinhole.distortion = np.zeros_like(pinhole.distortion)
+    triangles = load_mesh(dataset.ground_truth_mesh).triangles
+    for index in range(dataset.num_views):
+        wrong, silhouette = _silhouette_mismatch(dataset, triangles, index, dataset)
+        ignored, _ = _silhouette_mismatch(dataset, triangles, index, pinhole)
+        assert silhouette > 1000
+        # Resampling the (twice finer) pinhole label moves an edge by up to a quarter pixel.
+        assert wrong <= 0.02 * silhouette, (wrong, silhouette)
+        assert ignored > 5 * wrong, (ignored, wrong)
+
+
+def test_room_capture_is_rgb_jpeg_without_alpha_or_depth(tmp_path, quadrotor_obj):
+    transforms = capture_dataset(
+        quadrotor_obj, tmp_path / "room", views=3, width=48, height=40, background="room",
+        distortion=DISTORTION, jpeg_quality=90, progress=False,
+    )  # fmt: skip
+    meta = json.loads(transforms.read_text())
+    assert meta["capture"]["background"] == "room"
+    assert not meta["capture"]["alpha"] and not meta["capture"]["depth"]
+    assert all(frame["file_path"].endswith(".jpg") for frame in meta["frames"])
+    assert all("depth_file_path" not in frame for frame in meta["frames"])
+    with Image.open(transforms.parent / meta["frames"][0]["file_path"]) as image:
+        assert image.format == "JPEG" and image.mode == "RGB"
+    assert not list((transforms.parent).glob("room*"))  # the room is not part of the dataset
+    dataset = load_dataset(transforms)
+    assert dataset.depths is None and not dataset.has_alpha
+    assert np.all(dataset.images[..., 3] == 1.0)
+    assert dataset.ground_truth_mesh == transforms.parent / "ground_truth.obj"
+    # The room fills the background with texture (a white background would be flat).
+    corners = dataset.images[:, :6, :6, :3].reshape(-1, 3)
+    assert corners.mean() < 0.9 and corners.std() > 0.02
+
+
+def test_cli_capture_room_and_bad_distortion(tmp_path, quadrotor_obj, capsys):
+    from nerfreach.cli import main
+
+    out = tmp_path / "cli_room"
+    arguments = ["capture", str(quadrotor_obj), "--out", str(out), "--views", "2"]
+    arguments += ["--width", "16", "--height", "16", "--background", "room", "--jpeg", "80"]
+    assert main([*arguments, "--distort=-0.1,0.01,0.001,0.0"]) == 0
+    meta = json.loads((out / "transforms.json").read_text())
+    assert meta["k1"] == -0.1 and meta["p1"] == 0.001
+    assert main([*arguments, "--distort=-0.1,0.01,0.001"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert "--distort" in error and "\n" not in error
+    assert main([*arguments, "--camera-model", "OPENCV_FISHEYE", "--distort", "1,2"]) == 2

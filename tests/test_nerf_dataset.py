@@ -299,9 +299,14 @@ def test_missing_intrinsics_and_bad_values(tmp_path):
     meta = _nerfstudio(tmp_path, fl_x="five")
     _write(tmp_path, meta)
     _error(tmp_path, "fl_x must be a finite number")
-    meta = _nerfstudio(tmp_path, camera_model="OPENCV_FISHEYE")
+    meta = _nerfstudio(tmp_path, camera_model="EQUIRECTANGULAR")
     _write(tmp_path, meta)
-    _error(tmp_path, "not supported")
+    message = _error(tmp_path, "camera_model 'EQUIRECTANGULAR' is not supported")
+    assert "transforms.json" in message and "OPENCV_FISHEYE" in message
+    meta = _nerfstudio(tmp_path)
+    meta["frames"][2]["camera_model"] = "KANNALA"
+    _write(tmp_path, meta)
+    _error(tmp_path, r"frames\[2\].camera_model 'KANNALA'")
     _blender(tmp_path / "blender")
     blender_meta = json.loads((tmp_path / "blender/transforms_train.json").read_text())
     del blender_meta["camera_angle_x"]
@@ -318,10 +323,49 @@ def test_bad_split_keys(tmp_path):
     _error(tmp_path, "test_filenames must be a list")
 
 
-def test_distortion_is_warned_about(tmp_path):
-    meta = _nerfstudio(tmp_path, k1=0.1)
+def test_lens_models_top_level_and_per_frame(tmp_path):
+    meta = _nerfstudio(tmp_path, k1=0.1, k2=-0.02, p1=0.001, p2=0.002)  # OPENCV by default
+    meta["frames"][1].update(camera_model="OPENCV_FISHEYE", k1=0.05, k3=0.01, p1=0.0, p2=0.0)
+    meta["frames"][2].update(camera_model="PINHOLE", k1=0.0, k2=0.0, p1=0.0, p2=0.0)
     _write(tmp_path, meta)
-    with pytest.warns(UserWarning, match="distortion"):
-        load_dataset(tmp_path)
-    with pytest.raises(NerfreachError, match="downscale"):
-        load_dataset(tmp_path, downscale=0)
+    dataset = load_dataset(tmp_path)
+    assert list(dataset.camera_model) == ["OPENCV", "OPENCV_FISHEYE", "PINHOLE"]
+    # Columns k1 k2 k3 k4 k5 k6 p1 p2; the fisheye frame inherits k2 from the top level.
+    np.testing.assert_allclose(dataset.distortion[0], [0.1, -0.02, 0, 0, 0, 0, 0.001, 0.002])
+    np.testing.assert_allclose(dataset.distortion[1], [0.05, -0.02, 0.01, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(dataset.distortion[2], 0.0)
+    assert list(dataset.is_distorted) == [True, True, False]
+    # nerfstudio's distortion_params list (k1 k2 k3 k4 p1 p2).
+    meta = _nerfstudio(tmp_path, distortion_params=[0.1, 0.0, 0.0, 0.0, 0.003, 0.0])
+    _write(tmp_path, meta)
+    np.testing.assert_allclose(load_dataset(tmp_path).distortion[0, [0, 6]], [0.1, 0.003])
+
+
+def test_misplaced_or_wrong_length_distortion_is_an_error(tmp_path):
+    meta = _nerfstudio(tmp_path, camera_model="OPENCV_FISHEYE", p1=0.01)
+    _write(tmp_path, meta)
+    message = _error(tmp_path, "p1 = 0.01 is not a coefficient of camera_model OPENCV_FISHEYE")
+    assert "transforms.json" in message
+    meta = _nerfstudio(tmp_path, k5=0.2)
+    _write(tmp_path, meta)
+    _error(tmp_path, "k5 = 0.2 is not a coefficient of camera_model OPENCV")
+    meta = _nerfstudio(tmp_path, distortion_params=[0.1, 0.0, 0.0, 0.0])
+    _write(tmp_path, meta)
+    _error(tmp_path, "distortion_params must be a list of 6 numbers")
+    meta = _nerfstudio(tmp_path)
+    meta["frames"][1]["k2"] = "big"
+    _write(tmp_path, meta)
+    _error(tmp_path, r"frames\[1\].k2 must be a finite number")
+
+
+def test_bad_downscale(tmp_path):
+    meta = _nerfstudio(tmp_path)
+    _write(tmp_path, meta)
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(NerfreachError, match="downscale must be a positive integer"):
+            load_dataset(tmp_path, downscale=bad)
+    with pytest.raises(NerfreachError, match="downscale 8 leaves no pixels of 6x4"):
+        load_dataset(tmp_path, downscale=8)
+    with pytest.raises(NerfreachError, match="images_2") as caught:
+        load_dataset(tmp_path, downscale=2, prescaled=True)
+    assert "does not exist" in str(caught.value) and "\n" not in str(caught.value)

@@ -1,0 +1,656 @@
+"""The nerfstudio dataset format: ``transforms.json`` with images, depths and masks beside it.
+
+Reading follows nerfstudio's ``nerfstudio-data`` parser: intrinsics and the lens model
+(``camera_model``, ``k1 k2 k3 k4 p1 p2``; ``k5 k6`` for ``FULL_OPENCV``) at the top level or
+per frame; ``depth_file_path`` and ``mask_path`` per frame; the split from
+``train_filenames`` / ``val_filenames`` / ``test_filenames``; downscaled copies of the
+images in ``images_N`` (and ``masks_N``, ``depths_N``) folders beside ``images``. Writing
+produces the same layout (16-bit depth in mm with 0 for unknown).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import tempfile
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from nerfreach.errors import NerfreachError
+from nerfreach.io_utils import atomic_write_json, atomic_write_text
+from nerfreach.nerf.cameras import CAMERA_MODELS, DISTORTION_KEYS
+from nerfreach.nerf.formats.base import (
+    CameraDataset,
+    check_downscale,
+    check_size,
+    default_split,
+    frames_of,
+    image_size,
+    normalized,
+    number,
+    pose,
+    read_depth,
+    read_image,
+    read_json,
+    read_mask,
+    resolve,
+    shrink_depth,
+    shrink_image,
+    shrink_mask,
+)
+
+__all__ = [
+    "DEPTH_UNIT_SCALE_FACTOR",
+    "NerfstudioWriter",
+    "encode_depth_millimetres",
+    "full_resolution",
+    "prescaled_path",
+    "read_nerfstudio",
+    "write_nerfstudio_dataset",
+]
+
+_DISTORTION_LIST_ORDER = ("k1", "k2", "k3", "k4", "p1", "p2")
+"""nerfstudio's ``distortion_params`` order (as its ``camera_utils`` reads them)."""
+
+
+# -------------------------------------------------------------------------- reading
+
+
+def _intrinsic(frame: dict, top: dict, key: str, source: Path, index: int) -> float | None:
+    value = number(frame, key, source, f"frames[{index}].")
+    return value if value is not None else number(top, key, source, "")
+
+
+def _lens(frame: dict, top: dict, source: Path, index: int) -> tuple[str, np.ndarray]:
+    """The frame's camera model and its 8 coefficients (DISTORTION_KEYS order)."""
+    model = frame.get("camera_model", top.get("camera_model", "OPENCV"))
+    where = "frames[{index}].camera_model" if "camera_model" in frame else "camera_model"
+    if not isinstance(model, str) or model not in CAMERA_MODELS:
+        raise NerfreachError(
+            f"{source}: {where.format(index=index)} {model!r} is not supported; expected one "
+            f"of {', '.join(CAMERA_MODELS)}"
+        )
+    values = dict.fromkeys(DISTORTION_KEYS, 0.0)
+    for container, prefix in ((top, ""), (frame, f"frames[{index}].")):
+        if "distortion_params" in container:
+            params = container["distortion_params"]
+            if (
+                not isinstance(params, list)
+                or len(params) != len(_DISTORTION_LIST_ORDER)
+                or not all(isinstance(p, int | float) and not isinstance(p, bool) for p in params)
+            ):
+                raise NerfreachError(
+                    f"{source}: {prefix}distortion_params must be a list of "
+                    f"{len(_DISTORTION_LIST_ORDER)} numbers ({' '.join(_DISTORTION_LIST_ORDER)}),"
+                    f" got {params!r}"
+                )
+            values.update(zip(_DISTORTION_LIST_ORDER, map(float, params), strict=True))
+        for key in DISTORTION_KEYS:
+            value = number(container, key, source, prefix)
+            if value is not None:
+                values[key] = value
+    used = CAMERA_MODELS[model]
+    for key in DISTORTION_KEYS:
+        if key not in used and values[key] != 0.0:
+            raise NerfreachError(
+                f"{source}: frames[{index}] {key} = {values[key]} is not a coefficient of "
+                f"camera_model {model} (which reads {' '.join(used) or 'none'})"
+            )
+    return model, np.array([values[key] for key in DISTORTION_KEYS])
+
+
+def prescaled_path(base: Path, relative: str, factor: int, kind: str = "images") -> Path:
+    """nerfstudio's downscaled copy of a file: ``<base>/<kind>_<factor>/<file name>``."""
+    return base / f"{kind}_{factor}" / Path(relative).name
+
+
+def full_resolution(transforms_path: Path) -> tuple[int, int]:
+    """(width, height) of the first frame's full-resolution image (``w``, ``h`` if stated)."""
+    data = read_json(transforms_path)
+    frames = frames_of(data, transforms_path)
+    width = number(frames[0], "w", transforms_path, "frames[0].") or number(
+        data, "w", transforms_path, ""
+    )
+    height = number(frames[0], "h", transforms_path, "frames[0].") or number(
+        data, "h", transforms_path, ""
+    )
+    if width and height:
+        return int(width), int(height)
+    return image_size(
+        resolve(transforms_path.parent, frames[0]["file_path"]),
+        transforms_path,
+        "frames[0].file_path",
+    )
+
+
+def _file_at_scale(
+    base: Path,
+    relative: str,
+    factor: int,
+    kind: str,
+    prescaled: bool | None,
+    source: Path,
+    field_name: str,
+) -> tuple[Path, int]:
+    """The file to read and the factor still to apply to it."""
+    if factor == 1:
+        return resolve(base, relative), 1
+    candidate = prescaled_path(base, relative, factor, kind)
+    if prescaled is not False and candidate.is_file():
+        return candidate, 1
+    if prescaled:
+        folder = candidate.parent
+        what = "folder" if not folder.is_dir() else "file"
+        missing = folder if not folder.is_dir() else candidate
+        raise NerfreachError(
+            f"{source}: {field_name}: downscale {factor} asks for the {what} {missing}, which "
+            "does not exist"
+        )
+    return resolve(base, relative), factor
+
+
+def _expected_size(full: int, factor: int) -> tuple[int, ...]:
+    return tuple({full // factor, int(round(full / factor)), -(-full // factor)})
+
+
+def read_nerfstudio(
+    transforms_path: Path, downscale: int = 1, prescaled: bool | None = None
+) -> CameraDataset:
+    """Reads a nerfstudio ``transforms.json``.
+
+    Args:
+        transforms_path: the file.
+        downscale: an integer factor to shrink the images by; nerfstudio's ``images_N``
+            (``masks_N``, ``depths_N``) copies are read where they exist, else the
+            full-resolution files are box-filtered.
+        prescaled: True: the ``images_N`` copies must exist (an error names the missing
+            folder); False: always resample; None: use them when present.
+    """
+    data = read_json(transforms_path)
+    source = transforms_path
+    base = transforms_path.parent
+    frames = frames_of(data, source)
+    scale = number(data, "depth_unit_scale_factor", source, "")
+    depth_scale = 1e-3 if scale is None else scale
+
+    images, depths, poses, intrinsics, models, coefficients = [], [], [], [], [], []
+    any_depth = any("depth_file_path" in frame for frame in frames)
+    any_alpha = False
+    width = height = full_width = full_height = None
+    for index, frame in enumerate(frames):
+        model, lens = _lens(frame, data, source, index)
+        models.append(model)
+        coefficients.append(lens)
+        poses.append(
+            pose(frame.get("transform_matrix"), source, f"frames[{index}].transform_matrix")
+        )
+        field_name = f"frames[{index}].file_path"
+        image_path, factor = _file_at_scale(
+            base, frame["file_path"], downscale, "images", prescaled, source, field_name
+        )
+        if factor == downscale:  # the full-resolution file
+            frame_width, frame_height = image_size(image_path, source, field_name)
+        else:
+            frame_width, frame_height = image_size(
+                resolve(base, frame["file_path"]), source, field_name
+            )
+        stated_w = _intrinsic(frame, data, "w", source, index)
+        stated_h = _intrinsic(frame, data, "h", source, index)
+        if (stated_w is not None and int(stated_w) != frame_width) or (
+            stated_h is not None and int(stated_h) != frame_height
+        ):
+            raise NerfreachError(
+                f"{source}: frames[{index}] image {frame['file_path']} is "
+                f"{frame_width}x{frame_height} pixels but w x h says "
+                f"{stated_w and int(stated_w)}x{stated_h and int(stated_h)} (mismatched sizes)"
+            )
+        rgba, has_alpha = read_image(image_path, source, field_name)
+        if full_width is None:
+            full_width, full_height = frame_width, frame_height
+            check_downscale(full_width, full_height, downscale, source)
+        if (frame_width, frame_height) != (full_width, full_height):
+            raise NerfreachError(
+                f"{source}: frames[{index}] image {frame['file_path']} is "
+                f"{frame_width}x{frame_height} pixels, expected {full_width}x{full_height} "
+                "(mismatched image sizes)"
+            )
+        if factor == 1 and downscale > 1:
+            if rgba.shape[1] not in _expected_size(full_width, downscale) or rgba.shape[
+                0
+            ] not in _expected_size(full_height, downscale):
+                raise NerfreachError(
+                    f"{source}: frames[{index}] {image_path} is {rgba.shape[1]}x{rgba.shape[0]}"
+                    f" pixels, expected about {full_width // downscale}x"
+                    f"{full_height // downscale} (downscale {downscale})"
+                )
+        rgba = shrink_image(rgba, factor)
+        if width is None:
+            height, width = rgba.shape[:2]
+        check_size(rgba, width, height, source, f"frames[{index}] image {image_path}")
+        if "mask_path" in frame:
+            mask_path, mask_factor = _file_at_scale(
+                base, frame["mask_path"], downscale, "masks", None, source, "mask_path"
+            )
+            mask = shrink_mask(
+                read_mask(mask_path, source, f"frames[{index}].mask_path"), mask_factor
+            )
+            check_size(mask, width, height, source, f"frames[{index}] mask {mask_path}")
+            rgba[..., 3] *= mask
+            has_alpha = True
+        any_alpha = any_alpha or has_alpha
+        images.append(rgba)
+        if any_depth:
+            if "depth_file_path" in frame:
+                depth_path, depth_factor = _file_at_scale(
+                    base, frame["depth_file_path"], downscale, "depths", None, source, "depth"
+                )
+                depth = shrink_depth(
+                    read_depth(depth_path, depth_scale, source, f"frames[{index}].depth_file_path"),
+                    depth_factor,
+                )
+                check_size(depth, width, height, source, f"frames[{index}] depth {depth_path}")
+            else:
+                depth = np.zeros((height, width), np.float32)
+            depths.append(depth)
+
+        fl_x = _intrinsic(frame, data, "fl_x", source, index)
+        fl_y = _intrinsic(frame, data, "fl_y", source, index)
+        if fl_x is None:
+            angle_x = _intrinsic(frame, data, "camera_angle_x", source, index)
+            if angle_x is not None:
+                fl_x = 0.5 * frame_width / np.tan(0.5 * angle_x)
+        if fl_y is None:
+            angle_y = _intrinsic(frame, data, "camera_angle_y", source, index)
+            fl_y = 0.5 * frame_height / np.tan(0.5 * angle_y) if angle_y is not None else fl_x
+        if fl_x is None or fl_x <= 0.0 or fl_y <= 0.0:
+            raise NerfreachError(
+                f"{source}: frames[{index}] has no intrinsics: expected positive fl_x (and "
+                "fl_y) at the top level or in the frame, or camera_angle_x"
+            )
+        cx = _intrinsic(frame, data, "cx", source, index)
+        cy = _intrinsic(frame, data, "cy", source, index)
+        intrinsics.append(
+            (
+                fl_x,
+                fl_y,
+                frame_width / 2.0 if cx is None else cx,
+                frame_height / 2.0 if cy is None else cy,
+            )
+        )
+
+    train_indices, test_indices = _split(data, frames, base, source)
+    ground_truth = None
+    if isinstance(data.get("ground_truth_mesh"), str):
+        ground_truth = resolve(base, data["ground_truth_mesh"])
+        if not ground_truth.is_file():
+            warnings.warn(
+                f"{source}: ground_truth_mesh {ground_truth} does not exist; ignored",
+                stacklevel=2,
+            )
+            ground_truth = None
+    intrinsics_array = np.asarray(intrinsics, dtype=np.float64) / float(downscale)
+    return CameraDataset(
+        images=np.stack(images).astype(np.float32),
+        depths=np.stack(depths).astype(np.float32) if any_depth else None,
+        camera_to_world=np.stack(poses),
+        fx=intrinsics_array[:, 0],
+        fy=intrinsics_array[:, 1],
+        cx=intrinsics_array[:, 2],
+        cy=intrinsics_array[:, 3],
+        width=int(width),
+        height=int(height),
+        camera_model=models,
+        distortion=np.stack(coefficients),
+        train_indices=train_indices,
+        test_indices=test_indices,
+        ground_truth_mesh=ground_truth,
+        source=source,
+        downscale=int(downscale),
+        full_width=full_width,
+        full_height=full_height,
+        has_alpha=any_alpha,
+    )
+
+
+def _split(
+    data: dict, frames: list[dict], base: Path, source: Path
+) -> tuple[np.ndarray, np.ndarray]:
+    keys = [key for key in ("train_filenames", "val_filenames", "test_filenames") if key in data]
+    if not keys:
+        return default_split(len(frames))
+    index_of = {normalized(base, frame["file_path"]): i for i, frame in enumerate(frames)}
+    chosen: dict[str, np.ndarray] = {}
+    for key in keys:
+        names = data[key]
+        if not isinstance(names, list) or not all(isinstance(name, str) for name in names):
+            raise NerfreachError(f"{source}: {key} must be a list of file paths")
+        indices = []
+        for name in names:
+            path = normalized(base, name)
+            if path not in index_of:
+                raise NerfreachError(f"{source}: {key} names {name!r}, which no frame has")
+            indices.append(index_of[path])
+        chosen[key] = np.asarray(sorted(set(indices)), dtype=np.int64)
+    held_out = chosen.get("test_filenames", chosen.get("val_filenames"))
+    if "train_filenames" in chosen:
+        train = chosen["train_filenames"]
+    else:
+        train = np.setdiff1d(np.arange(len(frames)), held_out)
+    if held_out is None:
+        held_out = np.zeros(0, np.int64)
+    return train.astype(np.int64), held_out.astype(np.int64)
+
+
+# -------------------------------------------------------------------------- writing
+
+DEPTH_UNIT_SCALE_FACTOR = 1e-3
+"""Depth PNGs hold millimetres: metres = stored value x this factor (nerfstudio's key)."""
+
+_MAX_DEPTH_MM = 65535
+
+
+def encode_depth_millimetres(depth: np.ndarray) -> np.ndarray:
+    """(H, W) metres -> uint16 millimetres; 0 for unknown, non-finite or beyond 65.535 m."""
+    depth = np.asarray(depth, dtype=np.float64)
+    millimetres = np.round(np.where(np.isfinite(depth), depth, 0.0) / DEPTH_UNIT_SCALE_FACTOR)
+    millimetres[(millimetres < 0) | (millimetres > _MAX_DEPTH_MM)] = 0
+    return millimetres.astype(np.uint16)
+
+
+def _image_bytes(array: np.ndarray, image_format: str, quality: int) -> bytes:
+    buffer = io.BytesIO()
+    if image_format == "jpeg":
+        Image.fromarray(array).save(buffer, format="JPEG", quality=int(quality), subsampling=0)
+    else:
+        Image.fromarray(array).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _lens_keys(model: str, coefficients) -> dict:
+    """The transforms.json keys of a lens: ``camera_model`` and the coefficients it reads."""
+    model = str(model)
+    if model not in CAMERA_MODELS:
+        raise NerfreachError(f"dataset writer: camera_model {model!r} is not supported")
+    values = dict(zip(DISTORTION_KEYS, np.asarray(coefficients, float).reshape(8), strict=True))
+    keys: dict = {"camera_model": model}
+    for key in CAMERA_MODELS[model]:
+        keys[key] = float(values[key])
+    for key in DISTORTION_KEYS:
+        if key not in CAMERA_MODELS[model] and values[key] != 0.0:
+            raise NerfreachError(
+                f"dataset writer: {key} = {values[key]} is not a coefficient of {model}"
+            )
+    return keys
+
+
+class NerfstudioWriter:
+    """Writes a nerfstudio dataset frame by frame into a hidden folder, then renames it.
+
+    A crash leaves only the hidden temporary folder (``.<name>.partial-*``), never a
+    half-written dataset under the final name. An existing ``out_dir`` is replaced only
+    when it is empty or is itself a dataset (holds ``transforms.json``).
+
+    Use as a context manager::
+
+        with NerfstudioWriter(out_dir, width, height) as writer:
+            writer.add_frame(rgba, depth, camera_to_world, fx, fy, cx, cy)
+            transforms_path = writer.commit(test_indices=[0, 8])
+
+    Args:
+        out_dir: the dataset folder.
+        width, height: the image size.
+        image_format: ``png`` or ``jpeg``.
+        jpeg_quality: 1..100 for JPEG.
+    """
+
+    def __init__(
+        self,
+        out_dir: str | os.PathLike,
+        width: int,
+        height: int,
+        image_format: str = "png",
+        jpeg_quality: int = 95,
+    ) -> None:
+        if image_format not in ("png", "jpeg"):
+            raise NerfreachError(
+                f"dataset writer: image_format must be png or jpeg, got {image_format!r}"
+            )
+        if not 1 <= int(jpeg_quality) <= 100:
+            raise NerfreachError(
+                f"dataset writer: JPEG quality must be in 1..100, got {jpeg_quality}"
+            )
+        self.out_dir = Path(out_dir)
+        if self.out_dir.exists():
+            if not self.out_dir.is_dir():
+                raise NerfreachError(f"output {self.out_dir} exists and is not a folder")
+            if any(self.out_dir.iterdir()) and not (self.out_dir / "transforms.json").is_file():
+                raise NerfreachError(
+                    f"output folder {self.out_dir} is not empty and holds no transforms.json; "
+                    "refusing to replace it"
+                )
+        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
+        self.width, self.height = int(width), int(height)
+        self.image_format, self.jpeg_quality = image_format, int(jpeg_quality)
+        self.temporary_dir = Path(
+            tempfile.mkdtemp(prefix=f".{self.out_dir.name}.partial-", dir=self.out_dir.parent)
+        )
+        umask = os.umask(0)
+        os.umask(umask)
+        self.temporary_dir.chmod(0o777 & ~umask)  # mkdtemp makes it private (0700)
+        (self.temporary_dir / "images").mkdir()
+        self._frames: list[dict] = []
+        self._committed = False
+
+    def __enter__(self) -> NerfstudioWriter:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        if not self._committed:
+            self.abort()
+
+    @property
+    def num_frames(self) -> int:
+        """Frames added so far."""
+        return len(self._frames)
+
+    def add_frame(
+        self,
+        rgba: np.ndarray,
+        depth: np.ndarray | None,
+        camera_to_world: np.ndarray,
+        fx: float,
+        fy: float,
+        cx: float,
+        cy: float,
+        camera_model: str = "OPENCV",
+        distortion=None,
+    ) -> str:
+        """Writes one frame's images; returns its ``file_path``.
+
+        Args:
+            rgba: (H, W, 4) uint8, or float in [0, 1] (an RGBA image); (H, W, 3): an RGB
+                image without alpha (the only kind JPEG holds).
+            depth: (H, W) z-depth in metres (0 = unknown), or None.
+            camera_to_world: 4x4 pose, OpenGL camera axes.
+            fx, fy, cx, cy: intrinsics in pixels, nerfstudio convention.
+            camera_model: the lens model (:data:`~nerfreach.nerf.cameras.CAMERA_MODELS`).
+            distortion: its 8 coefficients in ``DISTORTION_KEYS`` order (None: zeros).
+        """
+        rgba = np.asarray(rgba)
+        if rgba.dtype != np.uint8:
+            rgba = np.round(np.clip(rgba, 0.0, 1.0) * 255.0).astype(np.uint8)
+        channels = rgba.shape[2] if rgba.ndim == 3 else 0
+        if rgba.shape[:2] != (self.height, self.width) or channels not in (3, 4):
+            raise NerfreachError(
+                f"frame {len(self._frames)}: image shape {rgba.shape}, expected "
+                f"({self.height}, {self.width}, 4) or ({self.height}, {self.width}, 3)"
+            )
+        if self.image_format == "jpeg":
+            if channels == 4 and np.any(rgba[..., 3] != 255):
+                raise NerfreachError(
+                    f"frame {len(self._frames)}: JPEG holds no alpha; pass an RGB image"
+                )
+            rgba = rgba[..., :3]
+        suffix = "jpg" if self.image_format == "jpeg" else "png"
+        name = f"frame_{len(self._frames):05d}.{suffix}"
+        frame: dict = {"file_path": f"images/{name}"}
+        # Plain writes: the folder is hidden until commit() renames it into place.
+        (self.temporary_dir / "images" / name).write_bytes(
+            _image_bytes(np.ascontiguousarray(rgba), self.image_format, self.jpeg_quality)
+        )
+        if depth is not None:
+            depth = np.asarray(depth)
+            if depth.shape != (self.height, self.width):
+                raise NerfreachError(
+                    f"frame {len(self._frames)}: depth shape {depth.shape}, expected "
+                    f"({self.height}, {self.width})"
+                )
+            depth_name = f"frame_{len(self._frames):05d}.png"
+            (self.temporary_dir / "depth").mkdir(exist_ok=True)
+            (self.temporary_dir / "depth" / depth_name).write_bytes(
+                _image_bytes(encode_depth_millimetres(depth), "png", 0)
+            )
+            frame["depth_file_path"] = f"depth/{depth_name}"
+        frame["transform_matrix"] = np.asarray(camera_to_world, dtype=float).tolist()
+        frame.update(fl_x=float(fx), fl_y=float(fy), cx=float(cx), cy=float(cy))
+        frame.update(_lens_keys(camera_model, np.zeros(8) if distortion is None else distortion))
+        self._frames.append(frame)
+        return frame["file_path"]
+
+    def commit(
+        self,
+        test_indices: Sequence[int] | None = None,
+        ground_truth_mesh: str | None = None,
+        extra: dict | None = None,
+    ) -> Path:
+        """Writes ``transforms.json`` and moves the dataset into place; returns its path.
+
+        Intrinsics and lens keys shared by every frame go to the top level, the others stay
+        per frame.
+
+        Args:
+            test_indices: held-out frames (also written as ``val_filenames``); default
+                every 8th frame.
+            ground_truth_mesh: a file already written into :attr:`temporary_dir`, named
+                relative to it; recorded under ``ground_truth_mesh``.
+            extra: more top-level keys (e.g. capture settings).
+        """
+        if not self._frames:
+            raise NerfreachError(f"dataset {self.out_dir}: no frames to write")
+        count = len(self._frames)
+        if test_indices is None:
+            _, test = default_split(count)
+        else:
+            test = np.unique(np.asarray(list(test_indices), dtype=np.int64))
+        train = np.setdiff1d(np.arange(count), test)
+        frames = [dict(frame) for frame in self._frames]
+        transforms: dict = {}
+        lens_keys = ("camera_model", *DISTORTION_KEYS)
+        same_lens = all(
+            all(frame.get(key) == frames[0].get(key) for key in lens_keys) for frame in frames
+        )
+        if same_lens:
+            for key in lens_keys:
+                if key in frames[0]:
+                    transforms[key] = frames[0][key]
+                for frame in frames:
+                    frame.pop(key, None)
+        intrinsic_keys = ("fl_x", "fl_y", "cx", "cy")
+        if all(all(frame[key] == frames[0][key] for key in intrinsic_keys) for frame in frames):
+            transforms.update({key: frames[0][key] for key in intrinsic_keys})
+            for frame in frames:
+                for key in intrinsic_keys:
+                    del frame[key]
+        transforms.update(w=self.width, h=self.height)
+        if any("depth_file_path" in frame for frame in frames):
+            transforms["depth_unit_scale_factor"] = DEPTH_UNIT_SCALE_FACTOR
+        if ground_truth_mesh is not None:
+            transforms["ground_truth_mesh"] = str(ground_truth_mesh)
+        transforms["frames"] = frames
+        transforms["train_filenames"] = [frames[i]["file_path"] for i in train]
+        transforms["val_filenames"] = [frames[i]["file_path"] for i in test]
+        transforms["test_filenames"] = [frames[i]["file_path"] for i in test]
+        if extra:
+            transforms.update(extra)
+        atomic_write_json(self.temporary_dir / "transforms.json", transforms)
+        _replace_directory(self.temporary_dir, self.out_dir)
+        self._committed = True
+        return self.out_dir / "transforms.json"
+
+    def abort(self) -> None:
+        """Deletes the temporary folder."""
+        shutil.rmtree(self.temporary_dir, ignore_errors=True)
+
+
+def _replace_directory(new: Path, target: Path) -> None:
+    """Moves ``new`` onto ``target``; an old ``target`` is renamed aside first, then deleted."""
+    old = None
+    if target.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        old.rmdir()
+        os.replace(target, old)
+    try:
+        os.replace(new, target)
+    except BaseException:
+        if old is not None:
+            os.replace(old, target)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def write_nerfstudio_dataset(
+    dataset: CameraDataset,
+    out_dir: str | os.PathLike,
+    *,
+    copy_ground_truth: bool = True,
+    extra: dict | None = None,
+) -> Path:
+    """Writes ``dataset`` as a nerfstudio dataset in ``out_dir``; returns ``transforms.json``.
+
+    Images become PNGs (RGBA when the dataset has alpha, else RGB), depths 16-bit millimetre
+    PNGs; the split and the lens models are kept; the ground truth mesh (and a ``.mtl``
+    beside it) is copied in when ``copy_ground_truth``.
+    """
+    with NerfstudioWriter(out_dir, dataset.width, dataset.height) as writer:
+        for index in range(dataset.num_views):
+            image = dataset.images[index]
+            writer.add_frame(
+                image if dataset.has_alpha else image[..., :3],
+                None if dataset.depths is None else dataset.depths[index],
+                dataset.camera_to_world[index],
+                dataset.fx[index],
+                dataset.fy[index],
+                dataset.cx[index],
+                dataset.cy[index],
+                camera_model=str(dataset.camera_model[index]),
+                distortion=dataset.distortion[index],
+            )
+        ground_truth = None
+        if copy_ground_truth and dataset.ground_truth_mesh is not None:
+            mesh_path = Path(dataset.ground_truth_mesh)
+            ground_truth = f"ground_truth{mesh_path.suffix.lower()}"
+            shutil.copyfile(mesh_path, writer.temporary_dir / ground_truth)
+            if mesh_path.with_suffix(".mtl").is_file():
+                shutil.copyfile(
+                    mesh_path.with_suffix(".mtl"), writer.temporary_dir / "ground_truth.mtl"
+                )
+                _rename_mtllib(writer.temporary_dir / ground_truth, "ground_truth.mtl")
+        return writer.commit(
+            test_indices=dataset.test_indices, ground_truth_mesh=ground_truth, extra=extra
+        )
+
+
+def _rename_mtllib(obj_path: Path, mtl_name: str) -> None:
+    if obj_path.suffix.lower() != ".obj":
+        return
+    text = obj_path.read_text(encoding="utf-8", errors="replace")
+    lines = [
+        f"mtllib {mtl_name}" if line.startswith("mtllib ") else line for line in text.splitlines()
+    ]
+    atomic_write_text(obj_path, "\n".join(lines) + "\n")
