@@ -1,0 +1,175 @@
+"""Safe corridor along the route: regions free of every C-space obstacle (exact LPs),
+consecutive regions overlapping, the route inside their union, honest statuses, re-planning.
+
+References are independent of the corridor code: the overlap of two polytopes is the
+Chebyshev ball of the stacked inequalities computed here with scipy's LP, and "the route
+lies in the union" is checked on route points 2 mm apart.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope
+from nerfreach.planning.corridor import (
+    Corridor,
+    CorridorSettings,
+    build_corridor,
+    plan_corridor,
+    should_replan,
+)
+from nerfreach.planning.route import Route, RouteSettings, plan_route
+
+BODY_HALF = 0.1
+
+
+def cspace_box(lower, upper) -> Polytope:
+    return Polytope.box(np.asarray(lower) - BODY_HALF, np.asarray(upper) + BODY_HALF)
+
+
+def inscribed_radius(A: np.ndarray, b: np.ndarray) -> float:
+    """Largest ball in {A x <= b} (LP); -inf when empty. <= 0: no interior."""
+    norms = np.linalg.norm(A, axis=1)
+    A, b = A / norms[:, None], b / norms
+    result = linprog(
+        [0, 0, 0, -1],
+        A_ub=np.hstack([A, np.ones((len(A), 1))]),
+        b_ub=b,
+        bounds=[(None, None)] * 3 + [(None, 10.0)],
+        method="highs",
+    )
+    return -np.inf if result.status == 2 else float(result.x[-1])
+
+
+def route_samples(route: Route, spacing: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
+    arcs = np.linspace(0.0, route.length(), max(2, int(route.length() / spacing) + 1))
+    return arcs, np.array([route.point_at(s) for s in arcs])
+
+
+def slalom() -> tuple[Polytope, list[Polytope], np.ndarray, Polytope]:
+    """Two walls with slots at alternating sides, between start and goal."""
+    arena = Polytope.box([-0.4, -1.4, -0.9], [5.4, 1.4, 0.9])
+    obstacles = [
+        cspace_box([1.4, -1.5, -1.0], [1.6, 0.6, 1.0]),  # slot at y > 0.6
+        cspace_box([3.4, -0.6, -1.0], [3.6, 1.5, 1.0]),  # slot at y < -0.6
+        cspace_box([2.3, -0.2, -0.2], [2.7, 0.2, 0.2]),  # a block in between
+    ]
+    goal = Polytope.box([4.8, -0.2, -0.2], [5.2, 0.2, 0.2])
+    return arena, obstacles, np.zeros(3), goal
+
+
+def check_corridor(corridor: Corridor, arena: Polytope, obstacles: list[Polytope]) -> None:
+    regions = corridor.regions
+    assert regions
+    for region in regions:
+        # Unit rows, inside the free arena, no interior in common with any C_i.
+        assert np.allclose(np.linalg.norm(region.A, axis=1), 1.0)
+        assert np.all(arena.contains(region.vertices, tol=1e-7))
+        for obstacle in obstacles:
+            radius = inscribed_radius(
+                np.vstack([region.A, obstacle.A]), np.concatenate([region.b, obstacle.b])
+            )
+            assert radius <= 1e-7, radius
+    for first, second in zip(regions[:-1], regions[1:], strict=True):
+        radius = inscribed_radius(
+            np.vstack([first.A, second.A]), np.concatenate([first.b, second.b])
+        )
+        assert radius > 1e-3, radius
+    arcs, points = route_samples(corridor.route)
+    inside = np.array([region.contains(points, tol=1e-7) for region in regions])  # (K, S)
+    assert np.all(inside.any(axis=0)), arcs[~inside.any(axis=0)]
+    # Region k holds the route between its seed and its exit arc.
+    for k, (low, high) in enumerate(corridor.arcs):
+        between = (arcs >= low + 1e-9) & (arcs <= high - 1e-9)
+        assert np.all(inside[k, between])
+        assert regions[k].contains(corridor.seeds[k], tol=1e-7)
+
+
+def test_slalom_corridor_is_free_connected_and_covers_the_route():
+    arena, obstacles, start, goal = slalom()
+    corridor = plan_corridor(arena, obstacles, start, goal, RouteSettings(), CorridorSettings())
+    assert corridor.ok, corridor.detail
+    assert corridor.num_regions >= 3
+    check_corridor(corridor, arena, obstacles)
+    assert corridor.region_sequence_of(start) >= 0
+    assert corridor.region_sequence_of(corridor.route.waypoints[-1]) == corridor.num_regions - 1
+    assert corridor.region_sequence_of([1.5, -1.0, 0.0]) == -1  # inside the first wall
+    assert corridor.progress(corridor.route.waypoints[-1]) == pytest.approx(corridor.route.length())
+
+
+def test_random_clutter_corridor_is_free_of_every_obstacle():
+    rng = np.random.default_rng(11)
+    arena = Polytope.box([-0.2, -0.2, -0.2], [3.2, 3.2, 3.2])
+    start = np.zeros(3)
+    goal = Polytope.box([2.8, 2.8, 2.8], [3.1, 3.1, 3.1])
+    obstacles = []
+    while len(obstacles) < 50:
+        centre = rng.uniform(0.0, 3.0, 3)
+        size = rng.uniform(0.1, 0.3, 3)
+        box = cspace_box(centre - size / 2, centre + size / 2)
+        if box.inflate(0.3).contains(start) or np.any(box.inflate(0.3).contains(goal.vertices)):
+            continue
+        obstacles.append(box)
+    # Small regions (boxes of half-side 0.6 m) make many of them.
+    settings = CorridorSettings(region_radius=0.6)
+    corridor = plan_corridor(arena, obstacles, start, goal, RouteSettings(), settings)
+    assert corridor.ok, corridor.detail
+    assert corridor.num_regions >= 4
+    check_corridor(corridor, arena, obstacles)
+
+
+def test_no_route_gives_an_empty_corridor_with_the_route_status():
+    arena = Polytope.box([-0.4, -1.4, -1.4], [4.4, 1.4, 1.4])
+    wall = cspace_box([1.9, -1.5, -1.5], [2.1, 1.5, 1.5])
+    goal = Polytope.box([3.8, -0.2, -0.2], [4.2, 0.2, 0.2])
+    corridor = plan_corridor(arena, [wall], np.zeros(3), goal)
+    assert corridor.status == "no route"
+    assert corridor.regions == ()
+    assert not corridor.ok
+    assert corridor.region_sequence_of(np.zeros(3)) == -1
+    assert not should_replan(corridor, np.zeros(3), [0.0] * 50)
+    assert should_replan(corridor, np.zeros(3), [], retry_without_corridor=True)
+
+
+def test_region_budget_runs_out_honestly():
+    arena, obstacles, start, goal = slalom()
+    route = plan_route(arena, obstacles, start, goal)
+    corridor = build_corridor(route, arena, obstacles, CorridorSettings(max_regions=1))
+    assert corridor.status == "corridor incomplete"
+    assert corridor.num_regions == 1
+    assert 0.0 < corridor.covered_arc < route.length()
+    assert "max_regions" in corridor.detail
+
+
+def test_should_replan_outside_or_stalled():
+    arena, obstacles, start, goal = slalom()
+    corridor = plan_corridor(arena, obstacles, start, goal)
+    assert corridor.ok
+    inside = corridor.route.point_at(0.5)
+    moving = list(np.linspace(0.0, 1.0, 40))
+    assert not should_replan(corridor, inside, moving, window=30)
+    stalled = [0.5] * 40
+    assert should_replan(corridor, inside, stalled, window=30)
+    assert not should_replan(corridor, inside, stalled[:10], window=30)  # too few ticks
+    assert should_replan(corridor, np.array([1.5, -1.0, 0.0]), moving)  # in the wall
+    end = corridor.route.waypoints[-1]
+    at_goal = [corridor.route.length()] * 40
+    assert not should_replan(corridor, end, at_goal)  # resting at the end
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("max_regions", 0),
+        ("region_radius", 0.0),
+        ("overlap_backoff", -1.0),
+        ("iteration_limit", 0),
+        ("min_progress", 0.0),
+    ],
+)
+def test_bad_settings_name_the_field(field, value):
+    with pytest.raises(NerfreachError, match=f"CorridorSettings.{field}"):
+        CorridorSettings(**{field: value})
