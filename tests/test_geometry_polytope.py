@@ -322,3 +322,85 @@ def test_json_errors_name_file_and_key(tmp_path):
         load_polytope_json(unbounded)
     with pytest.raises(NerfreachError, match="src: expected a JSON object"):
         Polytope.from_json_dict([1, 2], source="src")
+
+
+def _polygon_area_vector(points: np.ndarray) -> np.ndarray:
+    """Twice the vector area of a closed polygon (its normal times twice its area)."""
+    return np.cross(points, np.roll(points, -1, axis=0)).sum(axis=0)
+
+
+def test_edges_and_faces_of_a_box():
+    box = Polytope.box([0, 0, 0], [1, 2, 3])
+    edges = box.edges()
+    assert edges.shape == (12, 2) and np.all(edges[:, 0] < edges[:, 1])
+    lengths = np.sort(np.linalg.norm(box.vertices[edges[:, 0]] - box.vertices[edges[:, 1]], axis=1))
+    np.testing.assert_allclose(lengths, [1] * 4 + [2] * 4 + [3] * 4)
+    faces = box.faces()
+    assert len(faces) == 6 and all(face.size == 4 for face in faces)
+    for normal, face in zip(box.A, faces, strict=True):
+        area = _polygon_area_vector(box.vertices[face]) / 2.0
+        # Counter-clockwise about the outward normal: the vector area points along it.
+        assert area @ normal > 0
+        np.testing.assert_allclose(np.cross(area, normal), 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_edges_and_faces_of_random_hulls_against_qhull(seed):
+    generator = np.random.default_rng(seed)
+    points = generator.normal(size=(40, 3))
+    hull = Polytope.from_points(points)
+    from scipy.spatial import ConvexHull
+
+    reference = ConvexHull(points)
+    # Triangulated qhull: every simplex edge between two extreme points whose two simplices
+    # lie on different facets is a polytope edge (random points: all facets are triangles).
+    simplex_edges = {
+        tuple(sorted(pair))
+        for simplex in reference.simplices
+        for pair in itertools.combinations(simplex.tolist(), 2)
+    }
+    index_of = {tuple(np.round(v, 12)): i for i, v in enumerate(hull.vertices)}
+    expected = {
+        tuple(
+            sorted(
+                (index_of[tuple(np.round(points[a], 12))], index_of[tuple(np.round(points[b], 12))])
+            )
+        )
+        for a, b in simplex_edges
+    }
+    assert {tuple(edge) for edge in hull.edges().tolist()} == expected
+    # Euler: V - E + F = 2; the faces tile the surface (qhull's area), each oriented outward.
+    assert hull.num_vertices - len(hull.edges()) + hull.num_facets == 2
+    faces = hull.faces()
+    areas = [_polygon_area_vector(hull.vertices[face]) / 2.0 for face in faces]
+    assert sum(np.linalg.norm(a) for a in areas) == pytest.approx(reference.area, rel=1e-12)
+    assert all(a @ n > 0 for a, n in zip(areas, hull.A, strict=True))
+    # The same polytope from its half-spaces (incidence from slacks) has the same edges.
+    again = Polytope.from_halfspaces(hull.A, hull.b)
+    distances = np.linalg.norm(again.vertices[:, None, :] - hull.vertices[None, :, :], axis=2)
+    match = distances.argmin(axis=1)
+    assert distances.min(axis=1).max() < 1e-9
+    mapped = {tuple(sorted(match[edge].tolist())) for edge in again.edges()}
+    assert mapped == expected
+
+
+def test_derived_data_is_cached_and_follows_translation():
+    from scipy.spatial import ConvexHull
+
+    generator = np.random.default_rng(5)
+    body = Polytope.from_points(generator.normal(size=(30, 3)))
+    assert body.volume() == pytest.approx(ConvexHull(body.vertices).volume, rel=1e-12)
+    assert body.incidence is body.incidence
+    moved = body.translate([1.0, 2.0, 3.0])
+    assert moved.incidence[0] is body.incidence[0]  # carried, not recomputed
+    np.testing.assert_array_equal(moved.edges(), body.edges())
+    mirrored = body.reflect()
+    np.testing.assert_array_equal(mirrored.normal_cone_signs, body.normal_cone_signs[:, :, ::-1])
+    with pytest.raises(AttributeError):
+        body.A = np.eye(3)  # still a frozen dataclass
+
+
+def test_edges_of_a_square_are_its_facets():
+    square = Polytope.box([0, 0], [1, 1])
+    assert len(square.edges()) == 4
+    assert all(face.size == 2 for face in square.faces())

@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope
 from nerfreach.reach import Box, LinearSystem, TimeVaryingSystem, support_function
 
 OSCILLATOR = LinearSystem(np.array([[0.0, 1.0], [-2.0, -0.3]]), np.array([[0.0], [1.0]]))
@@ -191,12 +192,9 @@ def test_polytope_and_point_initial_sets():
 
 
 def test_geometry_polytope_initial_set():
-    geometry = pytest.importorskip("nerfreach.geometry")
-    if not hasattr(geometry, "Polytope"):
-        pytest.skip("nerfreach.geometry.Polytope not available yet")
     rng = np.random.default_rng(4)
     system = OSCILLATOR
-    polytope = geometry.Polytope.from_points(rng.normal(size=(12, 2)))
+    polytope = Polytope.from_points(rng.normal(size=(12, 2)))
     input_set = Box([-1.0], [0.4])
     directions = rng.normal(size=(4, 2))
     values = support_function(system, polytope, input_set, 1.0, directions)

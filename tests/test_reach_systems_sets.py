@@ -145,9 +145,6 @@ def test_box_support_rejects_wrong_direction_shape():
 
 
 def test_box_to_polytope():
-    geometry = pytest.importorskip("nerfreach.geometry")
-    if not hasattr(geometry, "Polytope"):
-        pytest.skip("nerfreach.geometry.Polytope not available yet")
     box = Box([-1.0, 0.0, 1.0], [1.0, 2.0, 1.5])
     polytope = box.to_polytope()
     directions = np.random.default_rng(0).normal(size=(20, 3))

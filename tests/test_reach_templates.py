@@ -3,12 +3,9 @@
 import numpy as np
 import pytest
 
+from nerfreach import geometry
 from nerfreach.errors import NerfreachError
 from nerfreach.reach import Box, LinearSystem, lemma1_contact, template_polytope
-
-geometry = pytest.importorskip("nerfreach.geometry")
-if not hasattr(geometry, "Polytope"):
-    pytest.skip("nerfreach.geometry.Polytope not available yet", allow_module_level=True)
 
 DOUBLE_INTEGRATOR = LinearSystem.double_integrator(3)
 INITIAL = Box([-0.1, -0.1, -0.05, 0.5, -0.2, 0.0], [0.1, 0.05, 0.05, 0.7, 0.0, 0.1])

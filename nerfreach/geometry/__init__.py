@@ -4,6 +4,7 @@ Bounded convex polytopes carried in both representations (:class:`Polytope`), wi
 ``HPolyhedron`` / ``VPolytope`` at the boundary and numpy/scipy (qhull, HiGHS) inside.
 """
 
+from nerfreach.geometry.convex_set import ConvexSet
 from nerfreach.geometry.directions import axis_directions, fibonacci_directions
 from nerfreach.geometry.distance import (
     closest_points,
@@ -28,6 +29,7 @@ from nerfreach.geometry.polytope import (
 from nerfreach.geometry.simplify import SimplifiedPolytope, simplify
 
 __all__ = [
+    "ConvexSet",
     "Polytope",
     "SimplifiedPolytope",
     "axis_directions",

@@ -37,39 +37,8 @@ def _is_axis_aligned_box(polytope: Polytope) -> bool:
 
 
 def _allowed_signs(polytope: Polytope) -> np.ndarray:
-    """(k, n, 2) booleans: may the normal cone of vertex k reach x_axis > 0 / x_axis < 0?
-
-    The interior of a vertex's normal cone lies in ``{x_axis < 0}`` when no incident facet
-    normal has a positive component on that axis, and similarly for the other sign. This
-    is a superset test (it never rules out a direction the cone reaches), cached per
-    polytope.
-    """
-    if "allowed_signs" not in polytope._cache:
-        positive = polytope.A > -1e-12
-        negative = polytope.A < 1e-12
-        if "incidence" in polytope._cache:  # from the hull construction: exact and cheap
-            vertex_rows, facet_rows = polytope._cache["incidence"]
-            allowed = np.zeros((polytope.num_vertices, polytope.dim, 2), dtype=bool)
-            for axis in range(polytope.dim):
-                for side, mask in ((0, positive[:, axis]), (1, negative[:, axis])):
-                    counts = np.bincount(
-                        vertex_rows, weights=mask[facet_rows], minlength=polytope.num_vertices
-                    )
-                    allowed[:, axis, side] = counts > 0.5
-        else:
-            scale = max(float(np.abs(polytope.vertices).max()), 1e-300)
-            slack = polytope.b - polytope.vertices @ polytope.A.T  # (k, m), >= 0
-            incident = (slack <= 1e-9 * scale).astype(np.float64)
-            allowed = np.stack(
-                [
-                    incident @ positive.astype(np.float64) > 0.5,
-                    incident @ negative.astype(np.float64) > 0.5,
-                ],
-                axis=2,
-            )
-        allowed.flags.writeable = False
-        polytope._cache["allowed_signs"] = allowed
-    return polytope._cache["allowed_signs"]
+    """(k, n, 2): may vertex k's normal cone reach x_axis > 0 / < 0 (``normal_cone_signs``)."""
+    return polytope.normal_cone_signs
 
 
 def _sums_with_box(polytope: Polytope, box: Polytope) -> np.ndarray:
@@ -146,7 +115,7 @@ def cspace_obstacle(obstacle: Polytope, body: Polytope) -> Polytope:
     _check_polytope(body, "body")
     _check_same_dimension(obstacle, body, "obstacle and body")
     if _is_axis_aligned_box(obstacle) and not _is_axis_aligned_box(body):
-        _allowed_signs(body)  # cached on the body and carried to its reflection
+        body.incidence  # noqa: B018 -- computed once on the body, carried to its reflection
     return minkowski_sum(obstacle, body.reflect())
 
 

@@ -9,6 +9,7 @@ Drake's ``HPolyhedron`` / ``VPolytope`` are produced and accepted at the boundar
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import os
@@ -29,6 +30,17 @@ from nerfreach.geometry.hull import (
     hull_facets,
     is_flat,
 )
+from nerfreach.geometry.validation import as_float_array
+
+__all__ = [
+    "FULL_DIMENSION_TOLERANCE",
+    "Polytope",
+    "as_float_array",
+    "convex_hull",
+    "load_polytope_json",
+    "normalized_halfspaces",
+    "save_polytope_json",
+]
 
 if TYPE_CHECKING:
     from pydrake.geometry.optimization import HPolyhedron, VPolytope
@@ -38,26 +50,6 @@ FULL_DIMENSION_TOLERANCE = 1e-10
 
 # Row norms below this are treated as zero rows.
 ZERO_ROW_TOLERANCE = 1e-12
-
-
-def as_float_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
-    """``value`` as a finite float64 array of the given shape (None = any size).
-
-    Raises:
-        NerfreachError: naming ``name`` when the shape is wrong or a value is not finite.
-    """
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise NerfreachError(f"{name} must be an array of numbers ({error})") from None
-    expected = "(" + ", ".join("k" if s is None else str(s) for s in shape) + ")"
-    if array.ndim != len(shape) or any(
-        s is not None and s != actual for s, actual in zip(shape, array.shape, strict=True)
-    ):
-        raise NerfreachError(f"{name} must have shape {expected}, got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise NerfreachError(f"{name} must contain only finite values (found NaN or inf)")
-    return array
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -77,6 +69,12 @@ class Polytope:
     converters; the plain constructor trusts its arguments (shapes are checked, geometry is
     not), so the two representations must already describe the same set.
 
+    It implements :class:`nerfreach.geometry.ConvexSet` (``dim``, ``support``,
+    ``support_point``, ``contains``). Derived data (volume, centre, vertex-facet incidence,
+    normal-cone signs, edges, faces) is computed once per polytope
+    (``functools.cached_property``; the dataclass is frozen, the cache lives in the
+    instance ``__dict__``).
+
     Attributes:
         A: (m, n) outward facet normals, unit rows.
         b: (m,) offsets.
@@ -86,7 +84,10 @@ class Polytope:
     A: np.ndarray
     b: np.ndarray
     vertices: np.ndarray
-    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    # The vertex-facet incidence when the constructor knows it (qhull, translations).
+    _incidence: tuple[np.ndarray, np.ndarray] | None = field(
+        default=None, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         A = _read_only(np.asarray(self.A, dtype=np.float64))
@@ -232,9 +233,11 @@ class Polytope:
         return np.max(directions @ self.vertices.T, axis=1)
 
     def support_point(self, direction: Any) -> np.ndarray:
-        """A vertex attaining the support value in ``direction`` ((n,) array)."""
-        direction = as_float_array(direction, "direction", (self.dim,))
-        return self.vertices[int(np.argmax(self.vertices @ direction))].copy()
+        """A vertex attaining the support value: (n,) -> (n,), or (k, n) -> (k, n)."""
+        direction = self._directions(direction, "direction")
+        if direction.ndim == 1:
+            return self.vertices[int(np.argmax(self.vertices @ direction))].copy()
+        return self.vertices[np.argmax(direction @ self.vertices.T, axis=1)]
 
     def contains(self, points: Any, tol: float = 1e-9) -> bool | np.ndarray:
         """Whether points satisfy ``A x <= b + tol``.
@@ -253,34 +256,153 @@ class Polytope:
 
     def volume(self) -> float:
         """The n-dimensional volume (area in 2-D)."""
-        if "volume" not in self._cache:
-            self._cache["volume"] = float(ConvexHull(self.vertices).volume)
-        return self._cache["volume"]
+        return self._volume
 
     def center(self) -> np.ndarray:
         """The centroid of the vertices (an interior point)."""
-        if "center" not in self._cache:
-            center = self.vertices.mean(axis=0)
-            center.flags.writeable = False
-            self._cache["center"] = center
-        return self._cache["center"].copy()
+        return self._center.copy()
+
+    @functools.cached_property
+    def _volume(self) -> float:
+        return float(ConvexHull(self.vertices).volume)
+
+    @functools.cached_property
+    def _center(self) -> np.ndarray:
+        center = self.vertices.mean(axis=0)
+        center.flags.writeable = False
+        return center
+
+    # ----------------------------------------------------------------------- combinatorics
+
+    @functools.cached_property
+    def incidence(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(vertex_rows, facet_rows)``: every vertex-facet incidence, as two equal arrays.
+
+        From qhull when the polytope came from a hull; otherwise the facets whose slack at
+        the vertex is within 1e-9 of the polytope's size. Read-only, sorted by vertex.
+        """
+        if self._incidence is not None:
+            vertex_rows, facet_rows = self._incidence
+            if not (vertex_rows.flags.writeable or facet_rows.flags.writeable):
+                return vertex_rows, facet_rows  # carried from a polytope that sorted them
+        else:
+            scale = max(float(np.abs(self.vertices).max(initial=0.0)), 1.0)
+            slack = self.b[None, :] - self.vertices @ self.A.T  # (k, m), >= 0
+            vertex_rows, facet_rows = np.nonzero(slack <= 1e-9 * scale)
+        order = np.lexsort((facet_rows, vertex_rows))
+        vertex_rows = np.array(vertex_rows[order], dtype=np.int64)
+        facet_rows = np.array(facet_rows[order], dtype=np.int64)
+        vertex_rows.flags.writeable = False
+        facet_rows.flags.writeable = False
+        return vertex_rows, facet_rows
+
+    @functools.cached_property
+    def normal_cone_signs(self) -> np.ndarray:
+        """(k, n, 2) booleans: may vertex k's normal cone reach ``x_axis > 0`` / ``< 0``?
+
+        The interior of a vertex's normal cone lies in ``{x_axis < 0}`` when no incident facet
+        normal has a positive component on that axis, and similarly for the other sign (a
+        superset test: it never rules out a direction the cone reaches). Used to prune the
+        vertex sums of a Minkowski sum with a box.
+        """
+        vertex_rows, facet_rows = self.incidence
+        positive = self.A > -1e-12
+        negative = self.A < 1e-12
+        allowed = np.zeros((self.num_vertices, self.dim, 2), dtype=bool)
+        for axis in range(self.dim):
+            for side, mask in ((0, positive[:, axis]), (1, negative[:, axis])):
+                counts = np.bincount(
+                    vertex_rows, weights=mask[facet_rows], minlength=self.num_vertices
+                )
+                allowed[:, axis, side] = counts > 0.5
+        allowed.flags.writeable = False
+        return allowed
+
+    def edges(self) -> np.ndarray:
+        """The edges as ``(E, 2)`` vertex index pairs ``i < j`` (rows of :attr:`vertices`).
+
+        Two vertices span an edge when the facets they share have normals of rank n − 1 (in
+        3-D: they share two facets; in 2-D the edges are the facets). Built from the
+        vertex-facet incidence and cached.
+        """
+        return self._edges.copy()
+
+    def faces(self) -> list[np.ndarray]:
+        """Each facet's vertex indices, one array per row of A, in cyclic order.
+
+        In 3-D the order is counter-clockwise seen from outside (right-handed about the
+        outward normal), so ``P.vertices[face]`` is the facet's polygon; in 2-D each facet
+        is its two end points.
+        """
+        return [face.copy() for face in self._faces]
+
+    @functools.cached_property
+    def _edges(self) -> np.ndarray:
+        from scipy.sparse import coo_matrix
+
+        vertex_rows, facet_rows = self.incidence
+        incidence = coo_matrix(
+            (np.ones(vertex_rows.size), (vertex_rows, facet_rows)),
+            shape=(self.num_vertices, self.num_facets),
+        ).tocsr()
+        shared = (incidence @ incidence.T).tocoo()
+        pick = (shared.row < shared.col) & (shared.data >= self.dim - 1 - 0.5)
+        pairs = np.column_stack([shared.row[pick], shared.col[pick]]).astype(np.int64)
+        if self.dim > 3:
+            facets = [set(facet_rows[vertex_rows == v].tolist()) for v in range(self.num_vertices)]
+            keep = [
+                np.linalg.matrix_rank(self.A[sorted(facets[i] & facets[j])]) == self.dim - 1
+                for i, j in pairs
+            ]
+            pairs = pairs[np.asarray(keep, dtype=bool)]
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))] if pairs.size else pairs
+        pairs = pairs.reshape(-1, 2)
+        pairs.flags.writeable = False
+        return pairs
+
+    @functools.cached_property
+    def _faces(self) -> tuple[np.ndarray, ...]:
+        vertex_rows, facet_rows = self.incidence
+        faces = []
+        for facet in range(self.num_facets):
+            members = vertex_rows[facet_rows == facet]
+            if self.dim == 3 and members.size >= 3:
+                points = self.vertices[members]
+                centre = points.mean(axis=0)
+                normal = self.A[facet]
+                axis_u = points[0] - centre
+                axis_u = axis_u - normal * (axis_u @ normal)
+                axis_u = axis_u / np.linalg.norm(axis_u)
+                axis_v = np.cross(normal, axis_u)
+                offsets = points - centre
+                members = members[np.argsort(np.arctan2(offsets @ axis_v, offsets @ axis_u))]
+            members = np.array(members, dtype=np.int64)
+            members.flags.writeable = False
+            faces.append(members)
+        return tuple(faces)
+
+    def _known_incidence(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The incidence if it is already known (given or computed), without computing it."""
+        return self.__dict__.get("incidence", self._incidence)
 
     # ------------------------------------------------------------------------- transforms
 
     def translate(self, offset: Any) -> Polytope:
         """``P + offset``."""
         offset = as_float_array(offset, "offset", (self.dim,))
-        moved = Polytope(A=self.A, b=self.b + self.A @ offset, vertices=self.vertices + offset)
-        if "allowed_signs" in self._cache:  # normal cones do not move (see minkowski.py)
-            moved._cache["allowed_signs"] = self._cache["allowed_signs"]
-        return moved
+        # The vertex-facet incidence does not move.
+        return Polytope(
+            A=self.A,
+            b=self.b + self.A @ offset,
+            vertices=self.vertices + offset,
+            _incidence=self._known_incidence(),
+        )
 
     def reflect(self) -> Polytope:
-        """``-P = {-x : x in P}``."""
-        mirrored = Polytope(A=-self.A, b=self.b, vertices=-self.vertices)
-        if "allowed_signs" in self._cache:  # normal cones are mirrored too
-            mirrored._cache["allowed_signs"] = self._cache["allowed_signs"][:, :, ::-1]
-        return mirrored
+        """``-P = {-x : x in P}`` (same vertex-facet incidence)."""
+        return Polytope(
+            A=-self.A, b=self.b, vertices=-self.vertices, _incidence=self._known_incidence()
+        )
 
     def inflate(self, margin: float) -> Polytope:
         """The outer offset ``{x : A x <= b + margin}`` (every facet pushed out by margin).
@@ -430,9 +552,12 @@ def _hull_of(points: Any, name: str) -> Polytope:
     except QhullError as error:
         first_line = str(error).strip().splitlines()[0] if str(error).strip() else "failed"
         raise NerfreachError(f"{name}: qhull could not build a hull ({first_line})") from None
-    polytope = Polytope(A=facets.A, b=facets.b, vertices=points[facets.vertex_indices])
-    polytope._cache["incidence"] = facets.incidence
-    return polytope
+    return Polytope(
+        A=facets.A,
+        b=facets.b,
+        vertices=points[facets.vertex_indices],
+        _incidence=facets.incidence,
+    )
 
 
 def normalized_halfspaces(A: Any, b: Any, b_name: str = "b") -> tuple[np.ndarray, np.ndarray]:

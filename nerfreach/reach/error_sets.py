@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.reach._validation import as_count, as_directions, as_time
+from nerfreach.geometry.validation import as_count, as_directions, as_time
 from nerfreach.reach.sets import Box, set_radius
 from nerfreach.reach.support import (
     affine_input_integral,

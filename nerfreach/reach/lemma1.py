@@ -26,7 +26,7 @@ import numpy as np
 import scipy.integrate
 
 from nerfreach.errors import NerfreachError
-from nerfreach.reach._validation import as_count, as_directions, as_time
+from nerfreach.geometry.validation import as_count, as_directions, as_time
 from nerfreach.reach.sets import Box, check_set, set_support_points
 from nerfreach.reach.support import (
     ODE_ATOL,

@@ -1,7 +1,10 @@
 """Axis-aligned boxes, and the support function of any initial set the reach code accepts.
 
-An initial set may be a :class:`Box`, a ``nerfreach.geometry.Polytope`` (anything with a
-``vertices`` (k, n) array), or a single point (a 1-D array: the degenerate set).
+An initial set may be any :class:`nerfreach.geometry.ConvexSet` (a :class:`Box`, a
+``nerfreach.geometry.Polytope``, ...), anything else with a ``vertices`` (k, n) array (its
+hull), or a single point (a 1-D array: the degenerate set).
+Box and Polytope are read through the same protocol (``dim``, ``support``,
+``support_point``, ``contains``); only the fast paths below special-case a Box.
 """
 
 from __future__ import annotations
@@ -12,12 +15,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.reach._validation import as_directions, as_finite_array
+from nerfreach.geometry import ConvexSet, Polytope
+from nerfreach.geometry.validation import as_directions, as_finite_array
 
 
 @dataclass(frozen=True, eq=False)
 class Box:
     """The axis-aligned box ``{x : lower <= x <= upper}`` (symmetric or not).
+
+    A :class:`nerfreach.geometry.ConvexSet`.
 
     Attributes:
         lower: (n,) lower corner.
@@ -118,10 +124,8 @@ class Box:
         inside = np.all((array >= self.lower - tol) & (array <= self.upper + tol), axis=1)
         return bool(inside[0]) if single else inside
 
-    def to_polytope(self):
+    def to_polytope(self) -> Polytope:
         """Returns the box as a ``nerfreach.geometry.Polytope`` (needs positive widths)."""
-        from nerfreach.geometry import Polytope
-
         return Polytope.box(self.lower, self.upper)
 
 
@@ -132,9 +136,9 @@ def box_support_points(lower: np.ndarray, upper: np.ndarray, directions: np.ndar
 
 
 def set_dim(region, name: str) -> int:
-    """The dimension of an initial set (Box, polytope with ``vertices``, or point)."""
-    if isinstance(region, Box):
-        return region.dim
+    """The dimension of an initial set (a ConvexSet or a point)."""
+    if isinstance(region, ConvexSet):
+        return int(region.dim)
     vertices = getattr(region, "vertices", None)
     if vertices is not None:
         return np.asarray(vertices).shape[1]
@@ -142,14 +146,16 @@ def set_dim(region, name: str) -> int:
         point = as_finite_array(region, name, ndim=1)
         return point.shape[0]
     raise NerfreachError(
-        f"{name}: expected a Box, a Polytope or a point, got {type(region).__name__}"
+        f"{name}: expected a Box, a Polytope (a ConvexSet) or a point, got {type(region).__name__}"
     )
 
 
 def set_support(region, directions: np.ndarray) -> np.ndarray:
     """Support values of an initial set in each row of ``directions`` (k, n) -> (k,)."""
-    if isinstance(region, Box):
+    if isinstance(region, Box):  # fast path: no argument checks on the hot loop
         return np.maximum(directions * region.lower, directions * region.upper).sum(axis=-1)
+    if isinstance(region, ConvexSet):
+        return np.asarray(region.support(directions), dtype=np.float64).reshape(-1)
     vertices = getattr(region, "vertices", None)
     if vertices is not None:
         return (directions @ np.asarray(vertices, dtype=np.float64).T).max(axis=-1)
@@ -160,6 +166,10 @@ def set_support_points(region, directions: np.ndarray) -> np.ndarray:
     """Points of an initial set attaining the support in each row of ``directions``."""
     if isinstance(region, Box):
         return box_support_points(region.lower, region.upper, directions)
+    if isinstance(region, ConvexSet):
+        return np.asarray(region.support_point(directions), dtype=np.float64).reshape(
+            directions.shape
+        )
     vertices = getattr(region, "vertices", None)
     if vertices is not None:
         vertices = np.asarray(vertices, dtype=np.float64)
@@ -175,6 +185,8 @@ def set_radius(region) -> float:
     vertices = getattr(region, "vertices", None)
     if vertices is not None:
         return float(np.linalg.norm(np.asarray(vertices, dtype=np.float64), axis=1).max())
+    if isinstance(region, ConvexSet):
+        raise NerfreachError(f"region: the radius of a {type(region).__name__} needs its vertices")
     return float(np.linalg.norm(np.asarray(region, dtype=np.float64)))
 
 
@@ -183,6 +195,6 @@ def check_set(region, dim: int, name: str):
     found = set_dim(region, name)
     if found != dim:
         raise NerfreachError(f"{name}: expected dimension {dim}, got {found}")
-    if not isinstance(region, Box) and getattr(region, "vertices", None) is None:
+    if not isinstance(region, ConvexSet) and getattr(region, "vertices", None) is None:
         return as_finite_array(region, name, ndim=1)
     return region

@@ -34,7 +34,7 @@ import scipy.integrate
 import scipy.linalg
 
 from nerfreach.errors import NerfreachError
-from nerfreach.reach._validation import as_directions, as_time
+from nerfreach.geometry.validation import as_directions, as_time
 from nerfreach.reach.sets import Box, check_set, set_support
 from nerfreach.reach.systems import LinearSystem, TimeVaryingSystem
 

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.linalg
 
 from nerfreach.errors import NerfreachError
-from nerfreach.reach._validation import as_finite_array, as_time
+from nerfreach.geometry.validation import as_finite_array, as_time
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:

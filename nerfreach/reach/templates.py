@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.reach._validation import as_finite_array
+from nerfreach.geometry import Polytope, normalized_halfspaces
+from nerfreach.geometry.validation import as_finite_array
 from nerfreach.reach.sets import Box
 from nerfreach.reach.support import check_system, support_function
 from nerfreach.reach.systems import LinearSystem, TimeVaryingSystem
@@ -19,7 +20,7 @@ def template_polytope(
     directions,
     positions_only: bool = True,
     method: str = "auto",
-):
+) -> Polytope:
     """The template polytope ``{p : d^T p <= rho_R(t)(Pi^T d), d in D}``.
 
     Every facet touches the set (its support value is attained, e.g. by the Lemma-1 contact
@@ -41,8 +42,6 @@ def template_polytope(
         A ``nerfreach.geometry.Polytope`` of dimension p (unit-normal rows, redundant ones
         dropped by ``Polytope.from_halfspaces``).
     """
-    from nerfreach.geometry import Polytope
-
     system = check_system(system)
     n = system.state_dim
     D = as_finite_array(directions, "directions", ndim=2)
@@ -53,10 +52,9 @@ def template_polytope(
         )
     if not positions_only and p != n:
         raise NerfreachError(f"directions: expected (k, {n}) full-state normals, got {D.shape}")
-    norms = np.linalg.norm(D, axis=1)
-    if D.shape[0] == 0 or np.any(norms == 0.0):
+    if D.shape[0] == 0 or np.any(np.linalg.norm(D, axis=1) == 0.0):
         raise NerfreachError("directions: expected at least one row and no zero rows")
     L = np.zeros((D.shape[0], n))
     L[:, :p] = D
     values = support_function(system, initial_set, input_set, t, L, method=method)
-    return Polytope.from_halfspaces(D / norms[:, None], np.asarray(values) / norms)
+    return Polytope.from_halfspaces(*normalized_halfspaces(D, values, "directions"))
