@@ -12,6 +12,7 @@ from nerfreach.geometry.polytope import (
     _from_halfspaces_with_interior,
     _hull_of,
     as_float_array,
+    normalized_halfspaces,
 )
 
 
@@ -96,11 +97,11 @@ def minkowski_sum_support(P: Polytope, Q: Polytope, directions: Any) -> Polytope
     _check_polytope(Q, "Q")
     _check_same_dimension(P, Q, "P and Q")
     directions = as_float_array(directions, "directions", (None, P.dim))
-    norms = np.linalg.norm(directions, axis=1)
-    if np.any(norms <= 1e-12):
+    if np.any(np.linalg.norm(directions, axis=1) <= 1e-12):
         raise NerfreachError("directions must not contain zero vectors")
-    directions = directions / norms[:, None]
-    offsets = P.support(directions) + Q.support(directions)
+    directions, offsets = normalized_halfspaces(
+        directions, P.support(directions) + Q.support(directions), "directions"
+    )
     interior = P.center() + Q.center()
     return _from_halfspaces_with_interior(directions, offsets, interior, "directions")
 

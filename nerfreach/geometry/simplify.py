@@ -30,6 +30,7 @@ from nerfreach.geometry.polytope import (
     _from_halfspaces_with_interior,
     _hull_of,
     as_float_array,
+    normalized_halfspaces,
 )
 
 # Each greedy round adds (remaining budget) / BATCH_DIVISOR cuts.
@@ -105,11 +106,11 @@ def simplify(
             raise NerfreachError(
                 f"directions has {directions.shape[0]} rows, more than max_facets={max_facets}"
             )
-        norms = np.linalg.norm(directions, axis=1)
-        if np.any(norms <= 1e-12):
+        if np.any(np.linalg.norm(directions, axis=1) <= 1e-12):
             raise NerfreachError("directions must not contain zero vectors")
-        directions = directions / norms[:, None]
-        offsets = np.max(directions @ points.T, axis=1)
+        directions, offsets = normalized_halfspaces(
+            directions, np.max(directions @ points.T, axis=1), "directions"
+        )
         result = _from_halfspaces_with_interior(directions, offsets, interior, "directions")
         return SimplifiedPolytope(result, result.volume() / hull_volume - 1.0)
 

@@ -210,21 +210,13 @@ def _support(vertices: np.ndarray, directions: np.ndarray) -> np.ndarray:
     return (directions @ vertices.T).max(axis=1)
 
 
-def _unit_rows(matrix: np.ndarray) -> np.ndarray:
-    norms = np.linalg.norm(matrix, axis=1, keepdims=True)
-    return matrix / np.where(norms > 0.0, norms, 1.0)
-
-
 def _lower_bounds(
     positions: np.ndarray, body: Polytope, obstacle: Polytope, extra_directions: np.ndarray
 ) -> np.ndarray:
     """(D,) lower bounds on distance(body + p, obstacle): largest separating-axis gap."""
+    # Polytope rows are unit (normalized_halfspaces), so these are unit directions.
     directions = np.vstack(
-        [
-            _unit_rows(np.asarray(obstacle.A, dtype=float)),
-            -_unit_rows(np.asarray(body.A, dtype=float)),
-            extra_directions,
-        ]
+        [np.asarray(obstacle.A, dtype=float), -np.asarray(body.A, dtype=float), extra_directions]
     )
     offsets = _support(np.asarray(obstacle.vertices, dtype=float), directions) + _support(
         np.asarray(body.vertices, dtype=float), -directions
