@@ -1,5 +1,5 @@
-"""The navigation diagram: a short AdvanceTo, one full run each of S1 and S2 (slow), short
-runs with injected failures."""
+"""The navigation diagram: short AdvanceTos in facets and corridor mode, one full run each of
+S1 and S2 (slow), short runs with injected failures, corridor mode in the hard scenes."""
 
 import csv
 import functools
@@ -13,11 +13,12 @@ from pydrake.systems.analysis import Simulator
 from nerfreach.diagrams.navigation import (
     TRAJECTORY_COLUMNS,
     build_navigation_diagram,
+    make_meshcat,
     read_trajectory,
 )
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem, rollout
-from nerfreach.runs import RUN_FILES, simulate
+from nerfreach.runs import RUN_FILES, run_navigation, simulate
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
 METRIC_KEYS = (
@@ -168,3 +169,83 @@ def test_bad_duration_is_a_one_line_error(tmp_path):
 
     with pytest.raises(NerfreachError, match="duration_s"):
         simulate(scenario_path("s2"), tmp_path / "run", duration_s=0.0)
+
+
+def test_short_corridor_advance_plans_inside_the_planners_regions():
+    """Corridor mode: the planner's corridor reaches the controller, and every verified plan
+    keeps both ends of each segment inside its assigned region (exact containment)."""
+    resolved = resolve_scenario(load_scenario(scenario_path("window"), seed=0))
+    assert resolved.mpc_settings().mode == "corridor"
+    navigation = build_navigation_diagram(resolved, meshcat=make_meshcat())
+    simulator = Simulator(navigation.diagram)
+    context = simulator.get_mutable_context()
+    navigation.set_initial_state(context)
+    simulator.AdvanceTo(0.5)
+
+    planner = navigation.corridor_planner
+    planner_context = planner.GetMyContextFromRoot(context)
+    corridor = planner.get_corridor_output_port().Eval(planner_context)
+    route = planner.get_route_output_port().Eval(planner_context)
+    assert corridor.ok and route is corridor.route
+    np.testing.assert_allclose(
+        route.waypoints[0],
+        resolved.start_position,
+        atol=resolved.dynamics.estimation_error_position,
+    )
+    controller = navigation.controller
+    assert controller.problem.corridor is corridor
+    plan = controller.problem.last_verified_plan
+    assert plan is not None and plan.success and not plan.fallback
+    sigma = np.asarray(plan.region_indices)
+    assert np.all(sigma >= 0) and np.all(np.diff(sigma) >= 0)
+    for k, index in enumerate(sigma):
+        region = corridor.regions[index]
+        assert region.contains(plan.positions[k], tol=1e-9), k
+        assert region.contains(plan.positions[k + 1], tol=1e-9), k
+    dot = navigation.diagram.GetGraphvizString()
+    assert "corridor_planner" in dot
+    assert navigation.meshcat.HasPath("/nerfreach/corridor/0/route")
+    assert navigation.meshcat.HasPath(f"/nerfreach/corridor/0/regions/{len(corridor.regions) - 1}")
+
+
+def _corridor_run(name: str, duration_s: float):
+    resolved = resolve_scenario(load_scenario(scenario_path(name), seed=0))
+    assert resolved.mpc_settings().mode == "corridor"
+    return resolved, run_navigation(resolved, duration_s=duration_s).metrics
+
+
+@pytest.mark.parametrize(("name", "duration_s"), [("forest", 12.0), ("window", 18.0)])
+def test_corridor_mode_reaches_the_goal_of_a_hard_scene(name, duration_s):
+    """Judged by the independent clearance check of the executed trajectory."""
+    resolved, metrics = _corridor_run(name, duration_s)
+    assert metrics.collisions == 0 and metrics.arena_violations == 0
+    assert metrics.min_clearance_m is not None and metrics.min_clearance_m > 0.0
+    assert metrics.goal_reached, metrics
+    assert metrics.final_goal_distance_m <= resolved.goal_tolerance_m
+    assert metrics.mode == "corridor" and metrics.corridor is not None
+    assert metrics.corridor.route_status == "found" and metrics.corridor.corridor_regions >= 2
+    assert metrics.guarantee_from_tick == 0
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="bugtrap: the corridor MPC stalls inside the cup near its ceiling (issue 7)",
+)
+def test_corridor_mode_leaves_the_bug_trap():
+    resolved, metrics = _corridor_run("bugtrap", 25.0)
+    assert metrics.collisions == 0 and metrics.arena_violations == 0
+    assert metrics.goal_reached, metrics
+
+
+def test_no_route_scene_ends_with_its_status_holding_without_collision():
+    resolved, metrics = _corridor_run("noroute", 4.0)
+    assert metrics.corridor.route_status == "no route"
+    assert metrics.corridor.corridor_regions == 0
+    assert metrics.collisions == 0 and metrics.arena_violations == 0
+    assert not metrics.goal_reached
+    # Held where it started, at rest: every tick was the safe hold.
+    assert metrics.fallbacks == metrics.mpc_ticks
+    assert metrics.final_speed_mps <= 0.05
+    start_distance = resolved.goal_distance(resolved.start_position)
+    assert abs(metrics.final_goal_distance_m - start_distance) <= 0.05

@@ -176,7 +176,6 @@ class MpcController(LeafSystem):
         # The solver's workspace, rebuilt at each initialization (see the module docstring).
         self._problem = None
         self._tracker: GuideTracker | None = None
-        self._problem_corridor = None
         self._control_period = float(settings.time_step)
 
         self._state_port = self.DeclareVectorInputPort("state", 6)
@@ -287,9 +286,8 @@ class MpcController(LeafSystem):
         if self._corridor_mode:
             connected = self._corridor_port.HasValue(context)
             corridor = self._corridor_port.Eval(context) if connected else None
-            if corridor is not self._problem_corridor:
+            if corridor is not self._problem.corridor:
                 self._problem.set_corridor(corridor)
-                self._problem_corridor = corridor
         target = None
         if self._tracker is not None:
             target, progress = self._tracker.target(x[:3], self.get_guide_progress(context))
@@ -326,7 +324,6 @@ class MpcController(LeafSystem):
             error_sets,
             **extra,
         )
-        self._problem_corridor = None
         self._tracker = None
         if self._global_guide:
             start = np.asarray(self._state_port.Eval(context), dtype=float)[:3]
