@@ -311,6 +311,7 @@ class _Grid:
     spacing: float
     shape: tuple[int, int, int]
     slack: np.ndarray  # (nx, ny, nz) float, capped; -inf outside the free arena
+    room: np.ndarray  # (nx, ny, nz) min(slack, distance inside Ω ⊖ S): for the edge costs
 
     def coordinates(self, flat: np.ndarray | int) -> np.ndarray:
         index = np.stack(np.unravel_index(flat, self.shape), axis=-1)
@@ -351,6 +352,7 @@ def _build_grid(
     # Nodes outside Ω ⊖ S shrunk by the clearance (a general polytope) are never used.
     A_arena, b_arena = np.asarray(free_arena.A), np.asarray(free_arena.b) - clearance
     inside = np.ones(shape, dtype=bool)
+    depth = np.full(shape, np.inf)  # min_j (b_j − a_j·p): distance inside Ω ⊖ S
     for a, b in zip(A_arena, b_arena, strict=True):
         value = (
             a[0] * axes[0][:, None, None]
@@ -358,6 +360,7 @@ def _build_grid(
             + a[2] * axes[2][None, None, :]
         )
         inside &= value <= b + 1e-12
+        np.minimum(depth, b + clearance - value, out=depth)
     for index in obstacles.near_box(origin - cap, origin + (counts - 1) * spacing + cap):
         low = np.ceil((obstacles.lower[index] - cap - origin) / spacing).astype(int)
         high = np.floor((obstacles.upper[index] + cap - origin) / spacing).astype(int)
@@ -373,7 +376,8 @@ def _build_grid(
         block = slack[low[0] : high[0] + 1, low[1] : high[1] + 1, low[2] : high[2] + 1]
         np.minimum(block, value, out=block)
     slack[~inside] = -np.inf
-    return _Grid(origin=origin, spacing=spacing, shape=shape, slack=slack)
+    room = np.minimum(slack, depth)
+    return _Grid(origin=origin, spacing=spacing, shape=shape, slack=slack, room=room)
 
 
 def _max_slack(A: np.ndarray, b: np.ndarray, x, y, z) -> np.ndarray:
@@ -470,8 +474,9 @@ def _astar(
 
     The heuristic is ``weight · max(coarse geodesic distance, Euclidean distance)`` to the
     goal (see :func:`_coarse_distance`); nodes whose coarse cell is not joined to the goal
-    are never expanded (they cannot reach it). An edge whose mean end slack m is below
-    the preferred clearance c costs ``length · (1 + clearance_weight · (1 − m / c))``.
+    are never expanded (they cannot reach it). An edge whose mean end room m (the slack,
+    or the depth inside Ω ⊖ S when smaller) is below the preferred clearance c costs
+    ``length · (1 + clearance_weight · (1 − m / c))``.
     """
     nx, ny, nz = grid.shape
     h = grid.spacing
@@ -492,6 +497,8 @@ def _astar(
     padded[1:-1, 1:-1, 1:-1] = np.where(np.isfinite(coarse_field), grid.slack, -np.inf)
     py, pz = ny + 2, nz + 2
     slack = padded.ravel().tolist()
+    padded[1:-1, 1:-1, 1:-1] = grid.room
+    room = padded.ravel().tolist()
     heuristic = heuristic_field.ravel().tolist()
     steps = [int(i * py * pz + j * pz + k) for i, j, k in _OFFSETS]
     lengths = [h * float(np.linalg.norm(offset)) for offset in _OFFSETS]
@@ -534,7 +541,7 @@ def _astar(
             other = node + step
             if s_node + slack[other] <= threshold or other in closed:
                 continue
-            total = s_node + slack[other]
+            total = room[node] + room[other]
             if total < two_preferred:
                 new_cost = cost + length * (1.0 + clearance_weight * (1.0 - total / two_preferred))
             else:
@@ -576,16 +583,27 @@ def _connections(
     return found
 
 
-def _shortcut(points: np.ndarray, inflated: ObstacleSet) -> np.ndarray:
-    """Greedy string pulling: keep a waypoint only where skipping it would hit an obstacle."""
+def _shortcut(
+    points: np.ndarray, inflated: ObstacleSet, arena_A: np.ndarray, arena_b: np.ndarray
+) -> np.ndarray:
+    """Greedy string pulling: a waypoint is skipped when the segment that skips it misses
+    every (inflated) obstacle and its ends lie in ``{arena_A x <= arena_b}`` (convex, so
+    the whole segment does)."""
     if len(points) <= 2:
         return points
+    roomy = np.all(points @ arena_A.T <= arena_b, axis=1)
     kept = [0]
     anchor = 0
     last = len(points) - 1
+
+    def visible(first: int, second: int) -> bool:
+        if not (roomy[first] and roomy[second]):
+            return False
+        return not segment_hits(inflated, points[first], points[second])
+
     while anchor < last:
         reach = anchor + 1
-        while reach < last and not segment_hits(inflated, points[anchor], points[reach + 1]):
+        while reach < last and visible(anchor, reach + 1):
             reach += 1
         kept.append(reach)
         anchor = reach
@@ -631,6 +649,11 @@ def plan_route(
     exact = ObstacleSet(cspace_obstacles)
     inflated = ObstacleSet(cspace_obstacles, inflation=r)
     roomy = ObstacleSet(cspace_obstacles, inflation=settings.preferred_clearance)
+    # Shortcuts keep the preferred clearance from the free arena's sides too, where it
+    # has room for it (at most 40 % of its smallest width).
+    arena_extent = np.ptp(np.asarray(free_arena.vertices), axis=0)
+    arena_margin = min(settings.preferred_clearance, 0.4 * float(arena_extent.min()))
+    arena_room_b = np.asarray(free_arena.b) - max(arena_margin, r)
 
     def result(status: str, waypoints=None, resolution=0.0, detail="") -> Route:
         return Route(
@@ -718,7 +741,7 @@ def plan_route(
         end = goal_point if centre_free else grid.coordinates(path[-1])
         points = np.vstack([start, grid.coordinates(np.asarray(path)), end])
         keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-12])
-        points = _shortcut(points[keep], roomy)
+        points = _shortcut(points[keep], roomy, np.asarray(free_arena.A), arena_room_b)
         return result(
             "found", points, spacing, f"grid {grid.shape} at h={spacing:g} m, {len(path)} nodes"
         )

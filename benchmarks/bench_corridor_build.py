@@ -1,0 +1,111 @@
+"""Route + corridor build time (DESIGN §6b): the grid search and the Iris regions per scene.
+
+For every hard scene (and S1/S2) over a few seeds it resolves the scenario, computes the
+C-space obstacles (reported apart: that is the scenario's cost, paid once), then times
+``plan_route`` and ``build_corridor`` with the scenario's settings and prints per scene the
+median and worst of route, corridor and their sum over the seeds, the number of regions,
+the route's length, and the statuses. The targets of issue 7 (route + corridor) are
+<= 0.3 s at 100 obstacles (clutter100) and <= 2 s at 1000 (clutter1000). The machine's load
+average is printed beside the figures: timings on a shared machine are noisy.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_corridor_build.py                 # all scenes, seeds 0-2
+    .venv/bin/python benchmarks/bench_corridor_build.py --seeds 0-4 --scenes clutter100
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+from bench_navigation import parse_seeds
+
+from nerfreach.planning.corridor import build_corridor
+from nerfreach.planning.route import plan_route
+from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
+
+SCENES = (
+    "clutter100",
+    "clutter1000",
+    "forest",
+    "window",
+    "slalom",
+    "bugtrap",
+    "maze",
+    "noroute",
+    "s1",
+    "s2",
+)
+TARGETS_S = {"clutter100": 0.3, "clutter1000": 2.0}
+
+
+def build_once(name: str, seed: int) -> dict:
+    """Resolves one scene and times its route and corridor."""
+    resolved = resolve_scenario(load_scenario(scenario_path(name), seed=seed))
+    began = time.perf_counter()
+    obstacles = resolved.cspace_obstacles()
+    cspace_s = time.perf_counter() - began
+    began = time.perf_counter()
+    route = plan_route(
+        resolved.free_arena,
+        obstacles,
+        resolved.start_position,
+        resolved.goal,
+        resolved.route_settings,
+    )
+    route_s = time.perf_counter() - began
+    began = time.perf_counter()
+    corridor = build_corridor(route, resolved.free_arena, obstacles, resolved.corridor_settings)
+    corridor_s = time.perf_counter() - began
+    return {
+        "obstacles": len(obstacles),
+        "cspace_s": cspace_s,
+        "route_s": route_s,
+        "corridor_s": corridor_s,
+        "total_s": route_s + corridor_s,
+        "regions": corridor.num_regions,
+        "length": route.length(),
+        "route": route.status,
+        "corridor": corridor.status,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=parse_seeds, default=parse_seeds("0-2"))
+    parser.add_argument("--scenes", nargs="*", default=list(SCENES), choices=SCENES)
+    args = parser.parse_args()
+    print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    header = (
+        f"{'scene':<12} {'obst':>5} {'seeds':>5} {'cspace_s':>8} {'route_s':>14} "
+        f"{'corridor_s':>14} {'total_s':>14} {'target':>6} {'regions':>7} {'route_m':>7}  "
+        "statuses"
+    )
+    print(header)
+    print("-" * len(header))
+    for name in args.scenes:
+        rows = [build_once(name, seed) for seed in args.seeds]
+
+        def cell(key: str, rows=rows) -> str:
+            values = np.array([row[key] for row in rows])
+            return f"{np.median(values):.3f}/{values.max():.3f}"
+
+        statuses = sorted({f"{row['route']}|{row['corridor']}" for row in rows})
+        target = TARGETS_S.get(name)
+        print(
+            f"{name:<12} {rows[0]['obstacles']:>5} {len(rows):>5} "
+            f"{np.median([r['cspace_s'] for r in rows]):>8.3f} {cell('route_s'):>14} "
+            f"{cell('corridor_s'):>14} {cell('total_s'):>14} "
+            f"{'-' if target is None else f'{target:g}':>6} "
+            f"{np.median([r['regions'] for r in rows]):>7.0f} "
+            f"{np.median([r['length'] for r in rows]):>7.2f}  {', '.join(statuses)}"
+        )
+    print("cells: median/worst over the seeds; total = route + corridor (C-space apart)")
+    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+
+
+if __name__ == "__main__":
+    main()
