@@ -14,6 +14,9 @@ from pathlib import Path
 
 from nerfreach.errors import NerfreachError
 
+DEFAULT_MAX_IMAGE_SIDE = 400
+"""``train``'s default cap on the longest image side (``nerfreach.nerf.dataset`` has the same)."""
+
 
 def _positive_int(text: str) -> int:
     value = int(text)
@@ -82,11 +85,35 @@ def _run_capture(args: argparse.Namespace) -> int:
     return 0
 
 
+def _training_dataset(args: argparse.Namespace):
+    """Loads the dataset at the training resolution and prints what was chosen."""
+    from nerfreach.nerf.dataset import load_dataset
+
+    if args.downscale is not None and args.downscale < 1:
+        raise NerfreachError(f"--downscale must be a positive integer, got {args.downscale}")
+    if args.max_image_side < 1:
+        raise NerfreachError(f"--max-image-side must be positive, got {args.max_image_side}")
+    dataset = load_dataset(
+        args.dataset,
+        downscale=args.downscale,
+        max_image_side=None if args.downscale is not None else args.max_image_side,
+        prescaled=True if args.prescaled else None,
+    )
+    if args.downscale is not None:
+        why = f"--downscale {args.downscale}"
+    elif dataset.downscale > 1:
+        why = f"longest side capped at {args.max_image_side} px; --downscale N to choose"
+    else:
+        why = f"within the {args.max_image_side} px cap"
+    print(f"training resolution: {dataset.resolution_note}, {why}")
+    return dataset
+
+
 def _run_train(args: argparse.Namespace) -> int:
     from nerfreach.nerf.trainer import train_model
 
     summary = train_model(
-        args.dataset,
+        _training_dataset(args),
         args.out,
         preset=args.preset,
         use_depth=not args.no_depth,
@@ -240,6 +267,27 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seed", type=int, default=0)
     train.add_argument(
         "--iterations", type=_positive_int, default=None, help="override the preset's count"
+    )
+    train.add_argument(
+        "--downscale",
+        type=int,
+        default=None,
+        metavar="N",
+        help="train on images N times smaller (nerfstudio's images_N folders when present, "
+        "else resampled); default: the smallest N within --max-image-side",
+    )
+    train.add_argument(
+        "--max-image-side",
+        type=int,
+        default=DEFAULT_MAX_IMAGE_SIDE,
+        metavar="PX",
+        help=f"cap on the training images' longest side without --downscale "
+        f"(default {DEFAULT_MAX_IMAGE_SIDE})",
+    )
+    train.add_argument(
+        "--prescaled",
+        action="store_true",
+        help="with --downscale N: read nerfstudio's images_N folder (an error if missing)",
     )
     train.add_argument(
         "--metres-per-unit",

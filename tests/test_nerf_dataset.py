@@ -369,3 +369,85 @@ def test_bad_downscale(tmp_path):
     with pytest.raises(NerfreachError, match="images_2") as caught:
         load_dataset(tmp_path, downscale=2, prescaled=True)
     assert "does not exist" in str(caught.value) and "\n" not in str(caught.value)
+
+
+def test_downscale_reads_images_n_folders_and_resamples_otherwise(tmp_path):
+    meta = _nerfstudio(tmp_path, count=3, width=8, height=6)
+    _write(tmp_path, meta)
+    full = load_dataset(tmp_path)
+    # No images_2 folder: a box filter of the full images; intrinsics follow.
+    half = load_dataset(tmp_path, downscale=2)
+    assert (half.width, half.height, half.downscale) == (4, 3, 2)
+    assert (half.full_width, half.full_height) == (8, 6)
+    np.testing.assert_allclose(half.fx, full.fx / 2)
+    np.testing.assert_allclose(half.cy, full.cy / 2)
+    np.testing.assert_allclose(
+        half.images[..., 3], full.images[..., 3].reshape(3, 3, 2, 4, 2).mean(axis=(2, 4)), atol=1e-6
+    )
+    # nerfstudio's images_2 folder is read where it exists (here: a plain grey image).
+    grey = np.full((3, 4, 3), 77, np.uint8)
+    for index in range(3):
+        _save(tmp_path / "images_2" / f"f{index}.png", grey)
+    prescaled = load_dataset(tmp_path, downscale=2)
+    np.testing.assert_allclose(prescaled.images[..., :3], 77 / 255, atol=1e-7)
+    np.testing.assert_allclose(prescaled.fx, full.fx / 2)
+    assert load_dataset(tmp_path, downscale=2, prescaled=True).width == 4
+    # ... and ignored when resampling is asked for.
+    resampled = load_dataset(tmp_path, downscale=2, prescaled=False)
+    np.testing.assert_allclose(resampled.images, half.images)
+    # A copy of the wrong size is an error naming it.
+    _save(tmp_path / "images_2" / "f1.png", np.zeros((2, 2, 3), np.uint8))
+    message = _error_of(lambda: load_dataset(tmp_path, downscale=2), "images_2/f1.png")
+    assert "expected about 4x3" in message
+
+
+def _error_of(call, match) -> str:
+    with pytest.raises(NerfreachError, match=match) as error:
+        call()
+    assert "\n" not in str(error.value)
+    return str(error.value)
+
+
+def test_a_cap_on_the_longest_side_picks_the_factor(tmp_path):
+    meta = _nerfstudio(tmp_path, count=2, width=40, height=30)
+    _write(tmp_path, meta)
+    capped = load_dataset(tmp_path, downscale=None, max_image_side=16)
+    assert capped.downscale == 3 and (capped.width, capped.height) == (13, 10)
+    assert capped.resolution_note == "resolution 13x10 (downscale 3 of 40x30)"
+    assert load_dataset(tmp_path, downscale=None, max_image_side=40).downscale == 1
+    assert load_dataset(tmp_path, downscale=None).downscale == 1  # no cap
+    _blender(tmp_path / "blender", width=8, height=6)
+    assert load_dataset(tmp_path / "blender", downscale=None, max_image_side=4).downscale == 2
+
+
+def test_cli_train_resolution_line_and_bad_downscale(tmp_path, monkeypatch, capsys):
+    from nerfreach import cli
+    from nerfreach.nerf import dataset as dataset_module
+    from nerfreach.nerf import trainer
+
+    assert cli.DEFAULT_MAX_IMAGE_SIDE == dataset_module.DEFAULT_MAX_IMAGE_SIDE
+    seen = {}
+    monkeypatch.setattr(
+        trainer, "train_model", lambda data, out, **kw: seen.update(data=data) or {}
+    )
+    meta = _nerfstudio(tmp_path, count=2, width=40, height=30)
+    _write(tmp_path, meta)
+    base = ["train", str(tmp_path), "--out", str(tmp_path / "model")]
+    assert cli.main([*base, "--max-image-side", "16"]) == 0
+    assert seen["data"].downscale == 3
+    out = capsys.readouterr().out
+    assert "training resolution: resolution 13x10 (downscale 3 of 40x30)" in out
+    assert "capped at 16 px" in out
+    assert cli.main([*base, "--downscale", "2"]) == 0
+    assert seen["data"].width == 20 and "--downscale 2" in capsys.readouterr().out
+    for bad, match in (
+        (["--downscale", "0"], "--downscale must be a positive integer, got 0"),
+        (["--downscale", "4", "--prescaled"], "images_4"),
+        (["--downscale", "64"], "downscale 64 leaves no pixels"),
+    ):
+        assert cli.main([*base, *bad]) == 2
+        error = capsys.readouterr().err.strip()
+        assert match in error and "\n" not in error, error
+    (tmp_path / "images" / "f1.png").unlink()  # a listed frame is missing
+    assert cli.main(base) == 2
+    assert "frames[1].file_path" in capsys.readouterr().err

@@ -364,8 +364,8 @@ def cameras_of(obj) -> Cameras:
         fy=obj.fy,
         cx=obj.cx,
         cy=obj.cy,
-        width=obj.width,
-        height=obj.height,
+        width=getattr(obj, "width", 0),  # unknown sizes: projection needs none
+        height=getattr(obj, "height", 0),
         camera_model=getattr(obj, "camera_model", None),
         distortion=getattr(obj, "distortion", None),
     )

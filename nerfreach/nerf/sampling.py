@@ -1,7 +1,8 @@
 """Camera rays, the scene box from the cameras, and ray marching with empty-space skipping.
 
-Conventions follow :class:`nerfreach.nerf.dataset.CameraDataset`: OpenGL camera axes
-(x right, y up, looking along -z), pixel ``(row, col)`` centred at ``(col + 0.5, row + 0.5)``.
+Conventions follow :class:`nerfreach.nerf.cameras.Cameras`: OpenGL camera axes
+(x right, y up, looking along -z), pixel ``(row, col)`` centred at ``(col + 0.5, row + 0.5)``,
+lens distortion undone per pixel (OpenCV radial-tangential and fisheye models).
 Ray directions are unit vectors; ``z_scale`` converts a distance along a ray to the camera's
 z-depth (``z = distance * z_scale``).
 """
@@ -15,6 +16,7 @@ import torch
 from scipy import ndimage
 
 from nerfreach.errors import NerfreachError
+from nerfreach.nerf.cameras import Cameras, cameras_of
 
 
 def camera_rays(
@@ -25,42 +27,51 @@ def camera_rays(
     cy: float,
     rows: np.ndarray,
     cols: np.ndarray,
+    camera_model: str = "PINHOLE",
+    distortion: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rays through pixel centres of one camera.
+    """Rays through pixel centres of one camera, undistorted per pixel.
 
     Args:
         camera_to_world: (4, 4) pose, OpenGL camera axes.
-        fx, fy, cx, cy: pinhole intrinsics in pixels.
+        fx, fy, cx, cy: intrinsics in pixels.
         rows, cols: (K,) integer pixel indices.
+        camera_model, distortion: the lens (:mod:`nerfreach.nerf.cameras`; default pinhole).
 
     Returns:
         origins (K, 3), unit directions (K, 3), z_scale (K,), all float64.
     """
-    x = (cols + 0.5 - cx) / fx
-    y = -(rows + 0.5 - cy) / fy
-    directions_camera = np.stack([x, y, -np.ones_like(x)], axis=-1)
-    norms = np.linalg.norm(directions_camera, axis=-1)
-    rotation = camera_to_world[:3, :3]
-    directions = (directions_camera @ rotation.T) / norms[:, None]
-    origins = np.broadcast_to(camera_to_world[:3, 3], directions.shape).copy()
-    return origins, directions, 1.0 / norms
+    cameras = Cameras(
+        camera_to_world=np.asarray(camera_to_world, float)[None],
+        fx=[fx],
+        fy=[fy],
+        cx=[cx],
+        cy=[cy],
+        width=1,
+        height=1,
+        camera_model=camera_model,
+        distortion=None if distortion is None else np.asarray(distortion, float)[None],
+    )
+    return cameras.rays(0, np.asarray(rows), np.asarray(cols))
+
+
+def view_rays(
+    cameras, index: int, rows: np.ndarray | None = None, cols: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rays of view ``index`` of any camera-like object (its lens model honoured)."""
+    return cameras_of(cameras).rays(index, rows, cols)
 
 
 def all_camera_rays(dataset, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rays through every pixel of the views ``indices``, view-major, row-major inside a view."""
-    rows, cols = np.meshgrid(np.arange(dataset.height), np.arange(dataset.width), indexing="ij")
-    rows, cols = rows.ravel(), cols.ravel()
+    """Rays through every pixel of the views ``indices``, view-major, row-major inside a view.
+
+    ``dataset`` is anything camera-like (a :class:`~nerfreach.nerf.cameras.Cameras`, a
+    dataset); lens distortion is undone per pixel, the per-pixel directions are cached.
+    """
+    cameras = cameras_of(dataset)
     origins, directions, z_scale = [], [], []
     for index in indices:
-        o, d, z = camera_rays(
-            dataset.camera_to_world[index],
-            dataset.fx[index],
-            dataset.fy[index],
-            dataset.cx[index],
-            dataset.cy[index],
-            rows,
-            cols,
-        )
+        o, d, z = cameras.rays(int(index))
         origins.append(o)
         directions.append(d)
         z_scale.append(z)
@@ -84,14 +95,11 @@ def intersect_box(
 
 
 def project_points(dataset, index: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates ``(u, v)`` (K, 2) and z-depth (K,) of world points in view ``index``."""
-    world_to_camera = np.linalg.inv(dataset.camera_to_world[index])
-    p = points @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
-    depth = -p[:, 2]
-    safe = np.where(np.abs(depth) < 1e-9, 1e-9, depth)
-    u = dataset.fx[index] * p[:, 0] / safe + dataset.cx[index]
-    v = -dataset.fy[index] * p[:, 1] / safe + dataset.cy[index]
-    return np.stack([u, v], axis=-1), depth
+    """Pixel coordinates ``(u, v)`` (K, 2) and z-depth (K,) of world points in view ``index``.
+
+    The lens model of camera-like ``dataset`` is applied (distorted pixel coordinates).
+    """
+    return cameras_of(dataset).project(index, points)
 
 
 def look_at_center(dataset) -> np.ndarray:
