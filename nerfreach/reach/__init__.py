@@ -9,6 +9,7 @@ controller.
 from nerfreach.reach.error_sets import ErrorSets, error_sets
 from nerfreach.reach.lemma1 import Lemma1Result, lemma1_contact
 from nerfreach.reach.sets import Box
+from nerfreach.reach.superposition import TranslatedTemplates, translated_templates
 from nerfreach.reach.support import affine_input_integral, support_function
 from nerfreach.reach.systems import LinearSystem, TimeVaryingSystem
 from nerfreach.reach.templates import template_polytope
@@ -19,9 +20,11 @@ __all__ = [
     "Lemma1Result",
     "LinearSystem",
     "TimeVaryingSystem",
+    "TranslatedTemplates",
     "affine_input_integral",
     "error_sets",
     "lemma1_contact",
     "support_function",
     "template_polytope",
+    "translated_templates",
 ]

@@ -18,11 +18,11 @@ Two kinds of set come out, both computed by :mod:`nerfreach.reach`:
 Positions are projected with a template direction set (the 26 axis/edge/corner directions
 by default): ``{p : d^T p <= ρ_R(Π^T d), d ∈ D}``, a tight outer approximation.
 
-For an LTI plant the reachable set from ``x ⊕ E0`` is ``Φ(t) x ⊕ R_0(t)`` with ``R_0(t)`` the
-reachable set from ``E0`` alone (superposition), so the template polytopes ``R_0(t)`` are
-computed once by :func:`nerfreach.reach.template_polytope` and each evaluation only
-translates them by ``Π Φ(t) x`` (``Φ`` from :meth:`nerfreach.reach.LinearSystem.transition`).
-The test suite checks the result against the closed form and Monte-Carlo trajectories.
+The estimate is ``x̂ = x + n`` with ``n ∈ E0``, so the true state lies in ``x̂ ⊕ (−E0)``. For
+an LTI plant the reachable set from it is ``Φ(t) x̂ ⊕ R_{−E0}(t)`` (superposition):
+:func:`nerfreach.reach.translated_templates` computes the templates once and this system
+only asks it to translate them. The test suite checks the result against the closed form
+and Monte-Carlo trajectories.
 """
 
 from __future__ import annotations
@@ -32,8 +32,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
 from nerfreach.errors import NerfreachError
-from nerfreach.geometry import axis_directions
-from nerfreach.reach import Box, LinearSystem, error_sets, template_polytope
+from nerfreach.reach import Box, LinearSystem, error_sets, translated_templates
 
 
 class ReachableSetEstimator(LeafSystem):
@@ -81,14 +80,7 @@ class ReachableSetEstimator(LeafSystem):
         super().__init__()
         if not lookahead > 0:
             raise NerfreachError(f"lookahead: expected a positive time in seconds, got {lookahead}")
-        self._system = system
-        self._input_set = input_set
-        self._estimation_error = estimation_error
         self._lookahead = float(lookahead)
-        position_dim = system.state_dim // 2
-        self._directions = (
-            axis_directions(position_dim) if directions is None else np.asarray(directions, float)
-        )
         self._error_sets = error_sets(
             system, estimation_error, actuation_error, time_step, num_steps
         )
@@ -97,22 +89,13 @@ class ReachableSetEstimator(LeafSystem):
         ]
         self._tube_times = np.array([*sample_times, self._lookahead])
         # The estimate is x_hat = x + n with n in E0, so the true state lies in x_hat - E0.
-        centered_error = Box.symmetric(estimation_error.half_widths)
-        self._position_dim = position_dim
-        self._transition_and_error_reach = {
-            float(t): (
-                system.transition(float(t)),
-                template_polytope(
-                    system,
-                    centered_error,
-                    input_set,
-                    float(t),
-                    self._directions,
-                    positions_only=True,
-                ),
-            )
-            for t in [*self._tube_times, self._lookahead]
-        }
+        self._templates = translated_templates(
+            system,
+            Box(-estimation_error.upper, -estimation_error.lower),
+            input_set,
+            self._tube_times,
+            directions,
+        )
 
         self._state_port = self.DeclareVectorInputPort("state", system.state_dim)
         self._error_sets_port = self.DeclareAbstractOutputPort(
@@ -172,10 +155,9 @@ class ReachableSetEstimator(LeafSystem):
 
     def CalcReachableTube(self, context: Context, output: AbstractValue) -> None:
         """Writes R(t_k) for the tube's sample times up to T."""
-        output.set_value([self._reachable_positions(context, t) for t in self._tube_times])
+        state = np.asarray(self._state_port.Eval(context), dtype=float)
+        output.set_value(self._templates.all(state))
 
     def _reachable_positions(self, context: Context, time: float):
         state = np.asarray(self._state_port.Eval(context), dtype=float)
-        transition, centered_set = self._transition_and_error_reach[float(time)]
-        center = -self._estimation_error.center  # the centre of -E0
-        return centered_set.translate((transition @ (state + center))[: self._position_dim])
+        return self._templates.at(state, time)
