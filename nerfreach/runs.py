@@ -3,7 +3,9 @@
 :func:`run_navigation` builds the diagram of :mod:`nerfreach.diagrams.navigation`, simulates
 it and measures the run (:class:`RunMetrics`) without writing anything; :func:`simulate`
 does the same and writes the run folder (recording, trajectory, scene, metrics, figures,
-diagram). Campaigns (:mod:`nerfreach.campaigns`) call :func:`run_navigation` per run.
+diagram). :func:`run_open_loop` runs the open-loop GCS baseline
+(:mod:`nerfreach.diagrams.open_loop`) and measures it the same way. Campaigns
+(:mod:`nerfreach.campaigns`) call these per run.
 
 The safety figures of a run (``min_clearance_m``, ``collisions``) come from the independent
 :func:`nerfreach.planning.verification.check_clearance` of the executed continuous-time
@@ -33,6 +35,7 @@ from nerfreach.diagrams.navigation import (
     make_meshcat,
     read_trajectory,
 )
+from nerfreach.diagrams.open_loop import OpenLoopDiagram
 from nerfreach.errors import NerfreachError
 from nerfreach.io_utils import atomic_write_json, atomic_write_text
 from nerfreach.planning import MpcProblem
@@ -173,7 +176,7 @@ class RunResult:
 
     metrics: RunMetrics
     trajectory: Trajectory
-    navigation: NavigationDiagram
+    navigation: NavigationDiagram | OpenLoopDiagram
     """The diagram and handles to its systems."""
     context: Context
     """The root context at the end of the run."""
@@ -288,6 +291,86 @@ def run_navigation(
         clearance=report,
         solve_ms=np.asarray(statistics.solve_ms, dtype=float),
         meshcat=meshcat,
+    )
+
+
+def run_open_loop(
+    resolved: ResolvedScenario,
+    *,
+    seed: int | None = None,
+    record: bool = False,
+    duration_s: float | None = None,
+    dense_clearances: bool = False,
+) -> RunResult:
+    """Simulates the ``gcs_open_loop`` baseline on a resolved scenario; writes no file.
+
+    A GCS path through Iris regions (:func:`nerfreach.planning.gcs_open_loop.plan_gcs_open_loop`,
+    inputs within U ⊖ W and v_max) is played open loop by the plant under the scenario's
+    seeded actuation error W; the run stops like :func:`run_navigation`'s. Its metrics have
+    no MPC ticks; the plan's outcome is in ``guide_*`` (status, regions, path length, build
+    time). ``record`` keeps the trajectory only (no Meshcat recording).
+    """
+    from nerfreach.diagrams.open_loop import build_open_loop_diagram, read_open_loop_trajectory
+    from nerfreach.planning.gcs_open_loop import plan_gcs_open_loop
+    from nerfreach.systems import ControllerStatistics
+
+    del record  # the trajectory is always returned; there is no viewer to record
+    resolved = _resolve(resolved, seed)
+    duration = float(resolved.duration_s if duration_s is None else duration_s)
+    if not duration > 0:
+        raise NerfreachError(f"duration_s: expected a positive number of seconds, got {duration}")
+    if np.any(resolved.start_velocity != 0):
+        raise NerfreachError("gcs_open_loop: expected a scenario that starts at rest")
+    dynamics = resolved.dynamics
+    plan = plan_gcs_open_loop(
+        resolved.free_arena,
+        resolved.cspace_obstacles(),
+        resolved.start_position,
+        resolved.goal.center(),
+        max_acceleration=dynamics.max_acceleration - dynamics.actuation_error,
+        max_speed=dynamics.max_speed,
+        time_step=float(resolved.mpc.control_period_s),
+    )
+    navigation = build_open_loop_diagram(resolved, plan)
+    simulator = Simulator(navigation.diagram)
+    context = simulator.get_mutable_context()
+    navigation.set_initial_state(context)
+    simulator.set_monitor(GoalMonitor(navigation))
+    start = wall_clock.perf_counter()
+    simulator.Initialize()
+    simulator.AdvanceTo(duration)
+    sim_wall_s = wall_clock.perf_counter() - start
+
+    trajectory = read_open_loop_trajectory(navigation, context)
+    report = check_clearance(
+        trajectory.times,
+        trajectory.positions,
+        trajectory.velocities,
+        trajectory.applied_inputs,
+        resolved.body,
+        resolved.obstacles,
+        arena=resolved.arena,
+        dense_clearances=dense_clearances,
+    )
+    metrics = _metrics(
+        resolved, trajectory, ControllerStatistics(), report, sim_wall_s, context.get_time()
+    )
+    metrics = dataclasses.replace(
+        metrics,
+        guide=GuideMetrics(
+            status=plan.status,
+            regions=int(plan.regions),
+            path_length_m=float(plan.path_length) if plan.success else None,
+            build_s=float(plan.build_s),
+        ),
+    )
+    return RunResult(
+        metrics=metrics,
+        trajectory=trajectory,
+        navigation=navigation,
+        context=context,
+        clearance=report,
+        solve_ms=np.zeros(0),
     )
 
 

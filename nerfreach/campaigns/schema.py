@@ -1,0 +1,291 @@
+"""Typed campaign files: which scenarios, seeds, modes, uncertainty scales and planners to run.
+
+A campaign file is a flat YAML mapping, read with ``pydrake.common.yaml.yaml_load_typed``
+into :class:`Campaign`; the runs are the Cartesian product of its lists::
+
+    name: quick
+    scenarios: [s2, my_scene.yaml]     # packaged names, or files (relative to this file)
+    seeds: [0, 1]
+    modes: [facets]                    # MpcSettings.mode values
+    actuation_error_scales: [1.0]      # W is scaled by these (planner and simulation alike)
+    estimation_error_scales: [1.0]     # E0 likewise
+    variants: [default, no_tube]       # planner variants (see VARIANTS)
+    duration_s: 10                     # optional: overrides every scenario's duration
+
+Every mistake is a one-line :class:`~nerfreach.errors.NerfreachError` naming the file and
+the field.
+"""
+
+import dataclasses
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pydrake.common.yaml import yaml_load, yaml_load_typed
+
+from nerfreach.errors import NerfreachError
+from nerfreach.planning.settings import MPC_MODES
+from nerfreach.scenarios import PACKAGED_SCENARIOS, Scenario, load_scenario, scenario_path
+
+__all__ = [
+    "VARIANTS",
+    "Campaign",
+    "RunSpec",
+    "campaign_path",
+    "load_campaign",
+]
+
+VARIANTS = ("default", "no_tube", "cvxpy", "gcs_open_loop")
+"""Planner variants: "default" the reachable-set MPC; "no_tube" the same MPC with E(t) ≡ {0}
+and no chord margin, simulated with the real W and E0 (the ablation); "cvxpy" the same QP
+written in CVXPY and solved with OSQP each tick; "gcs_open_loop" a GCS path through Iris
+regions, tracked open loop."""
+
+PACKAGED_CAMPAIGNS = ("paper", "quick")
+"""Names of the campaign files shipped in this package."""
+
+
+@dataclass
+class Campaign:
+    """A campaign file's contents (the runs are the product of the lists)."""
+
+    name: str = "campaign"
+    """Name used in the summary's title."""
+
+    scenarios: list[str] = field(default_factory=list)
+    """Packaged scenario names (``s1``, ...) or scenario YAML files; a relative path is
+    relative to the campaign file's folder."""
+
+    seeds: list[int] = field(default_factory=list)
+    """Seeds (random obstacles, actuation and measurement errors); each >= 0."""
+
+    modes: list[str] = field(default_factory=lambda: ["facets"])
+    """``MpcSettings.mode`` values (``facets``, ``corridor``)."""
+
+    actuation_error_scales: list[float] = field(default_factory=lambda: [1.0])
+    """Factors on the scenario's actuation error W (>= 0), for the planner and the
+    simulation alike."""
+
+    estimation_error_scales: list[float] = field(default_factory=lambda: [1.0])
+    """Factors on the scenario's estimation error E0 (>= 0), likewise."""
+
+    variants: list[str] = field(default_factory=lambda: ["default"])
+    """Planner variants (:data:`VARIANTS`)."""
+
+    duration_s: float = 0.0
+    """Simulated time of every run (s); 0 keeps each scenario's own ``duration_s``."""
+
+    source_file: str = ""
+    """The file it was read from (set by :func:`load_campaign`; not a YAML key)."""
+
+
+@dataclass(frozen=True, order=True)
+class RunSpec:
+    """One run of a campaign: the campaign keys of a results row."""
+
+    scenario: str
+    """The scenario's name as listed in the campaign."""
+    scenario_file: str
+    """The scenario YAML file (absolute)."""
+    seed: int
+    mode: str
+    actuation_error_scale: float
+    estimation_error_scale: float
+    variant: str
+    duration_s: float | None = None
+    """Overrides the scenario's duration (None: its own)."""
+
+    @property
+    def run_id(self) -> str:
+        """A file-name-safe key unique within the campaign."""
+        text = (
+            f"{self.scenario}-seed{self.seed}-{self.mode}-w{self.actuation_error_scale:g}"
+            f"-e{self.estimation_error_scale:g}-{self.variant}"
+        )
+        return re.sub(r"[^A-Za-z0-9_.=-]+", "_", text)
+
+    def keys(self) -> dict[str, object]:
+        """The campaign keys of the results row."""
+        return {
+            "run_id": self.run_id,
+            "scenario": self.scenario,
+            "seed": self.seed,
+            "mode": self.mode,
+            "actuation_error_scale": self.actuation_error_scale,
+            "estimation_error_scale": self.estimation_error_scale,
+            "variant": self.variant,
+        }
+
+
+def campaign_path(name: str) -> Path:
+    """The path of a packaged campaign file (``paper`` or ``quick``)."""
+    stem = name[:-5] if name.endswith(".yaml") else name
+    path = Path(__file__).resolve().parent / f"{stem}.yaml"
+    if stem not in PACKAGED_CAMPAIGNS or not path.is_file():
+        raise NerfreachError(
+            f"campaign {name!r} is neither a file nor a packaged campaign (expected one of "
+            f"{', '.join(PACKAGED_CAMPAIGNS)})"
+        )
+    return path
+
+
+def load_campaign(path: str | os.PathLike) -> tuple[Campaign, list[RunSpec]]:
+    """Reads and validates a campaign file and lists its runs.
+
+    Args:
+        path: the campaign YAML file, or a packaged campaign's name.
+
+    Returns:
+        The campaign (scenario entries as given) and its runs, in a fixed order.
+
+    Raises:
+        NerfreachError: one line naming the file and the field.
+    """
+    path = Path(path)
+    if not path.is_file():
+        path = campaign_path(str(path))
+    try:
+        raw = yaml_load(filename=str(path))
+    except Exception as error:
+        raise NerfreachError(f"{path}: not valid YAML: {_first_line(error)}") from None
+    if not isinstance(raw, dict):
+        raise NerfreachError(f"{path}: expected a mapping of campaign fields")
+    allowed = [item.name for item in dataclasses.fields(Campaign) if item.name != "source_file"]
+    for key in raw:
+        if key not in allowed:
+            raise NerfreachError(
+                f"{path}: {key}: unknown key (expected one of: {', '.join(allowed)})"
+            )
+    for key in ("scenarios", "seeds", "modes", "variants"):
+        if key in raw and not isinstance(raw[key], list):
+            raise NerfreachError(f"{path}: {key}: expected a list, got {raw[key]!r}")
+    try:
+        campaign = yaml_load_typed(schema=Campaign, filename=str(path), defaults=Campaign())
+    except Exception as error:
+        raise NerfreachError(f"{path}: {_first_line(error)}") from None
+    campaign = dataclasses.replace(campaign, source_file=str(path))
+    return campaign, expand_runs(campaign)
+
+
+def expand_runs(campaign: Campaign) -> list[RunSpec]:
+    """Validates ``campaign`` and returns its runs (scenario-major, then seed, ...)."""
+    where = campaign.source_file or f"campaign {campaign.name!r}"
+
+    def fail(name: str, message: str) -> NerfreachError:
+        return NerfreachError(f"{where}: {name}: {message}")
+
+    if not campaign.scenarios:
+        raise fail("scenarios", "expected at least one scenario")
+    if not campaign.seeds:
+        raise fail("seeds", "expected at least one seed (an empty list runs nothing)")
+    for index, seed in enumerate(campaign.seeds):
+        if seed < 0:
+            raise fail(f"seeds[{index}]", f"expected a non-negative integer, got {seed}")
+    if len(set(campaign.seeds)) != len(campaign.seeds):
+        raise fail("seeds", "expected distinct seeds")
+    for name, values, allowed in (
+        ("modes", campaign.modes, MPC_MODES),
+        ("variants", campaign.variants, VARIANTS),
+    ):
+        if not values:
+            raise fail(name, f"expected at least one of {', '.join(allowed)}")
+        for index, value in enumerate(values):
+            if value not in allowed:
+                raise fail(
+                    f"{name}[{index}]", f"expected one of {', '.join(allowed)}, got {value!r}"
+                )
+    for name in ("actuation_error_scales", "estimation_error_scales"):
+        values = getattr(campaign, name)
+        if not values:
+            raise fail(name, "expected at least one scale (1.0: the scenario's own)")
+        for index, value in enumerate(values):
+            if not (math.isfinite(value) and value >= 0):
+                raise fail(f"{name}[{index}]", f"expected a finite number >= 0, got {value!r}")
+    if not (math.isfinite(campaign.duration_s) and campaign.duration_s >= 0):
+        raise fail(
+            "duration_s",
+            f"expected a number >= 0 (0: each scenario's own), got {campaign.duration_s!r}",
+        )
+
+    folder = Path(campaign.source_file).resolve().parent if campaign.source_file else Path.cwd()
+    scenarios = []
+    for index, entry in enumerate(campaign.scenarios):
+        scenario_file = _scenario_file(
+            entry, folder, lambda message, i=index: fail(f"scenarios[{i}]", message)
+        )
+        scenario = load_scenario(scenario_file)
+        for scale in campaign.actuation_error_scales:
+            _check_scaled(scenario, scale, fail)
+        scenarios.append((entry, str(scenario_file)))
+
+    duration = float(campaign.duration_s) if campaign.duration_s > 0 else None
+    runs = [
+        RunSpec(
+            scenario=Path(entry).stem if entry.endswith(".yaml") else entry,
+            scenario_file=scenario_file,
+            seed=int(seed),
+            mode=mode,
+            actuation_error_scale=float(w_scale),
+            estimation_error_scale=float(e_scale),
+            variant=variant,
+            duration_s=duration,
+        )
+        for entry, scenario_file in scenarios
+        for seed in campaign.seeds
+        for mode in campaign.modes
+        for w_scale in campaign.actuation_error_scales
+        for e_scale in campaign.estimation_error_scales
+        for variant in campaign.variants
+    ]
+    ids = [run.run_id for run in runs]
+    if len(set(ids)) != len(ids):
+        raise fail("scenarios", "two entries share a name (rename one scenario file)")
+    return runs
+
+
+def scaled_scenario(scenario: Scenario, run: RunSpec) -> Scenario:
+    """``scenario`` with the run's seed, W and E0 scales and duration applied."""
+    dynamics = scenario.dynamics
+    dynamics = dataclasses.replace(
+        dynamics,
+        actuation_error=dynamics.actuation_error * run.actuation_error_scale,
+        estimation_error_position=dynamics.estimation_error_position * run.estimation_error_scale,
+        estimation_error_velocity=dynamics.estimation_error_velocity * run.estimation_error_scale,
+    )
+    changes: dict[str, object] = {"dynamics": dynamics, "seed": run.seed}
+    if run.duration_s is not None:
+        changes["duration_s"] = run.duration_s
+    return dataclasses.replace(scenario, **changes)
+
+
+def _scenario_file(entry: str, folder: Path, fail) -> Path:
+    if entry.endswith(".yaml") or "/" in entry or os.sep in entry:
+        path = Path(entry).expanduser()
+        path = path if path.is_absolute() else folder / path
+        if not path.is_file():
+            raise fail(f"scenario file {path} does not exist")
+        return path
+    if entry not in PACKAGED_SCENARIOS:
+        raise fail(
+            f"unknown scenario name {entry!r} (expected a YAML file or one of "
+            f"{', '.join(PACKAGED_SCENARIOS)})"
+        )
+    return scenario_path(entry)
+
+
+def _check_scaled(scenario: Scenario, scale: float, fail) -> None:
+    dynamics = scenario.dynamics
+    if dynamics.actuation_error * scale >= dynamics.max_acceleration:
+        raise fail(
+            "actuation_error_scales",
+            f"scale {scale:g} makes {scenario.name}'s actuation error "
+            f"{dynamics.actuation_error * scale:g} >= max_acceleration "
+            f"{dynamics.max_acceleration:g} (U ⊖ W would be empty)",
+        )
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__

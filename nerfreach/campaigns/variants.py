@@ -1,0 +1,90 @@
+"""Planner variants of a campaign, as MPC problem factories for the navigation diagram.
+
+* ``default``: :class:`~nerfreach.planning.MpcProblem` as the scenario configures it.
+* ``no_tube`` (the ablation): the same MPC with E(t) ≡ {0} (no reachable-set tube), no chord
+  margin (ε = 0) and no hold-envelope margin on the last segment. Only the planner is
+  changed: the diagram still simulates the scenario's W and E0, and the independent
+  clearance check counts what happens.
+* ``cvxpy``: the same QP, stated in CVXPY and solved with OSQP on every tick
+  (``MpcSettings.solver_backend = "cvxpy"``, :mod:`nerfreach.planning.cvxpy_backend`).
+* ``gcs_open_loop``: no MPC; see :func:`nerfreach.runs.run_open_loop`.
+
+The factories take the arguments :class:`~nerfreach.systems.MpcController` passes
+(``settings, arena, body, goal, obstacles, error_sets, **options``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from nerfreach.planning import MpcProblem, MpcSettings
+from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
+
+__all__ = ["NoTubeSettings", "cvxpy_problem", "no_tube_problem", "no_tube_settings"]
+
+
+@dataclasses.dataclass(frozen=True)
+class NoTubeSettings(MpcSettings):
+    """``MpcSettings`` whose chord margin is zero (the ablation only; ``MpcSettings`` itself
+    refuses a ``separation_margin`` below the exact bound)."""
+
+    @property
+    def chord_deviation(self) -> float:
+        """0: segments are kept clear at their ends only, as if they were straight chords."""
+        return 0.0
+
+
+def no_tube_settings(settings: MpcSettings) -> NoTubeSettings:
+    """``settings`` as :class:`NoTubeSettings`, without the hold-envelope margin."""
+    values = {item.name: getattr(settings, item.name) for item in dataclasses.fields(settings)}
+    values["hold_terminal_margin"] = False
+    return NoTubeSettings(**values)
+
+
+def zero_error_sets(settings: MpcSettings) -> ErrorSets:
+    """E(t_k) = {0} for k = 0..N (no estimation and no actuation error)."""
+    return error_sets(
+        LinearSystem.double_integrator(3),
+        Box.symmetric(np.zeros(6)),
+        Box.symmetric(np.zeros(3)),
+        settings.time_step,
+        settings.horizon,
+    )
+
+
+def no_tube_problem(
+    settings: MpcSettings, arena, body, goal, obstacles, error_sets=None, **options: Any
+) -> MpcProblem:
+    """The ``no_tube`` problem: E(t) ≡ {0}, ε = 0, whatever error sets the diagram feeds."""
+    del error_sets  # the point of the ablation: the planner ignores the reachable sets
+    return MpcProblem(
+        no_tube_settings(settings),
+        arena,
+        body,
+        goal,
+        obstacles,
+        zero_error_sets(settings),
+        **options,
+    )
+
+
+def cvxpy_problem(
+    settings: MpcSettings, arena, body, goal, obstacles, error_sets=None, **options: Any
+) -> MpcProblem:
+    """The ``cvxpy`` problem: the default QP solved through CVXPY (OSQP) each tick."""
+    return MpcProblem(
+        dataclasses.replace(settings, solver_backend="cvxpy"),
+        arena,
+        body,
+        goal,
+        obstacles,
+        error_sets,
+        **options,
+    )
+
+
+PROBLEM_FACTORIES = {"default": MpcProblem, "no_tube": no_tube_problem, "cvxpy": cvxpy_problem}
+"""The MPC problem factory of each closed-loop variant."""

@@ -1,0 +1,108 @@
+"""Campaign files: the runs they list, and one-line errors that name the field."""
+
+import time
+
+import pytest
+
+from nerfreach.campaigns import campaign_path, evaluate, load_campaign
+from nerfreach.campaigns.engine import _check_address
+from nerfreach.errors import NerfreachError
+
+BASE = """
+name: t
+scenarios: [s2]
+seeds: [0, 1]
+modes: [facets]
+variants: [default, no_tube]
+actuation_error_scales: [1.0, 2.0]
+duration_s: 3
+"""
+
+
+def _write(tmp_path, text, name="campaign.yaml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_runs_are_the_product_of_the_lists(tmp_path):
+    scene = tmp_path / "scenes" / "mine.yaml"
+    scene.parent.mkdir()
+    scene.write_text("name: mine\nduration_s: 5\n")
+    path = _write(tmp_path, BASE.replace("[s2]", "[s2, scenes/mine.yaml]"))
+    campaign, runs = load_campaign(path)
+    assert campaign.name == "t"
+    assert len(runs) == 2 * 2 * 1 * 2 * 1 * 2
+    assert len({run.run_id for run in runs}) == len(runs)
+    assert {run.scenario for run in runs} == {"s2", "mine"}
+    assert {run.scenario_file for run in runs if run.scenario == "mine"} == {str(scene)}
+    assert {run.duration_s for run in runs} == {3.0}
+    assert {(run.variant, run.actuation_error_scale) for run in runs} == {
+        ("default", 1.0),
+        ("default", 2.0),
+        ("no_tube", 1.0),
+        ("no_tube", 2.0),
+    }
+    first = runs[0].keys()
+    assert set(first) == {
+        "run_id",
+        "scenario",
+        "seed",
+        "mode",
+        "actuation_error_scale",
+        "estimation_error_scale",
+        "variant",
+    }
+
+
+def test_packaged_campaigns_load():
+    for name in ("quick", "paper"):
+        campaign, runs = load_campaign(campaign_path(name))
+        assert runs and campaign.name == name
+    _, paper = load_campaign("paper")
+    seeds = {run.seed for run in paper if run.scenario == "s1"}
+    assert seeds == set(range(100))
+    assert {"default", "no_tube", "cvxpy", "gcs_open_loop"} <= {run.variant for run in paper}
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "field"),
+    [
+        ("[s2]", "[nowhere]", "scenarios[0]"),
+        ("[s2]", "[missing/file.yaml]", "scenarios[0]"),
+        ("seeds: [0, 1]", "seeds: []", "seeds"),
+        ("seeds: [0, 1]", "seeds: [0, -1]", "seeds[1]"),
+        ("modes: [facets]", "modes: [sideways]", "modes[0]"),
+        ("variants: [default, no_tube]", "variants: [default, magic]", "variants[1]"),
+        ("[1.0, 2.0]", "[1.0, -0.5]", "actuation_error_scales[1]"),
+        ("[1.0, 2.0]", "[1.0, 100.0]", "actuation_error_scales"),
+        ("duration_s: 3", "duration_s: -3", "duration_s"),
+        ("name: t", "nmae: t", "nmae"),
+    ],
+)
+def test_bad_input_is_a_one_line_error_naming_the_field(tmp_path, old, new, field):
+    assert old in BASE
+    path = _write(tmp_path, BASE.replace(old, new))
+    with pytest.raises(NerfreachError) as caught:
+        load_campaign(path)
+    message = str(caught.value)
+    assert "\n" not in message
+    assert f"{field}:" in message and str(path) in message, message
+
+
+def test_unknown_packaged_campaign_is_an_error():
+    with pytest.raises(NerfreachError, match="packaged campaign"):
+        load_campaign("no_such_campaign")
+
+
+def test_unreachable_address_is_a_prompt_one_line_error(tmp_path):
+    began = time.monotonic()
+    with pytest.raises(NerfreachError) as caught:
+        evaluate(_write(tmp_path, BASE), tmp_path / "out", address="127.0.0.1:9", progress=False)
+    assert time.monotonic() - began < 30.0  # a refusal, not a hang
+    message = str(caught.value)
+    assert "--address 127.0.0.1:9" in message and "\n" not in message
+    with pytest.raises(NerfreachError, match="expected auto, HOST:PORT"):
+        _check_address("ray://")
+    with pytest.raises(NerfreachError, match="--workers"):
+        evaluate(_write(tmp_path, BASE), tmp_path / "out", workers=0, progress=False)
