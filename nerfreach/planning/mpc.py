@@ -484,7 +484,6 @@ class MpcProblem:
             if target.shape != (3,) or not np.all(np.isfinite(target)):
                 raise NerfreachError(f"target: expected 3 finite numbers, got {target.shape}")
             target = target.copy()
-        s = self._settings
         N, h = self._horizon, self._time_step
         if self._previous is not None and self._shift_of(time) < 0:
             self.reset()
@@ -498,27 +497,31 @@ class MpcProblem:
                 held = self._fallback.plan(state, time, start, status, 0.0, -1)
                 self._previous = held
                 return held
-            sigma = self._region_rows.assign(reference, self._first_region(time))
-            rows = self._region_rows.tick_rows(sigma)
+            if target is None:
+                target = self._carrot(state[:3])
+            first = self._first_region(time)
+            # Two assignments: from a reference along the route (timed from the state; it lets
+            # a plan cross a region that is too narrow to rest in, e.g. a window) and from the
+            # previous plan shifted (dynamically consistent); the second is solved only when
+            # it differs and the first gives no verified plan.
+            assignments = [self._region_rows.assign(self._route_reference(state), first)]
+            fallback_sigma = self._region_rows.assign(reference, first)
+            if not np.array_equal(fallback_sigma, assignments[0]):
+                assignments.append(fallback_sigma)
+            candidates = [(sigma, self._region_rows.tick_rows(sigma)) for sigma in assignments]
             active = np.zeros(0, dtype=bool)
             facets = np.zeros((N, 0), dtype=int)
             normals, offsets = np.zeros((N, 0, 3)), np.zeros((N, 0))
-            if target is None:
-                target = self._carrot(state[:3])
             self._corridor_changed = False
         else:
-            sigma = np.full(N, -1)
             active = self.active_obstacles(state[:3], state[3:])
             rows, selection = self._obstacle_rows.tick_rows(reference, active)
             facets, normals, offsets = rows.keys, selection.normals, selection.offsets
+            candidates = [(np.full(N, -1), rows)]
 
         if self._rebuild_each_tick:
             self._program.build()
         program = self._program
-        if program.num_separation_rows:
-            program.set_tick(rows.coefficients(), rows.lower_bounds(s.constraint_tightening), state)
-        else:
-            program.set_tick(None, None, state)
         program.set_target(target)
 
         status = ""
@@ -527,58 +530,111 @@ class MpcProblem:
         plan: Plan | None = None
         if self._failure_injector is not None and self._failure_injector(tick):
             status = "injected failure"
-        else:
-            solve_start = _time.perf_counter()
-            arena = (self._arena_A, self._arena_limits)
-            inputs_index = program.variable_indices("u")
-            answer = program.solve(guess, self._shifted_duals(time, rows))
-            iterations = answer.iterations
-            outcome, status = check_answer(answer, state, s, inputs_index, arena, rows)
-            if (
-                outcome is None
-                and s.refinement_iterations > 0
-                and answer.solution is not None
-                and (answer.solved or answer.iteration_limit)
-            ):
-                # The answer is not usable as it stands (typically a row violated by about the
-                # solver tolerance, see ``MpcSettings.refinement_iterations``): continue from
-                # it at a tighter tolerance, with polishing, and check again.
-                refined = program.solve(guess, None, answer)
-                iterations += max(refined.iterations, 0)
-                outcome, refined_status = check_answer(refined, state, s, inputs_index, arena, rows)
-                if outcome is None:
-                    status = f"{status}; refinement: {refined_status}"
-                else:
-                    answer, status = refined, f"refined; {refined_status}"
+            candidates = []
+        solve_start = _time.perf_counter()
+        for sigma, rows in candidates:
+            answer, outcome, attempt, used = self._attempt(state, rows, guess, time)
+            iterations = used + max(iterations, 0)
+            status = attempt if not status else f"{status}; other regions: {attempt}"
+            if outcome is None:
+                continue
             solver_ms = 1e3 * (_time.perf_counter() - solve_start)
-            if outcome is not None:
-                states, inputs = outcome
-                plan = Plan(
-                    success=True,
-                    positions=states[:, :3],
-                    velocities=states[:, 3:],
-                    inputs=inputs,
-                    times=time + h * np.arange(N + 1),
-                    solve_ms=1e3 * (_time.perf_counter() - start),
-                    fallback=False,
-                    cost=answer.cost,
-                    separating_facets=facets,
-                    separating_normals=normals,
-                    separating_offsets=offsets,
-                    active_obstacles=active,
-                    status=status,
-                    solver_ms=solver_ms,
-                    iterations=iterations,
-                    region_indices=sigma,
-                )
-                self._previous_solution = answer.solution
-                self._fallback.verified(plan)
-                if answer.duals is not None:
-                    self._previous_duals = (time, answer.duals, rows.keys.copy())
+            states, inputs = outcome
+            plan = Plan(
+                success=True,
+                positions=states[:, :3],
+                velocities=states[:, 3:],
+                inputs=inputs,
+                times=time + h * np.arange(N + 1),
+                solve_ms=1e3 * (_time.perf_counter() - start),
+                fallback=False,
+                cost=answer.cost,
+                separating_facets=facets,
+                separating_normals=normals,
+                separating_offsets=offsets,
+                active_obstacles=active,
+                status=status,
+                solver_ms=solver_ms,
+                iterations=iterations,
+                region_indices=sigma,
+            )
+            self._previous_solution = answer.solution
+            self._fallback.verified(plan)
+            if answer.duals is not None:
+                self._previous_duals = (time, answer.duals, rows.keys.copy())
+            break
+        if candidates:
+            solver_ms = 1e3 * (_time.perf_counter() - solve_start)
         if plan is None:
             plan = self._fallback.plan(state, time, start, status, solver_ms, iterations)
         self._previous = plan
         return plan
+
+    def _attempt(
+        self, state: np.ndarray, rows: TickRows, guess: np.ndarray, time: float
+    ) -> tuple[QpAnswer, tuple[np.ndarray, np.ndarray] | None, str, int]:
+        """Writes ``rows`` and the state into the program, solves, checks, and refines once
+        when the answer fails the check: ``(answer, (states, inputs) or None, status,
+        iterations)``."""
+        s = self._settings
+        program = self._program
+        if program.num_separation_rows:
+            program.set_tick(rows.coefficients(), rows.lower_bounds(s.constraint_tightening), state)
+        else:
+            program.set_tick(None, None, state)
+        arena = (self._arena_A, self._arena_limits)
+        inputs_index = program.variable_indices("u")
+        answer = program.solve(guess, self._shifted_duals(time, rows))
+        iterations = max(answer.iterations, 0)
+        outcome, status = check_answer(answer, state, s, inputs_index, arena, rows)
+        if (
+            outcome is None
+            and s.refinement_iterations > 0
+            and answer.solution is not None
+            and (answer.solved or answer.iteration_limit)
+        ):
+            # The answer is not usable as it stands (typically a row violated by about the
+            # solver tolerance, see ``MpcSettings.refinement_iterations``): continue from it
+            # at a tighter tolerance, with polishing, and check again.
+            refined = program.solve(guess, None, answer)
+            iterations += max(refined.iterations, 0)
+            outcome, refined_status = check_answer(refined, state, s, inputs_index, arena, rows)
+            if outcome is None:
+                status = f"{status}; refinement: {refined_status}"
+            else:
+                answer, status = refined, f"refined; {refined_status}"
+        return answer, outcome, status, iterations
+
+    def _route_reference(self, state: np.ndarray) -> np.ndarray:
+        """Reference positions ``(N+1, 3)`` along the route from the current progress: a
+        speed profile along the route (from the state's speed along it, at half the nominal
+        acceleration, up to ``max_speed``, braking to rest within the horizon and before the
+        end of the covered route), for the region assignment."""
+        corridor = self._corridor
+        s = self._settings
+        N, h = self._horizon, self._time_step
+        positions = np.repeat(state[None, :3], N + 1, axis=0)
+        if corridor is None or len(corridor.route.waypoints) < 2:
+            return positions
+        route = corridor.route
+        length = float(route.length())
+        end = length if corridor.ok else min(float(corridor.covered_arc), length)
+        arc = self._route_progress
+        ahead = route.point_at(min(arc + 0.05, length)) - route.point_at(arc)
+        norm = float(np.linalg.norm(ahead))
+        speed = max(0.0, float(state[3:] @ ahead) / norm) if norm > 0 else 0.0
+        speed = min(speed, s.max_speed)
+        accel = 0.5 * s.nominal_acceleration
+        for k in range(N):
+            remaining, time_left = end - arc, (N - k) * h
+            if speed * speed / (2 * accel) >= remaining or speed / accel >= time_left - h:
+                new_speed = max(speed - accel * h, 0.0)
+            else:
+                new_speed = min(speed + accel * h, s.max_speed)
+            arc = min(arc + 0.5 * h * (speed + new_speed), end)
+            speed = new_speed
+            positions[k + 1] = route.point_at(arc)
+        return positions
 
     def _first_region(self, time: float) -> int | None:
         """The previous plan's region at the current step (None: none, or a new corridor)."""

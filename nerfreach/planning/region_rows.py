@@ -22,11 +22,13 @@ count ``R`` (padding rows inactive: zero coefficients, ``−inf`` bounds), so th
 pattern does not depend on which region a segment uses, and the rows per segment do not
 depend on the number of obstacles.
 
-σ is fixed each tick from the reference path (the previous plan shifted to now): it starts
-at the previous plan's region (or, at the first tick of a corridor, the latest region whose
-shrunk rows hold the start) and moves to the next region at segment k only if both ends of
-the reference segment lie in that region, shrunk for segment k, i.e. in the intersection at
-the switch.
+σ is fixed each tick from a reference path: it starts at the previous plan's region (or, at
+the first tick of a corridor, the latest region whose shrunk rows hold the start) and moves
+to the next region at segment k only if both ends of the reference segment lie in that
+region, shrunk for segment k, i.e. in the intersection at the switch; then, from the end, a
+segment whose region (shrunk for its step: the tube grows along the horizon) does not hold
+the reference segment is moved back to the latest earlier region that does, keeping σ
+non-decreasing.
 """
 
 from __future__ import annotations
@@ -122,12 +124,25 @@ class RegionRows:
                 # fallback takes over; the least violated region keeps the rows meaningful.
                 violations = [self.violation(r, 0, reference[0]) for r in range(self.num_regions)]
                 current = int(np.argmin(violations))
+        lowest = current
         sigma = np.empty(N, dtype=int)
         for k in range(N):
             ends = reference[k : k + 2]
             while current + 1 < self.num_regions and self.inside(current + 1, k, ends):
                 current += 1
             sigma[k] = current
+        # Backward repair: a region whose shrunk set (the tube grows along the horizon) no
+        # longer holds the reference segment is replaced by the latest earlier one that does.
+        cap = self.num_regions - 1
+        for k in range(N - 1, -1, -1):
+            sigma[k] = min(sigma[k], cap)
+            ends = reference[k : k + 2]
+            if not self.inside(int(sigma[k]), k, ends):
+                for region in range(int(sigma[k]) - 1, lowest - 1, -1):
+                    if self.inside(region, k, ends):
+                        sigma[k] = region
+                        break
+            cap = int(sigma[k])
         return sigma
 
     def tick_rows(self, sigma: np.ndarray) -> TickRows:
