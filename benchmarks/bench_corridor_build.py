@@ -3,7 +3,8 @@
 For every hard scene (and S1/S2) over a few seeds it resolves the scenario, computes the
 C-space obstacles (reported apart: that is the scenario's cost, paid once), then times
 ``plan_route`` and ``build_corridor`` with the scenario's settings and prints per scene the
-median and worst of route, corridor and their sum over the seeds, the number of regions,
+median and worst of route, corridor and their sum over the seeds (wall time, and the
+process's CPU time for the sum, which a loaded machine inflates less), the number of regions,
 the route's length, and the statuses. The targets of issue 7 (route + corridor) are
 <= 0.3 s at 100 obstacles (clutter100) and <= 2 s at 1000 (clutter1000). The machine's load
 average is printed beside the figures: timings on a shared machine are noisy.
@@ -48,7 +49,7 @@ def build_once(name: str, seed: int) -> dict:
     began = time.perf_counter()
     obstacles = resolved.cspace_obstacles()
     cspace_s = time.perf_counter() - began
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), time.process_time()
     route = plan_route(
         resolved.free_arena,
         obstacles,
@@ -57,15 +58,17 @@ def build_once(name: str, seed: int) -> dict:
         resolved.route_settings,
     )
     route_s = time.perf_counter() - began
-    began = time.perf_counter()
     corridor = build_corridor(route, resolved.free_arena, obstacles, resolved.corridor_settings)
-    corridor_s = time.perf_counter() - began
+    total_s = time.perf_counter() - began
+    corridor_s = total_s - route_s
+    total_cpu_s = time.process_time() - cpu
     return {
         "obstacles": len(obstacles),
         "cspace_s": cspace_s,
         "route_s": route_s,
         "corridor_s": corridor_s,
-        "total_s": route_s + corridor_s,
+        "total_s": total_s,
+        "total_cpu_s": total_cpu_s,
         "regions": corridor.num_regions,
         "length": route.length(),
         "route": route.status,
@@ -81,8 +84,8 @@ def main() -> None:
     print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     header = (
         f"{'scene':<12} {'obst':>5} {'seeds':>5} {'cspace_s':>8} {'route_s':>14} "
-        f"{'corridor_s':>14} {'total_s':>14} {'target':>6} {'regions':>7} {'route_m':>7}  "
-        "statuses"
+        f"{'corridor_s':>14} {'total_s':>14} {'total_cpu_s':>14} {'target':>6} "
+        f"{'regions':>7} {'route_m':>7}  statuses"
     )
     print(header)
     print("-" * len(header))
@@ -98,12 +101,15 @@ def main() -> None:
         print(
             f"{name:<12} {rows[0]['obstacles']:>5} {len(rows):>5} "
             f"{np.median([r['cspace_s'] for r in rows]):>8.3f} {cell('route_s'):>14} "
-            f"{cell('corridor_s'):>14} {cell('total_s'):>14} "
+            f"{cell('corridor_s'):>14} {cell('total_s'):>14} {cell('total_cpu_s'):>14} "
             f"{'-' if target is None else f'{target:g}':>6} "
             f"{np.median([r['regions'] for r in rows]):>7.0f} "
             f"{np.median([r['length'] for r in rows]):>7.2f}  {', '.join(statuses)}"
         )
-    print("cells: median/worst over the seeds; total = route + corridor (C-space apart)")
+    print(
+        "cells: median/worst over the seeds; total = route + corridor (C-space apart), wall "
+        "time and this process's CPU time (close to the wall time on an idle machine)"
+    )
     print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 

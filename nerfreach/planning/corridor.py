@@ -35,6 +35,7 @@ from scipy.optimize import linprog
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, normalized_halfspaces
+from nerfreach.geometry.hull import UnboundedError, halfspace_vertices
 from nerfreach.planning.route import ObstacleSet, Route, RouteSettings, plan_route
 
 __all__ = [
@@ -239,6 +240,24 @@ def _contained_interval(region: Polytope, route: Route, arc: float) -> tuple[flo
     return entry_arc, exit_arc
 
 
+def _region_polytope(A: np.ndarray, b: np.ndarray, seed: np.ndarray) -> Polytope:
+    """The Iris region as a unit-row :class:`Polytope` without redundant rows.
+
+    The seed serves as the interior point of the vertex enumeration when it is well inside
+    (it usually is: Iris grows the region around it); otherwise the polytope's own
+    Chebyshev-centre LP finds one.
+    """
+    A, b = normalized_halfspaces(A, b)
+    if float(np.min(b - A @ seed)) >= 1e-3:
+        try:
+            vertices, kept = halfspace_vertices(A, b, seed)
+        except UnboundedError:
+            pass
+        else:
+            return Polytope(A=A[kept], b=b[kept], vertices=vertices)
+    return Polytope.from_halfspaces(A, b)
+
+
 def _domain_rows(
     free_arena: Polytope, seed: np.ndarray, radius: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -307,7 +326,7 @@ def build_corridor(
                 hpolyhedra[index] = HPolyhedron(*obstacles.rows(index))
             sets.append(hpolyhedra[index])
         found = Iris(sets, seed, HPolyhedron(A, b), options)
-        region = Polytope.from_halfspaces(found.A(), found.b())
+        region = _region_polytope(found.A(), found.b(), seed)
         entry, exit_arc = _contained_interval(region, route, arc)
         return region, seed, entry, exit_arc
 
