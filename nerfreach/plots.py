@@ -21,8 +21,8 @@ Usage::
 Figures are drawn on ``matplotlib.figure.Figure`` objects with the Agg canvas (no pyplot,
 so no global backend state and no display is needed) and written through
 ``nerfreach.io_utils.atomic_save``; the file format follows the suffix (.png, .pdf, .svg).
-Polytopes are drawn from their facets: for each row of ``A x <= b`` the vertices on it,
-ordered around the facet's centre.
+Polytopes are drawn from their facets (``Polytope.faces()``: each facet's vertices in cyclic
+order).
 """
 
 from __future__ import annotations
@@ -41,37 +41,16 @@ from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
 from nerfreach.io_utils import atomic_save
 
-__all__ = ["plot_timeseries", "plot_trajectory_3d", "polytope_faces"]
+__all__ = ["plot_timeseries", "plot_trajectory_3d"]
 
 REGION_COLOR = "#7b3fb5"
 """Colour of the route and the corridor's regions."""
 
 
-def polytope_faces(polytope: Polytope, tol: float = 1e-7) -> list[np.ndarray]:
+def _polygons(polytope: Polytope) -> list[np.ndarray]:
     """The facets of a 3-D polytope as polygons (each (k, 3), vertices in cyclic order)."""
     vertices = np.asarray(polytope.vertices, dtype=float)
-    A = np.asarray(polytope.A, dtype=float)
-    b = np.asarray(polytope.b, dtype=float)
-    scale = max(1.0, float(np.abs(vertices).max()))
-    faces, seen = [], set()
-    for normal, offset in zip(A, b, strict=True):
-        on_facet = np.nonzero(np.abs(vertices @ normal - offset) <= tol * scale)[0]
-        key = tuple(on_facet.tolist())
-        if len(on_facet) < 3 or key in seen:
-            continue
-        seen.add(key)
-        points = vertices[on_facet]
-        centre = points.mean(axis=0)
-        unit = normal / np.linalg.norm(normal)
-        axis_u = points[0] - centre
-        axis_u -= unit * (axis_u @ unit)
-        if np.linalg.norm(axis_u) == 0.0:
-            continue
-        axis_u /= np.linalg.norm(axis_u)
-        axis_v = np.cross(unit, axis_u)
-        angles = np.arctan2((points - centre) @ axis_v, (points - centre) @ axis_u)
-        faces.append(points[np.argsort(angles)])
-    return faces
+    return [vertices[face] for face in polytope.faces() if len(face) >= 3]
 
 
 def _check_output(path: str | os.PathLike, figure: Figure) -> Path:
@@ -99,7 +78,7 @@ def _save(figure: Figure, path: str | os.PathLike, dpi: int) -> Path:
 
 
 def _add_polytope(axes, polytope: Polytope, color, alpha: float, edge_alpha: float = 0.6):
-    faces = polytope_faces(polytope)
+    faces = _polygons(polytope)
     if not faces:
         return
     collection = Poly3DCollection(
@@ -173,7 +152,7 @@ def plot_trajectory_3d(
     axes = figure.add_subplot(projection="3d")
 
     arena_vertices = np.asarray(arena.vertices, dtype=float)
-    for face in polytope_faces(arena):
+    for face in _polygons(arena):
         loop = np.vstack([face, face[:1]])
         axes.plot(loop[:, 0], loop[:, 1], loop[:, 2], color="0.6", linewidth=0.5)
     for obstacle in obstacles:

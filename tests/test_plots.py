@@ -8,7 +8,7 @@ from matplotlib.image import imread
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.plots import plot_timeseries, plot_trajectory_3d, polytope_faces
+from nerfreach.plots import plot_timeseries, plot_trajectory_3d
 
 
 def scene():
@@ -79,20 +79,6 @@ def test_timeseries_figure_is_written_and_not_blank(tmp_path):
         np.full(len(times), np.inf),
     )
     assert svg.read_text().lstrip().startswith("<?xml")
-
-
-def test_polytope_faces_of_a_cube_cover_its_surface():
-    faces = polytope_faces(Polytope.box([0, 0, 0], [1, 2, 3]))
-    assert len(faces) == 6 and all(len(face) == 4 for face in faces)
-
-    def area(face):
-        centre = face.mean(axis=0)
-        return sum(
-            0.5 * np.linalg.norm(np.cross(face[i] - centre, face[(i + 1) % len(face)] - centre))
-            for i in range(len(face))
-        )
-
-    assert sum(area(face) for face in faces) == pytest.approx(2 * (2 + 3 + 6))
 
 
 def test_bad_paths_and_arrays(tmp_path):

@@ -186,7 +186,9 @@ class NavigationVisualizer(LeafSystem):
         self._drawn_corridor = None
         self._corridor_version = 0
         if self._arena is not None:
-            starts, ends = _edges(self._arena)
+            vertices = np.asarray(self._arena.vertices, dtype=float)
+            edges = self._arena.edges()
+            starts, ends = vertices[edges[:, 0]].T, vertices[edges[:, 1]].T
             meshcat.SetLineSegments(f"{ROOT}/arena", starts, ends, 1.0, ARENA_COLOR)
             lower = self._arena.vertices.min(axis=0)
             upper = self._arena.vertices.max(axis=0)
@@ -311,23 +313,3 @@ class NavigationVisualizer(LeafSystem):
 def _empty() -> Polytope | None:
     """The model value of a polytope port before it is connected (any Python object)."""
     return None
-
-
-def _edges(polytope: Polytope) -> tuple[np.ndarray, np.ndarray]:
-    """Returns the edges of a 3-D polytope as ``(3, k)`` start and end points.
-
-    Two vertices span an edge when they share at least two facets (exact for simple
-    polytopes such as the arena box).
-    """
-    vertices = np.asarray(polytope.vertices, dtype=float)
-    slack = polytope.A @ vertices.T - polytope.b[:, None]
-    on_facet = np.abs(slack) <= 1e-7 * max(1.0, float(np.max(np.abs(polytope.b))))
-    starts, ends = [], []
-    for i in range(len(vertices)):
-        for j in range(i + 1, len(vertices)):
-            if np.count_nonzero(on_facet[:, i] & on_facet[:, j]) >= 2:
-                starts.append(vertices[i])
-                ends.append(vertices[j])
-    if not starts:
-        return np.zeros((3, 0)), np.zeros((3, 0))
-    return np.asarray(starts).T, np.asarray(ends).T
