@@ -173,3 +173,18 @@ def test_should_replan_outside_or_stalled():
 def test_bad_settings_name_the_field(field, value):
     with pytest.raises(NerfreachError, match=f"CorridorSettings.{field}"):
         CorridorSettings(**{field: value})
+
+
+def test_a_one_point_route_gets_one_region_around_it():
+    arena = Polytope.box([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0])
+    goal = Polytope.box([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2])
+    block = cspace_box([0.4, -0.1, -0.1], [0.6, 0.1, 0.1])
+    start = np.array([0.1, 0.0, 0.0])
+    corridor = plan_corridor(arena, [block], start, goal)
+    assert corridor.ok and corridor.num_regions == 1
+    assert corridor.region_sequence_of(start) == 0
+    region = corridor.regions[0]
+    assert (
+        inscribed_radius(np.vstack([region.A, block.A]), np.concatenate([region.b, block.b]))
+        <= 1e-7
+    )

@@ -193,3 +193,22 @@ def test_bad_settings_name_the_field(field, value):
 def test_bad_status_is_refused():
     with pytest.raises(NerfreachError, match="Route.status"):
         Route(status="maybe", waypoints=np.zeros((0, 3)), build_ms=0.0)
+
+
+def test_a_coarse_grid_refines_to_find_a_narrow_window():
+    arena, obstacles, start, goal = wall_with_window(0.27)
+    obstacles = [obstacle.translate([0.0, 0.033, -0.041]) for obstacle in obstacles]
+    coarse = plan_route(arena, obstacles, start, goal, RouteSettings(resolution=0.2, refinements=0))
+    assert coarse.status == "no route"
+    refined = plan_route(
+        arena, obstacles, start, goal, RouteSettings(resolution=0.2, refinements=1)
+    )
+    assert refined.found and refined.resolution == pytest.approx(0.1)
+    assert_route_clear(refined, obstacles, 0.02)
+
+
+def test_start_inside_the_goal_is_a_one_point_route():
+    arena = Polytope.box([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0])
+    goal = Polytope.box([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2])
+    route = plan_route(arena, [], np.array([0.1, 0.0, 0.0]), goal)
+    assert route.found and route.waypoints.shape == (1, 3) and route.length() == 0.0
