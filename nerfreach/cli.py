@@ -1,4 +1,4 @@
-"""The ``nerfreach`` command: capture, train, extract, hull, simulate, demo.
+"""The ``nerfreach`` command: capture, train, extract, hull, simulate, evaluate, demo.
 
 Each subcommand parses its arguments here and calls one function of the package; imports are
 lazy so that ``nerfreach --help`` is instant. User mistakes (``NerfreachError``) print one line
@@ -188,6 +188,26 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from nerfreach.campaigns import evaluate
+
+    report = evaluate(
+        args.campaign,
+        args.out,
+        workers=args.workers,
+        address=args.address,
+        record=args.record,
+    )
+    print(
+        f"{report.total} runs: {report.ran} run now, {report.skipped} already done, "
+        f"{report.errors} errors, {report.crashed} crashed ({report.workers} workers, "
+        f"{report.wall_s:.1f} s)"
+    )
+    for name in ("results.csv", "summary.md", "figures"):
+        print(f"wrote {report.out_dir / name}")
+    return 0
+
+
 def _run_demo(args: argparse.Namespace) -> int:
     from nerfreach.demo import run_demo
 
@@ -371,6 +391,36 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--meshcat", action="store_true", help="serve a live Meshcat viewer")
     simulate.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     simulate.set_defaults(run=_run_simulate)
+
+    evaluate = subcommands.add_parser(
+        "evaluate",
+        help="run an evaluation campaign (scenes x seeds x modes x scales x variants) on Ray",
+        description="Run every run of CAMPAIGN.yaml on Ray (embedded here by default, or on "
+        "a cluster with --address) and write DIR/runs/*.json (one row per run; a rerun "
+        "skips the done rows), results.csv, summary.md and figures.",
+    )
+    evaluate.add_argument(
+        "campaign",
+        type=Path,
+        help="campaign YAML file, or a packaged campaign's name: paper, quick",
+    )
+    evaluate.add_argument("--out", type=Path, required=True, help="results folder to write")
+    evaluate.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="Ray workers (default: this machine's CPUs, or the cluster's)",
+    )
+    evaluate.add_argument(
+        "--address",
+        default=None,
+        help="join a running Ray cluster: auto, HOST:PORT or ray://HOST:PORT "
+        "(default: start Ray here)",
+    )
+    evaluate.add_argument(
+        "--record", action="store_true", help="also write each run's recording and trajectory"
+    )
+    evaluate.set_defaults(run=_run_evaluate)
 
     demo = subcommands.add_parser(
         "demo",

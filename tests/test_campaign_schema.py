@@ -55,6 +55,24 @@ def test_runs_are_the_product_of_the_lists(tmp_path):
     }
 
 
+def test_groups_add_their_own_products_and_a_run_listed_twice_runs_once(tmp_path):
+    text = BASE + (
+        "groups:\n"
+        "  - {scenarios: [wall], seeds: [5], variants: [gcs_open_loop]}\n"
+        "  - {scenarios: [s2], seeds: [0], variants: [default]}\n"
+    )
+    _, runs = load_campaign(_write(tmp_path, text))
+    assert len(runs) == 8 + 1  # s2 seed 0 default (scale 1) is already in the top level
+    assert runs[8].scenario == "wall" and runs[8].variant == "gcs_open_loop"
+    assert runs[8].seed == 5 and runs[8].duration_s is None  # groups inherit nothing
+    bad = BASE + "groups:\n  - {scenarios: [s2], seeds: []}\n"
+    with pytest.raises(NerfreachError, match=r"groups\[0\]\.seeds: expected at least one"):
+        load_campaign(_write(tmp_path, bad))
+    typo = BASE + "groups:\n  - {scenarios: [s2], sedes: [1]}\n"
+    with pytest.raises(NerfreachError, match=r"groups\[0\]\.sedes: unknown key"):
+        load_campaign(_write(tmp_path, typo))
+
+
 def test_packaged_campaigns_load():
     for name in ("quick", "paper"):
         campaign, runs = load_campaign(campaign_path(name))
@@ -63,6 +81,9 @@ def test_packaged_campaigns_load():
     seeds = {run.seed for run in paper if run.scenario == "s1"}
     assert seeds == set(range(100))
     assert {"default", "no_tube", "cvxpy", "gcs_open_loop"} <= {run.variant for run in paper}
+    hard = {"forest", "window", "slalom", "bugtrap", "maze", "clutter100", "clutter1000"}
+    assert hard | {"noroute"} <= {run.scenario for run in paper}
+    assert {run.mode for run in paper if run.scenario == "maze"} == {"facets", "corridor"}
 
 
 @pytest.mark.parametrize(
@@ -106,3 +127,21 @@ def test_unreachable_address_is_a_prompt_one_line_error(tmp_path):
         _check_address("ray://")
     with pytest.raises(NerfreachError, match="--workers"):
         evaluate(_write(tmp_path, BASE), tmp_path / "out", workers=0, progress=False)
+
+
+def test_cli_evaluate_reports_a_bad_campaign_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    path = _write(tmp_path, BASE.replace("variants: [default, no_tube]", "variants: [nope]"))
+    result = subprocess.run(
+        [sys.executable, "-m", "nerfreach.cli", "evaluate", str(path), "--out", "out"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 2
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "variants[0]" in lines[0], result.stderr
+    assert not (tmp_path / "out").exists()

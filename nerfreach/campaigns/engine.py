@@ -13,8 +13,12 @@ Ray's scheduler places the actors; the driver only keeps each actor busy with th
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import socket
+import sys
+import tempfile
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -98,6 +102,21 @@ def _check_address(address: str) -> None:
         ) from None
 
 
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Sends file descriptor 2 to a temporary file for the duration (C++ logs included)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+
+
 def _start_ray(address: str | None, workers: int | None) -> int:
     """Initialises Ray (embedded or joined) and returns the number of workers to use."""
     import ray
@@ -115,7 +134,13 @@ def _start_ray(address: str | None, workers: int | None) -> int:
         return count
     _check_address(address)
     try:
-        ray.init(address=address, log_to_driver=False, runtime_env=runtime_env)
+        with _quiet_stderr():  # Ray's C++ client logs every failed attempt to connect
+            ray.init(
+                address=address,
+                log_to_driver=False,
+                runtime_env=runtime_env,
+                logging_level=logging.WARNING,
+            )
     except (ConnectionError, RuntimeError, TimeoutError) as error:
         first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise NerfreachError(f"--address {address}: could not join the cluster: {first}") from None

@@ -1,6 +1,7 @@
-# The paper's campaign: S1 and S2 with seeds 0-99, the reachable-set MPC beside the no-tube
-# ablation, the CVXPY backend and the open-loop GCS baseline.
+# The paper's campaign:
 #   nerfreach evaluate nerfreach/campaigns/paper.yaml --out results
+# S1 and S2 with seeds 0-99: the reachable-set MPC beside the no-tube ablation, the same QP in
+# CVXPY, and the open-loop GCS baseline.
 name: paper
 scenarios: [s1, s2]
 seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
@@ -10,3 +11,11 @@ seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20
         90, 91, 92, 93, 94, 95, 96, 97, 98, 99]
 modes: [facets]
 variants: [default, no_tube, cvxpy, gcs_open_loop]
+groups:
+  # The hard scenes, in both modes (the corridor mode follows a route through them), with
+  # the ablation and the open-loop baseline; ten seeds each (the seed draws W and E0, and
+  # the clutter scenes' obstacles).
+  - scenarios: [forest, window, slalom, bugtrap, maze, clutter100, clutter1000, noroute]
+    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+    modes: [facets, corridor]
+    variants: [default, no_tube, gcs_open_loop]

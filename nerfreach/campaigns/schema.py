@@ -1,7 +1,7 @@
 """Typed campaign files: which scenarios, seeds, modes, uncertainty scales and planners to run.
 
-A campaign file is a flat YAML mapping, read with ``pydrake.common.yaml.yaml_load_typed``
-into :class:`Campaign`; the runs are the Cartesian product of its lists::
+A campaign file is a YAML mapping, read with ``pydrake.common.yaml.yaml_load_typed`` into
+:class:`Campaign`; the runs are the Cartesian product of its lists (and of each group's)::
 
     name: quick
     scenarios: [s2, my_scene.yaml]     # packaged names, or files (relative to this file)
@@ -11,6 +11,8 @@ into :class:`Campaign`; the runs are the Cartesian product of its lists::
     estimation_error_scales: [1.0]     # E0 likewise
     variants: [default, no_tube]       # planner variants (see VARIANTS)
     duration_s: 10                     # optional: overrides every scenario's duration
+    groups:                            # optional: further products, each with its own lists
+      - {scenarios: [maze], seeds: [0], modes: [facets, corridor]}
 
 Every mistake is a one-line :class:`~nerfreach.errors.NerfreachError` naming the file and
 the field.
@@ -32,6 +34,7 @@ from nerfreach.scenarios import PACKAGED_SCENARIOS, Scenario, load_scenario, sce
 __all__ = [
     "VARIANTS",
     "Campaign",
+    "RunGroup",
     "RunSpec",
     "campaign_path",
     "load_campaign",
@@ -48,11 +51,8 @@ PACKAGED_CAMPAIGNS = ("paper", "quick")
 
 
 @dataclass
-class Campaign:
-    """A campaign file's contents (the runs are the product of the lists)."""
-
-    name: str = "campaign"
-    """Name used in the summary's title."""
+class RunGroup:
+    """Lists whose product is a set of runs (a campaign's top level, or one of its groups)."""
 
     scenarios: list[str] = field(default_factory=list)
     """Packaged scenario names (``s1``, ...) or scenario YAML files; a relative path is
@@ -76,6 +76,22 @@ class Campaign:
 
     duration_s: float = 0.0
     """Simulated time of every run (s); 0 keeps each scenario's own ``duration_s``."""
+
+
+@dataclass
+class Campaign(RunGroup):
+    """A campaign file's contents: the top-level product of lists, plus any ``groups``.
+
+    The top level is a group of its own when it lists scenarios; each entry of ``groups``
+    is another (with its own lists and defaults, nothing inherited). A run listed twice is
+    run once.
+    """
+
+    name: str = "campaign"
+    """Name used in the summary's title."""
+
+    groups: list[RunGroup] = field(default_factory=list)
+    """Further products of lists (e.g. the hard scenes with fewer seeds and both modes)."""
 
     source_file: str = ""
     """The file it was read from (set by :func:`load_campaign`; not a YAML key)."""
@@ -158,9 +174,21 @@ def load_campaign(path: str | os.PathLike) -> tuple[Campaign, list[RunSpec]]:
             raise NerfreachError(
                 f"{path}: {key}: unknown key (expected one of: {', '.join(allowed)})"
             )
-    for key in ("scenarios", "seeds", "modes", "variants"):
-        if key in raw and not isinstance(raw[key], list):
-            raise NerfreachError(f"{path}: {key}: expected a list, got {raw[key]!r}")
+    _check_lists(raw, "", path)
+    groups = raw.get("groups", [])
+    if not isinstance(groups, list):
+        raise NerfreachError(f"{path}: groups: expected a list of mappings, got {groups!r}")
+    group_keys = [item.name for item in dataclasses.fields(RunGroup)]
+    for index, group in enumerate(groups):
+        if not isinstance(group, dict):
+            raise NerfreachError(f"{path}: groups[{index}]: expected a mapping, got {group!r}")
+        for key in group:
+            if key not in group_keys:
+                raise NerfreachError(
+                    f"{path}: groups[{index}].{key}: unknown key (expected one of: "
+                    f"{', '.join(group_keys)})"
+                )
+        _check_lists(group, f"groups[{index}].", path)
     try:
         campaign = yaml_load_typed(schema=Campaign, filename=str(path), defaults=Campaign())
     except Exception as error:
@@ -169,25 +197,52 @@ def load_campaign(path: str | os.PathLike) -> tuple[Campaign, list[RunSpec]]:
     return campaign, expand_runs(campaign)
 
 
+def _check_lists(raw: dict, prefix: str, path: Path) -> None:
+    for key in ("scenarios", "seeds", "modes", "variants"):
+        if key in raw and not isinstance(raw[key], list):
+            raise NerfreachError(f"{path}: {prefix}{key}: expected a list, got {raw[key]!r}")
+
+
 def expand_runs(campaign: Campaign) -> list[RunSpec]:
-    """Validates ``campaign`` and returns its runs (scenario-major, then seed, ...)."""
+    """Validates ``campaign`` and returns its runs: the top level's (when it lists
+    scenarios), then each group's, each scenario-major, then seed, mode, scales, variant."""
     where = campaign.source_file or f"campaign {campaign.name!r}"
+    groups: list[tuple[str, RunGroup]] = []
+    if campaign.scenarios or not campaign.groups:
+        groups.append(("", campaign))
+    groups += [(f"groups[{index}].", group) for index, group in enumerate(campaign.groups)]
+    runs: list[RunSpec] = []
+    seen: set[str] = set()
+    files: dict[str, str] = {}
+    for prefix, group in groups:
+        for run in _group_runs(group, prefix, where, campaign.source_file):
+            if files.setdefault(run.scenario, run.scenario_file) != run.scenario_file:
+                raise NerfreachError(
+                    f"{where}: {prefix}scenarios: two scenario files are both named "
+                    f"{run.scenario!r} (rename one)"
+                )
+            if run.run_id not in seen:
+                seen.add(run.run_id)
+                runs.append(run)
+    return runs
 
+
+def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> list[RunSpec]:
     def fail(name: str, message: str) -> NerfreachError:
-        return NerfreachError(f"{where}: {name}: {message}")
+        return NerfreachError(f"{where}: {prefix}{name}: {message}")
 
-    if not campaign.scenarios:
+    if not group.scenarios:
         raise fail("scenarios", "expected at least one scenario")
-    if not campaign.seeds:
+    if not group.seeds:
         raise fail("seeds", "expected at least one seed (an empty list runs nothing)")
-    for index, seed in enumerate(campaign.seeds):
+    for index, seed in enumerate(group.seeds):
         if seed < 0:
             raise fail(f"seeds[{index}]", f"expected a non-negative integer, got {seed}")
-    if len(set(campaign.seeds)) != len(campaign.seeds):
+    if len(set(group.seeds)) != len(group.seeds):
         raise fail("seeds", "expected distinct seeds")
     for name, values, allowed in (
-        ("modes", campaign.modes, MPC_MODES),
-        ("variants", campaign.variants, VARIANTS),
+        ("modes", group.modes, MPC_MODES),
+        ("variants", group.variants, VARIANTS),
     ):
         if not values:
             raise fail(name, f"expected at least one of {', '.join(allowed)}")
@@ -197,30 +252,30 @@ def expand_runs(campaign: Campaign) -> list[RunSpec]:
                     f"{name}[{index}]", f"expected one of {', '.join(allowed)}, got {value!r}"
                 )
     for name in ("actuation_error_scales", "estimation_error_scales"):
-        values = getattr(campaign, name)
+        values = getattr(group, name)
         if not values:
             raise fail(name, "expected at least one scale (1.0: the scenario's own)")
         for index, value in enumerate(values):
             if not (math.isfinite(value) and value >= 0):
                 raise fail(f"{name}[{index}]", f"expected a finite number >= 0, got {value!r}")
-    if not (math.isfinite(campaign.duration_s) and campaign.duration_s >= 0):
+    if not (math.isfinite(group.duration_s) and group.duration_s >= 0):
         raise fail(
             "duration_s",
-            f"expected a number >= 0 (0: each scenario's own), got {campaign.duration_s!r}",
+            f"expected a number >= 0 (0: each scenario's own), got {group.duration_s!r}",
         )
 
-    folder = Path(campaign.source_file).resolve().parent if campaign.source_file else Path.cwd()
+    folder = Path(source_file).resolve().parent if source_file else Path.cwd()
     scenarios = []
-    for index, entry in enumerate(campaign.scenarios):
+    for index, entry in enumerate(group.scenarios):
         scenario_file = _scenario_file(
             entry, folder, lambda message, i=index: fail(f"scenarios[{i}]", message)
         )
         scenario = load_scenario(scenario_file)
-        for scale in campaign.actuation_error_scales:
+        for scale in group.actuation_error_scales:
             _check_scaled(scenario, scale, fail)
         scenarios.append((entry, str(scenario_file)))
 
-    duration = float(campaign.duration_s) if campaign.duration_s > 0 else None
+    duration = float(group.duration_s) if group.duration_s > 0 else None
     runs = [
         RunSpec(
             scenario=Path(entry).stem if entry.endswith(".yaml") else entry,
@@ -233,15 +288,12 @@ def expand_runs(campaign: Campaign) -> list[RunSpec]:
             duration_s=duration,
         )
         for entry, scenario_file in scenarios
-        for seed in campaign.seeds
-        for mode in campaign.modes
-        for w_scale in campaign.actuation_error_scales
-        for e_scale in campaign.estimation_error_scales
-        for variant in campaign.variants
+        for seed in group.seeds
+        for mode in group.modes
+        for w_scale in group.actuation_error_scales
+        for e_scale in group.estimation_error_scales
+        for variant in group.variants
     ]
-    ids = [run.run_id for run in runs]
-    if len(set(ids)) != len(ids):
-        raise fail("scenarios", "two entries share a name (rename one scenario file)")
     return runs
 
 
