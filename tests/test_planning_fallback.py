@@ -4,6 +4,7 @@ References: exact piecewise-constant simulation of the sampled hold (Monte Carlo
 constant worst-case adversary) for the envelope; polytope distances at dense times for
 collisions; the zero-input continuation (the old fallback) as the counterexample."""
 
+import dataclasses
 from dataclasses import replace
 
 import numpy as np
@@ -11,8 +12,9 @@ import pytest
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, distance
-from nerfreach.planning import MpcProblem
-from nerfreach.planning.hold import hold_envelope, hold_input
+from nerfreach.planning import MpcProblem, MpcSettings
+from nerfreach.planning.hold import hold_envelope, hold_envelope_of, hold_input
+from nerfreach.reach import Box, LinearSystem, error_sets
 
 
 def _step(state, u, w_pieces, dt):
@@ -205,3 +207,128 @@ def test_hold_keeps_a_robot_resting_at_a_wall_clear_where_zero_input_would_colli
         state, dense_zero = _step(state, np.zeros(3), push[None], s.time_step)
         positions.append(dense_zero)
     assert _clearance(mpc_scene, np.vstack(positions), [wall]) <= 0.0
+
+
+def _hold_axis_worst_drift(settings, r_p, r_v, ticks=200):
+    """The exact sampled hold law with its clip, one axis, from the outward corner
+    (r_p, r_v), with the actuation error and the measurement error pushing outward: the
+    largest |p| reached (dense in time)."""
+    kp, kd = settings.hold_gains
+    w, h = settings.actuation_error, settings.time_step
+    d_p, d_v = settings.estimation_error_position, settings.estimation_error_velocity
+    limit = settings.nominal_acceleration
+    p, v, worst = r_p, r_v, abs(r_p)
+    for _ in range(ticks):
+        u = float(np.clip(-kp * (p - d_p) - kd * (v - d_v), -limit, limit))
+        a = u + w * np.sign(v if v != 0 else p)
+        for t in np.linspace(0, h, 11)[1:]:
+            worst = max(worst, abs(p + v * t + 0.5 * a * t * t))
+        p, v = p + v * h + 0.5 * a * h * h, v + a * h
+    return worst
+
+
+def test_settings_whose_hold_saturates_are_refused():
+    """Issue example: the hold's unclipped command would reach 8.23 against a clip of 0.7, so
+    its envelope is no bound: the clipped law from E(t_N)'s corner drifts well past it."""
+    fields = dict(
+        max_acceleration=1.0,
+        actuation_error=0.3,
+        estimation_error_position=0.05,
+        estimation_error_velocity=0.05,
+    )
+    with pytest.raises(NerfreachError, match=r"MpcSettings: .*saturate.*max_acceleration=1.0"):
+        MpcSettings(**fields)
+    # The reason, by simulation: build the envelope the old way (without the refusal).
+    settings = MpcSettings.__new__(MpcSettings)
+    for item in dataclasses.fields(MpcSettings):
+        object.__setattr__(settings, item.name, fields.get(item.name, item.default))
+    envelope = hold_envelope_of(settings, settings.default_error_sets())
+    assert not envelope.saturation_free
+    axes = np.vstack([np.eye(3), -np.eye(3)])
+    N = settings.horizon
+    es = settings.default_error_sets()
+    r_p = float(es.position_support(axes)[N, 0])
+    r_v = float(es.support(np.hstack([np.zeros((6, 3)), axes]))[N, 0]) + settings.rest_tolerance
+    assert _hold_axis_worst_drift(settings, r_p, r_v) > envelope.position_bound[0] + 0.1
+
+
+def test_error_sets_whose_hold_saturates_or_exceed_w_are_refused(mpc_scene):
+    s = mpc_scene.settings
+    scene = mpc_scene
+    large = error_sets(
+        LinearSystem.double_integrator(3),
+        Box.symmetric([0.05] * 3 + [0.3] * 3),
+        Box.symmetric([s.actuation_error] * 3),
+        s.time_step,
+        s.horizon,
+    )
+    args = (scene.arena, scene.body, scene.goal, list(scene.obstacles))
+    with pytest.raises(NerfreachError, match="saturate with the error sets passed in"):
+        MpcProblem(s, *args, large)
+    wide_w = error_sets(
+        LinearSystem.double_integrator(3),
+        Box.symmetric([0.01] * 6),
+        Box.symmetric([2 * s.actuation_error] * 3),
+        s.time_step,
+        s.horizon,
+    )
+    with pytest.raises(NerfreachError, match="error_sets: the actuation error box W"):
+        MpcProblem(s, *args, wide_w)
+
+
+def test_hold_terminal_margin_off_is_refused():
+    with pytest.raises(NerfreachError, match="MpcSettings.hold_terminal_margin"):
+        MpcSettings(hold_terminal_margin=False)
+
+
+def test_hold_envelope_takes_every_error_from_the_error_sets(mpc_scene):
+    """Error sets with a larger E0 than the settings' boxes: the hold's per-tick measurement
+    error is theirs too. The constant worst case (simulated) exceeds an envelope built with
+    the settings' smaller measurement error, and stays inside the problem's."""
+    s = mpc_scene.settings
+    d = 0.03
+    sets = error_sets(
+        LinearSystem.double_integrator(3),
+        Box.symmetric([d] * 6),
+        Box.symmetric([s.actuation_error] * 3),
+        s.time_step,
+        s.horizon,
+    )
+    scene = mpc_scene
+    problem = MpcProblem(s, scene.arena, scene.body, scene.goal, list(scene.obstacles), sets)
+    envelope = problem.hold_envelope
+    kp, kd = s.hold_gains
+    r_p, r_v = 0.13, 0.11
+    rng = np.random.default_rng(0)
+    theirs = hold_envelope(kp, kd, s.time_step, [r_p] * 3, [r_v] * 3, s.actuation_error, d, d)
+    settings_only = hold_envelope(
+        kp,
+        kd,
+        s.time_step,
+        [r_p] * 3,
+        [r_v] * 3,
+        s.actuation_error,
+        s.estimation_error_position,
+        s.estimation_error_velocity,
+    )
+    adversarial = _simulate_hold_axis(
+        theirs, r_p, r_v, s.actuation_error, d, d, s.time_step, 400, rng, True
+    )
+    assert adversarial[3] > settings_only.steady_state_position_bound[0]
+    assert adversarial[3] <= envelope.steady_state_position_bound[0] + 1e-12
+    np.testing.assert_allclose(
+        envelope.steady_state_position_bound, theirs.steady_state_position_bound, rtol=1e-3
+    )
+
+
+def test_guarantee_starts_at_the_first_verified_plan_and_safe_fallbacks_are_counted(mpc_scene):
+    failing = {0, 1, 2, 5, 6}
+    problem = mpc_scene.problem(failure_injector=lambda tick: tick in failing)
+    assert problem.guarantee_from_tick is None
+    states, plans, _ = _run(mpc_scene, problem, 10, 0, 0)
+    assert [plan.fallback for plan in plans[:4]] == [True, True, True, False]
+    assert all("no verified plan" in plan.status for plan in plans[:3])
+    assert problem.guarantee_from_tick == 3
+    assert problem.fallback_count == 5 and problem.safe_fallback_count == 2
+    problem.reset()
+    assert problem.guarantee_from_tick is None

@@ -343,3 +343,36 @@ def _initial_rows(problem):
             return np.arange(offset, offset + count)
         offset += count
     raise AssertionError("no initial block")
+
+
+def test_culling_counts_a_measured_speed_above_the_bound(mpc_scene):
+    """The QP bounds v_1..v_{N-1} only: from v̂_0 above v_max a path with the QP's input and
+    speed bounds travels farther than v_max N h. An obstacle placed just beyond the reach of
+    v_max (cull_margin 0) but within that path's reach must stay active."""
+    s = replace(mpc_scene.settings, cull_margin=0.0)
+    N, h, v_max = s.horizon, s.time_step, s.max_speed
+    arena = Polytope.box([-20, -20, -20], [20, 20, 20])
+    body = mpc_scene.body
+    obstacle = Polytope.box([10.0, -1.0, -1.0], [11.0, 1.0, 1.0])
+    problem = MpcProblem(s, arena, body, mpc_scene.goal, [obstacle], None)
+    table = problem.inflated_obstacles
+    facet = int(np.argmin(table.normals[0] @ np.array([1.0, 0.0, 0.0])))  # faces −x
+    assert table.normals[0, facet] @ np.array([1.0, 0.0, 0.0]) < -0.999
+    inflated_front = -table.offsets[:, 0, facet].max()  # x of the inflated facet
+    # The path: brake from v0 to v_max in the first step, then v_max for N − 1 steps.
+    v0 = v_max + 0.9 * h * s.nominal_acceleration
+    travel = h * (v0 + v_max) / 2 + (N - 1) * h * v_max
+    assert travel > N * h * v_max
+    start_x = inflated_front - 0.5 * (travel + N * h * v_max)  # between the two reaches
+    u0 = -(v0 - v_max) / h
+    inputs = np.zeros((N, 3))
+    inputs[0, 0] = u0
+    path = rollout(np.array([start_x, 0, 0, v0, 0, 0]), inputs, h)
+    assert np.all(np.abs(path[1:-1, 3:]) <= v_max + 1e-12) and abs(u0) <= s.nominal_acceleration
+    assert path[-1, 0] > inflated_front  # this path enters the inflated obstacle
+    # Counting v_max only (the old threshold) the obstacle would be culled ...
+    assert not problem.active_obstacles(np.array([start_x, 0, 0]))[0]
+    # ... with the measured speed it is not.
+    assert problem.active_obstacles(np.array([start_x, 0, 0]), np.array([v0, 0, 0]))[0]
+    plan = problem.solve(np.array([start_x, 0, 0, v0, 0, 0]))
+    assert plan.separating_facets[0, 0] >= 0

@@ -4,7 +4,7 @@ A failed or unverified solve returns a fallback (``Plan.fallback``): while the l
 plan lasts, that plan shifted to the current time (it ends at rest and was verified when it
 was made; its inputs are applied open-loop, its error tube covers the deviation); after it
 has run out, a position hold at its rest point ``p_hold`` from the measured state
-(``nerfreach.planning.hold``). ``hold_envelope_of`` bounds ``|p − p_hold|`` per axis for all
+(``nerfreach.planning.hold``). ``hold.hold_envelope_of`` bounds ``|p − p_hold|`` per axis for all
 later time; the last segment of every plan is inflated by that box as well as by the tube
 (``MpcSettings.hold_terminal_margin``), so a robot whose solves keep failing stays
 collision-free indefinitely, not just for one horizon.
@@ -20,41 +20,15 @@ import time as _time
 
 import numpy as np
 
-from nerfreach.planning.hold import HoldEnvelope, hold_envelope, hold_input
+from nerfreach.planning.hold import hold_envelope_of, hold_input
 from nerfreach.planning.rollout import rollout, shift_plan
 from nerfreach.planning.settings import MpcSettings, Plan
-from nerfreach.reach import ErrorSets
 
 __all__ = [
     "Fallback",
     "hold_envelope_of",
     "hold_rollout",
 ]
-
-
-def hold_envelope_of(settings: MpcSettings, error_sets: ErrorSets) -> HoldEnvelope:
-    """The hold's envelope, started from E(t_N) of the error sets (plus the rest tolerance on
-    v_N), with the settings' estimation error at every tick."""
-    s = settings
-    N = s.horizon
-    axes = np.vstack([np.eye(3), -np.eye(3)])
-    position = np.asarray(error_sets.position_support(axes), dtype=float).reshape(N + 1, 6)
-    r_p = np.maximum(position[N, :3], position[N, 3:])
-    lifted = np.hstack([np.zeros((6, 3)), axes])  # velocity directions in [p; v]
-    velocity = np.asarray(error_sets.support(lifted), dtype=float).reshape(N + 1, 6)
-    r_v = np.maximum(velocity[N, :3], velocity[N, 3:])
-    stiffness, damping = s.hold_gains
-    return hold_envelope(
-        stiffness,
-        damping,
-        s.time_step,
-        r_p,
-        r_v + s.rest_tolerance,
-        s.actuation_error,
-        s.estimation_error_position,
-        s.estimation_error_velocity,
-        max_input=s.nominal_acceleration,
-    )
 
 
 def hold_rollout(
@@ -77,6 +51,10 @@ def hold_rollout(
 class Fallback:
     """The last verified plan, the hold point, and the fallback plans made from them.
 
+    ``count`` counts every fallback tick; ``safe_count`` those backed by a verified plan
+    (its shifted rest, or the hold at its rest point, which the plan's last segment verified
+    clear); the others hold the measured position before any plan was verified.
+
     Args:
         settings: the MPC settings.
         num_obstacles: M, for the shape of the fallback's ``separating_*`` fields.
@@ -88,6 +66,7 @@ class Fallback:
         self.last_verified: Plan | None = None
         self._hold_point: np.ndarray | None = None
         self.count = 0
+        self.safe_count = 0
 
     def verified(self, plan: Plan) -> None:
         """Records a plan that passed the exact check."""
@@ -112,6 +91,8 @@ class Fallback:
         its rest point (see ``hold_envelope_of``); a hold at the current position when no plan
         was ever verified. ``start``: the tick's ``perf_counter`` at its beginning."""
         self.count += 1
+        if self.last_verified is not None:
+            self.safe_count += 1
         s = self._settings
         N, M, h = s.horizon, self._num_obstacles, s.time_step
         verified = self.last_verified

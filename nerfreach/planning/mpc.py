@@ -73,8 +73,8 @@ from nerfreach.planning.constraints import (
     tube_support_function,
     unit_halfspaces,
 )
-from nerfreach.planning.fallback import Fallback, hold_envelope_of
-from nerfreach.planning.hold import HoldEnvelope
+from nerfreach.planning.fallback import Fallback
+from nerfreach.planning.hold import HoldEnvelope, check_hold_saturation, hold_envelope_of
 from nerfreach.planning.osqp_workspace import QpAnswer
 from nerfreach.planning.plan_check import check_answer
 from nerfreach.planning.program import MpcProgram, QpMatrices
@@ -82,7 +82,7 @@ from nerfreach.planning.region_rows import RegionRows
 from nerfreach.planning.rollout import rollout, shift_plan
 from nerfreach.planning.separation import InflatedObstacles
 from nerfreach.planning.settings import MpcSettings, Plan
-from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
+from nerfreach.reach import ErrorSets
 
 if TYPE_CHECKING:
     from nerfreach.planning.corridor import Corridor
@@ -95,17 +95,8 @@ __all__ = [
 
 
 def default_error_sets(settings: MpcSettings) -> ErrorSets:
-    """The error sets of the settings' boxes: E0 with half widths
-    ``estimation_error_position`` / ``estimation_error_velocity``, W with ``actuation_error``,
-    for the 3-D double integrator over the horizon."""
-    s = settings
-    estimation = Box.symmetric(
-        np.array([s.estimation_error_position] * 3 + [s.estimation_error_velocity] * 3)
-    )
-    actuation = Box.symmetric(np.full(3, s.actuation_error))
-    return error_sets(
-        LinearSystem.double_integrator(3), estimation, actuation, s.time_step, s.horizon
-    )
+    """The error sets of the settings' boxes (``MpcSettings.default_error_sets``)."""
+    return settings.default_error_sets()
 
 
 def _corridor_lookahead(settings: MpcSettings) -> float:
@@ -187,9 +178,19 @@ class MpcProblem:
             raise NerfreachError(
                 f"error_sets: expected times k*{h} for k = 0..{N}, got {times.shape} samples"
             )
+        W = error_sets.actuation_error
+        w_max = float(np.max(np.maximum(np.abs(W.lower), np.abs(W.upper))))
+        if w_max > settings.actuation_error + 1e-12:
+            raise NerfreachError(
+                f"error_sets: the actuation error box W reaches |w| = {w_max:.4g}, more than "
+                f"MpcSettings.actuation_error = {settings.actuation_error} that the nominal "
+                "inputs leave room for (U ⊖ W)"
+            )
         self._error_sets = error_sets
 
+        # The hold's start set, measurement and actuation errors: all from the error sets.
         self._hold_envelope = hold_envelope_of(settings, error_sets)
+        check_hold_saturation(self._hold_envelope, settings, "the error sets passed in")
         hold_box = self._hold_envelope.position_bound if settings.hold_terminal_margin else None
         self._tube_support = tube_support_function(error_sets, N, hold_box)
         self._margins = row_margins(settings)
@@ -227,6 +228,7 @@ class MpcProblem:
         self._previous_solution: np.ndarray | None = None
         self._fallback = Fallback(settings, M)
         self._tick = 0
+        self._guarantee_from_tick: int | None = None
 
     def _make_program(self, separation_rows: int) -> MpcProgram:
         return MpcProgram(
@@ -352,6 +354,21 @@ class MpcProblem:
         return self._fallback.count
 
     @property
+    def safe_fallback_count(self) -> int:
+        """How many fallback ticks were backed by a verified plan (the safe fallback: the plan
+        shifted, or the hold at its rest point); the others came before any verified plan."""
+        return self._fallback.safe_count
+
+    @property
+    def guarantee_from_tick(self) -> int | None:
+        """Index of the tick whose plan was the first verified one since construction or the
+        last ``reset`` (None before). The guarantee is conditional on it: before that tick the
+        fallback holds the measured position, and nothing has verified that hold from the
+        start's velocity; from it on, every applied input comes from a verified plan or the
+        safe fallback that it backs."""
+        return self._guarantee_from_tick
+
+    @property
     def tick_count(self) -> int:
         """How many times ``solve`` was called."""
         return self._tick
@@ -384,6 +401,7 @@ class MpcProblem:
     def reset(self) -> None:
         """Forgets the previous plan (the next tick starts from the initial guess)."""
         self._previous = None
+        self._guarantee_from_tick = None
         self._fallback.reset()
         self._previous_solution = None
         self._previous_duals = None
@@ -560,6 +578,8 @@ class MpcProblem:
             )
             self._previous_solution = answer.solution
             self._fallback.verified(plan)
+            if self._guarantee_from_tick is None:
+                self._guarantee_from_tick = tick
             if answer.duals is not None:
                 self._previous_duals = (time, answer.duals, rows.keys.copy())
             break

@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Literal, get_args
@@ -15,7 +16,13 @@ from typing import Any, ClassVar, Literal, get_args
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.planning.hold import hold_spectral_radius
+from nerfreach.planning.hold import (
+    HoldEnvelope,
+    check_hold_saturation,
+    hold_envelope_of,
+    hold_spectral_radius,
+)
+from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
 
 __all__ = [
     "MPC_MODES",
@@ -156,7 +163,7 @@ class MpcSettings:
     larger of the error tube and the envelope, facet by facet), so that the rest point of the
     last verified plan stays clear under the hold for as long as it lasts. With the default
     settings the envelope exceeds the tube at the horizon end by a few millimetres (the error
-    at that time may point outward at full speed)."""
+    at that time may point outward at full speed). Must be True: the hold is the fallback."""
     solver_backend: SolverBackend = "osqp"
     """"osqp": the ``osqp`` package with one persistent workspace, set up once from the
     MathematicalProgram's matrices and updated in place each tick (bounds and the obstacle
@@ -273,7 +280,12 @@ class MpcSettings:
             f"gains (with hold_damping) for which the hold sampled every {self.time_step} s "
             "is stable (try a smaller hold_stiffness)",
         )
-        check(isinstance(self.hold_terminal_margin, bool), "hold_terminal_margin", "True or False")
+        check(
+            self.hold_terminal_margin is True,
+            "hold_terminal_margin",
+            "True (the position hold is the fallback once a verified plan runs out; without "
+            "the margin its rest point is not verified clear under the hold)",
+        )
         check(
             isinstance(self.refinement_iterations, int)
             and not isinstance(self.refinement_iterations, bool)
@@ -305,6 +317,21 @@ class MpcSettings:
             "solver_options",
             "a tuple of (name, number) pairs with OSQP 1.x option names "
             '(e.g. "polishing", "warm_starting", "rho", "adaptive_rho_interval")',
+        )
+
+        # Last: the hold's envelope is a bound only when its clip never acts.
+        check_hold_saturation(_settings_hold_envelope(self), self, "the settings' error boxes")
+
+    def default_error_sets(self) -> ErrorSets:
+        """The error sets of the settings' boxes: E0 with half widths
+        ``estimation_error_position`` / ``estimation_error_velocity``, W with
+        ``actuation_error``, for the 3-D double integrator over the horizon."""
+        estimation = Box.symmetric(
+            np.array([self.estimation_error_position] * 3 + [self.estimation_error_velocity] * 3)
+        )
+        actuation = Box.symmetric(np.full(3, self.actuation_error))
+        return error_sets(
+            LinearSystem.double_integrator(3), estimation, actuation, self.time_step, self.horizon
         )
 
     @property
@@ -345,6 +372,32 @@ class MpcSettings:
             known = ", ".join(sorted(MPC_PRESETS))
             raise NerfreachError(f"MpcSettings preset: unknown name {name!r} (known: {known})")
         return replace(MPC_PRESETS[name], **overrides)
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_hold_envelope(key: tuple[Any, ...]) -> HoldEnvelope:
+    settings = MpcSettings.__new__(MpcSettings)
+    for name, value in zip(_HOLD_FIELDS, key, strict=True):
+        object.__setattr__(settings, name, value)
+    return hold_envelope_of(settings, settings.default_error_sets())
+
+
+_HOLD_FIELDS = (
+    "horizon",
+    "time_step",
+    "max_acceleration",
+    "actuation_error",
+    "estimation_error_position",
+    "estimation_error_velocity",
+    "hold_stiffness",
+    "hold_damping",
+    "rest_tolerance",
+)
+
+
+def _settings_hold_envelope(settings: MpcSettings) -> HoldEnvelope:
+    """``hold_envelope_of`` the settings' own error boxes (cached on the fields it reads)."""
+    return _cached_hold_envelope(tuple(getattr(settings, name) for name in _HOLD_FIELDS))
 
 
 MPC_PRESETS: dict[str, MpcSettings] = {
