@@ -240,6 +240,16 @@ class ObstacleSet:
         self.upper += self.inflation
         self._rows = [slice(int(s), int(s + c)) for s, c in zip(self.starts, counts, strict=True)]
 
+    def inflated(self, margin: float) -> ObstacleSet:
+        """The same obstacles with every offset increased by ``margin`` more."""
+        other = object.__new__(ObstacleSet)
+        other.__dict__.update(self.__dict__)
+        other.inflation = self.inflation + float(margin)
+        other.b = self.b + float(margin)
+        other.lower = self.lower - float(margin)
+        other.upper = self.upper + float(margin)
+        return other
+
     def rows(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """``(A_i, b_i + inflation)`` of obstacle ``index``."""
         rows = self._rows[index]
@@ -493,13 +503,16 @@ def _astar(
     )
     heuristic_field = np.full((nx + 2, ny + 2, nz + 2), np.inf)
     heuristic_field[1:-1, 1:-1, 1:-1] = weight * np.maximum(coarse_field, euclid)
-    padded = np.full((nx + 2, ny + 2, nz + 2), -np.inf)
-    padded[1:-1, 1:-1, 1:-1] = np.where(np.isfinite(coarse_field), grid.slack, -np.inf)
+    padded_slack = np.full((nx + 2, ny + 2, nz + 2), -np.inf)
+    padded_slack[1:-1, 1:-1, 1:-1] = np.where(np.isfinite(coarse_field), grid.slack, -np.inf)
+    padded_room = np.full((nx + 2, ny + 2, nz + 2), -np.inf)
+    padded_room[1:-1, 1:-1, 1:-1] = grid.room
     py, pz = ny + 2, nz + 2
-    slack = padded.ravel().tolist()
-    padded[1:-1, 1:-1, 1:-1] = grid.room
-    room = padded.ravel().tolist()
-    heuristic = heuristic_field.ravel().tolist()
+    # Memoryviews of the flat arrays: indexing them gives Python floats, as fast as a list
+    # and without converting every node (A* touches few of them).
+    slack = np.ascontiguousarray(padded_slack).ravel().data
+    room = np.ascontiguousarray(padded_room).ravel().data
+    heuristic = np.ascontiguousarray(heuristic_field).ravel().data
     steps = [int(i * py * pz + j * pz + k) for i, j, k in _OFFSETS]
     lengths = [h * float(np.linalg.norm(offset)) for offset in _OFFSETS]
     thresholds = [2.0 * clearance + length for length in lengths]
@@ -647,8 +660,8 @@ def plan_route(
             raise NerfreachError(f"{name}: expected a 3-D Polytope, got {value!r}")
     r = settings.clearance
     exact = ObstacleSet(cspace_obstacles)
-    inflated = ObstacleSet(cspace_obstacles, inflation=r)
-    roomy = ObstacleSet(cspace_obstacles, inflation=settings.preferred_clearance)
+    inflated = exact.inflated(r)
+    roomy = exact.inflated(settings.preferred_clearance)
     # Shortcuts keep the preferred clearance from the free arena's sides too, where it
     # has room for it (at most 40 % of its smallest width).
     arena_extent = np.ptp(np.asarray(free_arena.vertices), axis=0)
