@@ -10,8 +10,10 @@ Usage::
 
 The packaged files are the paper's two scenarios, ``s1.yaml`` (8 m cube, 8 random cuboids,
 the quadrotor as the robot body) and ``s2.yaml`` (10 random cuboids, the quadrotor's hull as
-the goal set, a small box robot). Substitute another object with ``dataclasses.replace``
-(e.g. ``body=ObjectSpec(kind="hull", path="outputs/object/hull.json")``).
+the goal set, a small box robot), ``wall.yaml`` (a wall with a slot) and the hard scenes of
+corridor mode (``forest``, ``window``, ``slalom``, ``bugtrap``, ``maze``, ``clutter100``,
+``clutter1000``, ``noroute``; see ``PACKAGED_SCENARIOS``). Substitute another object with
+``dataclasses.replace`` (e.g. ``body=ObjectSpec(kind="hull", path="outputs/object/hull.json")``).
 """
 
 from nerfreach.scenarios.feasibility import path_exists
@@ -33,9 +35,12 @@ from nerfreach.scenarios.schema import (
     DynamicsSpec,
     MpcSpec,
     ObjectSpec,
+    OpeningSpec,
+    PillarsSpec,
     RandomObstacles,
     Scenario,
     StartSpec,
+    WallSpec,
 )
 
 __all__ = [
@@ -45,10 +50,13 @@ __all__ = [
     "DynamicsSpec",
     "MpcSpec",
     "ObjectSpec",
+    "OpeningSpec",
+    "PillarsSpec",
     "RandomObstacles",
     "ResolvedScenario",
     "Scenario",
     "StartSpec",
+    "WallSpec",
     "free_box",
     "load_scenario",
     "object_polytope",
