@@ -7,7 +7,9 @@ with seeded actuation and measurement errors; no recording) over several seeds a
 row per scene and mode: success (goal reached; for a scene without a route: ended without a
 collision, holding), collisions of the independent clearance check, the MPC tick's median
 and p99 over all ticks of all seeds, the route + corridor build (corridor mode; the guide's
-build in guide mode), the time to goal, fallbacks and re-plans.
+build in guide mode), the time to goal, fallbacks and re-plans. The facets runs (plain and
+guided) with 1000 obstacles are capped at ``--cap-1000`` seconds (their ticks take most of a
+second each, so a whole run takes many minutes); their rows say so.
 
 It then measures the MPC tick against the obstacle count (10, 100, 1000 random cuboids,
 clutter1000's generator) for both modes over a short run, and draws it as
@@ -68,9 +70,27 @@ def scenario_for(name: str, mode: str, seed: int, count: int | None = None):
     return scenario
 
 
-def run_one(name: str, mode: str, seed: int, duration_s: float | None, count=None) -> dict:
-    """One run: its metrics (``metrics.json`` keys), the tick times and the build time."""
+def run_one(
+    name: str,
+    mode: str,
+    seed: int,
+    duration_s: float | None,
+    count=None,
+    cap_s: float | None = None,
+    cap_from: int = 500,
+) -> dict:
+    """One run: its metrics (``metrics.json`` keys), the tick times and the build time.
+
+    ``cap_s`` caps the run of the facets modes (plain and guided) in scenes with at least
+    ``cap_from`` obstacles, whose ticks take a large part of a second each; the row says so.
+    """
     resolved = resolve_scenario(scenario_for(name, mode, seed, count))
+    capped = (
+        cap_s is not None and mode in ("facets", "guide") and len(resolved.obstacles) >= cap_from
+    )
+    if capped:
+        scene_duration = resolved.duration_s if duration_s is None else duration_s
+        duration_s = min(float(scene_duration), float(cap_s))
     began = time.perf_counter()
     result = run_navigation(resolved, duration_s=duration_s)
     row = result.metrics.to_dict()
@@ -85,6 +105,7 @@ def run_one(name: str, mode: str, seed: int, duration_s: float | None, count=Non
     else:
         row["build_s"] = None
     row["hold_at_end"] = bool(row["final_speed_mps"] <= 0.05)
+    row["capped_s"] = duration_s if capped else None
     return row
 
 
@@ -115,6 +136,7 @@ def summarize(name: str, mode: str, rows: list[dict]) -> dict:
         "replans": sum(row.get("replans", 0) for row in rows),
         "statuses": sorted({str(row.get("route_status", "-")) for row in rows}),
         "obstacles": rows[0]["obstacles"] if rows else 0,
+        "capped_s": max((row["capped_s"] or 0.0) for row in rows) if rows else 0.0,
     }
 
 
@@ -134,6 +156,7 @@ def print_table(summaries: list[dict]) -> None:
             f"{_format(s['build_s'], 3):>8} {_format(s['build_max_s'], 3):>9} "
             f"{_format(s['time_to_goal'], 1):>8} {s['fallbacks']:>6} {s['replans']:>6}  "
             f"{','.join(s['statuses'])}"
+            + (f"  (runs capped at {s['capped_s']:g} s)" if s["capped_s"] else "")
         )
 
 
@@ -169,7 +192,9 @@ def check_targets(summaries: list[dict], count_rows: dict) -> list[str]:
     return lines
 
 
-def tick_against_count(seeds, duration_s: float, modes=("facets", "corridor")) -> dict:
+def tick_against_count(
+    seeds, duration_s: float, modes=("facets", "corridor"), facets_1000_s: float | None = None
+) -> dict:
     """``{mode: {count: (median, p99)}}`` of the MPC tick over short runs."""
     results: dict[str, dict[int, tuple[float, float]]] = {}
     for mode in modes:
@@ -177,7 +202,9 @@ def tick_against_count(seeds, duration_s: float, modes=("facets", "corridor")) -
         for count in COUNTS:
             ticks = []
             for seed in seeds:
-                row = run_one("clutter1000", mode, seed, duration_s, count=count)
+                row = run_one(
+                    "clutter1000", mode, seed, duration_s, count=count, cap_s=facets_1000_s
+                )
                 ticks.append(row["ticks_ms"])
                 print(
                     f"  ticks {mode} {count} obstacles seed {seed}: median "
@@ -263,6 +290,12 @@ def main(argv: list[str] | None = None) -> int:
         "--duration", type=float, default=None, help="cap each run (s); default the scene's"
     )
     parser.add_argument("--count-duration", type=float, default=3.0, help="tick-count runs (s)")
+    parser.add_argument(
+        "--cap-1000",
+        type=float,
+        default=10.0,
+        help="cap (s) of the facets and guide runs with >= 500 obstacles (their ticks are slow)",
+    )
     parser.add_argument("--skip-counts", action="store_true", help="no tick-count figure")
     parser.add_argument("--skip-s1s2", action="store_true", help="no S1/S2 comparison")
     parser.add_argument(
@@ -278,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         for mode in args.modes:
             rows = []
             for seed in seeds:
-                row = run_one(name, mode, seed, duration)
+                row = run_one(name, mode, seed, duration, cap_s=args.cap_1000)
                 rows.append(row)
                 print(
                     f"  {name} {mode} seed {seed}: goal {_format(row['goal_reached'])}, "
@@ -292,7 +325,9 @@ def main(argv: list[str] | None = None) -> int:
 
     count_rows: dict = {}
     if not args.skip_counts:
-        count_rows = tick_against_count(seeds[:2], args.count_duration)
+        count_rows = tick_against_count(
+            seeds[:2], args.count_duration, facets_1000_s=min(args.count_duration, args.cap_1000)
+        )
         print("\ntick against obstacle count (median / p99 ms):")
         for mode, by_count in count_rows.items():
             cells = ", ".join(f"{c}: {m:.2f} / {p:.2f}" for c, (m, p) in sorted(by_count.items()))
