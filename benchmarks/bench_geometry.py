@@ -2,6 +2,10 @@
 
 Run: ``.venv/bin/python benchmarks/bench_geometry.py``. Each figure is the best of several
 repeats (wall clock, one BLAS thread), which is the least disturbed by other load.
+
+Distances are timed twice on the same pairs: coal (what ``geometry.distance`` and the
+clearance check use in 3-D) and the hand-written GJK (kept for other dimensions and common
+points of overlapping sets), with the Drake QPs as the exact reference.
 """
 
 import os
@@ -10,12 +14,12 @@ import os
 # a shared machine; the figures are single-threaded.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import time  # noqa: E402
+import time
 
-import numpy as np  # noqa: E402
-from scipy.spatial import ConvexHull  # noqa: E402
+import numpy as np
+from scipy.spatial import ConvexHull
 
-from nerfreach.geometry import (  # noqa: E402
+from nerfreach.geometry import (
     Polytope,
     convex_hull,
     cspace_obstacle,
@@ -24,7 +28,9 @@ from nerfreach.geometry import (  # noqa: E402
     minkowski_sum,
     signed_distance,
     simplify,
+    translated_distance,
 )
+from nerfreach.geometry.distance import coal_shape, gjk
 
 
 def best_time_ms(function, repeats: int = 10) -> float:
@@ -119,27 +125,53 @@ def main() -> None:
 
     separated = cuboid.translate([2.0, 0.3, 0.1])
     overlapping = cuboid.translate([0.5, 0.3, 0.1])
-    report(
-        "distance (GJK): 900-facet hull to a separated cuboid",
-        best_time_ms(lambda: distance(body, separated), repeats=200),
-        None,
-        f"d = {distance(body, separated):.6f} m",
-    )
-    report(
-        "distance (GJK): 900-facet hull to an overlapping cuboid",
-        best_time_ms(lambda: distance(body, overlapping), repeats=200),
-    )
     small = cuboid.translate([1.5, -0.2, 0.4])
-    report("distance (GJK): cuboid to cuboid", best_time_ms(lambda: distance(cuboid, small), 200))
+    for name, first, second in (
+        (f"{body.num_facets}-facet hull to a separated cuboid", body, separated),
+        (f"{body.num_facets}-facet hull to an overlapping cuboid", body, overlapping),
+        ("cuboid to cuboid", cuboid, small),
+    ):
+        by_coal, by_gjk = distance(first, second), max(0.0, gjk(first.vertices, second.vertices)[0])
+        report(
+            f"distance (coal): {name}",
+            best_time_ms(lambda a=first, b=second: distance(a, b), repeats=200),
+            None,
+            f"d = {by_coal:.9f} m",
+        )
+        report(
+            f"distance (hand-written GJK): {name}",
+            best_time_ms(lambda a=first, b=second: gjk(a.vertices, b.vertices), repeats=200),
+            None,
+            f"d = {by_gjk:.9f} m, |coal - GJK| = {abs(by_coal - by_gjk):.1e} m",
+        )
+    fresh = convex_hull(ellipsoid_surface(300, rng))
+    report(
+        f"coal hull of a new {fresh.num_facets}-facet polytope (once per polytope)",
+        best_time_ms(lambda: coal_shape(convex_hull(fresh.vertices)), repeats=20)
+        - best_time_ms(lambda: convex_hull(fresh.vertices), repeats=20),
+    )
     positions = rng.uniform(-2.0, 2.0, size=(1000, 3))
 
-    def clearance_sweep() -> None:
-        for position in positions:
-            distance(body.translate(position), cuboid)
+    def sweep_coal() -> list[float]:
+        return [
+            translated_distance(body, cuboid, position, common_point=False)[0]
+            for position in positions
+        ]
 
+    def sweep_gjk() -> list[float]:
+        vertices = body.vertices
+        return [max(0.0, gjk(vertices + position, cuboid.vertices)[0]) for position in positions]
+
+    gap = float(np.max(np.abs(np.array(sweep_coal()) - np.array(sweep_gjk()))))
     report(
-        "clearance sweep: 1000 x distance(body.translate(p), cuboid)",
-        best_time_ms(clearance_sweep, repeats=3),
+        "clearance sweep (coal): 1000 x translated_distance(body, cuboid, p)",
+        best_time_ms(sweep_coal, repeats=3),
+    )
+    report(
+        "clearance sweep (hand-written GJK): 1000 x gjk(body + p, cuboid)",
+        best_time_ms(sweep_gjk, repeats=3),
+        None,
+        f"max |coal - GJK| over the 1000 poses = {gap:.1e} m",
     )
     report(
         "signed_distance(point, 900-facet hull), outside",

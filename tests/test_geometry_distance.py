@@ -14,6 +14,7 @@ from nerfreach.geometry import (
     intersects,
     signed_distance,
     signed_distances,
+    translated_distance,
 )
 
 SETTINGS = settings(max_examples=30, deadline=None)
@@ -178,3 +179,33 @@ def test_flat_body_beside_a_box_face_has_the_gap_as_distance():
     for offset in offsets:
         gap = 3.5 - offset[0] - reach_x
         assert distance(body.translate(offset), wall) == pytest.approx(gap, abs=1e-9), offset
+
+
+@SETTINGS
+@given(seed=st.integers(0, 100_000))
+def test_coal_and_hand_written_gjk_both_match_the_qp(seed):
+    """Both distance implementations against the exact QP, on the same random pairs."""
+    from nerfreach.geometry.distance import gjk
+
+    rng = np.random.default_rng(seed)
+    P, Q = random_polytope(rng), random_polytope(rng, count=8)
+    reference = qp_distance(P, Q)
+    by_coal = distance(P, Q)  # 3-D: coal
+    by_gjk = max(0.0, gjk(P.vertices, Q.vertices)[0])
+    assert abs(by_coal - reference) <= 1e-6 * max(1.0, reference)
+    assert abs(by_gjk - reference) <= 1e-6 * max(1.0, reference)
+    assert abs(by_coal - by_gjk) <= 1e-9 * max(1.0, reference)
+
+
+def test_translated_distance_equals_the_distance_of_the_moved_polytope():
+    rng = np.random.default_rng(8)
+    body = random_polytope(rng, spread=0.0)
+    obstacle = random_polytope(rng)
+    for offset in rng.normal(size=(20, 3)) * 3.0:
+        value, x, y = translated_distance(body, obstacle, offset)
+        moved = body.translate(offset)
+        assert value == pytest.approx(qp_distance(moved, obstacle), abs=1e-6)
+        assert moved.contains(x, tol=1e-7) and obstacle.contains(y, tol=1e-7)
+        assert np.linalg.norm(x - y) == pytest.approx(value, abs=1e-9)
+    with pytest.raises(NerfreachError, match="offset"):
+        translated_distance(body, obstacle, [1.0, 2.0])

@@ -12,6 +12,7 @@ from nerfreach.geometry.distance import (
     intersects,
     signed_distance,
     signed_distances,
+    translated_distance,
 )
 from nerfreach.geometry.minkowski import (
     cspace_obstacle,
@@ -48,4 +49,5 @@ __all__ = [
     "signed_distance",
     "signed_distances",
     "simplify",
+    "translated_distance",
 ]

@@ -1,22 +1,30 @@
-"""Distances between polytopes: GJK on the vertex sets, exact for polytopes.
+"""Distances between polytopes: ``coal`` (the maintained successor of hpp-fcl) in 3-D.
 
 ``distance(P, Q) = min ||x - y||, x in P, y in Q`` is the norm of the point of the
-Minkowski difference ``P - Q`` nearest the origin. GJK (Gilbert, Johnson, Keerthi 1988)
-finds it with support-point queries only, growing and shrinking a simplex of at most n + 1
-difference points; for polytopes it terminates after finitely many steps with the exact
-answer (here: the gap between its upper bound ``||v||`` and lower bound ``v . w / ||v||`` is
-below 1e-12 of the distance). The simplex sub-problem (nearest point of a small simplex) is
-solved by enumerating its faces, in plain Python floats, which is what makes one call take
-tens of microseconds rather than the milliseconds of a general QP solver.
+Minkowski difference ``P - Q`` nearest the origin. In 3-D it comes from coal's GJK on
+``coal.Convex`` hulls of the vertices (built once per polytope and cached), with the
+translation of a moving body passed as a ``coal.Transform3s`` (:func:`translated_distance`,
+what the clearance check and planners call: no new polytope per pose). coal answers in about
+a microsecond, against about 200 for the hand-written GJK below (``benchmarks/
+bench_geometry.py`` prints both, and an exact QP, on the same pairs); both agree with the QP.
+
+The hand-written GJK (Gilbert, Johnson, Keerthi 1988) stays for what coal does not do: other
+dimensions than 3 (coal is 3-D), and a common point of two overlapping polytopes (coal's
+witness points there are those of the penetration depth). It grows and shrinks a simplex of
+at most n + 1 difference points; for polytopes it terminates with the exact answer (the gap
+between its upper bound ``||v||`` and lower bound ``v . w / ||v||`` is below 1e-12 of the
+distance). The simplex sub-problem is solved by enumerating its faces in plain floats.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import weakref
 from functools import cache
 from typing import Any
 
+import coal
 import numpy as np
 
 from nerfreach.errors import NerfreachError
@@ -213,6 +221,94 @@ def gjk(vertices_p: np.ndarray, vertices_q: np.ndarray) -> tuple[float, np.ndarr
     return float(np.linalg.norm(x - y)), x, y
 
 
+# --- coal --------------------------------------------------------------------------------------
+
+_SHAPES: weakref.WeakKeyDictionary[Polytope, tuple[Any, float]] = weakref.WeakKeyDictionary()
+_IDENTITY = coal.Transform3s()
+_POINT = coal.Sphere(0.0)
+
+
+def _request() -> Any:
+    request = coal.DistanceRequest()
+    # Unsigned: GJK only (about 4x faster than GJK + EPA); overlaps read as distance 0.
+    request.enable_signed_distance = False
+    request.gjk_tolerance = 1e-12
+    return request
+
+
+_REQUEST = _request()
+
+
+def _shape_and_scale(P: Polytope) -> tuple[Any, float]:
+    entry = _SHAPES.get(P)
+    if entry is None:
+        points = coal.StdVec_Vec3s()
+        vertices = np.asarray(P.vertices, dtype=np.float64)
+        for vertex in vertices:
+            points.append(vertex)
+        entry = (coal.Convex.convexHull(points, False, ""), float(np.abs(vertices).max()))
+        _SHAPES[P] = entry
+    return entry
+
+
+def coal_shape(P: Polytope) -> Any:
+    """The ``coal.Convex`` hull of a 3-D polytope's vertices (built once, cached per polytope)."""
+    return _shape_and_scale(P)[0]
+
+
+def _transform(offset: np.ndarray | None) -> Any:
+    if offset is None:
+        return _IDENTITY
+    transform = coal.Transform3s()
+    transform.setTranslation(offset)
+    return transform
+
+
+def _coal_distance(P: Polytope, Q: Polytope, shift: np.ndarray | None):
+    """coal's distance of ``P + shift`` and ``Q`` (3-D): ``(value, result)``; ``value`` is 0
+    when they touch or overlap (within 1e-12 of the coordinates' size, as for GJK)."""
+    shape_p, scale_p = _shape_and_scale(P)
+    shape_q, scale_q = _shape_and_scale(Q)
+    result = coal.DistanceResult()
+    value = coal.distance(shape_p, _transform(shift), shape_q, _IDENTITY, _REQUEST, result)
+    scale = max(scale_p, scale_q, 1e-300)
+    if shift is not None:
+        scale += float(np.abs(shift).max())
+    return (float(value) if value > ZERO_DISTANCE * scale else 0.0), result
+
+
+def translated_distance(
+    P: Polytope, Q: Polytope, offset: Any = None, common_point: bool = True
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Distance and closest points of ``P + offset`` and ``Q``, without building ``P + offset``.
+
+    3-D: coal (``P``'s and ``Q``'s hulls are cached, the offset is a transform); other
+    dimensions, and a common point when the sets overlap: the hand-written GJK.
+
+    Args:
+        P: the moving polytope (e.g. a robot body in its own frame).
+        Q: the fixed polytope (an obstacle).
+        offset: (n,) translation of P, or None.
+        common_point: for overlapping sets, find a common point (GJK, slower); with False
+            ``x, y`` are then NaN.
+
+    Returns:
+        ``(distance, x, y)`` with ``x in P + offset``, ``y in Q``, ``||x - y|| = distance``;
+        for overlapping sets the distance is 0 and ``x = y`` is a common point.
+    """
+    _check_pair(P, Q)
+    shift = None if offset is None else as_float_array(offset, "offset", (P.dim,))
+    if P.dim == 3:
+        value, result = _coal_distance(P, Q, shift)
+        if value > 0.0:
+            return value, result.getNearestPoint1().copy(), result.getNearestPoint2().copy()
+        if not common_point:
+            unknown = np.full(3, np.nan)
+            return 0.0, unknown, unknown.copy()
+    vertices = P.vertices if shift is None else P.vertices + shift
+    return gjk(vertices, Q.vertices)
+
+
 def _check_pair(P: Any, Q: Any) -> None:
     if not isinstance(P, Polytope):
         raise NerfreachError(f"P must be a Polytope, got {type(P).__name__}")
@@ -225,6 +321,8 @@ def _check_pair(P: Any, Q: Any) -> None:
 def distance(P: Polytope, Q: Polytope) -> float:
     """The Euclidean distance ``min ||x - y||`` over x in P, y in Q (0 if they intersect)."""
     _check_pair(P, Q)
+    if P.dim == 3:
+        return _coal_distance(P, Q, None)[0]
     return gjk(P.vertices, Q.vertices)[0]
 
 
@@ -233,8 +331,7 @@ def closest_points(P: Polytope, Q: Polytope) -> tuple[np.ndarray, np.ndarray]:
 
     When the polytopes intersect, ``x`` and ``y`` coincide at a common point.
     """
-    _check_pair(P, Q)
-    _, x, y = gjk(P.vertices, Q.vertices)
+    _, x, y = translated_distance(P, Q)
     return x, y
 
 
@@ -244,13 +341,22 @@ def intersects(P: Polytope, Q: Polytope, tol: float = 0.0) -> bool:
     tol = float(tol)
     if not np.isfinite(tol) or tol < 0.0:
         raise NerfreachError(f"tol must be finite and >= 0, got {tol}")
-    return gjk(P.vertices, Q.vertices)[0] <= tol
+    return distance(P, Q) <= tol
+
+
+def _point_distance(P: Polytope, point: np.ndarray) -> float:
+    """Distance from a point outside P to P (coal in 3-D, GJK otherwise)."""
+    if P.dim == 3:
+        result = coal.DistanceResult()
+        value = coal.distance(coal_shape(P), _IDENTITY, _POINT, _transform(point), _REQUEST, result)
+        return max(0.0, float(value))
+    return gjk(P.vertices, point[None, :])[0]
 
 
 def signed_distance(point: Any, P: Polytope) -> float:
     """The signed Euclidean distance from ``point`` to the boundary of P.
 
-    Outside: the distance to P (projection onto P, by GJK). Inside: ``max_j (a_j . x - b_j)``,
+    Outside: the distance to P (coal in 3-D, GJK otherwise). Inside: ``max_j (a_j . x - b_j)``,
     minus the distance to the nearest facet plane, which is the exact distance to the
     boundary because the rows are unit and non-redundant.
     """
@@ -260,7 +366,7 @@ def signed_distance(point: Any, P: Polytope) -> float:
     slack = float(np.max(P.A @ point - P.b))
     if slack <= 0.0:
         return slack
-    return gjk(P.vertices, point[None, :])[0]
+    return _point_distance(P, point)
 
 
 def signed_distances(points: Any, P: Polytope) -> np.ndarray:
@@ -271,5 +377,5 @@ def signed_distances(points: Any, P: Polytope) -> np.ndarray:
     slack = np.max(points @ P.A.T - P.b, axis=1)
     result = slack.copy()
     for index in np.flatnonzero(slack > 0.0):
-        result[index] = gjk(P.vertices, points[index][None, :])[0]
+        result[index] = _point_distance(P, points[index])
     return result

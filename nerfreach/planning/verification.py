@@ -13,8 +13,9 @@ on ``[t_k, t_{k+1})`` the position is ``p(t) = p_k + v_k s + u_k s^2 / 2`` with
 ``s = t − t_k`` (pass the applied acceleration, actuation error included, when it is known;
 ``max_integration_gap_m`` reports how far this extrapolation lands from the next recorded
 position). At ``dense_factor`` points per interval the exact Euclidean distance between the
-robot body translated to ``p(t)`` and every obstacle is computed (:func:`nerfreach.geometry.
-polytope_distance`, on the translated vertex arrays). Two lower bounds cull the pairs that
+robot body translated to ``p(t)`` and every obstacle is computed by coal
+(:func:`nerfreach.geometry.translated_distance`: the hulls are built once, each pose is a
+transform). Two lower bounds cull the pairs that
 cannot change a minimum or be a collision: the largest separation along a set of directions
 and, once a pair has been evaluated, the 1-Lipschitz bound ``d(t') >= d(t) − |p(t') − p(t)|``.
 
@@ -49,7 +50,7 @@ import numpy as np
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, axis_directions, cspace_obstacle
-from nerfreach.geometry.distance import gjk
+from nerfreach.geometry.distance import translated_distance
 
 __all__ = ["ClearanceReport", "check_clearance", "dense_trajectory"]
 
@@ -224,21 +225,16 @@ def _lower_bounds(
     return (positions @ directions.T - offsets).max(axis=1)
 
 
-def _distance(vertices_p: np.ndarray, vertices_q: np.ndarray) -> float:
-    """Exact distance of conv(vertices_p) and conv(vertices_q): the GJK behind
-    ``nerfreach.geometry.distance``, called on vertex arrays (no Polytope per time)."""
-    return max(0.0, float(gjk(vertices_p, vertices_q)[0]))
-
-
 def _distance_and_gradient(
-    vertices_p: np.ndarray, vertices_q: np.ndarray
+    body: Polytope, obstacle: Polytope, position: np.ndarray
 ) -> tuple[float, np.ndarray | None]:
-    """The distance and its gradient ``(x - y) / d`` with respect to a translation of P.
+    """The distance of ``body + position`` to ``obstacle`` and its gradient ``(x - y) / d``.
 
-    ``d(p) = dist(p, Q ⊕ (−P))`` is convex in the translation p, so ``d(p') >= d(p) +
-    g . (p' − p)`` for every p' (None when the sets touch: no gradient, 0 is the bound).
+    ``d(p) = dist(p, obstacle ⊕ (−body))`` is convex in the translation p, so ``d(p') >=
+    d(p) + g . (p' − p)`` for every p' (None when the sets touch: no gradient, 0 is the
+    bound). coal (:func:`nerfreach.geometry.translated_distance`), no polytope per time.
     """
-    value, x, y = gjk(vertices_p, vertices_q)
+    value, x, y = translated_distance(body, obstacle, position, common_point=False)
     value = max(0.0, float(value))
     if value <= 0.0:
         return 0.0, None
@@ -353,14 +349,12 @@ def check_clearance(
     bounds = np.empty((obstacle_count, sample_count))
     for index, obstacle in enumerate(obstacles):
         bounds[index] = _lower_bounds(dense_positions, body, obstacle, extra)
-    body_vertices = np.asarray(body.vertices, dtype=float)
-    obstacle_vertices = [np.asarray(obstacle.vertices, dtype=float) for obstacle in obstacles]
     exact = np.full((obstacle_count, sample_count), np.nan)
 
     gradients: dict[tuple[int, int], np.ndarray | None] = {}
 
     def distance_at(obstacle_index: int, position: np.ndarray):
-        return _distance_and_gradient(body_vertices + position, obstacle_vertices[obstacle_index])
+        return _distance_and_gradient(body, obstacles[obstacle_index], position)
 
     def evaluate(obstacle_index: int, sample: int) -> float:
         value = exact[obstacle_index, sample]
