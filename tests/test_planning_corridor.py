@@ -188,3 +188,21 @@ def test_a_one_point_route_gets_one_region_around_it():
         inscribed_radius(np.vstack([region.A, block.A]), np.concatenate([region.b, block.b]))
         <= 1e-7
     )
+
+
+@pytest.mark.parametrize("name", ["window", "bugtrap"])
+def test_packaged_scene_corridor_with_the_quadrotor_body(name):
+    from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
+
+    scene = resolve_scenario(load_scenario(scenario_path(name)))
+    obstacles = scene.cspace_obstacles()  # box ⊕ −quadrotor hull: many slanted facets
+    corridor = plan_corridor(
+        scene.free_arena,
+        obstacles,
+        scene.start_position,
+        scene.goal,
+        scene.route_settings,
+        scene.corridor_settings,
+    )
+    assert corridor.ok, corridor.detail
+    check_corridor(corridor, scene.free_arena, obstacles)
