@@ -149,19 +149,20 @@ def test_injected_solver_failures_fall_back_and_stay_collision_free(tmp_path):
         return failed
 
     factory = functools.partial(MpcProblem, failure_injector=every_third)
-    metrics = simulate(
-        scenario_path("s2"),
-        tmp_path / "run",
-        seed=0,
-        problem_factory=factory,
-        figures=False,
-        duration_s=3.0,
-    ).to_dict()
+    resolved = resolve_scenario(load_scenario(scenario_path("s2"), seed=0))
+    result = run_navigation(resolved, problem_factory=factory, duration_s=3.0)
+    metrics = result.metrics.to_dict()
     assert sum(injected) > 5
     assert metrics["fallbacks"] >= sum(injected)
     assert metrics["collisions"] == 0
     assert metrics["min_clearance_m"] > 0.0
     assert metrics["arena_violations"] == 0
+    # The guarantee starts at the first verified plan (tick 0 here); every later fallback is
+    # backed by a verified plan. The metrics come from the controller's statistics in the
+    # Context; the problem counts the same on its own.
+    problem = result.navigation.controller.problem
+    assert metrics["guarantee_from_tick"] == problem.guarantee_from_tick == 0
+    assert metrics["safe_fallback_ticks"] == problem.safe_fallback_count == metrics["fallbacks"]
 
 
 def test_bad_duration_is_a_one_line_error(tmp_path):
