@@ -28,11 +28,10 @@ def _zoh(start, inputs, h):
     return np.array(states)
 
 
-def test_no_tube_settings_drop_only_the_margins():
+def test_no_tube_settings_drop_only_the_chord_margin():
     settings = MpcSettings(horizon=12, actuation_error=0.1)
     ablated = no_tube_settings(settings)
     assert settings.chord_deviation > 0 and ablated.chord_deviation == 0.0
-    assert ablated.hold_terminal_margin is False
     assert ablated.horizon == 12 and ablated.actuation_error == 0.1
     assert ablated.nominal_acceleration == settings.nominal_acceleration
     zero = zero_error_sets(settings)
@@ -152,3 +151,23 @@ def test_gcs_open_loop_nominal_path_is_collision_free_and_ends_at_the_goal():
     )
     assert not blocked.success and len(blocked.inputs) == 0
     np.testing.assert_allclose(blocked.input_at(0), 0.0)
+
+
+def test_every_variant_runs_through_the_campaign_runner():
+    from nerfreach.campaigns.runner import SceneCache, execute_run
+    from nerfreach.campaigns.schema import RunSpec
+    from nerfreach.scenarios import scenario_path
+
+    cache = SceneCache()
+    rows = {}
+    for variant in ("default", "no_tube", "cvxpy", "gcs_open_loop"):
+        run = RunSpec("s2", str(scenario_path("s2")), 4, "facets", 1.0, 2.0, variant, 1.0)
+        rows[variant] = execute_run(cache, run)
+        assert rows[variant]["status"] == "ok", rows[variant].get("traceback")
+        assert rows[variant]["metrics"]["seed"] == 4
+    assert cache.resolved_count == 1  # the scene is resolved once for all four runs
+    for variant in ("default", "no_tube", "cvxpy"):
+        assert rows[variant]["metrics"]["mpc_ticks"] == len(rows[variant]["tick_ms"]) == 10
+    open_loop = rows["gcs_open_loop"]["metrics"]
+    assert open_loop["mpc_ticks"] == 0 and rows["gcs_open_loop"]["tick_ms"] == []
+    assert open_loop["guide_status"].startswith("path through")

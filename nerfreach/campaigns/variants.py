@@ -1,10 +1,11 @@
 """Planner variants of a campaign, as MPC problem factories for the navigation diagram.
 
 * ``default``: :class:`~nerfreach.planning.MpcProblem` as the scenario configures it.
-* ``no_tube`` (the ablation): the same MPC with E(t) ≡ {0} (no reachable-set tube), no chord
-  margin (ε = 0) and no hold-envelope margin on the last segment. Only the planner is
-  changed: the diagram still simulates the scenario's W and E0, and the independent
-  clearance check counts what happens.
+* ``no_tube`` (the ablation): the same MPC with E(t) ≡ {0} (no reachable-set tube) and no
+  chord margin (ε = 0). Only the planner is changed: the diagram still simulates the
+  scenario's W and E0, and the independent clearance check counts what happens. (The
+  fallback's position-hold margin on the last segment stays, as ``MpcSettings`` requires;
+  with E(t) ≡ {0} it bounds the hold's own transient only.)
 * ``cvxpy``: the same QP, stated in CVXPY and solved with OSQP on every tick
   (``MpcSettings.solver_backend = "cvxpy"``, :mod:`nerfreach.planning.cvxpy_backend`).
 * ``gcs_open_loop``: no MPC; see :func:`nerfreach.runs.run_open_loop`.
@@ -38,9 +39,8 @@ class NoTubeSettings(MpcSettings):
 
 
 def no_tube_settings(settings: MpcSettings) -> NoTubeSettings:
-    """``settings`` as :class:`NoTubeSettings`, without the hold-envelope margin."""
+    """``settings`` as :class:`NoTubeSettings` (every field kept)."""
     values = {item.name: getattr(settings, item.name) for item in dataclasses.fields(settings)}
-    values["hold_terminal_margin"] = False
     return NoTubeSettings(**values)
 
 
