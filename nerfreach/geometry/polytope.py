@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.optimize import linprog
+from scipy.sparse import coo_matrix
 from scipy.spatial import ConvexHull, QhullError
 
 from nerfreach.errors import NerfreachError
@@ -31,6 +32,7 @@ from nerfreach.geometry.hull import (
     is_flat,
 )
 from nerfreach.geometry.validation import as_float_array
+from nerfreach.io_utils import atomic_write_json
 
 __all__ = [
     "FULL_DIMENSION_TOLERANCE",
@@ -338,8 +340,6 @@ class Polytope:
 
     @functools.cached_property
     def _edges(self) -> np.ndarray:
-        from scipy.sparse import coo_matrix
-
         vertex_rows, facet_rows = self.incidence
         incidence = coo_matrix(
             (np.ones(vertex_rows.size), (vertex_rows, facet_rows)),
@@ -515,8 +515,6 @@ def save_polytope_json(path: str | os.PathLike, P: Polytope, **extra: Any) -> Pa
         NerfreachError: when ``P`` is not a Polytope or an extra key would replace A, b or
             vertices.
     """
-    from nerfreach.io_utils import atomic_write_json
-
     if not isinstance(P, Polytope):
         raise NerfreachError(f"P must be a Polytope, got {type(P).__name__}")
     data = P.to_json_dict()
