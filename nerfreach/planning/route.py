@@ -13,13 +13,19 @@ and its exact plan check do). It is found in the space of body positions p:
    nodes inside their bounding box grown by ``r + 2h`` (numpy per obstacle).
 2. **Search.** Weighted A* (``heapq``) on the 26-connected graph, from the nodes visible
    from the start to the goal point (G's centre when it is free, else the free nodes in G).
-   Before searching, ``scipy.ndimage.label`` on the nodes with slack > r (a superset of
-   the graph) proves "no route" quickly when start and goal lie in different components.
-   When the search fails, the grid is refined (h/2) up to ``refinements`` times while the
-   node count stays below ``max_nodes``.
+   An edge with little room (slack, or depth inside Ω ⊖ S) below the preferred clearance
+   costs more, so the route keeps to the middle of passages. The heuristic is the
+   geodesic distance on a coarse grid (``scipy.sparse.csgraph`` Dijkstra over cells of
+   4³ nodes that hold a node with slack > r), which leads A* around walls instead of
+   flooding the space in front of them. Before searching, ``scipy.ndimage.label`` on the
+   nodes with slack > r (a superset of the graph) proves "no route" quickly when start
+   and goal lie in different components. When the search fails, the grid is refined (h/2)
+   up to ``refinements`` times while the node count stays below ``max_nodes``.
 3. **Shortcut.** Greedy string pulling: a waypoint is dropped when the segment that skips
-   it misses every C_i inflated by r (``{A_i x <= b_i + r}``), tested exactly by
-   Cyrus–Beck clipping of the segment against each polytope.
+   it misses every C_i inflated by the preferred clearance (``{A_i x <= b_i + c}``),
+   tested exactly by Cyrus–Beck clipping of the segment against each polytope, and keeps
+   that clearance from the sides of Ω ⊖ S. When start and goal see each other with that
+   clearance the route is the straight segment and no grid is built.
 
 Example::
 
