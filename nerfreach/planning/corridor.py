@@ -4,12 +4,16 @@ Regions are grown in the C-space of body positions against the explicit C-space
 obstacles C_i = O_i ⊕ (−S) (``Iris`` with convex obstacles: exact, no sampling), each
 inside the free arena Ω ⊖ S intersected with a box of half-side ``region_radius`` around
 its seed, so only the obstacles whose bounding box meets that box are passed to Iris (the
-region cannot reach the others). The first seed is the route's start; each next seed is
-the route point ``overlap_backoff`` (arc length) before the point where the previous
-region stops containing the route (found exactly by clipping the route's segments against
-the region). Each seed lies in both the previous and the next region, so consecutive
-regions intersect, and region k contains the route from its seed to its exit, so the
-route lies in the union of the regions, region by region in order.
+region cannot reach the others). The first seed is the route's start. Where the route
+leaves the last region (its *exit*, found exactly by clipping the route's segments against
+the region), the next seed is tried at the route point ``overlap_backoff`` (arc length)
+before the exit, then just past it, then midway back to the previous seed; the first
+whose region contains the route from before the exit to at least ``min_progress`` beyond
+it is kept. So consecutive regions share a piece of the route (they intersect), region k
+contains the route between its seed and its exit, and the route lies in the union of the
+regions, region by region in order. When no seed extends the corridor or the region
+budget runs out, the status is "corridor incomplete" and the regions cover the route up
+to ``Corridor.covered_arc``.
 
 The regions are not shrunk by any tube: the corridor MPC shrinks each region's rows by the
 tube support and the chord margin (``nerfreach.planning`` corridor mode).
