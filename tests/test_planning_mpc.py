@@ -376,3 +376,11 @@ def test_culling_counts_a_measured_speed_above_the_bound(mpc_scene):
     assert problem.active_obstacles(np.array([start_x, 0, 0]), np.array([v0, 0, 0]))[0]
     plan = problem.solve(np.array([start_x, 0, 0, v0, 0, 0]))
     assert plan.separating_facets[0, 0] >= 0
+
+
+def test_integer_solver_options_given_as_floats_reach_osqp_as_integers(mpc_scene):
+    settings = replace(
+        mpc_scene.settings, solver_options=(("adaptive_rho_interval", 25.0), ("max_iter", 300.0))
+    )
+    plan = mpc_scene.problem(settings).solve(mpc_scene.start)
+    assert plan.success, plan.status

@@ -622,7 +622,7 @@ class MpcProblem:
             if outcome is None:
                 status = f"{status}; refinement: {refined_status}"
             else:
-                answer, status = refined, f"refined; {refined_status}"
+                answer, status = refined, f"refined after {status}; {refined_status}"
         return answer, outcome, status, iterations
 
     def _route_reference(self, state: np.ndarray) -> np.ndarray:

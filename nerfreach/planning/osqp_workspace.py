@@ -59,6 +59,23 @@ _OSQP_BASE_OPTIONS: dict[str, float | int] = {
 }
 
 
+_INTEGER_OPTIONS = frozenset(
+    {
+        "verbose",
+        "warm_starting",
+        "scaling",
+        "polishing",
+        "adaptive_rho",
+        "adaptive_rho_interval",
+        "max_iter",
+        "scaled_termination",
+        "check_termination",
+        "polish_refine_iter",
+    }
+)
+"""OSQP options that take integers (a whole float such as 25.0 is passed as 25)."""
+
+
 def program_costs(prog: MathematicalProgram) -> tuple[sp.csc_matrix, np.ndarray, float]:
     """``(P, q, constant)`` of the program's costs, ``0.5 x'Px + q'x + constant``, with P's
     upper triangle (CSC) as OSQP takes it; only quadratic and linear costs are accepted."""
@@ -91,9 +108,8 @@ def osqp_options(settings: MpcSettings) -> dict[str, float | int]:
     options["eps_rel"] = float(settings.solver_tolerance)
     options["max_iter"] = int(settings.max_iterations)
     for name, value in settings.solver_options:
-        options[name] = (
-            int(value) if float(value).is_integer() and not isinstance(value, float) else value
-        )
+        integral = name in _INTEGER_OPTIONS or not isinstance(value, float)
+        options[name] = int(value) if integral and float(value).is_integer() else value
     return options
 
 

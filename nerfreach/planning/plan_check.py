@@ -46,10 +46,12 @@ def plan_violations(
     problems = []
     if not np.isfinite(states).all():
         return ["non-finite plan"]
-    if np.abs(inputs).max() > s.nominal_acceleration:
-        problems.append("input bound")
-    if np.abs(velocities[1:]).max() > s.max_speed:
-        problems.append("speed bound")
+    excess = np.abs(inputs).max() - s.nominal_acceleration
+    if excess > 0:
+        problems.append(f"input bound (by {excess:.3g} m/s²)")
+    excess = np.abs(velocities[1:]).max() - s.max_speed
+    if excess > 0:
+        problems.append(f"speed bound (by {excess:.3g} m/s)")
     rest = np.abs(velocities[-1]).max()
     if rest > s.rest_tolerance:
         problems.append(f"terminal rest ({rest:.3g} m/s)")

@@ -206,7 +206,10 @@ class MpcProgram:
             RowBlock("inputs", prog.AddBoundingBoxConstraint(-u_nom, u_nom, u.ravel()), ((N, 3), 0))
         )
         if N >= 2:
-            v_lim = max(s.max_speed - tight, 0.0)
+            # Twice the tightening: the exact rollout of the inputs accumulates the solver's
+            # dynamics residuals along the horizon, so answers at full speed otherwise miss
+            # the check's speed bound by a few mm/s and need the refinement.
+            v_lim = max(s.max_speed - 2.0 * tight, 0.0)
             binding = prog.AddBoundingBoxConstraint(-v_lim, v_lim, v[1:N].ravel())
             blocks.append(RowBlock("speeds", binding, ((N - 1, 3), 0)))
         blocks.append(RowBlock("rest", prog.AddBoundingBoxConstraint(0.0, 0.0, v[N])))
