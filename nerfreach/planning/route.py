@@ -66,8 +66,10 @@ class RouteSettings:
     """Settings of :func:`plan_route`. Lengths in metres."""
 
     resolution: float = 0.1
-    """Grid spacing h (> 0). Passages narrower than about ``2·(r + h/2)`` in C-space may be
-    missed at this spacing; the search then refines (see ``refinements``)."""
+    """Grid spacing h (> 0). A C-space passage (a slot between parallel faces) of width w is
+    always found when ``w / 2 > r + h`` (a node row lies within h/2 of its middle, and an
+    edge of length h along it keeps ``w/2 − h/2 − h/2`` clear); narrower ones may be
+    missed at this spacing, and the search then refines (see ``refinements``)."""
     clearance: float = 0.02
     """Route clearance r (>= 0): the route keeps out of ``C_i ⊕ B(r)`` (its grid edges)
     and of ``{A_i x <= b_i + r}`` (its shortcuts). Use the error tube a few steps ahead,
