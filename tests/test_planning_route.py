@@ -212,3 +212,20 @@ def test_start_inside_the_goal_is_a_one_point_route():
     goal = Polytope.box([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2])
     route = plan_route(arena, [], np.array([0.1, 0.0, 0.0]), goal)
     assert route.found and route.waypoints.shape == (1, 3) and route.length() == 0.0
+
+
+def test_a_slot_wider_than_twice_clearance_plus_spacing_is_always_found():
+    # RouteSettings.resolution's promise: w / 2 > r + h suffices, wherever the slot lies.
+    settings = RouteSettings(resolution=0.1, clearance=0.02, refinements=0)
+    width = 2 * (settings.clearance + settings.resolution) + 0.005
+    arena = Polytope.box([-0.5, -1.0, -0.3], [3.5, 1.0, 0.3])
+    goal = Polytope.box([3.0, -0.1, -0.1], [3.2, 0.1, 0.1])
+    rng = np.random.default_rng(3)
+    for centre in rng.uniform(-0.3, 0.3, 6):
+        walls = [  # C-space boxes, full height, leaving the slot |y - centre| < width / 2
+            Polytope.box([1.4, -1.1, -0.4], [1.6, centre - width / 2, 0.4]),
+            Polytope.box([1.4, centre + width / 2, -0.4], [1.6, 1.1, 0.4]),
+        ]
+        route = plan_route(arena, walls, np.zeros(3), goal, settings)
+        assert route.found, (centre, route.detail)
+        assert_route_clear(route, walls, settings.clearance)
