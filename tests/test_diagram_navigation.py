@@ -1,5 +1,6 @@
 """The navigation diagram: short AdvanceTos in facets and corridor mode, one full run each of
-S1 and S2 (slow), short runs with injected failures, corridor mode in the hard scenes."""
+S1 and S2 (slow), short runs with injected failures, corridor mode in the hard scenes
+(forest, window and bugtrap reach the goal; noroute holds with its status)."""
 
 import csv
 import functools
@@ -215,7 +216,9 @@ def _corridor_run(name: str, duration_s: float):
     return resolved, run_navigation(resolved, duration_s=duration_s).metrics
 
 
-@pytest.mark.parametrize(("name", "duration_s"), [("forest", 12.0), ("window", 18.0)])
+@pytest.mark.parametrize(
+    ("name", "duration_s"), [("forest", 12.0), ("window", 12.0), ("bugtrap", 15.0)]
+)
 def test_corridor_mode_reaches_the_goal_of_a_hard_scene(name, duration_s):
     """Judged by the independent clearance check of the executed trajectory."""
     resolved, metrics = _corridor_run(name, duration_s)
@@ -226,17 +229,6 @@ def test_corridor_mode_reaches_the_goal_of_a_hard_scene(name, duration_s):
     assert metrics.mode == "corridor" and metrics.corridor is not None
     assert metrics.corridor.route_status == "found" and metrics.corridor.corridor_regions >= 2
     assert metrics.guarantee_from_tick == 0
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="bugtrap: the corridor MPC stalls inside the cup near its ceiling (issue 7)",
-)
-def test_corridor_mode_leaves_the_bug_trap():
-    resolved, metrics = _corridor_run("bugtrap", 25.0)
-    assert metrics.collisions == 0 and metrics.arena_violations == 0
-    assert metrics.goal_reached, metrics
 
 
 def test_no_route_scene_ends_with_its_status_holding_without_collision():
