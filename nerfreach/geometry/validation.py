@@ -79,8 +79,9 @@ def as_time(value: Any, name: str = "t") -> float:
     """Returns ``value`` as a finite float >= 0."""
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.ndarray)):
         raise NerfreachError(f"{name}: expected a number of seconds, got {type(value).__name__}")
-    if np.ndim(value) != 0:
-        raise NerfreachError(f"{name}: expected a scalar time, got shape {np.shape(value)}")
+    scalar = np.asarray(value)
+    if scalar.ndim != 0:
+        raise NerfreachError(f"{name}: expected a scalar time, got shape {scalar.shape}")
     time = float(value)
     if not np.isfinite(time) or time < 0.0:
         raise NerfreachError(f"{name}: expected a finite time >= 0 s, got {time}")

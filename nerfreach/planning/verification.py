@@ -377,9 +377,9 @@ def check_clearance(
 
     # Collisions: every pair whose lower bound does not exclude contact is evaluated exactly.
     for obstacle_index in range(obstacle_count):
-        for sample in np.nonzero(bounds[obstacle_index] <= contact_tolerance)[0]:
-            if bounds[obstacle_index, sample] <= contact_tolerance:
-                evaluate(obstacle_index, int(sample))
+        for candidate in np.nonzero(bounds[obstacle_index] <= contact_tolerance)[0].tolist():
+            if bounds[obstacle_index, candidate] <= contact_tolerance:
+                evaluate(obstacle_index, candidate)
 
     # Per-obstacle minima over the dense samples: exact values in increasing order of that
     # obstacle's bounds, until the smallest remaining bound is no better than the best value.
@@ -483,10 +483,10 @@ def check_clearance(
     collisions = int(colliding.sum() + gap_colliding.sum())
     intervals = int(np.sum(events[1:] & ~events[:-1]) + (1 if events[:1].any() else 0))
     penetration = 0.0
-    for obstacle_index in np.nonzero(colliding_pairs.any(axis=1))[0]:
+    for obstacle_index in np.nonzero(colliding_pairs.any(axis=1))[0].tolist():
         region = cspace_obstacle(obstacles[int(obstacle_index)], body)
-        for sample in np.nonzero(colliding_pairs[obstacle_index])[0]:
-            depth = -float(np.max(region.A @ dense_positions[sample] - region.b))
+        for colliding_sample in np.nonzero(colliding_pairs[obstacle_index])[0].tolist():
+            depth = -float(np.max(region.A @ dense_positions[colliding_sample] - region.b))
             penetration = max(penetration, depth)
 
     if obstacle_count:

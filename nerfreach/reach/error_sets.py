@@ -19,7 +19,7 @@ steps and Gauss-Legendre quadrature between the kinks of the integrand.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,6 +54,9 @@ class ErrorSets:
     time_step: float
     times: np.ndarray
     _transitions: np.ndarray | None = None  # (N+1, n, n) for non-nilpotent A
+    _initial: Box = field(init=False, repr=False)
+    _e0: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)
+    _w: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         E0, W = self.estimation_error, self.actuation_error

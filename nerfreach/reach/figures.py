@@ -40,7 +40,7 @@ def projection_polygon(system, initial_set, input_set, t, pair, count):
     directions = np.zeros((count, system.state_dim))
     directions[:, pair[0]] = normals[:, 0]
     directions[:, pair[1]] = normals[:, 1]
-    values = support_function(system, initial_set, input_set, t, directions)
+    values = np.asarray(support_function(system, initial_set, input_set, t, directions))
     following = np.roll(np.arange(count), -1)
     matrices = np.stack([normals, normals[following]], axis=1)  # (count, 2, 2)
     rhs = np.stack([values, values[following]], axis=1)

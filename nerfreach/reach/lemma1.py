@@ -40,7 +40,6 @@ from nerfreach.reach.support import (
     ltv_grid,
     ltv_sign_changes,
     ltv_support,
-    resolve_method,
     transitions,
     uniform_grid,
 )
@@ -148,7 +147,7 @@ def lemma1_contact(
     lower, upper = input_set.lower, input_set.upper
     if time == 0.0:
         return _at_time_zero(initial_set, lower, upper, times, L)
-    if resolve_method(system, "auto") == "ode":
+    if isinstance(system, TimeVaryingSystem):  # resolve_method(system, "auto") == "ode"
         return _lemma1_ltv(system, initial_set, lower, upper, time, times, L)
     return _lemma1_lti(system, initial_set, lower, upper, time, times, L)
 

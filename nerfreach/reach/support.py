@@ -410,6 +410,7 @@ def costate_solution(
         d_costate = -(C @ A)
         if not with_integral:
             return d_costate.ravel()
+        assert lower is not None and upper is not None  # with_integral
         W = C @ np.asarray(system.B(s), dtype=np.float64)
         return np.concatenate([d_costate.ravel(), -box_support(lower, upper, W)])
 
@@ -467,22 +468,24 @@ def support_function(
     if time == 0.0:
         values = set_support(initial_set, L)
     elif chosen == "closed_form":
+        assert isinstance(system, LinearSystem)  # resolve_method: closed_form is LTI only
         A, B = system.A, system.B
         LA = L @ A
         values = set_support(initial_set, L + time * LA) + affine_input_integral(
             L @ B, LA @ B, time, lower, upper
         )
     elif chosen == "quadrature":
+        assert isinstance(system, LinearSystem)  # resolve_method: quadrature is LTI only
         A, B = system.A, system.B
-        if isinstance(system, LinearSystem) and system.is_nilpotent:
+        if system.is_nilpotent:
             transition = np.eye(n) + A * time
         else:
             transition = scipy.linalg.expm(A * time)
         integral = cumulative_input_integral(A, B, lower, upper, L, np.array([0.0, time]))[-1]
         values = set_support(initial_set, L @ transition) + integral
     else:
-        tv_system = system if isinstance(system, TimeVaryingSystem) else None
-        if tv_system is None:
-            tv_system = TimeVaryingSystem.from_lti(system)
+        tv_system = (
+            system if isinstance(system, TimeVaryingSystem) else TimeVaryingSystem.from_lti(system)
+        )
         values, _ = ltv_support(tv_system, initial_set, lower, upper, L, time)
     return float(values[0]) if single else np.asarray(values)
