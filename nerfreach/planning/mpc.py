@@ -550,8 +550,9 @@ class MpcProblem:
             status = "injected failure"
             candidates = []
         solve_start = _time.perf_counter()
-        for sigma, rows in candidates:
-            answer, outcome, attempt, used = self._attempt(state, rows, guess, time)
+        for index, (sigma, rows) in enumerate(candidates):
+            last = index == len(candidates) - 1
+            answer, outcome, attempt, used = self._attempt(state, rows, guess, time, last)
             iterations = used + max(iterations, 0)
             status = attempt if not status else f"{status}; other regions: {attempt}"
             if outcome is None:
@@ -591,11 +592,18 @@ class MpcProblem:
         return plan
 
     def _attempt(
-        self, state: np.ndarray, rows: TickRows, guess: np.ndarray, time: float
+        self,
+        state: np.ndarray,
+        rows: TickRows,
+        guess: np.ndarray,
+        time: float,
+        last: bool = True,
     ) -> tuple[QpAnswer, tuple[np.ndarray, np.ndarray] | None, str, int]:
         """Writes ``rows`` and the state into the program, solves, checks, and refines once
         when the answer fails the check: ``(answer, (states, inputs) or None, status,
-        iterations)``."""
+        iterations)``. Not ``last`` (another row set follows): an answer that stopped at the
+        iteration limit is not refined (such a QP is often infeasible, and the refinement
+        would spend its iterations finding that out)."""
         s = self._settings
         program = self._program
         if program.num_separation_rows:
@@ -611,7 +619,7 @@ class MpcProblem:
             outcome is None
             and s.refinement_iterations > 0
             and answer.solution is not None
-            and (answer.solved or answer.iteration_limit)
+            and (answer.solved or (answer.iteration_limit and last))
         ):
             # The answer is not usable as it stands (typically a row violated by about the
             # solver tolerance, see ``MpcSettings.refinement_iterations``): continue from it

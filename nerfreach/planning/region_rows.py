@@ -103,6 +103,13 @@ class RegionRows:
         m = self.counts[region]
         return float(np.max(self.normals[region, :m] @ point - self.limits[step, region, :m]))
 
+    def segment_table(self, reference: np.ndarray) -> np.ndarray:
+        """``(G, N)`` bool: region g shrunk for segment k holds both ends of the reference
+        segment ``[p̄_k, p̄_{k+1}]`` (one batched product; padding rows always hold)."""
+        heights = np.einsum("grd,nd->gnr", self.normals, np.asarray(reference, dtype=float))
+        limits = self.limits.transpose(1, 0, 2)  # (G, N, R)
+        return np.all((heights[:, :-1] <= limits) & (heights[:, 1:] <= limits), axis=2)
+
     def assign(self, reference: np.ndarray, first: int | None) -> np.ndarray:
         """σ ``(N,)`` for the reference path ``(N+1, 3)`` (see the module docstring).
 
@@ -112,13 +119,13 @@ class RegionRows:
                 corridor); kept when both ends of the first reference segment lie in it.
         """
         N = self.horizon
-        segment0 = reference[:2]
-        if first is not None and 0 <= first < self.num_regions and self.inside(first, 0, segment0):
+        table = self.segment_table(reference)
+        if first is not None and 0 <= first < self.num_regions and table[first, 0]:
             current = int(first)
         else:
-            holding = [r for r in range(self.num_regions) if self.inside(r, 0, segment0)]
-            if holding:
-                current = holding[-1]
+            holding = np.flatnonzero(table[:, 0])
+            if len(holding):
+                current = int(holding[-1])
             else:
                 # No region holds the start with its tube: the QP is infeasible and the
                 # fallback takes over; the least violated region keeps the rows meaningful.
@@ -127,8 +134,7 @@ class RegionRows:
         lowest = current
         sigma = np.empty(N, dtype=int)
         for k in range(N):
-            ends = reference[k : k + 2]
-            while current + 1 < self.num_regions and self.inside(current + 1, k, ends):
+            while current + 1 < self.num_regions and table[current + 1, k]:
                 current += 1
             sigma[k] = current
         # Backward repair: a region whose shrunk set (the tube grows along the horizon) no
@@ -136,12 +142,10 @@ class RegionRows:
         cap = self.num_regions - 1
         for k in range(N - 1, -1, -1):
             sigma[k] = min(sigma[k], cap)
-            ends = reference[k : k + 2]
-            if not self.inside(int(sigma[k]), k, ends):
-                for region in range(int(sigma[k]) - 1, lowest - 1, -1):
-                    if self.inside(region, k, ends):
-                        sigma[k] = region
-                        break
+            if not table[sigma[k], k]:
+                earlier = np.flatnonzero(table[lowest : sigma[k], k])
+                if len(earlier):
+                    sigma[k] = lowest + int(earlier[-1])
             cap = int(sigma[k])
         return sigma
 
