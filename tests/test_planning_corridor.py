@@ -73,11 +73,13 @@ def check_corridor(corridor: Corridor, arena: Polytope, obstacles: list[Polytope
                 np.vstack([region.A, obstacle.A]), np.concatenate([region.b, obstacle.b])
             )
             assert radius <= 1e-7, radius
-    for first, second in zip(regions[:-1], regions[1:], strict=True):
+    assert corridor.overlaps.shape == (len(regions) - 1,)
+    for k, (first, second) in enumerate(zip(regions[:-1], regions[1:], strict=True)):
         radius = inscribed_radius(
             np.vstack([first.A, second.A]), np.concatenate([first.b, second.b])
         )
         assert radius > 1e-3, radius
+        assert corridor.overlaps[k] == pytest.approx(radius, abs=1e-6)
     arcs, points = route_samples(corridor.route)
     inside = np.array([region.contains(points, tol=1e-7) for region in regions])  # (K, S)
     assert np.all(inside.any(axis=0)), arcs[~inside.any(axis=0)]
@@ -168,6 +170,7 @@ def test_should_replan_outside_or_stalled():
         ("overlap_backoff", -1.0),
         ("iteration_limit", 0),
         ("min_progress", 0.0),
+        ("min_overlap", 0.0),
     ],
 )
 def test_bad_settings_name_the_field(field, value):

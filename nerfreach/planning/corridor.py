@@ -75,6 +75,11 @@ class CorridorSettings:
     """Iris iterations per region (>= 1)."""
     termination_threshold: float = 2e-2
     """Iris stops when the inscribed ellipsoid's volume grows by less than this fraction."""
+    min_overlap: float = 0.15
+    """Overlap wanted between consecutive regions: the radius of the largest ball in their
+    intersection (m, > 0). When the first seed that extends the corridor gives less, the
+    other seeds are tried too and the one with the largest overlap is kept. The corridor
+    MPC can switch regions only inside the overlap shrunk by its error tube."""
     min_progress: float = 0.02
     """Each new region must extend the covered route by at least this much (m, > 0);
     when no seed does (three are tried: ``overlap_backoff`` before the exit, just past it
@@ -85,7 +90,13 @@ class CorridorSettings:
             raise NerfreachError(
                 f"CorridorSettings.max_regions: expected an integer >= 1, got {self.max_regions!r}"
             )
-        for name in ("region_radius", "overlap_backoff", "min_progress", "termination_threshold"):
+        for name in (
+            "region_radius",
+            "overlap_backoff",
+            "min_overlap",
+            "min_progress",
+            "termination_threshold",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise NerfreachError(
@@ -113,6 +124,8 @@ class Corridor:
         arcs: ``(K, 2)`` for each region, the arc lengths of its seed and of its exit: the
             route between them lies in the region.
         detail: a short note (why, when incomplete).
+        overlaps: ``(K − 1,)`` the radius of the largest ball in the intersection of
+            regions k and k + 1 (m): the room the MPC has to switch from one to the next.
     """
 
     regions: tuple[Polytope, ...]
@@ -122,6 +135,7 @@ class Corridor:
     seeds: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     arcs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     detail: str = ""
+    overlaps: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         if self.status not in CORRIDOR_STATUSES:
@@ -133,6 +147,9 @@ class Corridor:
             array = np.array(getattr(self, name), dtype=float).reshape(-1, width)
             array.flags.writeable = False
             object.__setattr__(self, name, array)
+        overlaps = np.array(self.overlaps, dtype=float).reshape(-1)
+        overlaps.flags.writeable = False
+        object.__setattr__(self, "overlaps", overlaps)
         object.__setattr__(self, "regions", tuple(self.regions))
 
     @property
@@ -295,6 +312,8 @@ def build_corridor(
     began = time.perf_counter()
     settings = CorridorSettings() if settings is None else settings
 
+    overlaps: list[float] = []
+
     def result(status: str, regions=(), seeds=(), arcs=(), detail="") -> Corridor:
         return Corridor(
             regions=tuple(regions),
@@ -304,6 +323,7 @@ def build_corridor(
             seeds=np.asarray(seeds, dtype=float).reshape(-1, 3),
             arcs=np.asarray(arcs, dtype=float).reshape(-1, 2),
             detail=detail,
+            overlaps=np.asarray(overlaps[: max(len(regions) - 1, 0)], dtype=float),
         )
 
     if not route.found:
@@ -358,6 +378,7 @@ def build_corridor(
             0.5 * (previous_seed + covered),
         )
         accepted = None
+        best_overlap = -math.inf
         errors = []
         for arc in candidates:
             try:
@@ -367,8 +388,14 @@ def build_corridor(
                 continue
             # Contiguous coverage (the new region reaches back into the covered part, so
             # the two regions share route points) and real progress.
-            if entry <= covered - 1e-9 and exit_arc >= min(covered + settings.min_progress, total):
-                accepted = (region, seed, arc, exit_arc)
+            if entry > covered - 1e-9 or exit_arc < min(covered + settings.min_progress, total):
+                continue
+            overlap = chebyshev_radius(
+                np.vstack([regions[-1].A, region.A]), np.concatenate([regions[-1].b, region.b])
+            )
+            if overlap > best_overlap:
+                accepted, best_overlap = (region, seed, arc, exit_arc), overlap
+            if overlap >= settings.min_overlap:
                 break
         if accepted is None:
             return failure(
@@ -379,6 +406,7 @@ def build_corridor(
         regions.append(region)
         seeds.append(seed)
         arcs.append((arc, exit_arc))
+        overlaps.append(best_overlap)
         previous_seed, covered = arc, exit_arc
     return result("ok", regions, seeds, arcs, f"{len(regions)} regions")
 
