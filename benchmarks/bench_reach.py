@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from nerfreach.geometry import fibonacci_directions
 from nerfreach.reach import (
     Box,
     LinearSystem,
@@ -18,6 +19,7 @@ from nerfreach.reach import (
     error_sets,
     lemma1_contact,
     support_function,
+    translated_templates,
 )
 
 
@@ -25,15 +27,6 @@ def corner_directions() -> np.ndarray:
     """The 26 face, edge and corner directions of the cube (unit)."""
     D = np.array([d for d in itertools.product([-1, 0, 1], repeat=3) if any(d)], dtype=float)
     return D / np.linalg.norm(D, axis=1)[:, None]
-
-
-def sphere_directions(count: int) -> np.ndarray:
-    """``count`` quasi-uniform unit vectors (Fibonacci sphere)."""
-    index = np.arange(count) + 0.5
-    z = 1.0 - 2.0 * index / count
-    angle = np.pi * (1.0 + 5**0.5) * index
-    radius = np.sqrt(1.0 - z * z)
-    return np.column_stack([radius * np.cos(angle), radius * np.sin(angle), z])
 
 
 def timed(function, repeats: int) -> tuple[float, float]:
@@ -62,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     estimation_error = Box.symmetric([0.05, 0.05, 0.05, 0.1, 0.1, 0.1])
     actuation_error = Box.symmetric([0.3, 0.3, 0.3])
     directions_26 = corner_directions()
-    directions_200 = sphere_directions(200)
+    directions_200 = fibonacci_directions(200)
 
     def error_sets_pipeline(steps: int, directions: np.ndarray, model=system, E0=None, W=None):
         def run() -> None:
@@ -135,6 +128,37 @@ def main(argv: list[str] | None = None) -> int:
     report(
         "lemma1_contact 26 dirs, t=1 s, 50 steps (LTV code path)",
         timed(lambda: lemma1_contact(varying, initial, inputs, 1.0, lifted_26), 5),
+    )
+    report(
+        "support_function 26 dirs, t=1 s (LTV code path, ODE, rounded out)",
+        timed(lambda: support_function(varying, initial, inputs, 1.0, lifted_26), 5),
+    )
+    rotation = TimeVaryingSystem.from_lti(
+        LinearSystem(np.array([[0.0, 500.0], [-500.0, 0.0]]), np.array([[0.0], [1.0]]))
+    )
+    unit = Box.symmetric([1.0])
+    direction = np.array([1.0, 0.0])
+    value = support_function(rotation, np.zeros(2), unit, 2.0, direction)
+    # int_0^2 |sin(500 r)| dr = (2 N + 1 - cos(1000 - N pi)) / 500, N = 318 half periods.
+    exact = (2 * 318 + 1.0 - np.cos(1000.0 - 318 * np.pi)) / 500.0
+    report(
+        "support_function, 500 rad/s rotation, t=2 s (LTV, 318 kinks)",
+        timed(lambda: support_function(rotation, np.zeros(2), unit, 2.0, direction), 3),
+        f"value - exact = {value - exact:.2e} (>= 0)",
+    )
+    contact = lemma1_contact(rotation, np.zeros(2), unit, 2.0, direction)
+    report(
+        "lemma1_contact, 500 rad/s rotation, t=2 s (LTV)",
+        timed(lambda: lemma1_contact(rotation, np.zeros(2), unit, 2.0, direction), 3),
+        f"{contact.switching_times[0].size} of 318 switches",
+    )
+    templates = translated_templates(
+        system, estimation_error, inputs, [0.1 * k for k in range(1, 6)], directions_26
+    )
+    state = np.array([1.0, 2.0, 0.5, 0.3, -0.2, 0.1])
+    report(
+        "estimator tick: 5 translated templates (superposition)",
+        timed(lambda: templates.all(state), repeats),
     )
     return 0
 
