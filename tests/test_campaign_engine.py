@@ -1,4 +1,4 @@
-"""A 4-run campaign on a local Ray: rows, results.csv, summary, figures, resuming."""
+"""A 4-run campaign on a local Ray: rows, results.csv, summary, figures, resuming, --record."""
 
 import csv
 import json
@@ -63,8 +63,11 @@ def test_local_ray_campaign_writes_rows_and_resumes(tmp_path, capsys):
     (out / "runs" / f"{victim}.json").unlink()
     (out / "runs" / f"{victim}.started").write_text("")
     capsys.readouterr()
-    resumed = evaluate(campaign, out, workers=1, progress=True)
+    resumed = evaluate(campaign, out, workers=1, progress=True, record=True)
     assert resumed.interrupted == (victim,) and resumed.ran == 1
     assert "in flight" in capsys.readouterr().out
     assert not (out / "runs" / f"{victim}.started").exists()
+    recording = out / "recordings" / victim
+    assert (recording / "recording.html").stat().st_size > 1000
+    assert (recording / "trajectory.csv").read_text().startswith("t,px,")
     assert _table(out / "results.csv") == table

@@ -96,3 +96,26 @@ def test_summary_figures_match_a_hand_count(tmp_path):
     assert "RayActorError: died" in summary
     for path in write_figures(tmp_path, rows):
         assert path.name in FIGURE_FILES and path.stat().st_size > 1000
+
+
+def test_dispatch_prefers_a_scene_the_worker_has_resolved():
+    from collections import deque
+
+    from nerfreach.campaigns.engine import _next_run, _scene
+
+    runs = [
+        RunSpec("a", "/a.yaml", seed, "facets", 1.0, 1.0, variant)
+        for seed in (0, 1)
+        for variant in ("default", "no_tube")
+    ]
+    todo = deque(runs)
+    first, second = set(), set()
+    taken = _next_run(todo, first, [first, second])
+    first.add(_scene(taken))
+    assert taken == runs[0]
+    taken = _next_run(todo, second, [first, second])  # seed 0 is held: take seed 1
+    second.add(_scene(taken))
+    assert taken == runs[2]
+    assert _next_run(todo, first, [first, second]) == runs[1]
+    assert _next_run(todo, second, [first, second]) == runs[3]
+    assert not todo

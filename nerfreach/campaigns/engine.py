@@ -8,7 +8,8 @@ campaign loses at most the runs in flight, which the next start reports as inter
 runs again); a worker process that dies during a run gives a ``crashed`` row and is replaced.
 At the end it merges the rows into ``results.csv`` and writes ``summary.md`` and the figures.
 
-Ray's scheduler places the actors; the driver only keeps each actor busy with the next run.
+Ray's scheduler places the actors; the driver only keeps each actor busy with the next run,
+preferring runs whose scene that actor has already resolved.
 """
 
 from __future__ import annotations
@@ -265,9 +266,12 @@ def _run_all(
         failures = 0
         inflight: dict[Any, tuple[Any, RunSpec]] = {}
 
+        scenes: dict[Any, set[tuple[str, int]]] = {}  # the scenes each actor has resolved
+
         def submit(actor) -> None:
             if todo:
-                run = todo.popleft()
+                run = _next_run(todo, scenes.setdefault(actor, set()), scenes.values())
+                scenes[actor].add(_scene(run))
                 mark_started(out, run)
                 inflight[actor.run.remote(run, record)] = (actor, run)
 
@@ -281,6 +285,7 @@ def _run_all(
             except RayActorError as error:  # the worker process died during the run
                 row = _failed_row(run, "crashed", error)
                 ray.kill(actor)
+                scenes.pop(actor, None)
                 actor = remote_worker.remote()
             except RayTaskError as error:  # should not happen: execute_run catches errors
                 row = _failed_row(run, "error", error)
@@ -294,6 +299,21 @@ def _run_all(
     finally:
         ray.shutdown()
     return count
+
+
+def _scene(run: RunSpec) -> tuple[str, int]:
+    return (run.scenario_file, run.seed)
+
+
+def _next_run(todo: deque[RunSpec], own: set, held) -> RunSpec:
+    """Takes the next run for an actor out of ``todo``: the first whose scene the actor has
+    resolved already, else the first whose scene no actor holds, else the first."""
+    held_by_any = set().union(*held)
+    chosen = next((run for run in todo if _scene(run) in own), None)
+    if chosen is None:
+        chosen = next((run for run in todo if _scene(run) not in held_by_any), todo[0])
+    todo.remove(chosen)
+    return chosen
 
 
 def _failed_row(run: RunSpec, status: str, error: BaseException) -> dict[str, Any]:
