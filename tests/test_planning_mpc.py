@@ -290,7 +290,9 @@ def test_warm_start_reduces_iterations(mpc_scene):
     cold_plans = _replay(cold, states[:-1])
     warm_iterations = sum(plan.iterations for plan in warm_plans[1:])
     cold_iterations = sum(plan.iterations for plan in cold_plans[1:])
-    assert warm_iterations < 0.7 * cold_iterations
+    # (the program is centred on the measured position, so even the cold start, zero, is
+    # the robot at rest where it is; the shifted plan and duals still save a quarter)
+    assert warm_iterations < 0.8 * cold_iterations
     # the first tick has nothing to shift: both start from the same guess
     assert warm_plans[0].iterations == cold_plans[0].iterations or cold_plans[0].iterations > 0
 
@@ -328,10 +330,12 @@ def test_qp_matrices_are_the_program(mpc_scene, backend):
         np.testing.assert_allclose(qp.A @ x, values, atol=1e-12)
         np.testing.assert_array_equal(qp.lower, lower)
         np.testing.assert_array_equal(qp.upper, upper)
-    # the last tick's data is in both: the initial rows pin the last state solved from
+    # the last tick's data is in both: the initial rows pin the last state solved from,
+    # centred on its position ([p̃_0; v_0] = [0; v̂_0])
     initial_rows = _initial_rows(problem)
-    np.testing.assert_array_equal(qp.lower[initial_rows], states[-2])
-    np.testing.assert_array_equal(qp.upper[initial_rows], states[-2])
+    pinned = np.concatenate([np.zeros(3), states[-2][3:]])
+    np.testing.assert_array_equal(qp.lower[initial_rows], pinned)
+    np.testing.assert_array_equal(qp.upper[initial_rows], pinned)
 
 
 def _initial_rows(problem):

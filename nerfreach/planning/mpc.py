@@ -577,7 +577,7 @@ class MpcProblem:
                 iterations=iterations,
                 region_indices=sigma,
             )
-            self._previous_solution = answer.solution
+            self._previous_solution = self._program.absolute(answer.solution)
             self._fallback.verified(plan)
             if self._guarantee_from_tick is None:
                 self._guarantee_from_tick = tick

@@ -23,6 +23,15 @@ Per tick, with ``x_0 = [p_0; v_0]`` the current state::
                 a^T p_k <= arena limit_k(a)        for each arena facet a
                 a_rk^T p_k >= l_rk,  a_rk^T p_{k+1} >= l_rk   (the tick's separation rows)
 
+Positions are centred on the tick's measured position ``c = p_0``: the program's variables are
+``p̃_k = p_k − c`` and ``ỹ = y − c`` (velocities, inputs and e as they are), so every row's
+value is a displacement of at most the horizon's reach rather than an absolute coordinate.
+OSQP's stopping rule scales with the largest row value (``eps_abs + eps_rel ·
+max(||Ax||∞, ||z||∞)``), so far from the origin uncentred answers miss the exact check by
+about the tightening and need the refinement; centred, they rarely do. Each tick writes the
+bounds that depend on c (initial state, arena, goal, separation rows) and the linear cost
+terms (regularization, target); the answer's ``p̃`` and ``ỹ`` are shifted back by c.
+
 The separation rows (``R`` rows per segment, coefficients and lower bounds set each tick) are
 the obstacle facets of mode ``"facets"`` or the region rows of mode ``"corridor"``
 (``nerfreach.planning.constraints``); a row with ``l = −inf`` is inactive. Every inequality
@@ -147,6 +156,7 @@ class MpcProgram:
         self._target: np.ndarray | None = None
         self._program_target: np.ndarray | None = None
         self._pending: tuple[np.ndarray | None, np.ndarray | None, np.ndarray] | None = None
+        self._center = np.zeros(3)
         self.build()
 
     # ----------------------------------------------------------------- construction
@@ -217,16 +227,17 @@ class MpcProgram:
         # Arena rows on every p_k.
         arena_rows = sp.kron(sp.identity(N + 1), sp.csr_matrix(self._arena_A)).tocsc()
         upper = (self._arena_limits - tight).ravel()
-        binding = prog.AddLinearConstraint(
+        self._arena_upper = upper
+        self._arena_binding = prog.AddLinearConstraint(
             arena_rows, np.full(upper.shape, -np.inf), upper, p.ravel()
         )
-        blocks.append(RowBlock("arena", binding, ((N + 1, len(self._arena_A)), 0)))
+        blocks.append(RowBlock("arena", self._arena_binding, ((N + 1, len(self._arena_A)), 0)))
 
         # Goal point and terminal error point.
-        binding = prog.AddLinearConstraint(
+        self._goal_binding = prog.AddLinearConstraint(
             self._goal_A, np.full(len(self._goal_b), -np.inf), self._goal_b, y
         )
-        blocks.append(RowBlock("goal", binding))
+        blocks.append(RowBlock("goal", self._goal_binding))
         binding = prog.AddLinearConstraint(
             self._error_directions,
             np.full(len(self._error_support), -np.inf),
@@ -286,10 +297,13 @@ class MpcProgram:
             prog.AddQuadraticCost(
                 2 * s.input_weight * np.eye(3 * N), np.zeros(3 * N), u.ravel(), True
             )
+        self._regularization_binding = None
         if s.regularization_weight > 0:
             weight = 2 * s.regularization_weight
             prog.AddQuadraticCost(weight * eye, np.zeros(3), e, True)
-            prog.AddQuadraticCost(weight * eye, -weight * self._goal_center, y, True)
+            self._regularization_binding = prog.AddQuadraticCost(
+                weight * eye, -weight * self._goal_center, y, True
+            )
         if s.velocity_weight > 0:
             prog.AddQuadraticCost(
                 2 * s.velocity_weight * np.eye(3 * N), np.zeros(3 * N), v[1:].ravel(), True
@@ -300,15 +314,16 @@ class MpcProgram:
         self._workspace_tracking = False
         self._pending = None
         self._workspace: OsqpWorkspace | None = None
+        self._program_center = np.zeros(3)
         if s.solver_backend in ("osqp", "cvxpy"):
             self._workspace = OsqpWorkspace(
                 prog, list(blocks), self._pattern if R else None, self._osqp_options
             )
+            # Both objectives read from the program at c = 0: the goal one as set up, the
+            # target one (at r = 0; q and the constant are affine in r and c) after switching
+            # the terms' coefficients, then back.
+            self._goal_objective = program_costs(prog)
             if self._target_tracking:
-                # Both objectives read from the program: the goal one as set up, the target
-                # one (at r = 0; q and the constant are affine in r) after switching the
-                # terms' coefficients, then back.
-                self._goal_objective = program_costs(prog)
                 self._set_program_target(np.zeros(3))
                 self._target_objective = program_costs(prog)
                 self._set_program_target(None)
@@ -341,7 +356,13 @@ class MpcProgram:
         self, coefficients: np.ndarray | None, lower: np.ndarray | None, state: np.ndarray
     ) -> None:
         """Writes a tick's separation rows (``coefficients`` in the pattern's ``(r, k, s, d)``
-        order, ``lower`` per row; None when ``R == 0``) and the initial state."""
+        order, ``lower`` per row in absolute coordinates, tightened; None when ``R == 0``),
+        the initial state, the bounds centred on its position, and the costs (with the
+        target of ``set_target``)."""
+        center = np.asarray(state[:3], dtype=float).copy()
+        self._center = center
+        if self._num_separation and coefficients is not None and lower is not None:
+            lower = lower - coefficients.reshape(-1, 3) @ center
         workspace = self._workspace
         if workspace is None:
             self._update_program(coefficients, lower, state)
@@ -351,21 +372,31 @@ class MpcProgram:
             workspace.set_separation_coefficients(coefficients)
             workspace.lower[workspace.block_rows[SEPARATION_BLOCK]] = lower
         initial = workspace.block_rows["initial"]
-        workspace.lower[initial] = state
-        workspace.upper[initial] = state
+        workspace.lower[initial] = workspace.upper[initial] = self._initial_bounds(state)
+        workspace.upper[workspace.block_rows["arena"]] = self._centered_arena_upper(center)
+        workspace.upper[workspace.block_rows["goal"]] = self._goal_b - self._goal_A @ center
+        self._write_workspace_costs()
 
     def set_target(self, target: np.ndarray | None) -> None:
-        """Sets the point the goal terms pull toward this tick (None: the goal set)."""
+        """Sets the point the goal terms pull toward (None: the goal set), in absolute
+        coordinates; it takes effect with the next ``set_tick``."""
         if target is not None and not self._target_tracking:
             raise NerfreachError("target: this MpcProblem was built without target_tracking=True")
         self._target = None if target is None else np.asarray(target, dtype=float).copy()
-        if not self._target_tracking:
-            return
-        if self._workspace is None:
-            if not _same_target(self._program_target, self._target):
-                self._set_program_target(self._target)
-        else:
-            self._set_workspace_target(self._target)
+
+    def centered(self, vector: np.ndarray) -> np.ndarray:
+        """A decision vector in absolute coordinates (p, y) moved to the tick's centred ones."""
+        out = np.array(vector, dtype=float)
+        out[self._slices["p"]] -= np.tile(self._center, self._horizon + 1)
+        out[self._slices["y"]] -= self._center
+        return out
+
+    def absolute(self, solution: np.ndarray) -> np.ndarray:
+        """An answer's decision vector with p and y moved back to absolute coordinates."""
+        out = np.array(solution, dtype=float)
+        out[self._slices["p"]] += np.tile(self._center, self._horizon + 1)
+        out[self._slices["y"]] += self._center
+        return out
 
     def solve(
         self,
@@ -377,7 +408,7 @@ class MpcProgram:
         ``duals`` (the persistent workspace only); with ``refine`` (an earlier answer of this
         tick), the refinement solve: warm-started from it, at ``refinement_tolerance`` with
         polishing."""
-        answer = self._solve(guess, duals, refine)
+        answer = self._solve(self.centered(guess), duals, refine)
         if self._answer_hook is not None:
             answer = self._answer_hook(answer)
         return answer
@@ -449,8 +480,6 @@ class MpcProgram:
         if self._pending is not None:
             self._update_program(*self._pending)
             self._pending = None
-        if self._target_tracking and not _same_target(self._program_target, self._target):
-            self._set_program_target(self._target)
         return self._prog
 
     def qp_matrices(self) -> QpMatrices:
@@ -483,11 +512,20 @@ class MpcProgram:
 
     # ----------------------------------------------------------------- helpers
 
+    def _initial_bounds(self, state: np.ndarray) -> np.ndarray:
+        """[p̃_0; v_0] = [0; v̂_0]."""
+        return np.concatenate([np.zeros(3), np.asarray(state[3:], dtype=float)])
+
+    def _centered_arena_upper(self, center: np.ndarray) -> np.ndarray:
+        return self._arena_upper - np.tile(self._arena_A @ center, self._horizon + 1)
+
     def _update_program(
         self, coefficients: np.ndarray | None, lower: np.ndarray | None, state: np.ndarray
     ) -> None:
-        """Writes a tick's separation rows and initial state into the MathematicalProgram."""
+        """Writes a tick's separation rows (centred lower bounds), the initial state, the
+        centred arena and goal bounds and the costs into the MathematicalProgram."""
         N, R = self._horizon, self._num_separation
+        center = np.asarray(state[:3], dtype=float)
         if R and coefficients is not None and lower is not None:
             assert self._separation_binding is not None
             A = sp.csc_matrix(
@@ -501,7 +539,20 @@ class MpcProgram:
             self._separation_binding.evaluator().UpdateCoefficients(
                 A, lower, np.full(2 * N * R, np.inf)
             )
-        self._initial_binding.evaluator().set_bounds(state, state)
+        bounds = self._initial_bounds(state)
+        self._initial_binding.evaluator().set_bounds(bounds, bounds)
+        arena = self._arena_binding.evaluator()
+        arena.UpdateUpperBound(self._centered_arena_upper(center))
+        self._goal_binding.evaluator().UpdateUpperBound(self._goal_b - self._goal_A @ center)
+        if self._regularization_binding is not None:
+            weight = 2 * self._settings.regularization_weight
+            self._regularization_binding.evaluator().UpdateCoefficients(
+                weight * np.eye(3), -weight * (self._goal_center - center), 0.0, True
+            )
+        self._program_center = center.copy()
+        target = None if self._target is None else self._target - center
+        if self._target_tracking and not _same_target(self._program_target, target):
+            self._set_program_target(target)
 
     def _set_program_target(self, target: np.ndarray | None) -> None:
         """Sets the goal and target terms' coefficients in the program (``target=None``: the
@@ -521,26 +572,29 @@ class MpcProgram:
             self._target_binding.evaluator().UpdateCoefficients(Q, b, c, True)
         self._program_target = None if target is None else target.copy()
 
-    def _set_workspace_target(self, target: np.ndarray | None) -> None:
-        """Writes the objective for ``target`` into the persistent workspace (P's values only
-        when the mode changes; q and the constant each tracking tick)."""
+    def _write_workspace_costs(self) -> None:
+        """Writes the tick's objective into the persistent workspace: the goal or the target
+        one (P's values only when that changes), with the linear terms of the centre
+        (regularization) and of the target ``r − c`` (q and the constant each tick)."""
         workspace = self._workspace
         assert workspace is not None
-        if target is None:
-            if self._workspace_tracking:
-                workspace.set_costs(*self._goal_objective)
-                self._workspace_tracking = False
-            return
-        P, q, constant = self._target_objective
-        weights = self._target_weights
+        center = self._center
+        tracking = self._target is not None
+        P, q, constant = self._target_objective if tracking else self._goal_objective
         q = q.copy()
-        q[self._slices["p"][3:]] += (-2.0 * weights[:, None] * target[None, :]).ravel()
-        constant = constant + float(weights.sum() * (target @ target))
-        if self._workspace_tracking:
+        if self._settings.regularization_weight > 0:
+            q[self._slices["y"]] += 2 * self._settings.regularization_weight * center
+        if tracking:
+            assert self._target is not None
+            target = self._target - center
+            weights = self._target_weights
+            q[self._slices["p"][3:]] += (-2.0 * weights[:, None] * target[None, :]).ravel()
+            constant = constant + float(weights.sum() * (target @ target))
+        if tracking == self._workspace_tracking:
             workspace.set_linear_cost(q, constant)
         else:
             workspace.set_costs(P, q, constant)
-            self._workspace_tracking = True
+            self._workspace_tracking = tracking
 
 
 def _same_target(a: np.ndarray | None, b: np.ndarray | None) -> bool:
