@@ -577,6 +577,7 @@ class MpcProblem:
                 iterations=iterations,
                 region_indices=sigma,
             )
+            assert answer.solution is not None  # checked answers have one
             self._previous_solution = self._program.absolute(answer.solution)
             self._fallback.verified(plan)
             if self._guarantee_from_tick is None:
