@@ -7,6 +7,14 @@ warm-started workspace; "drake": Drake's OsqpSolver on the MathematicalProgram),
 (updated in place) and rebuilt-each-tick are run side by side on the same seeds. Targets:
 median <= 2 ms, p99 <= 10 ms (built once, default backend).
 
+Tail latency: the default variant runs again next to a competing busy process
+(``python -c 'while True: pass'`` at nice 0), and p99 is reported with and without it, with
+the number of ticks that needed the refinement solve.
+
+Corridor mode (DESIGN §6b): the packaged scenes S2 (facets), clutter100 and clutter1000
+(corridor: route and Iris regions first, then the MPC alone in closed loop) report the same
+tick figures. Target at 1000 obstacles: median <= 2 ms, p99 <= 10 ms.
+
 Last, scenario S1 runs through the whole Drake diagram (MPC, reachable-set estimator, plant,
 Meshcat recording; no NeRF steps) for a few seeds and its simulated time is compared with
 the wall time. Target: at least 10x faster than real time. `bench_navigation.py` runs S1 and
@@ -19,6 +27,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
 import time
 from dataclasses import replace
 
@@ -52,6 +62,7 @@ def run(settings: MpcSettings, seed: int, ticks: int, rebuild: bool) -> dict:
     rng = np.random.default_rng(100 + seed)
     state = START.copy()
     wall, cpu, solver, iterations = [], [], [], []
+    refined = 0
     reached = None
     for tick in range(ticks):
         cpu_start = time.process_time()
@@ -60,6 +71,7 @@ def run(settings: MpcSettings, seed: int, ticks: int, rebuild: bool) -> dict:
         wall.append(plan.solve_ms)
         solver.append(plan.solver_ms)
         iterations.append(plan.iterations)
+        refined += "refine" in plan.status
         w = rng.uniform(-settings.actuation_error, settings.actuation_error, 3)
         state = rollout(state, (plan.inputs[0] + w)[None], settings.time_step)[-1]
         if reached is None and GOAL.contains(state[:3]):
@@ -70,8 +82,75 @@ def run(settings: MpcSettings, seed: int, ticks: int, rebuild: bool) -> dict:
         "solver": solver,
         "iterations": iterations,
         "fallbacks": problem.fallback_count,
+        "refined": refined,
         "reached": reached,
     }
+
+
+def scene_run(name: str, ticks: int, seed: int = 0) -> dict:
+    """A packaged scenario's MPC alone in closed loop (exact ZOH, actuation error in W); in
+    corridor mode the route and corridor are planned first (their time reported apart)."""
+    from nerfreach.planning.corridor import plan_corridor
+    from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
+
+    resolved = resolve_scenario(load_scenario(scenario_path(name), seed=seed))
+    settings = resolved.mpc_settings()
+    problem = MpcProblem(
+        settings, resolved.arena, resolved.body, resolved.goal, list(resolved.obstacles), None
+    )
+    state = resolved.start_state.copy()
+    corridor_s = 0.0
+    if settings.mode == "corridor":
+        began = time.perf_counter()
+        corridor = plan_corridor(
+            resolved.free_arena,
+            resolved.cspace_obstacles(),
+            state[:3],
+            resolved.goal,
+            resolved.route_settings,
+            resolved.corridor_settings,
+        )
+        corridor_s = time.perf_counter() - began
+        problem.set_corridor(corridor)
+    rng = np.random.default_rng(100 + seed)
+    wall, cpu, iterations = [], [], []
+    refined = 0
+    reached = None
+    for tick in range(ticks):
+        cpu_start = time.process_time()
+        plan = problem.solve(state, time=tick * settings.time_step)
+        cpu.append(1e3 * (time.process_time() - cpu_start))
+        wall.append(plan.solve_ms)
+        iterations.append(plan.iterations)
+        refined += "refine" in plan.status
+        w = rng.uniform(-settings.actuation_error, settings.actuation_error, 3)
+        state = rollout(state, (plan.inputs[0] + w)[None], settings.time_step)[-1]
+        if resolved.goal_reached(state[:3]):
+            reached = (tick + 1) * settings.time_step
+            break
+    return {
+        "mode": settings.mode,
+        "obstacles": len(resolved.obstacles),
+        "corridor_s": corridor_s,
+        "wall": wall,
+        "cpu": cpu,
+        "iterations": iterations,
+        "refined": refined,
+        "fallbacks": problem.fallback_count,
+        "reached": reached,
+    }
+
+
+def print_figures(label: str, merged: dict) -> None:
+    ticks = len(merged["wall"])
+    print(f"\n[{label}]")
+    print(f"  tick wall ms   {summary(merged['wall'])}   (target median <= 2, p99 <= 10)")
+    print(f"  tick CPU ms    {summary(merged['cpu'])}")
+    if "solver" in merged:
+        print(f"  in OSQP ms     {summary(merged['solver'])}")
+    print(f"  OSQP iters     {summary(merged['iterations'])}")
+    print(f"  refined ticks  {merged['refined']} of {ticks}")
+    print(f"  fallbacks      {merged['fallbacks']} of {ticks} ticks")
 
 
 def summary(values: list[float]) -> str:
@@ -88,8 +167,18 @@ def main() -> None:
     parser.add_argument("--ticks", type=int, default=120)
     parser.add_argument("--s1-seeds", type=int, default=5, help="S1 runs for the speed figure")
     parser.add_argument(
-        "--backends", nargs="+", default=["osqp", "drake"], choices=["osqp", "drake"]
+        "--backends", nargs="+", default=["osqp", "drake"], choices=["osqp", "drake", "cvxpy"]
     )
+    parser.add_argument(
+        "--no-competing", action="store_true", help="skip the run beside a busy process"
+    )
+    parser.add_argument(
+        "--scenes",
+        nargs="*",
+        default=["s2", "clutter100", "clutter1000"],
+        help="packaged scenarios for the tick figures of their own mode",
+    )
+    parser.add_argument("--scene-ticks", type=int, default=200)
     args = parser.parse_args()
     base = MpcSettings(horizon=20, time_step=0.1)
     print(f"MPC tick, horizon {base.horizon}, 10 cuboids, {args.seeds} seeds x {args.ticks}")
@@ -107,18 +196,42 @@ def main() -> None:
         merged = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "solver")}
         merged["iterations"] = sum((r["iterations"] for r in runs), [])
         merged["fallbacks"] = sum(r["fallbacks"] for r in runs)
+        merged["refined"] = sum(r["refined"] for r in runs)
         merged["reached"] = [r["reached"] for r in runs]
         results[label] = merged
+    if not args.no_competing:
+        label, backend, rebuild = variants[0]
+        busy = subprocess.Popen(
+            [sys.executable, "-c", "while True: pass"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        try:
+            time.sleep(0.5)
+            load = os.getloadavg()[0]
+            settings = replace(base, solver_backend=backend)
+            runs = [run(settings, seed, args.ticks, rebuild) for seed in range(args.seeds)]
+        finally:
+            busy.kill()
+            busy.wait()
+        merged = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "solver")}
+        merged["iterations"] = sum((r["iterations"] for r in runs), [])
+        merged["fallbacks"] = sum(r["fallbacks"] for r in runs)
+        merged["refined"] = sum(r["refined"] for r in runs)
+        merged["reached"] = [r["reached"] for r in runs]
+        results[f"{label}, beside a busy process (load {load:.1f})"] = merged
     for label, merged in results.items():
-        ticks = len(merged["wall"])
-        print(f"\n[{label}]")
-        print(f"  tick wall ms   {summary(merged['wall'])}   (target median <= 2, p99 <= 10)")
-        print(f"  tick CPU ms    {summary(merged['cpu'])}   (target median <= 2, p99 <= 10)")
-        print(f"  in OSQP ms     {summary(merged['solver'])}")
-        print(f"  OSQP iters     {summary(merged['iterations'])}")
-        print(f"  fallbacks      {merged['fallbacks']} of {ticks} ticks")
+        print_figures(label, merged)
         reached = ", ".join("-" if r is None else f"{r:.1f}" for r in merged["reached"])
         print(f"  goal reached at (s, per seed): {reached}")
+    for name in args.scenes:
+        result = scene_run(name, args.scene_ticks)
+        label = f"{name}: {result['obstacles']} obstacles, mode {result['mode']}"
+        if result["mode"] == "corridor":
+            label += f", route + corridor {result['corridor_s']:.2f} s"
+        print_figures(label, result)
+        reached = "-" if result["reached"] is None else f"{result['reached']:.1f} s"
+        print(f"  goal reached at {reached}  (load average {os.getloadavg()[0]:.2f})")
     if args.s1_seeds > 0:
         s1_speed(args.s1_seeds)
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
