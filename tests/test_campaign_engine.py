@@ -62,9 +62,12 @@ def test_local_ray_campaign_writes_rows_and_resumes(tmp_path, capsys):
     victim = rows[1]["run_id"]
     (out / "runs" / f"{victim}.json").unlink()
     (out / "runs" / f"{victim}.started").write_text("")
+    # An errored row is run again too.
+    failed = dict(rows[2], status="error", error="RuntimeError: flaky", metrics={})
+    (out / "runs" / f"{failed['run_id']}.json").write_text(json.dumps(failed))
     capsys.readouterr()
     resumed = evaluate(campaign, out, workers=1, progress=True, record=True)
-    assert resumed.interrupted == (victim,) and resumed.ran == 1
+    assert resumed.interrupted == (victim,) and resumed.ran == 2 and resumed.errors == 0
     assert "in flight" in capsys.readouterr().out
     assert not (out / "runs" / f"{victim}.started").exists()
     recording = out / "recordings" / victim

@@ -6,6 +6,7 @@ folder, and hands the rest to Ray actors, one per worker. Each actor keeps a
 resolved polytopes. The driver writes each row as it comes back (atomically, so a killed
 campaign loses at most the runs in flight, which the next start reports as interrupted and
 runs again); a worker process that dies during a run gives a ``crashed`` row and is replaced.
+A rerun skips the ``ok`` rows and runs the ``error`` and ``crashed`` ones again.
 At the end it merges the rows into ``results.csv`` and writes ``summary.md`` and the figures.
 
 Ray's scheduler places the actors; the driver only keeps each actor busy with the next run,
@@ -60,7 +61,7 @@ class EvaluationReport:
     total: int
     """Runs in the campaign."""
     skipped: int
-    """Runs whose rows were already there."""
+    """Runs whose ``ok`` rows were already there."""
     ran: int
     """Runs executed now."""
     errors: int
@@ -164,7 +165,8 @@ def evaluate(
 
     Args:
         campaign_file: the campaign YAML (or a packaged campaign's name: ``paper``, ``quick``).
-        out_dir: the output folder (created; rows already in it are kept and skipped).
+        out_dir: the output folder (created; ``ok`` rows already in it are kept and skipped,
+            ``error`` and ``crashed`` ones run again).
         workers: number of Ray actors (default: this machine's CPUs, or the cluster's).
         address: None to run Ray embedded here; ``auto``, ``HOST:PORT`` or
             ``ray://HOST:PORT`` to join a running cluster.
@@ -185,7 +187,7 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     interrupted = tuple(interrupted_runs(out))
     rows = read_rows(out)
-    done = {run_id for run_id, row in rows.items() if row.get("status") in ("ok", "error")}
+    done = {run_id for run_id, row in rows.items() if row.get("status") == "ok"}
     todo = deque(run for run in runs if run.run_id not in done)
     atomic_write_json(
         out / "campaign.json",

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 from nerfreach.campaigns.summary import GroupStats
 from nerfreach.io_utils import atomic_save
@@ -26,6 +27,12 @@ FIGURE_FILES = (
     "time_to_goal.png",
 )
 """The files :func:`write_figures` writes into ``DIR/figures``."""
+
+
+def _legend(axes, series: Sequence[str], colors: dict[str, str]) -> None:
+    if series:
+        handles = [Patch(color=colors[label], label=label) for label in series]
+        axes.legend(handles=handles, fontsize="small", loc="upper right")
 
 
 def _save(figure: Figure, path: Path) -> None:
@@ -81,7 +88,7 @@ def write_figures(out_dir: Path, rows: Sequence[dict[str, Any]]) -> list[Path]:
     axes.set_ylim(0, 1.05)
     axes.set_ylabel("success rate (hatched: runs with a collision)")
     axes.set_title("Success by scene and mode")
-    axes.legend(fontsize="small")
+    _legend(axes, series, colors)
     _save(figure, paths[0])
 
     # Minimum clearance over each run.
@@ -97,7 +104,7 @@ def write_figures(out_dir: Path, rows: Sequence[dict[str, Any]]) -> list[Path]:
     axes.set_xlabel("minimum clearance of a run (m; < 0: collision)")
     axes.set_ylabel("runs")
     axes.set_title("Minimum clearance")
-    axes.legend(fontsize="small")
+    _legend(axes, series, colors)
     _save(figure, paths[1])
 
     # Tick latency CDF over every tick.
@@ -118,8 +125,7 @@ def write_figures(out_dir: Path, rows: Sequence[dict[str, Any]]) -> list[Path]:
     axes.set_ylabel("fraction of ticks")
     axes.set_title("Tick latency CDF")
     axes.grid(True, which="both", alpha=0.3)
-    if series:
-        axes.legend(fontsize="small")
+    _legend(axes, series, colors)
     _save(figure, paths[2])
 
     # Time to goal per scene and mode / variant.
@@ -139,11 +145,9 @@ def write_figures(out_dir: Path, rows: Sequence[dict[str, Any]]) -> list[Path]:
                 )
                 for box in parts["boxes"]:
                     box.set_facecolor(colors[label])
-        axes.bar([], [], color=colors[label], label=label)
     axes.set_xticks(np.arange(len(scenes)), scenes)
     axes.set_ylabel("time to goal (s, runs that reached it)")
     axes.set_title("Time to goal")
-    if series:
-        axes.legend(fontsize="small")
+    _legend(axes, series, colors)
     _save(figure, paths[3])
     return paths

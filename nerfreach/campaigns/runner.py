@@ -55,7 +55,7 @@ class SceneCache:
 
 def run_scene(cache: SceneCache, run: RunSpec) -> ResolvedScenario:
     """The run's scene: the cached geometry with the run's W, E0, seed, duration and mode."""
-    base = cache.get(run.scenario_file, run.seed)
+    base = cache.get(run.local_scenario_file(), run.seed)
     scenario = scaled_scenario(base.scenario, run)
     mpc = base.mpc
     if any(item.name == "mode" for item in dataclasses.fields(mpc)):

@@ -112,6 +112,13 @@ class RunSpec:
     variant: str
     duration_s: float | None = None
     """Overrides the scenario's duration (None: its own)."""
+    packaged: bool = False
+    """A packaged scenario: a worker reads its own copy (``scenario_path(scenario)``), so
+    machines of a cluster may install the package in different places."""
+
+    def local_scenario_file(self) -> str:
+        """The scenario file on the machine that runs the run."""
+        return str(scenario_path(self.scenario)) if self.packaged else self.scenario_file
 
     @property
     def run_id(self) -> str:
@@ -286,6 +293,7 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
             estimation_error_scale=float(e_scale),
             variant=variant,
             duration_s=duration,
+            packaged=entry in PACKAGED_SCENARIOS,
         )
         for entry, scenario_file in scenarios
         for seed in group.seeds
