@@ -213,6 +213,7 @@ def _fast_rotation_case():
     return system, Box.symmetric([1.0]), t, np.array([1.0, 0.0]), exact, half_periods
 
 
+@pytest.mark.slow  # about 4 s alone, 14 s on a loaded machine: 318 switches, 2 ODE solves
 def test_ltv_switch_grid_is_sized_from_the_dynamics():
     """A fixed 201-point grid found 81 of the 318 switches and a support of -0.033."""
     system, input_set, t, direction, exact, half_periods = _fast_rotation_case()

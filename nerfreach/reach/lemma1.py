@@ -314,7 +314,9 @@ def _lemma1_ltv(
     contact_values = np.einsum("kn,kn->k", L, trajectories[:, -1])
     # Round outward: the support at two tolerances bounds the costate's error, and the
     # contact value's distance from the finer support bounds the contact integration's.
-    rounded, support_bound = ltv_support(system, initial_set, lower, upper, L, time)
+    rounded, support_bound = ltv_support(
+        system, initial_set, lower, upper, L, time, coarse_solution=solution, grid=grid
+    )
     fine = rounded - support_bound
     bounds = support_bound + np.abs(contact_values - fine)
     return Lemma1Result(

@@ -261,7 +261,7 @@ EIGENVALUE_SAMPLES = 33
 # Refinement doublings before giving up on a stable set of sign changes.
 MAX_REFINEMENTS = 12
 # The fine tolerance is this factor below ODE_RTOL / ODE_ATOL.
-FINE_TOLERANCE_FACTOR = 1e-3
+FINE_TOLERANCE_FACTOR = 1e-2
 
 
 def ltv_grid(system: TimeVaryingSystem, t: float, minimum: int = 200) -> np.ndarray:
@@ -280,13 +280,15 @@ def ltv_grid(system: TimeVaryingSystem, t: float, minimum: int = 200) -> np.ndar
     return np.linspace(0.0, t, intervals + 1)
 
 
-def ltv_sign_changes(weights, t: float, grid: np.ndarray):
+def ltv_sign_changes(weights, t: float, grid: np.ndarray, verify: bool = True):
     """Sign changes of every ``w_i`` of every direction on ``[0, t]``, verified by refinement.
 
     Args:
         weights: ``taus (q,) -> (q, k, m)`` the switching functions ``w(s) = B(s)^T c(s)``.
         t: the final time.
         grid: the starting grid (:func:`ltv_grid`).
+        verify: double the grid until it settles; False takes ``grid`` as already verified
+            (e.g. by the same switching functions at another tolerance).
 
     Returns:
         ``(roots, direction_index, component_index)`` (each (b,)) and the verified grid. The
@@ -296,7 +298,7 @@ def ltv_sign_changes(weights, t: float, grid: np.ndarray):
         NerfreachError: when :data:`MAX_REFINEMENTS` doublings do not settle.
     """
     values = weights(grid)
-    for _ in range(MAX_REFINEMENTS):
+    for _ in range(MAX_REFINEMENTS if verify else 0):
         finer = np.empty(2 * grid.size - 1)
         finer[0::2] = grid
         finer[1::2] = (grid[:-1] + grid[1:]) / 2.0
@@ -309,9 +311,10 @@ def ltv_sign_changes(weights, t: float, grid: np.ndarray):
         if fine_count == coarse_count:
             break
     else:
-        raise NerfreachError(
-            f"system: the input switches did not settle after {MAX_REFINEMENTS} grid doublings"
-        )
+        if verify:
+            raise NerfreachError(
+                f"system: the input switches did not settle after {MAX_REFINEMENTS} grid doublings"
+            )
     interval, direction, component = np.nonzero(values[:-1] * values[1:] < 0.0)
     if interval.size == 0:
         return (np.zeros(0), direction, component), grid
@@ -341,35 +344,65 @@ def costate_weights(system: TimeVaryingSystem, solution, k: int, n: int):
     return weights
 
 
-def _ltv_support_once(system, initial_set, lower, upper, L, t, rtol, atol, grid):
+# The LTV integrand is smooth between grid points and kinks, and the grid resolves the fastest
+# mode to 1/16 of a period: 5-point Gauss-Legendre (exact to degree 9) is at round-off there.
+_LTV_NODES, _LTV_WEIGHTS = np.polynomial.legendre.leggauss(5)
+
+
+def _ltv_support_once(
+    system, initial_set, lower, upper, L, t, rtol, atol, grid, solution=None, verify=True
+):
     """One evaluation of the ODE support value at the given tolerances: (k,) and the grid."""
     k, n = L.shape
-    solution = costate_solution(system, L, t, dense_output=True, rtol=rtol, atol=atol).sol
+    if solution is None:
+        solution = costate_solution(system, L, t, dense_output=True, rtol=rtol, atol=atol).sol
     weights = costate_weights(system, solution, k, n)
-    (roots, _, _), grid = ltv_sign_changes(weights, t, grid)
+    (roots, _, _), grid = ltv_sign_changes(weights, t, grid, verify=verify)
     breaks = np.union1d(grid, roots)
     starts, stops = breaks[:-1], breaks[1:]
     keep = stops > starts
     starts, stops = starts[keep], stops[keep]
     half = (stops - starts) / 2.0
-    nodes = ((starts + half)[:, None] + half[:, None] * _GAUSS_NODES[None, :]).ravel()
+    nodes = ((starts + half)[:, None] + half[:, None] * _LTV_NODES[None, :]).ravel()
     integrand = box_support(lower, upper, weights(nodes)).reshape(starts.size, -1, k)
-    integral = np.einsum("pgk,g,p->k", integrand, _GAUSS_WEIGHTS, half)
+    integral = np.einsum("pgk,g,p->k", integrand, _LTV_WEIGHTS, half)
     initial_costates = np.asarray(solution(0.0), dtype=np.float64).reshape(k, n)
     return set_support(initial_set, initial_costates) + integral, grid
 
 
 def ltv_support(
-    system: TimeVaryingSystem, initial_set, lower: np.ndarray, upper: np.ndarray, L, t: float
+    system: TimeVaryingSystem,
+    initial_set,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    L,
+    t: float,
+    coarse_solution=None,
+    grid: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The ODE support values rounded outward, and their error bounds: (k,), (k,).
 
     The value at tolerances ``FINE_TOLERANCE_FACTOR`` below ``(ODE_RTOL, ODE_ATOL)`` plus
     ``|fine - coarse|`` (plus round-off of the sum): the coarse error bounds the fine one.
+
+    Args:
+        coarse_solution: the dense costate solution at ``(ODE_RTOL, ODE_ATOL)`` if the
+            caller has it (Lemma 1 does).
+        grid: a switch grid already verified for these switching functions.
     """
-    grid = ltv_grid(system, t)
+    verified = grid is not None
     coarse, grid = _ltv_support_once(
-        system, initial_set, lower, upper, L, t, ODE_RTOL, ODE_ATOL, grid
+        system,
+        initial_set,
+        lower,
+        upper,
+        L,
+        t,
+        ODE_RTOL,
+        ODE_ATOL,
+        ltv_grid(system, t) if grid is None else grid,
+        solution=coarse_solution,
+        verify=not verified,
     )
     fine, _ = _ltv_support_once(
         system,
@@ -381,6 +414,7 @@ def ltv_support(
         ODE_RTOL * FINE_TOLERANCE_FACTOR,
         ODE_ATOL * FINE_TOLERANCE_FACTOR,
         grid,
+        verify=False,
     )
     bound = np.abs(fine - coarse) + 8.0 * np.finfo(float).eps * (1.0 + np.abs(fine))
     return fine + bound, bound
