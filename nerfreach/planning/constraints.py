@@ -32,7 +32,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.geometry import Polytope, cspace_obstacle, normalized_halfspaces
+from nerfreach.geometry import (
+    Polytope,
+    cspace_obstacle,
+    normalized_halfspaces,
+    pontryagin_difference,
+)
 from nerfreach.planning.separation import (
     InflatedObstacles,
     SeparatingFacets,
@@ -107,13 +112,15 @@ def arena_rows(
     margins: Callable[[np.ndarray], np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(A, limits)``: ``A p_k <= limits[k]`` (k = 0..N, untightened) keeps the body, with the
-    tubes of both adjacent segments and the chord margin, inside the arena."""
-    arena_A, arena_b = unit_halfspaces(arena, "arena")
-    body_support = np.asarray(body.support(arena_A), dtype=float)
-    tube = tube_support(arena_A)  # (N, F_arena)
+    tubes of both adjacent segments and the chord margin, inside the arena: the rows of
+    Ω ⊖ S (``geometry.pontryagin_difference``) moved in by the tube and the margin."""
+    unit_halfspaces(arena, "arena")
+    unit_halfspaces(body, "body")
+    free_A, free_b = unit_halfspaces(pontryagin_difference(arena, body), "arena ⊖ body")
+    tube = tube_support(free_A)  # (N, F_arena)
     adjacent = np.vstack([tube[:1], np.maximum(tube[:-1], tube[1:]), tube[-1:]])
-    limits = (arena_b - body_support - margins(arena_A))[None, :] - adjacent
-    return arena_A, limits
+    limits = (free_b - margins(free_A))[None, :] - adjacent
+    return free_A, limits
 
 
 @dataclass(frozen=True)
