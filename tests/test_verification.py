@@ -282,6 +282,27 @@ def test_arena_violations_are_counted():
     assert report.max_arena_violation_m == pytest.approx(0.1, abs=1e-9)
 
 
+def test_arena_excursion_between_dense_samples_is_found_exactly():
+    """Thrown up to an apex of 1.25 m under a ceiling at 1.2 m, sampled only at the ends."""
+    arena = Polytope.box([-1.0, -1.0, -1.0], [1.0, 1.0, 1.2])
+    times = np.array([0.0, 1.0])
+    positions = np.zeros((2, 3))
+    velocities = np.array([[0.0, 0.0, 5.0], [0.0, 0.0, -5.0]])
+    inputs = np.array([[0.0, 0.0, -10.0]])
+    report = check_clearance(
+        times,
+        positions,
+        velocities,
+        inputs,
+        cube([0, 0, 0], 0.05),
+        [],
+        dense_factor=1,
+        arena=arena,
+    )
+    assert report.arena_violations == 1
+    assert report.max_arena_violation_m == pytest.approx(1.25 + 0.05 - 1.2, abs=1e-12)
+
+
 def test_bad_arguments_raise_one_line_errors():
     times, positions, velocities, inputs = straight([0, 0, 0], [1, 0, 0], 1.0)
     body, obstacles = cube([0, 0, 0], 0.1), [cube([5, 0, 0], 1.0)]

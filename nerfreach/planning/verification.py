@@ -100,10 +100,11 @@ class ClearanceReport:
     """Largest |p_k + v_k h + u_k h^2/2 − p_{k+1}|: how well the samples fit the model."""
 
     arena_violations: int = 0
-    """Dense samples at which the body leaves the arena (when an arena was given)."""
+    """Dense samples at which the body leaves the arena (when an arena was given), plus gaps
+    between two inside samples in which it leaves and comes back (exact: quadratic motion)."""
 
     max_arena_violation_m: float = 0.0
-    """Largest facet violation of the arena by the body (when an arena was given)."""
+    """Largest facet violation of the arena by the body over the continuous trajectory."""
 
     min_clearance_lower_m: float = np.inf
     """Certified lower bound on the distance over the continuous trajectory (0 in contact)."""
@@ -500,10 +501,24 @@ def check_clearance(
     if arena is not None:
         A = np.asarray(arena.A, dtype=float)
         reach = _support(np.asarray(body.vertices, dtype=float), A)
-        slack = dense_positions @ A.T + reach - np.asarray(arena.b, dtype=float)
-        worst = slack.max(axis=1)
+        offsets = reach - np.asarray(arena.b, dtype=float)
+        worst = (dense_positions @ A.T + offsets).max(axis=1)
         arena_violations = int(np.sum(worst > contact_tolerance))
         max_arena_violation = float(max(0.0, worst.max()))
+        if sample_count > 1:
+            # Between the dense samples a . p(t) is a quadratic in s: its exact maximum per
+            # gap and facet is at an end or at the vertex s* = -(a . v) / (a . u).
+            width = np.diff(dense_times)[:, None]
+            slope = dense_velocities[:-1] @ A.T
+            curvature = dense_inputs[:-1] @ A.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                vertex = np.where(curvature < 0.0, -slope / curvature, -1.0)
+            inside = (vertex > 0.0) & (vertex < width)
+            peak = np.where(inside, slope * vertex + 0.5 * curvature * vertex**2, 0.0)
+            gap_worst = (dense_positions[:-1] @ A.T + offsets + peak).max(axis=1)
+            clear_ends = (worst[:-1] <= contact_tolerance) & (worst[1:] <= contact_tolerance)
+            arena_violations += int(np.sum(clear_ends & (gap_worst > contact_tolerance)))
+            max_arena_violation = max(max_arena_violation, float(gap_worst.max()))
 
     return ClearanceReport(
         min_clearance_m=min_clearance,
