@@ -508,12 +508,12 @@ def check_clearance(
         if sample_count > 1:
             # Between the dense samples a . p(t) is a quadratic in s: its exact maximum per
             # gap and facet is at an end or at the vertex s* = -(a . v) / (a . u).
-            width = np.diff(dense_times)[:, None]
+            gap_width = np.diff(dense_times)[:, None]
             slope = dense_velocities[:-1] @ A.T
             curvature = dense_inputs[:-1] @ A.T
             with np.errstate(divide="ignore", invalid="ignore"):
                 vertex = np.where(curvature < 0.0, -slope / curvature, -1.0)
-            inside = (vertex > 0.0) & (vertex < width)
+            inside = (vertex > 0.0) & (vertex < gap_width)
             peak = np.where(inside, slope * vertex + 0.5 * curvature * vertex**2, 0.0)
             gap_worst = (dense_positions[:-1] @ A.T + offsets + peak).max(axis=1)
             clear_ends = (worst[:-1] <= contact_tolerance) & (worst[1:] <= contact_tolerance)
