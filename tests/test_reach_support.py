@@ -304,3 +304,13 @@ def test_ode_support_is_rounded_outward_on_a_fast_rotation():
     exact = (2 * half_periods + 1.0 - np.cos(omega * t - half_periods * np.pi)) / omega
     value = support_function(system, np.zeros(2), Box.symmetric([1.0]), t, np.array([1.0, 0.0]))
     assert exact <= value <= exact + 1e-6
+
+
+def test_lti_kinks_are_verified_by_refinement():
+    """A grid far too coarse for a 500 rad/s rotation still yields all 318 kinks."""
+    from nerfreach.reach.support import kinks
+
+    A = np.array([[0.0, 500.0], [-500.0, 0.0]])
+    B = np.array([[0.0], [1.0]])
+    roots, _, _ = kinks(A, B, np.array([[1.0, 0.0]]), np.linspace(0.0, 2.0, 201))
+    np.testing.assert_allclose(np.sort(roots), np.pi * np.arange(1, 319) / 500.0, atol=1e-9)

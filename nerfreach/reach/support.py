@@ -181,10 +181,30 @@ def kinks(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Times to go in ``grid``'s span where some ``w_i(r)`` changes sign between grid points.
 
+    The grid is verified by refinement: it is doubled (midpoints added) until the doubled
+    grid brackets exactly the sign changes of the one before (as :func:`ltv_sign_changes`).
+
     Returns:
         ``(roots, direction_index, component_index)``, each (b,).
     """
     W = input_weights(A, B, L, grid)  # (q, k, m)
+    for _ in range(MAX_REFINEMENTS):
+        finer = np.empty(2 * grid.size - 1)
+        finer[0::2] = grid
+        finer[1::2] = (grid[:-1] + grid[1:]) / 2.0
+        finer_W = np.empty((finer.size,) + W.shape[1:])
+        finer_W[0::2] = W
+        finer_W[1::2] = input_weights(A, B, L, finer[1::2])
+        settled = np.count_nonzero(W[:-1] * W[1:] < 0.0) == np.count_nonzero(
+            finer_W[:-1] * finer_W[1:] < 0.0
+        )
+        if settled:
+            break
+        grid, W = finer, finer_W
+    else:
+        raise NerfreachError(
+            f"system: the input switches did not settle after {MAX_REFINEMENTS} grid doublings"
+        )
     interval, direction, component = np.nonzero(W[:-1] * W[1:] < 0.0)
     if interval.size == 0:
         return np.zeros(0), direction, component
