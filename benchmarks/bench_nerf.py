@@ -1,12 +1,24 @@
-"""Benchmark: train the ``fast`` radiance field on the default quadrotor and extract its hull.
+"""Benchmark: train the ``fast`` radiance field on captured objects and extract their hulls.
 
-48 views at 128x128 of ``nerfreach.nerf.objects.quadrotor_mesh`` (captured with
-``nerfreach.diagrams.capture.capture_dataset`` into a temporary folder, or read from
-``--dataset``). For RGB-D and for RGB only, each in its own process (so peak memory is its
-own), prints the wall time of train + extract, held-out PSNR, hull IoU, Chamfer distance,
-coverage, facets and peak memory, with the targets beside them.
+Cases (48 views each, every case in its own process so peak memory is its own):
 
-    .venv/bin/python benchmarks/bench_nerf.py [--dataset DIR] [--threads 2] [--iterations N]
+- ``rgbd``: the quadrotor, white background, RGB-D, 128x128 (issue targets: IoU >= 0.95,
+  coverage 1, held-out PSNR >= 28 dB, train + extract <= 60 s on 2 idle cores);
+- ``rgb``: the same, RGB only;
+- ``room``: the quadrotor inside a textured room, RGB only (no alpha, no depth), lens
+  distortion ``k1,k2,p1,p2 = -0.08,0.02,0.001,-0.001``, JPEG 90, 256x256 (IoU >= 0.85,
+  coverage 1, PSNR >= 24 dB, <= 5 min);
+- ``mug``: the mug in the room, RGB only, 256x256 (same targets);
+- ``hd``: the quadrotor in the room at 1080x1920 (portrait), trained and extracted with the
+  default caps (train + extract <= 10 min).
+
+For each case it prints the wall time of train + extract, held-out PSNR, hull IoU, Chamfer
+distance, coverage, the margin and its parts, the crop, facets and peak memory beside the
+targets, and the load average (``/proc/loadavg``) before and after (the machine may be
+shared; compare timings only from the same run).
+
+    .venv/bin/python benchmarks/bench_nerf.py [--cases rgbd,rgb,room,mug] [--threads 2]
+        [--iterations N] [--dataset DIR (one case)]
 """
 
 from __future__ import annotations
@@ -20,13 +32,54 @@ import tempfile
 import time
 from pathlib import Path
 
-TARGETS = {
-    "rgbd": {"iou": 0.95, "seconds": 60.0},
-    "rgb": {"iou": 0.90, "seconds": 240.0},
+CASES = {
+    "rgbd": {
+        "object": "quadrotor",
+        "size": (128, 128),
+        "capture": {},
+        "depth": True,
+        "targets": {"iou": 0.95, "psnr": 28.0, "seconds": 60.0},
+    },
+    "rgb": {
+        "object": "quadrotor",
+        "size": (128, 128),
+        "capture": {},
+        "depth": False,
+        "targets": {"iou": 0.90, "psnr": 28.0, "seconds": 240.0},
+    },
+    "room": {
+        "object": "quadrotor",
+        "size": (256, 256),
+        "capture": {
+            "background": "room",
+            "distortion": {"k1": -0.08, "k2": 0.02, "p1": 0.001, "p2": -0.001},
+            "jpeg_quality": 90,
+        },
+        "depth": False,
+        "targets": {"iou": 0.85, "psnr": 24.0, "seconds": 300.0},
+    },
+    "mug": {
+        "object": "mug",
+        "size": (256, 256),
+        "capture": {"background": "room"},
+        "depth": False,
+        "targets": {"iou": 0.85, "psnr": 24.0, "seconds": 300.0},
+    },
+    "hd": {
+        "object": "quadrotor",
+        "size": (1080, 1920),
+        "capture": {"background": "room", "jpeg_quality": 90},
+        "depth": False,
+        "targets": {"iou": 0.85, "psnr": 24.0, "seconds": 600.0},
+    },
 }
 
 
-def _run_mode(dataset: Path, mode: str, threads: int, iterations: int | None) -> dict:
+def _load() -> str:
+    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+
+
+def _run_case(dataset: Path, case: str, threads: int, iterations: int | None) -> dict:
     import torch
 
     torch.set_num_threads(threads)
@@ -38,7 +91,7 @@ def _run_mode(dataset: Path, mode: str, threads: int, iterations: int | None) ->
         trained = train_model(
             dataset,
             Path(folder) / "model",
-            use_depth=(mode == "rgbd"),
+            use_depth=CASES[case]["depth"],
             max_iterations=iterations,
             progress=False,
         )
@@ -47,11 +100,14 @@ def _run_mode(dataset: Path, mode: str, threads: int, iterations: int | None) ->
         total = time.perf_counter() - started
         metrics = json.loads((Path(folder) / "object" / "metrics.json").read_text())
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    crop = extracted.get("crop", {})
     return {
-        "mode": mode,
+        "case": case,
         "seconds": total,
         "train_seconds": train_seconds,
         "extract_seconds": total - train_seconds,
+        "evaluation_seconds": trained.get("evaluation_seconds", 0.0),
+        "resolution": trained.get("held_out_resolution"),
         "psnr": trained["held_out_psnr"],
         "iou": metrics["iou"],
         "exact_hull_iou": metrics.get("exact_hull_iou"),
@@ -63,25 +119,44 @@ def _run_mode(dataset: Path, mode: str, threads: int, iterations: int | None) ->
         "silhouette_margin_m": extracted.get("silhouette_margin_m", 0.0),
         "margin_needed_m": metrics.get("margin_needed_m"),
         "facets": metrics["facets"],
+        "crop": crop.get("method", "none"),
+        "crop_planes": len(crop.get("planes", [])),
+        "flags": extracted.get("flags", []),
         "peak_memory_gib": peak_kib / 2**20,
         "iterations": trained["step"],
     }
 
 
-def _dataset(argument: Path | None, scratch: Path) -> Path:
-    if argument is not None:
-        return argument
+def _capture(case: str, scratch: Path) -> Path:
     from nerfreach.diagrams.capture import capture_dataset
     from nerfreach.nerf.objects import write_object
 
-    mesh = write_object("quadrotor", scratch / "quadrotor.obj")
-    return Path(capture_dataset(mesh, scratch / "dataset", views=48, width=128, height=128)).parent
+    spec = CASES[case]
+    mesh = write_object(spec["object"], scratch / f"{spec['object']}.obj")
+    width, height = spec["size"]
+    return Path(
+        capture_dataset(
+            mesh,
+            scratch / f"dataset_{case}",
+            views=48,
+            width=width,
+            height=height,
+            progress=False,
+            **spec["capture"],
+        )
+    ).parent
 
 
-def _report(result: dict) -> None:
-    target = TARGETS[result["mode"]]
-    label = "RGB-D" if result["mode"] == "rgbd" else "RGB only"
-    print(f"== {label} ({result['iterations']} iterations)")
+def _report(result: dict, load_before: str, load_after: str) -> None:
+    target = CASES[result["case"]]["targets"]
+    spec = CASES[result["case"]]
+    width, height = spec["size"]
+    print(
+        f"== {result['case']}: {spec['object']}, {width}x{height}, "
+        f"{'RGB-D' if spec['depth'] else 'RGB only'}, {spec['capture'] or 'white'} "
+        f"({result['iterations']} iterations; load average {load_before} -> {load_after})"
+    )
+    needed = result["margin_needed_m"]
     rows = [
         (
             "wall time train + extract",
@@ -89,8 +164,10 @@ def _report(result: dict) -> None:
             f"<= {target['seconds']:.0f} s",
         ),
         ("  of which train", f"{result['train_seconds']:.1f} s", ""),
+        ("  of which held-out eval", f"{result['evaluation_seconds']:.1f} s", ""),
         ("  of which extract", f"{result['extract_seconds']:.1f} s", ""),
-        ("held-out PSNR", f"{result['psnr']:.2f} dB", ">= 28 dB"),
+        ("training resolution", f"{result['resolution']}", ""),
+        ("held-out PSNR", f"{result['psnr']:.2f} dB", f">= {target['psnr']:.0f} dB"),
         ("hull IoU (inflated)", f"{result['iou']:.4f}", f">= {target['iou']:.2f}"),
         ("hull IoU (before margin)", f"{result['exact_hull_iou']:.4f}", ""),
         ("Chamfer (symmetric mean)", f"{result['chamfer_m'] * 1000:.2f} mm", ""),
@@ -99,39 +176,62 @@ def _report(result: dict) -> None:
         ("  one voxel", f"{result['voxel_m'] * 1000:.2f} mm", ""),
         ("  depth spread", f"{result['depth_spread_m'] * 1000:.2f} mm", ""),
         ("  silhouette residual", f"{result['silhouette_margin_m'] * 1000:.2f} mm", ""),
-        ("margin needed for coverage", f"{result['margin_needed_m'] * 1000:.2f} mm", ""),
+        (
+            "margin needed for coverage",
+            f"{needed * 1000:.2f} mm" if needed is not None else "-",
+            "",
+        ),
+        ("crop", f"{result['crop'].split(' (')[0]}, {result['crop_planes']} planes", ""),
         ("facets", f"{result['facets']}", ""),
         ("peak memory", f"{result['peak_memory_gib']:.2f} GiB", "<= 4 GiB"),
     ]
     for name, value, goal in rows:
-        print(f"  {name:<28} {value:>12}   {goal}")
+        print(f"  {name:<28} {value:>16}   {goal}")
+    for flag in result["flags"]:
+        print(f"  flag: {flag}")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawTextHelpFormatter
     )
-    parser.add_argument("--dataset", type=Path, default=None, help="an existing 48-view dataset")
+    parser.add_argument("--dataset", type=Path, default=None, help="an existing dataset (one case)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--iterations", type=int, default=None, help="override the preset")
-    parser.add_argument("--modes", default="rgbd,rgb", help="comma list of rgbd, rgb")
+    parser.add_argument(
+        "--cases", "--modes", default="rgbd,rgb", help=f"comma list of {list(CASES)}"
+    )
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        print(json.dumps(_run_mode(args.dataset, args.child, args.threads, args.iterations)))
+        print(json.dumps(_run_case(args.dataset, args.child, args.threads, args.iterations)))
         return 0
+    cases = args.cases.split(",")
+    unknown = [case for case in cases if case not in CASES]
+    if unknown:
+        parser.error(f"unknown cases {unknown}; expected some of {list(CASES)}")
+    if args.dataset is not None and len(cases) != 1:
+        parser.error("--dataset goes with exactly one case")
     with tempfile.TemporaryDirectory(prefix="bench_nerf_data_") as scratch:
-        dataset = _dataset(args.dataset, Path(scratch))
-        for mode in args.modes.split(","):
-            command = [sys.executable, __file__, "--child", mode, "--dataset", str(dataset)]
+        captured: dict[str, Path] = {}
+        for case in cases:
+            if args.dataset is not None:
+                dataset = args.dataset
+            else:
+                key = json.dumps([CASES[case][k] for k in ("object", "size", "capture")])
+                if key not in captured:
+                    captured[key] = _capture(case, Path(scratch))
+                dataset = captured[key]
+            command = [sys.executable, __file__, "--child", case, "--dataset", str(dataset)]
             command += ["--threads", str(args.threads)]
             if args.iterations is not None:
                 command += ["--iterations", str(args.iterations)]
+            before = _load()
             completed = subprocess.run(command, capture_output=True, text=True, check=False)
             if completed.returncode != 0:
                 print(completed.stderr[-3000:], file=sys.stderr)
                 return 1
-            _report(json.loads(completed.stdout.strip().splitlines()[-1]))
+            _report(json.loads(completed.stdout.strip().splitlines()[-1]), before, _load())
     return 0
 
 

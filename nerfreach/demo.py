@@ -156,9 +156,13 @@ def run_demo(
             "seed": settings.seed,
             "iterations": settings.train_iterations,
             "code": _source_hash(
+                "nerf/background.py",
+                "nerf/cameras.py",
                 "nerf/config.py",
                 "nerf/dataset.py",
                 "nerf/field.py",
+                "nerf/formats/*.py",
+                "nerf/losses.py",
                 "nerf/rendering.py",
                 "nerf/sampling.py",
                 "nerf/trainer.py",
@@ -284,8 +288,8 @@ def _summarise(out: Path, object_dir: Path, runs: dict[str, Path], params: dict)
     lines = ["", "nerfreach demo: results"]
     summary: dict[str, Any] = {"settings": params, "object": str(object_dir), "runs": {}}
     metrics_path = object_dir / "metrics.json"
-    if metrics_path.exists():
-        metrics = json.loads(metrics_path.read_text())
+    metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
+    if "iou" in metrics:
         summary["hull_metrics"] = metrics
         lines.append(
             "  NeRF hull: IoU {iou:.3f}, Chamfer {chamfer_m:.4f} m, coverage {coverage:.3f}, "

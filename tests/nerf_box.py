@@ -113,3 +113,80 @@ def box_mesh() -> trimesh.Trimesh:
         extents=BOX_UPPER - BOX_LOWER,
         transform=trimesh.transformations.translation_matrix((BOX_LOWER + BOX_UPPER) / 2),
     )
+
+
+ROOM_LOWER = np.array([-1.5, -1.3, BOX_LOWER[2]])
+"""The analytic room: the box rests on its floor; walls and ceiling around it."""
+ROOM_UPPER = np.array([1.5, 1.3, 1.6])
+ROOM_COLOURS = np.array(
+    [
+        [0.8, 0.7, 0.5],
+        [0.5, 0.6, 0.8],
+        [0.6, 0.8, 0.6],
+        [0.8, 0.6, 0.7],
+        [0.6, 0.5, 0.4],
+        [0.9, 0.9, 0.9],
+    ]
+)
+
+
+def _exit_room(origins, directions):
+    """Distance to the room's inner faces (the rays start inside) and the face index."""
+    safe = np.where(np.abs(directions) < 1e-12, 1e-12, directions)
+    t0 = (ROOM_LOWER - origins) / safe
+    t1 = (ROOM_UPPER - origins) / safe
+    far = np.maximum(t0, t1)
+    axis = far.argmin(axis=1)
+    side = (directions[np.arange(len(directions)), axis] > 0).astype(int)
+    return far.min(axis=1), axis * 2 + side
+
+
+def room_dataset(views: int = 16, size: int = 32, radius: float = 0.75, test_every: int = 8):
+    """The box on the floor of a textured room, RGB without alpha or depth (a real capture's
+    kind of images), cameras above the floor looking at the box."""
+    golden = np.pi * (3.0 - np.sqrt(5.0))
+    poses, images = [], []
+    focal = 1.1 * size
+    rows, cols = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
+    for k in range(views):
+        z = 0.85 - 0.6 * (k + 0.5) / views
+        ring = np.sqrt(1 - z * z)
+        eye = radius * np.array([ring * np.cos(golden * k), ring * np.sin(golden * k), z])
+        pose = look_at(eye, np.zeros(3))
+        x = (cols.ravel() + 0.5 - size / 2) / focal
+        y = -(rows.ravel() + 0.5 - size / 2) / focal
+        directions = np.stack([x, y, -np.ones_like(x)], axis=1) @ pose[:3, :3].T
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        origins = np.broadcast_to(eye, directions.shape)
+        box_distance, face = _cast_box(origins, directions)
+        room_distance, wall = _exit_room(origins, directions)
+        on_box = box_distance < room_distance
+        points = origins + directions * np.where(on_box, box_distance, room_distance)[:, None]
+        checker = (np.floor(points * 8).astype(int).sum(axis=1) % 2) * 0.35 + 0.65
+        fine = (np.floor(points * 20).astype(int).sum(axis=1) % 2) * 0.25 + 0.75
+        rgb = np.where(
+            on_box[:, None],
+            FACE_COLOURS[face] * fine[:, None],
+            ROOM_COLOURS[wall] * checker[:, None],
+        )
+        rgba = np.ones((size * size, 4), np.float32)
+        rgba[:, :3] = rgb
+        poses.append(pose)
+        images.append(rgba.reshape(size, size, 4))
+    indices = np.arange(views)
+    test = indices[::test_every]
+    return CameraDataset(
+        images=np.stack(images),
+        depths=None,
+        camera_to_world=np.stack(poses),
+        fx=np.full(views, focal),
+        fy=np.full(views, focal),
+        cx=np.full(views, size / 2),
+        cy=np.full(views, size / 2),
+        width=size,
+        height=size,
+        train_indices=np.setdiff1d(indices, test),
+        test_indices=test,
+        ground_truth_mesh=None,
+        source=Path("<analytic room>"),
+    )

@@ -102,10 +102,16 @@ class TrainerConfig:
     """What lies behind the object: ``colour`` (the known ``background``), ``grid`` (a coarse
     grid over contracted far space, :mod:`nerfreach.nerf.background`), or ``auto``: ``colour``
     when the images carry alpha or masks, ``grid`` otherwise."""
-    background_resolution: int = 48
+    background_resolution: int = 96
     """Nodes per axis of the contracted background grid."""
-    background_samples: int = 24
+    background_samples: int = 40
     """Samples per ray in the background grid."""
+    background_far: float = 50.0
+    """The background's last sample, in radii of the scene box beyond it."""
+    unbounded_iteration_factor: float = 4.0
+    """Images without alpha train this many times longer (the steps of the schedule scale
+    with it): no silhouette constrains the geometry, only colour across the views. Applied
+    when the preset's own count is used (not with ``max_iterations`` or an explicit config)."""
     learning_rate_background: float = 0.1
     """Adam learning rate of the background grid."""
     checkpoint_every: int = 200
@@ -140,6 +146,17 @@ class TrainerConfig:
             )
         raise NerfreachError(f"preset: expected 'fast' or 'quality', got {name!r}")
 
+    def scaled_schedule(self, factor: float) -> TrainerConfig:
+        """The same run ``factor`` times longer (iterations and every scheduled step)."""
+        scale = lambda steps: tuple(int(round(s * factor)) for s in steps)  # noqa: E731
+        return dataclasses.replace(
+            self,
+            iterations=int(round(self.iterations * factor)),
+            growth_iterations=scale(self.growth_iterations),
+            occupancy_update_iterations=scale(self.occupancy_update_iterations),
+            checkpoint_every=int(round(self.checkpoint_every * factor)),
+        )
+
     def to_dict(self) -> dict:
         """A JSON-ready copy (stored in checkpoints)."""
         return dataclasses.asdict(self)
@@ -170,6 +187,10 @@ class ExtractConfig:
     """Grid nodes whose one-voxel opacity exceeds this join the point cloud."""
     use_depth_points: bool = True
     """Include back-projected expected-depth points from the training views."""
+    depth_point: str = "mean"
+    """Where a ray's point sits: ``mean`` (the expected termination distance) or ``median``
+    (where the accumulated opacity crosses one half: the surface itself for a sharp field,
+    not pulled inward by the weights behind it)."""
     use_grid_points: bool = True
     """Include occupied density-grid nodes."""
     outlier_neighbors: int = 16

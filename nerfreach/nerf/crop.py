@@ -172,6 +172,12 @@ def _in_plane_extent(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
     return np.stack([points @ first, points @ second], axis=1)
 
 
+def _robust_area(points_2d: np.ndarray) -> float:
+    """Area of the 5-95 % percentile box of 2-D points (stray points do not count)."""
+    low, high = np.percentile(points_2d, [5, 95], axis=0)
+    return float(np.prod(high - low))
+
+
 def _find_support(points: np.ndarray, distance: float, config: ExtractConfig):
     """A supporting plane ``(n, d)`` of ``points`` (n toward the rest), or None."""
     import open3d
@@ -199,10 +205,8 @@ def _find_support(points: np.ndarray, distance: float, config: ExtractConfig):
     above = rest[signed > distance]
     if len(above) < 10:
         return None
-    plane_2d = _in_plane_extent(points[inliers], normal)
-    rest_2d = _in_plane_extent(points[above], normal)
-    plane_area = np.prod(np.ptp(plane_2d, axis=0))
-    rest_area = np.prod(np.ptp(rest_2d, axis=0))
+    plane_area = _robust_area(_in_plane_extent(points[inliers], normal))
+    rest_area = _robust_area(_in_plane_extent(points[above], normal))
     if plane_area <= 1.5 * rest_area:  # a face of the object, not a support beyond it
         return None
     return normal, float(offset), int(len(inliers))
@@ -249,11 +253,10 @@ def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
     grid = np.zeros(int(np.prod(shape)), bool)
     grid[index] = True
     grid = grid.reshape(shape)
-    joined = ndimage.binary_dilation(grid, iterations=1)
-    labels, count = ndimage.label(joined, structure=np.ones((3, 3, 3)))
+    labels, count = ndimage.label(grid, structure=np.ones((3, 3, 3)))
     sizes = ndimage.sum(grid, labels, index=np.arange(1, count + 1))
     largest = int(np.argmax(sizes)) + 1
-    component = (labels == largest) & grid
+    component = labels == largest
     details.update({"components": int(count), "component_nodes": int(component.sum())})
     if planes:
         details["support_gap"] = distance

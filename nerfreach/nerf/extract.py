@@ -28,6 +28,7 @@ import numpy as np
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, save_polytope_json, simplify
 from nerfreach.io_utils import atomic_write_json, atomic_write_text
+from nerfreach.nerf.cameras import replace_cameras
 from nerfreach.nerf.config import ExtractConfig
 from nerfreach.nerf.crop import CropBox, automatic_crop, complete_to_supports
 from nerfreach.nerf.object_folder import (
@@ -74,7 +75,7 @@ def _scale_cameras(cameras, factor: float):
         return cameras
     poses = np.array(cameras.camera_to_world, float, copy=True)
     poses[:, :3, 3] *= factor
-    return dataclasses.replace(cameras, camera_to_world=poses)
+    return replace_cameras(cameras, camera_to_world=poses)
 
 
 def _hull_and_outputs(

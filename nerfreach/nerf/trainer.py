@@ -38,6 +38,7 @@ from torch import nn
 from nerfreach.errors import NerfreachError
 from nerfreach.io_utils import atomic_save, atomic_write_json
 from nerfreach.nerf.background import BackgroundField
+from nerfreach.nerf.cameras import Cameras, cameras_of
 from nerfreach.nerf.config import TrainerConfig
 from nerfreach.nerf.field import VoxelRadianceField, grid_shape_for
 from nerfreach.nerf.losses import RayBatch, training_loss
@@ -61,41 +62,8 @@ def resolve_device(device: str | torch.device) -> torch.device:
 
 
 def _camera_record(dataset, indices: np.ndarray) -> dict:
-    return {
-        "camera_to_world": np.asarray(dataset.camera_to_world[indices]).tolist(),
-        "fx": np.asarray(dataset.fx[indices], float).tolist(),
-        "fy": np.asarray(dataset.fy[indices], float).tolist(),
-        "cx": np.asarray(dataset.cx[indices], float).tolist(),
-        "cy": np.asarray(dataset.cy[indices], float).tolist(),
-        "width": int(dataset.width),
-        "height": int(dataset.height),
-    }
-
-
-@dataclass
-class Cameras:
-    """Pinhole cameras (a subset of a dataset) in the dataset's conventions."""
-
-    camera_to_world: np.ndarray
-    fx: np.ndarray
-    fy: np.ndarray
-    cx: np.ndarray
-    cy: np.ndarray
-    width: int
-    height: int
-
-    @classmethod
-    def from_record(cls, record: dict) -> Cameras:
-        """From :func:`_camera_record`'s dict."""
-        return cls(
-            camera_to_world=np.asarray(record["camera_to_world"], float),
-            fx=np.asarray(record["fx"], float),
-            fy=np.asarray(record["fy"], float),
-            cx=np.asarray(record["cx"], float),
-            cy=np.asarray(record["cy"], float),
-            width=int(record["width"]),
-            height=int(record["height"]),
-        )
+    """The cameras ``indices`` of a dataset with their lens models, as JSON-ready data."""
+    return cameras_of(dataset).select(indices).to_record()
 
 
 @dataclass
@@ -165,6 +133,7 @@ def _make_background(field: VoxelRadianceField, config: TrainerConfig) -> Backgr
         field.upper.cpu(),
         resolution=config.background_resolution,
         samples=config.background_samples,
+        far_factor=config.background_far,
     ).to(field.lower.device)
 
 
@@ -375,6 +344,7 @@ def train_model(
     started = time.perf_counter()
     out = Path(out)
     torch_device = resolve_device(device)
+    preset_schedule = config is None and max_iterations is None
     config = config or TrainerConfig.preset(preset)
     metres_per_unit = _check_scale(metres_per_unit)
     if max_iterations is not None:
@@ -396,6 +366,13 @@ def train_model(
     model_kind = config.background_model
     if model_kind == "auto":
         model_kind = "colour" if alpha else "grid"
+    if preset_schedule and not alpha and config.unbounded_iteration_factor != 1.0:
+        config = config.scaled_schedule(config.unbounded_iteration_factor)
+        print(
+            f"train: images without alpha: {config.iterations} iterations "
+            f"({config.unbounded_iteration_factor:g} x the preset's)",
+            file=sys.stderr,
+        )
     checkpoint_path = out / CHECKPOINT_NAME
     out.mkdir(parents=True, exist_ok=True)
 
