@@ -4,6 +4,8 @@ re-derived from the error sets)."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -13,14 +15,20 @@ from nerfreach.planning import MpcProblem, MpcSettings, Plan
 from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
 
 
-def exact_step(state: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-    """x(t) for x' = A x + B u, via the matrix exponential of the augmented system."""
+@functools.lru_cache(maxsize=32)
+def _transition(dt: float) -> np.ndarray:
     A = np.zeros((9, 9))
     A[0:3, 3:6] = np.eye(3)
     A[3:6, 6:9] = np.eye(3)
-    return (scipy.linalg.expm(A * dt) @ np.concatenate([state, u]))[:6]
+    return scipy.linalg.expm(A * dt)
 
 
+def exact_step(state: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+    """x(t) for x' = A x + B u, via the matrix exponential of the augmented system."""
+    return (_transition(float(dt)) @ np.concatenate([state, u]))[:6]
+
+
+@functools.lru_cache(maxsize=32)
 def settings_error_sets(settings: MpcSettings) -> ErrorSets:
     """The error sets of the settings' boxes, built here (not by the MPC)."""
     estimation = Box.symmetric(
