@@ -109,6 +109,27 @@ def _training_dataset(args: argparse.Namespace):
     return dataset
 
 
+def _run_poses(args: argparse.Namespace) -> int:
+    from nerfreach.nerf.poses import estimate_poses
+
+    summary = estimate_poses(
+        args.photos,
+        args.out,
+        camera_model=args.camera_model,
+        max_image_size=args.max_image_size,
+        seed=args.seed,
+        verbose=args.verbose,
+    )
+    if summary["unregistered"]:
+        print(
+            f"nerfreach poses: warning: {len(summary['unregistered'])} of {summary['photos']} "
+            f"photos were not registered (left out): {', '.join(summary['unregistered'][:5])}",
+            file=sys.stderr,
+        )
+    _print_summary(summary)
+    return 0
+
+
 def _run_train(args: argparse.Namespace) -> int:
     from nerfreach.nerf.trainer import train_model
 
@@ -272,6 +293,33 @@ def build_parser() -> argparse.ArgumentParser:
         "--jpeg", type=_jpeg_quality, default=None, metavar="Q", help="save JPEGs of quality Q"
     )
     capture.set_defaults(run=_run_capture)
+
+    poses = subcommands.add_parser(
+        "poses",
+        help="camera poses from photos by structure from motion (COLMAP, CPU)",
+        description="Run COLMAP's structure from motion (pycolmap) on the photos in "
+        "PHOTOS_DIR (one camera shared by all) and write a nerfstudio dataset: the photos, "
+        "transforms.json with the estimated camera model and poses, colmap/sparse/0.",
+    )
+    poses.add_argument("photos", type=Path, help="folder of photos (JPEG or PNG)")
+    poses.add_argument("--out", type=Path, required=True, help="dataset folder to write")
+    poses.add_argument(
+        "--camera-model",
+        default="OPENCV",
+        choices=["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV",
+                 "OPENCV_FISHEYE", "FULL_OPENCV"],
+        help="COLMAP camera model to estimate (default OPENCV: k1 k2 p1 p2)",
+    )  # fmt: skip
+    poses.add_argument(
+        "--max-image-size",
+        type=_positive_int,
+        default=None,
+        metavar="PX",
+        help="find features on photos shrunk to this longest side",
+    )
+    poses.add_argument("--seed", type=int, default=0, help="COLMAP's random seed")
+    poses.add_argument("--verbose", action="store_true", help="show COLMAP's log")
+    poses.set_defaults(run=_run_poses)
 
     train = subcommands.add_parser(
         "train",

@@ -34,6 +34,7 @@ __all__ = [
     "camera_distance",
     "focal_length_for",
     "look_at",
+    "orbit_poses",
     "opengl_to_drake",
     "sphere_directions",
     "sphere_poses",
@@ -123,3 +124,30 @@ def sphere_poses(count: int, centre: np.ndarray, distance: float, seed: int = 0)
     return np.stack(
         [look_at(centre + distance * d, centre) for d in sphere_directions(count, seed)]
     )
+
+
+def orbit_poses(
+    count: int, centre: np.ndarray, distance: float, elevations_deg=(15.0, 45.0)
+) -> np.ndarray:
+    """(count, 4, 4) OpenGL poses on rings around ``centre``, looking at it (a walk-around).
+
+    Consecutive views step ``360 / count`` degrees in azimuth and alternate between the
+    elevations (degrees above the horizontal plane through ``centre``), as a hand-held
+    capture circling an object does.
+    """
+    if count < 1:
+        raise NerfreachError(f"capture: views must be at least 1, got {count}")
+    centre = np.asarray(centre, dtype=float)
+    poses = []
+    for index in range(count):
+        azimuth = 2.0 * math.pi * index / count
+        elevation = math.radians(elevations_deg[index % len(elevations_deg)])
+        direction = np.array(
+            [
+                math.cos(elevation) * math.cos(azimuth),
+                math.cos(elevation) * math.sin(azimuth),
+                math.sin(elevation),
+            ]
+        )
+        poses.append(look_at(centre + distance * direction, centre))
+    return np.stack(poses)

@@ -49,21 +49,26 @@ def _tile(generator: np.random.Generator, kind: str) -> np.ndarray:
         image = image * (0.75 + 0.5 * _noise(generator, size)[..., None])
     else:
         base = generator.uniform(0.35, 0.85, 3)
-        image = base * (0.6 + 0.6 * _noise(generator, size)[..., None])
-        angle = generator.uniform(0, np.pi)
-        stripes = np.sin(40.0 * (rows * np.cos(angle) + cols * np.sin(angle)))
-        image = image * (0.9 + 0.1 * stripes[..., None])
-    for _ in range(60 if kind != "floor" else 25):  # blobs and boxes of random colours
-        centre = generator.uniform(0.05, 0.95, 2)
-        radius = generator.uniform(0.01, 0.07)
+        image = base * (0.5 + 0.8 * _noise(generator, size, (4, 16, 64, 128))[..., None])
+    count = 60 if kind != "floor" else 25
+    radii = np.concatenate(
+        [generator.uniform(0.02, 0.07, count), generator.uniform(0.004, 0.015, 12 * count)]
+    )
+    for radius in radii:  # blobs and boxes of random colours, large and small
+        centre = generator.uniform(0.02, 0.98, 2)
         colour = generator.uniform(0.0, 1.0, 3)
-        if generator.uniform() < 0.5:
-            inside = (rows - centre[0]) ** 2 + (cols - centre[1]) ** 2 < radius**2
+        round_blob = generator.uniform() < 0.5
+        aspect = 1.0 if round_blob else generator.uniform(0.3, 3.0)
+        r0, r1 = (int(np.clip((centre[0] + k * radius) * size, 0, size)) for k in (-1, 1))
+        c0, c1 = (int(np.clip((centre[1] + k * radius * aspect) * size, 0, size)) for k in (-1, 1))
+        window_rows, window_cols = rows[r0 : r1 + 1, c0 : c1 + 1], cols[r0 : r1 + 1, c0 : c1 + 1]
+        if round_blob:
+            inside = (window_rows - centre[0]) ** 2 + (window_cols - centre[1]) ** 2 < radius**2
         else:
-            inside = (np.abs(rows - centre[0]) < radius) & (
-                np.abs(cols - centre[1]) < radius * generator.uniform(0.3, 3.0)
+            inside = (np.abs(window_rows - centre[0]) < radius) & (
+                np.abs(window_cols - centre[1]) < radius * aspect
             )
-        image[inside] = colour
+        image[r0 : r1 + 1, c0 : c1 + 1][inside] = colour
     image = image + generator.normal(0.0, 0.03, image.shape)
     return np.clip(image, 0.0, 1.0)
 
@@ -85,6 +90,7 @@ def write_room(
     centre: np.ndarray,
     half_extents: np.ndarray,
     seed: int = 0,
+    subdivisions: int = 16,
 ) -> Path:
     """Writes the room OBJ at ``path`` (with ``.mtl`` and ``_texture.png`` beside it).
 
@@ -93,6 +99,8 @@ def write_room(
         centre: (3,) the room's centre.
         half_extents: (3,) half sizes along x, y, z (metres).
         seed: seeds the texture.
+        subdivisions: each face is a grid of ``subdivisions`` x ``subdivisions`` quads (small
+            triangles keep the renderer's texture interpolation and clipping exact enough).
 
     Returns:
         ``path``.
@@ -120,20 +128,29 @@ def write_room(
         ([(x0, y1, z0), (x1, y1, z0), (x1, y1, z1), (x0, y1, z1)], (1, 2), (0, -1, 0)),
     ]
     lines = [f"mtllib {path.with_suffix('.mtl').name}", "usemtl room"]
-    for corners, _, _ in faces:
-        lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in corners]
-    for _, _, normal in faces:
-        lines.append("vn {} {} {}".format(*normal))
+    vertices, uvs, triangles = [], [], []
     inset = 2.0 / (3 * _TILE)  # keep samples inside the tile
-    for _, (row, column), _ in faces:
+    steps = np.linspace(0.0, 1.0, subdivisions + 1)
+    for face, (corners, (row, column), _) in enumerate(faces):
+        a, b, _, d = (np.asarray(corner, float) for corner in corners)
         u0, u1 = column / 3 + inset, (column + 1) / 3 - inset
         v1, v0 = 1 - row / 2 - inset, 1 - (row + 1) / 2 + inset  # OBJ v runs bottom-up
-        lines += [f"vt {u0:.6f} {v0:.6f}", f"vt {u1:.6f} {v0:.6f}"]
-        lines += [f"vt {u1:.6f} {v1:.6f}", f"vt {u0:.6f} {v1:.6f}"]
-    for face in range(len(faces)):
-        a, b, c, d = (4 * face + k + 1 for k in range(4))
-        n = face + 1
-        lines.append(f"f {a}/{a}/{n} {b}/{b}/{n} {c}/{c}/{n}")
-        lines.append(f"f {a}/{a}/{n} {c}/{c}/{n} {d}/{d}/{n}")
+        first = len(vertices)
+        for t in steps:  # along a -> d
+            for s_ in steps:  # along a -> b
+                vertices.append(a + s_ * (b - a) + t * (d - a))
+                uvs.append((u0 + s_ * (u1 - u0), v0 + t * (v1 - v0)))
+        width = subdivisions + 1
+        for i in range(subdivisions):
+            for j in range(subdivisions):
+                p00 = first + i * width + j + 1  # OBJ indices are 1-based
+                p01, p10, p11 = p00 + 1, p00 + width, p00 + width + 1
+                n = face + 1
+                triangles.append(f"f {p00}/{p00}/{n} {p01}/{p01}/{n} {p11}/{p11}/{n}")
+                triangles.append(f"f {p00}/{p00}/{n} {p11}/{p11}/{n} {p10}/{p10}/{n}")
+    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
+    lines += [f"vt {u:.6f} {v:.6f}" for u, v in uvs]
+    lines += ["vn {} {} {}".format(*normal) for _, _, normal in faces]
+    lines += triangles
     atomic_write_text(path, "\n".join(lines) + "\n")
     return path

@@ -522,6 +522,31 @@ class NerfstudioWriter:
         self._frames.append(frame)
         return frame["file_path"]
 
+    def add_file(
+        self,
+        image_path: str | os.PathLike,
+        camera_to_world: np.ndarray,
+        fx: float,
+        fy: float,
+        cx: float,
+        cy: float,
+        camera_model: str = "OPENCV",
+        distortion=None,
+    ) -> str:
+        """Copies an image file as it is (no re-encoding) as the next frame; returns its
+        ``file_path``. The arguments after the file are those of :meth:`add_frame`."""
+        image_path = Path(image_path)
+        name = image_path.name
+        if (self.temporary_dir / "images" / name).exists():
+            raise NerfreachError(f"frame {len(self._frames)}: two images named {name}")
+        shutil.copyfile(image_path, self.temporary_dir / "images" / name)
+        frame: dict = {"file_path": f"images/{name}"}
+        frame["transform_matrix"] = np.asarray(camera_to_world, dtype=float).tolist()
+        frame.update(fl_x=float(fx), fl_y=float(fy), cx=float(cx), cy=float(cy))
+        frame.update(_lens_keys(camera_model, np.zeros(8) if distortion is None else distortion))
+        self._frames.append(frame)
+        return frame["file_path"]
+
     def commit(
         self,
         test_indices: Sequence[int] | None = None,
