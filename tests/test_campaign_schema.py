@@ -14,7 +14,7 @@ scenarios: [s2]
 seeds: [0, 1]
 modes: [facets]
 variants: [default, no_tube]
-actuation_error_scales: [1.0, 2.0]
+actuation_error_scales: [1.0, 0.5]
 duration_s: 3
 """
 
@@ -39,9 +39,9 @@ def test_runs_are_the_product_of_the_lists(tmp_path):
     assert {run.duration_s for run in runs} == {3.0}
     assert {(run.variant, run.actuation_error_scale) for run in runs} == {
         ("default", 1.0),
-        ("default", 2.0),
+        ("default", 0.5),
         ("no_tube", 1.0),
-        ("no_tube", 2.0),
+        ("no_tube", 0.5),
     }
     first = runs[0].keys()
     assert set(first) == {
@@ -84,6 +84,8 @@ def test_packaged_campaigns_load():
     hard = {"forest", "window", "slalom", "bugtrap", "maze", "clutter100", "clutter1000"}
     assert hard | {"noroute"} <= {run.scenario for run in paper}
     assert {run.mode for run in paper if run.scenario == "maze"} == {"facets", "corridor"}
+    open_loop = [run for run in paper if run.scenario == "maze" and run.variant == "gcs_open_loop"]
+    assert {run.mode for run in open_loop} == {"facets"} and len(open_loop) == 10
 
 
 @pytest.mark.parametrize(
@@ -95,8 +97,9 @@ def test_packaged_campaigns_load():
         ("seeds: [0, 1]", "seeds: [0, -1]", "seeds[1]"),
         ("modes: [facets]", "modes: [sideways]", "modes[0]"),
         ("variants: [default, no_tube]", "variants: [default, magic]", "variants[1]"),
-        ("[1.0, 2.0]", "[1.0, -0.5]", "actuation_error_scales[1]"),
-        ("[1.0, 2.0]", "[1.0, 100.0]", "actuation_error_scales"),
+        ("[1.0, 0.5]", "[1.0, -0.5]", "actuation_error_scales[1]"),
+        ("[1.0, 0.5]", "[1.0, 100.0]", "actuation_error_scales"),
+        ("[1.0, 0.5]", "[1.0, 8.0]", "actuation_error_scales"),  # the hold could saturate
         ("duration_s: 3", "duration_s: -3", "duration_s"),
         ("name: t", "nmae: t", "nmae"),
     ],

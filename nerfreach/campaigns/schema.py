@@ -22,6 +22,7 @@ import dataclasses
 import math
 import os
 import re
+import types
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,7 +30,13 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from nerfreach.errors import NerfreachError
 from nerfreach.planning.settings import MPC_MODES
-from nerfreach.scenarios import PACKAGED_SCENARIOS, Scenario, load_scenario, scenario_path
+from nerfreach.scenarios import (
+    PACKAGED_SCENARIOS,
+    ResolvedScenario,
+    Scenario,
+    load_scenario,
+    scenario_path,
+)
 
 __all__ = [
     "VARIANTS",
@@ -72,7 +79,8 @@ class RunGroup:
     """Factors on the scenario's estimation error E0 (>= 0), likewise."""
 
     variants: list[str] = field(default_factory=lambda: ["default"])
-    """Planner variants (:data:`VARIANTS`)."""
+    """Planner variants (:data:`VARIANTS`); ``gcs_open_loop`` has no MPC mode and runs under
+    the first of ``modes`` only."""
 
     duration_s: float = 0.0
     """Simulated time of every run (s); 0 keeps each scenario's own ``duration_s``."""
@@ -278,8 +286,10 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
             entry, folder, lambda message, i=index: fail(f"scenarios[{i}]", message)
         )
         scenario = load_scenario(scenario_file)
-        for scale in group.actuation_error_scales:
-            _check_scaled(scenario, scale, fail)
+        for w_scale in group.actuation_error_scales:
+            _check_scaled(scenario, w_scale, fail)
+            for e_scale in group.estimation_error_scales:
+                _check_planner_accepts(scenario, w_scale, e_scale, fail)
         scenarios.append((entry, str(scenario_file)))
 
     duration = float(group.duration_s) if group.duration_s > 0 else None
@@ -301,6 +311,8 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
         for w_scale in group.actuation_error_scales
         for e_scale in group.estimation_error_scales
         for variant in group.variants
+        # The open loop has no MPC mode: it runs once, under the first mode listed.
+        if not (variant == "gcs_open_loop" and mode != group.modes[0])
     ]
     return runs
 
@@ -344,6 +356,24 @@ def _check_scaled(scenario: Scenario, scale: float, fail) -> None:
             f"{dynamics.actuation_error * scale:g} >= max_acceleration "
             f"{dynamics.max_acceleration:g} (U ⊖ W would be empty)",
         )
+
+
+def _check_planner_accepts(scenario: Scenario, w_scale: float, e_scale: float, fail) -> None:
+    """Raises when the scaled W and E0 give settings that ``MpcSettings`` refuses (e.g. a
+    position hold that could saturate), before any run starts."""
+    run = RunSpec(scenario.name, "", scenario.seed, "facets", w_scale, e_scale, "default")
+    scaled = scaled_scenario(scenario, run)
+    # ResolvedScenario.mpc_settings reads only ``mpc`` and ``dynamics``: no need to resolve
+    # the scene's polytopes here.
+    view = types.SimpleNamespace(mpc=scaled.mpc, dynamics=scaled.dynamics)
+    try:
+        ResolvedScenario.mpc_settings(view)  # type: ignore[arg-type]
+    except NerfreachError as error:
+        raise fail(
+            "actuation_error_scales",
+            f"with estimation_error_scales {e_scale:g}: W × {w_scale:g} and E0 × {e_scale:g} "
+            f"give {scenario.name} planner settings that are refused: {error}",
+        ) from None
 
 
 def _first_line(error: BaseException) -> str:
