@@ -87,18 +87,24 @@ class RenderedView:
     """(H, W) int16 render labels; ``OBJECT_LABEL`` where the object is."""
 
 
-def _default_lights() -> list[LightParameter]:
-    """Fixed world-frame lights: a key light from above, a fill from below, a side light.
+_KEY_FILL_SIDE = (
+    ([-0.3, -0.4, -1.0], 0.75),
+    ([0.4, 0.3, 1.0], 0.5),
+    ([1.0, -0.6, -0.2], 0.35),
+)
+_ROOM_FILLS = (([-1.0, 0.5, -0.1], 0.45), ([0.2, 1.0, 0.1], 0.4), ([-0.1, -1.0, 0.1], 0.3))
+"""More side lights with a room, so that every wall is lit (the walls face all ways)."""
+
+
+def _default_lights(room: bool = False) -> list[LightParameter]:
+    """Fixed world-frame lights: a key light from above, a fill from below, a side light
+    (and three more side lights when a room is rendered).
 
     Fixed lights make the object's appearance independent of the view (Lambertian
     materials), which is what a radiance field learns most easily.
     """
     lights = []
-    for direction, intensity in (
-        ([-0.3, -0.4, -1.0], 0.75),
-        ([0.4, 0.3, 1.0], 0.5),
-        ([1.0, -0.6, -0.2], 0.35),
-    ):
+    for direction, intensity in _KEY_FILL_SIDE + (_ROOM_FILLS if room else ()):
         light = LightParameter()
         light.type = "directional"
         light.frame = "world"
@@ -151,7 +157,7 @@ class CaptureRig:
         scene_graph.set_name("scene_graph")
         params = RenderEngineVtkParams()
         params.default_clear_color = np.asarray(background, float)[:3]
-        params.lights = _default_lights()
+        params.lights = _default_lights(room=bool(background_meshes))
         scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(params))
         source_id = scene_graph.RegisterSource("captured_object")
         instance = GeometryInstance(RigidTransform(), Mesh(str(mesh_path)), "object")
