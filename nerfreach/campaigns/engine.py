@@ -16,6 +16,7 @@ preferring runs whose scene that actor has already resolved.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import socket
@@ -201,6 +202,8 @@ def evaluate(
             "actuation_error_scales": campaign.actuation_error_scales,
             "estimation_error_scales": campaign.estimation_error_scales,
             "variants": campaign.variants,
+            "duration_s": campaign.duration_s,
+            "groups": [dataclasses.asdict(group) for group in campaign.groups],
         },
     )
     if interrupted and progress:
