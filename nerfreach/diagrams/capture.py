@@ -229,25 +229,31 @@ class CaptureRig:
         """The diagram's Graphviz text."""
         return self._diagram.GetGraphvizString(max_depth=1)
 
-    def render(self, index: int) -> RenderedView:
-        """Renders camera ``index``: colour, depth (0 = nothing hit) and labels."""
+    def render(self, index: int, depth: bool = True) -> RenderedView:
+        """Renders camera ``index``: colour, depth (0 = nothing hit; all 0 when ``depth`` is
+        false, which skips the depth render) and labels."""
         sensor = self._sensors[index]
         sensor_context = sensor.GetMyContextFromRoot(self._context)
         try:
             color_image = sensor.color_image_output_port().Eval(sensor_context)
-            depth_image = sensor.depth_image_32F_output_port().Eval(sensor_context)
             label_image = sensor.label_image_output_port().Eval(sensor_context)
+            depth_image = (
+                sensor.depth_image_32F_output_port().Eval(sensor_context) if depth else None
+            )
         except RuntimeError as error:
             first_line = str(error).strip().splitlines()[0] if str(error).strip() else "error"
             raise NerfreachError(
                 f"capture: rendering camera {index} failed: {first_line}"
             ) from None
         rgba = np.array(color_image.data, copy=True)
-        depth = np.array(depth_image.data, dtype=np.float32)[..., 0]
         label = np.array(label_image.data)[..., 0]
-        depth = np.where(np.isfinite(depth) & (label == OBJECT_LABEL), depth, 0.0)
+        if depth_image is None:
+            z = np.zeros(label.shape, np.float32)
+        else:
+            z = np.array(depth_image.data, dtype=np.float32)[..., 0]
+            z = np.where(np.isfinite(z) & (label == OBJECT_LABEL), z, 0.0)
         return RenderedView(
-            rgba=rgba.astype(np.uint8), depth=depth.astype(np.float32), label=label.astype(np.int16)
+            rgba=rgba.astype(np.uint8), depth=z.astype(np.float32), label=label.astype(np.int16)
         )
 
 
@@ -500,10 +506,12 @@ def capture_dataset_at_poses(
     render_width, render_height, render_cx, render_cy = width, height, cx, cy
     warp = None
     render_focal_x, render_focal_y = focal_x, focal_y
+    s = 1
     if distorted:
-        # Render a pinhole image SUPERSAMPLE times finer, so that resampling it moves an edge
-        # by at most 1 / (2 SUPERSAMPLE) of a pixel.
-        s = _DISTORTION_SUPERSAMPLE
+        # With alpha (labels) to resample: render a pinhole image SUPERSAMPLE times finer, so
+        # that resampling it moves an edge by at most 1 / (2 SUPERSAMPLE) of a pixel. Colour
+        # alone (the room) is resampled bilinearly from a pinhole image of the same scale.
+        s = 1 if in_room else _DISTORTION_SUPERSAMPLE
         warp = distortion_warp(width, height, focal_x, focal_y, cx, cy, camera_model, coefficients)
         render_width, render_height = s * warp["pinhole_width"], s * warp["pinhole_height"]
         render_cx, render_cy = s * warp["pinhole_cx"], s * warp["pinhole_cy"]
@@ -544,12 +552,13 @@ def capture_dataset_at_poses(
         for index in tqdm(
             range(len(poses)), desc="capture", unit="view", disable=not progress, leave=False
         ):
-            view = rig.render(index)
+            view = rig.render(index, depth=not in_room)
             rgba, label, depth = view.rgba, view.label, view.depth
             if warp is not None:
-                # A [1 2 1] / 4 filter first: a pixel's colour averages its footprint.
-                tent = np.array([0.25, 0.5, 0.25], np.float32)
-                smooth = cv2.sepFilter2D(rgba.astype(np.float32), -1, tent, tent)
+                smooth = rgba.astype(np.float32)
+                if s > 1:  # supersampled: a pixel's colour averages its footprint
+                    tent = np.array([0.25, 0.5, 0.25], np.float32)
+                    smooth = cv2.sepFilter2D(smooth, -1, tent, tent)
                 rgba = cv2.remap(
                     smooth, warp["map_x"], warp["map_y"], cv2.INTER_LINEAR, cv2.BORDER_REPLICATE
                 )

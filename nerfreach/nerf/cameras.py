@@ -67,17 +67,31 @@ def _check_model(model: str) -> str:
 
 
 def _radial_tangential(
-    x: np.ndarray, y: np.ndarray, k: np.ndarray, rational: bool
-) -> tuple[np.ndarray, np.ndarray]:
+    x: np.ndarray, y: np.ndarray, k: np.ndarray, rational: bool, jacobian: bool = False
+):
+    """Distorted (x_d, y_d); with ``jacobian`` also d(x_d, y_d)/d(x, y) as (j11, j12, j21, j22)."""
     r2 = x * x + y * y
     k1, k2, k3, k4, k5, k6, p1, p2 = k
     if rational:
-        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        numerator = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        denominator = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+        radial = numerator / denominator
     else:
         radial = 1 + r2 * (k1 + r2 * (k2 + r2 * (k3 + r2 * k4)))
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return xd, yd
+    if not jacobian:
+        return xd, yd
+    if rational:
+        d_numerator = k1 + r2 * (2 * k2 + r2 * 3 * k3)
+        d_denominator = k4 + r2 * (2 * k5 + r2 * 3 * k6)
+        d_radial = (d_numerator * denominator - numerator * d_denominator) / denominator**2
+    else:
+        d_radial = k1 + r2 * (2 * k2 + r2 * (3 * k3 + r2 * 4 * k4))
+    cross = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
+    j11 = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x
+    j22 = radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x
+    return xd, yd, (j11, cross, cross, j22)
 
 
 def distort(model: str, coefficients, x: np.ndarray, y: np.ndarray):
@@ -127,17 +141,14 @@ def undistort(model: str, coefficients, xd: np.ndarray, yd: np.ndarray):
         return xd * scale, yd * scale
     rational = model == "FULL_OPENCV"
     x, y = xd.copy(), yd.copy()
-    step = 1e-6
     for _ in range(_NEWTON_ITERATIONS):
-        fx_, fy_ = _radial_tangential(x, y, k, rational)
-        # Jacobian by central differences (exact to ~1e-10 for these polynomials).
-        ax, ay = _radial_tangential(x + step, y, k, rational)
-        bx, by = _radial_tangential(x - step, y, k, rational)
-        cx_, cy_ = _radial_tangential(x, y + step, k, rational)
-        dx_, dy_ = _radial_tangential(x, y - step, k, rational)
-        j11, j21 = (ax - bx) / (2 * step), (ay - by) / (2 * step)
-        j12, j22 = (cx_ - dx_) / (2 * step), (cy_ - dy_) / (2 * step)
+        fx_, fy_, (j11, j12, j21, j22) = _radial_tangential(x, y, k, rational, jacobian=True)
         ex, ey = fx_ - xd, fy_ - yd
+        if (
+            float(np.max(np.abs(ex), initial=0.0)) < 1e-14
+            and float(np.max(np.abs(ey), initial=0.0)) < 1e-14
+        ):
+            break
         determinant = j11 * j22 - j12 * j21
         determinant = np.where(np.abs(determinant) < 1e-12, 1e-12, determinant)
         x = x - (j22 * ex - j12 * ey) / determinant
