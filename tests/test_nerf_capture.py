@@ -300,11 +300,11 @@ def test_a_crash_mid_capture_leaves_no_dataset(tmp_path, quadrotor_obj, monkeypa
     calls = {"count": 0}
     original = rig_module.CaptureRig.render
 
-    def failing_render(self, index):
+    def failing_render(self, index, **options):
         calls["count"] += 1
         if calls["count"] == 3:
             raise KeyboardInterrupt
-        return original(self, index)
+        return original(self, index, **options)
 
     monkeypatch.setattr(rig_module.CaptureRig, "render", failing_render)
     out = tmp_path / "ds"
