@@ -15,7 +15,13 @@ groups:
   # The hard scenes, in both modes (the corridor mode follows a route through them), with
   # the ablation and the open-loop baseline; ten seeds each (the seed draws W and E0, and
   # the clutter scenes' obstacles).
-  - scenarios: [forest, window, slalom, bugtrap, maze, clutter100, clutter1000, noroute]
+  - scenarios: [forest, window, slalom, bugtrap, maze, clutter100, noroute]
     seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+    modes: [facets, corridor]
+    variants: [default, no_tube, gcs_open_loop]
+  # 1000 obstacles: a facets-mode run takes minutes (its rows grow with the obstacles, the
+  # corridor's do not), so three seeds.
+  - scenarios: [clutter1000]
+    seeds: [0, 1, 2]
     modes: [facets, corridor]
     variants: [default, no_tube, gcs_open_loop]
