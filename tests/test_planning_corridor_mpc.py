@@ -223,3 +223,37 @@ def test_region_assignment_switches_only_inside_both_regions(corridor_scene):
             corridor_scene.goal,
             [],
         ).set_corridor(type("Fake", (), {"regions": ("box",), "status": "ok"})())
+
+
+def test_dropped_region_rows_hold_on_every_reachable_path():
+    """``reachable_rows`` drops only rows that hold all over the reachable boxes: every row
+    it drops holds (tightened) at all 8 corners of segment k's box ``p_0 ± (k+1) h v`` (a
+    linear function's minimum over a box is at a corner) and along random speed-bounded
+    paths; the rows kept include every row that some corner violates."""
+    from nerfreach.planning.constraints import TickRows
+    from nerfreach.planning.region_rows import reachable_rows
+
+    rng = np.random.default_rng(3)
+    N, R, h, v, tight = 6, 5, 0.1, 2.0, 0.01
+    normals = rng.normal(size=(N, R, 3))
+    normals /= np.linalg.norm(normals, axis=2, keepdims=True)
+    position = rng.uniform(-1, 1, 3)
+    offsets = normals @ position - rng.uniform(-0.2, 1.5, (N, R))
+    keys = np.arange(N * R).reshape(N, R)
+    keys[:, -1] = -1  # a padding row stays inactive
+    rows = TickRows(normals, offsets, keys)
+    live = reachable_rows(rows, position, v, h, tight)
+    assert not live[:, -1].any()
+    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T
+    paths = np.cumsum(rng.uniform(-v, v, (200, N, 3)) * h, axis=1) + position  # p_1..p_N
+    paths = np.concatenate([np.broadcast_to(position, (200, 1, 3)), paths], axis=1)
+    for k in range(N):
+        box = position + corners * (k + 1) * h * v
+        for r in range(R - 1):
+            lowest = float((box @ normals[k, r]).min())
+            violated = lowest < offsets[k, r] + tight
+            assert live[k, r] == violated
+            if not live[k, r]:
+                ends = paths[:, k : k + 2] @ normals[k, r]
+                assert np.all(ends >= offsets[k, r] + tight)
+    assert 0 < live[:, :-1].sum() < N * (R - 1)  # the case drops some rows and keeps some

@@ -78,7 +78,7 @@ from nerfreach.planning.hold import HoldEnvelope, check_hold_saturation, hold_en
 from nerfreach.planning.osqp_workspace import QpAnswer
 from nerfreach.planning.plan_check import check_answer
 from nerfreach.planning.program import MpcProgram, QpMatrices
-from nerfreach.planning.region_rows import RegionRows
+from nerfreach.planning.region_rows import RegionRows, reachable_rows
 from nerfreach.planning.rollout import rollout, shift_plan
 from nerfreach.planning.separation import InflatedObstacles
 from nerfreach.planning.settings import MpcSettings, Plan
@@ -607,13 +607,19 @@ class MpcProblem:
         would spend its iterations finding that out)."""
         s = self._settings
         program = self._program
+        live = None
         if program.num_separation_rows:
-            program.set_tick(rows.coefficients(), rows.lower_bounds(s.constraint_tightening), state)
+            lower = rows.lower_bounds(s.constraint_tightening)
+            if self._corridor_mode:
+                speed = max(float(np.max(np.abs(state[3:]))), s.max_speed)
+                live = reachable_rows(rows, state[:3], speed, s.time_step, s.constraint_tightening)
+                lower[~np.repeat(live.T, 2, axis=1).ravel()] = -np.inf
+            program.set_tick(rows.coefficients(), lower, state)
         else:
             program.set_tick(None, None, state)
         arena = (self._arena_A, self._arena_limits)
         inputs_index = program.variable_indices("u")
-        answer = program.solve(guess, self._shifted_duals(time, rows))
+        answer = program.solve(guess, self._shifted_duals(time, rows, live))
         iterations = max(answer.iterations, 0)
         outcome, status = check_answer(answer, state, s, inputs_index, arena, rows)
         if (
@@ -654,6 +660,7 @@ class MpcProblem:
         speed = max(0.0, float(state[3:] @ ahead) / norm) if norm > 0 else 0.0
         speed = min(speed, s.max_speed)
         accel = 0.5 * s.nominal_acceleration
+        arcs = np.empty(N)
         for k in range(N):
             remaining, time_left = end - arc, (N - k) * h
             if speed * speed / (2 * accel) >= remaining or speed / accel >= time_left - h:
@@ -662,7 +669,12 @@ class MpcProblem:
                 new_speed = min(speed + accel * h, s.max_speed)
             arc = min(arc + 0.5 * h * (speed + new_speed), end)
             speed = new_speed
-            positions[k + 1] = route.point_at(arc)
+            arcs[k] = arc
+        # route.point_at for every step in one interpolation per axis.
+        arcs = np.clip(arcs, 0.0, length)
+        waypoints, knots = route.waypoints, route.arc_lengths
+        for d in range(3):
+            positions[1:, d] = np.interp(arcs, knots, waypoints[:, d])
         return positions
 
     def _first_region(self, time: float) -> int | None:
@@ -691,9 +703,11 @@ class MpcProblem:
             return None
         return np.asarray(route.point_at(min(self._route_progress + self._lookahead, covered)))
 
-    def _shifted_duals(self, time: float, rows: TickRows) -> np.ndarray | None:
+    def _shifted_duals(
+        self, time: float, rows: TickRows, live: np.ndarray | None = None
+    ) -> np.ndarray | None:
         """The last solve's duals moved to ``time``; a separation row's dual is kept only
-        where the same row (same key) is imposed again."""
+        where the same row (same key) is imposed again (and, with ``live``, not dropped)."""
         if self._previous_duals is None:
             return None
         N = self._horizon
@@ -708,5 +722,7 @@ class MpcProblem:
             moved = np.full_like(old_keys, -2)
             moved[: N - shift] = old_keys[shift:]
             keep = (moved == rows.keys) & (rows.keys >= 0)  # (N, R)
+            if live is not None:
+                keep &= live
             shifted[self._program.separation_row_indices()] *= np.repeat(keep.T, 2, axis=1).ravel()
         return shifted

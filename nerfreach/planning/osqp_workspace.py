@@ -104,6 +104,11 @@ def program_costs(prog: MathematicalProgram) -> tuple[sp.csc_matrix, np.ndarray,
 def osqp_options(settings: MpcSettings) -> dict[str, float | int]:
     """The OSQP options of ``settings`` (base options, tolerances, then ``solver_options``)."""
     options: dict[str, float | int] = dict(_OSQP_BASE_OPTIONS)
+    if settings.mode == "corridor":
+        # Corridor ticks take about 100 iterations (the region rows change with σ): a longer
+        # interval halves the rho updates (each a refactorization) and shortens the slowest
+        # solves (clutter1000, seeds 0-2: p99 iterations 455-1008 -> 400-620).
+        options["adaptive_rho_interval"] = 100
     options["eps_abs"] = float(settings.solver_tolerance)
     options["eps_rel"] = float(settings.solver_tolerance)
     options["max_iter"] = int(settings.max_iterations)

@@ -43,7 +43,27 @@ from nerfreach.planning.constraints import TickRows, TubeSupport, unit_halfspace
 
 __all__ = [
     "RegionRows",
+    "reachable_rows",
 ]
+
+
+def reachable_rows(
+    rows: TickRows, position: np.ndarray, speed: float, time_step: float, tightening: float
+) -> np.ndarray:
+    """``(N, R)`` bool: the imposed rows that some point the QP can reach may violate.
+
+    Segment k's ends ``p_k, p_{k+1}`` lie in the box ``p_0 ± (k+1) h v`` with ``v =
+    max(|v̂_0|∞, v_max)`` = ``speed`` (the QP bounds v_1..v_{N−1} by v_max, and the exact
+    dynamics move p by ``h (v_k + v_{k+1})/2`` per step). A row ``a^T p >= offset`` whose
+    half-space, tightened, holds that whole box (``a^T p_0 − ||a||_1 r_k >= offset +
+    tightening``) is inactive at every feasible point, so the QP may drop it (``−inf``)
+    without changing its solutions. Only the QP drops it: the exact plan check keeps every
+    row."""
+    N = rows.keys.shape[0]
+    radius = time_step * float(speed) * np.arange(1, N + 1)  # (N,)
+    lowest = rows.normals @ np.asarray(position, dtype=float)  # (N, R)
+    lowest -= np.abs(rows.normals).sum(axis=2) * radius[:, None]
+    return rows.active & (lowest < rows.offsets + tightening)
 
 
 class RegionRows:
