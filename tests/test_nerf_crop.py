@@ -152,3 +152,53 @@ def test_automatic_crop_finds_the_object_and_removes_its_support():
     pad = ExtractConfig().crop_padding_voxels * voxel + 2 * voxel
     assert np.all(upper[:2] <= np.array([0.12, 0.08]) + pad)
     assert np.all(lower[:2] >= -np.array([0.12, 0.08]) - pad)
+
+
+def test_cli_extract_rejects_a_flat_crop_box_before_loading(tmp_path, capsys):
+    status = main(
+        ["extract", str(tmp_path), "--out", str(tmp_path / "o"), "--crop", "0,0,0,0,0,0,1,1,0"]
+    )
+    error = capsys.readouterr().err.strip()
+    assert status == 2 and len(error.splitlines()) == 1 and "crop scale" in error
+
+
+@pytest.mark.slow
+def test_room_capture_trains_and_the_default_crop_holds_the_object(tmp_path):
+    """A small room capture (no alpha, no depth) with a reduced budget: the background grid
+    carries the room, the automatic crop keeps the object and drops most of the scene box.
+    At this budget the field stays below the PSNR threshold (32 px, 240 steps), so the hull
+    covers most but not all of the box, and the run must say that it failed."""
+    from nerf_box import BOX_LOWER, BOX_UPPER, box_mesh, room_dataset
+
+    from nerfreach.nerf.config import TrainerConfig
+    from nerfreach.nerf.extract import extract_object
+    from nerfreach.nerf.trainer import train_model
+
+    torch.set_num_threads(1)
+    config = TrainerConfig(
+        iterations=240,
+        rays_per_batch=1024,
+        growth_iterations=(80,),
+        occupancy_update_iterations=(80, 160),
+        checkpoint_every=10_000,
+        background_resolution=32,
+        background_samples=24,
+        field=FieldConfig(num_voxels_initial=24**3, num_voxels_final=40**3, feature_channels=6),
+    )
+    trained = train_model(
+        room_dataset(views=14, size=32), tmp_path / "m", config=config, progress=False
+    )
+    assert trained["background_model"] == "grid" and trained["has_alpha"] is False
+    box_mesh().export(tmp_path / "box.obj")
+    summary = extract_object(tmp_path / "m", tmp_path / "o", ground_truth=tmp_path / "box.obj")
+    crop = parse_crop(str(tmp_path / "o" / "metrics.json"))
+    assert summary["crop"]["method"].startswith("automatic")
+    corners = np.array(np.meshgrid(*zip(BOX_LOWER, BOX_UPPER, strict=True), indexing="ij"))
+    voxel = summary["voxel_m"]  # the reduced field's resolution
+    assert crop.in_box(corners.reshape(3, -1).T, tol=voxel).all()
+    scene = np.prod(np.subtract(trained["scene_upper"], trained["scene_lower"]))
+    assert np.prod(crop.scale) < 0.8 * scene
+    assert summary["coverage"] >= 0.9
+    assert trained["failed"] == (trained["held_out_psnr"] < config.min_held_out_psnr)
+    if trained["failed"]:
+        assert summary["failed"] and any("FAILED MODEL" in flag for flag in summary["flags"])

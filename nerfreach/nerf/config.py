@@ -209,5 +209,5 @@ class ExtractConfig:
     plane_min_fraction: float = 0.2
     """Automatic crop: a plane is a support (floor, table, wall) when it holds at least this
     fraction of the matter and its inliers spread beyond the rest (a slab, not a face)."""
-    crop_padding_voxels: float = 2.0
+    crop_padding_voxels: float = 3.0
     """Automatic crop: the box around the kept component is padded by this many voxels."""

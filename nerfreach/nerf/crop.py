@@ -11,9 +11,10 @@ The default crop (:func:`automatic_crop`):
 - images without: the matter of the field (grid nodes of high opacity) inside every training
   camera's frustum (the region all cameras look at); up to two supporting planes (floor,
   table, wall) found with open3d's ``segment_plane`` and removed with what lies behind them
-  (a plane counts as a support when it holds enough of the matter and spreads beyond the
-  rest of it: a slab, not one face of the object); then the largest connected component of
-  what is left, boxed with a small padding. The removed planes are part of the crop: points
+  (a plane counts as a support when it holds enough of the matter, has nearly all the rest
+  on one side, and spreads beyond that rest: a slab, not one face of the object); then the
+  largest connected component of what is left (26-connected grid nodes), boxed with a
+  small padding. The removed planes are part of the crop: points
   behind them are dropped, and the object is completed down to its support.
 """
 
@@ -203,7 +204,8 @@ def _find_support(points: np.ndarray, distance: float, config: ExtractConfig):
         normal, offset = -normal, -offset
         signed = -signed
     above = rest[signed > distance]
-    if len(above) < 10:
+    behind = np.count_nonzero(signed < -distance)
+    if len(above) < 10 or behind > 0.1 * len(above):  # a plane through the matter, no support
         return None
     plane_area = _robust_area(_in_plane_extent(points[inliers], normal))
     rest_area = _robust_area(_in_plane_extent(points[above], normal))
