@@ -179,6 +179,9 @@ def main() -> None:
         help="packaged scenarios for the tick figures of their own mode",
     )
     parser.add_argument("--scene-ticks", type=int, default=200)
+    parser.add_argument(
+        "--scene-seeds", type=int, default=1, help="scene seeds 0..K-1, pooled per scene"
+    )
     args = parser.parse_args()
     base = MpcSettings(horizon=20, time_step=0.1)
     print(f"MPC tick, horizon {base.horizon}, 10 cuboids, {args.seeds} seeds x {args.ticks}")
@@ -225,13 +228,20 @@ def main() -> None:
         reached = ", ".join("-" if r is None else f"{r:.1f}" for r in merged["reached"])
         print(f"  goal reached at (s, per seed): {reached}")
     for name in args.scenes:
-        result = scene_run(name, args.scene_ticks)
-        label = f"{name}: {result['obstacles']} obstacles, mode {result['mode']}"
-        if result["mode"] == "corridor":
-            label += f", route + corridor {result['corridor_s']:.2f} s"
+        runs = [scene_run(name, args.scene_ticks, seed) for seed in range(args.scene_seeds)]
+        result = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "iterations")}
+        for key in ("refined", "fallbacks"):
+            result[key] = sum(r[key] for r in runs)
+        first = runs[0]
+        label = f"{name}: {first['obstacles']} obstacles, mode {first['mode']}"
+        if first["mode"] == "corridor":
+            build = ", ".join(f"{r['corridor_s']:.2f}" for r in runs)
+            label += f", route + corridor {build} s"
+        label += f", seeds 0-{len(runs) - 1}"
         print_figures(label, result)
-        reached = "-" if result["reached"] is None else f"{result['reached']:.1f} s"
-        print(f"  goal reached at {reached}  (load average {os.getloadavg()[0]:.2f})")
+        reached = ", ".join("-" if r["reached"] is None else f"{r['reached']:.1f}" for r in runs)
+        load = os.getloadavg()[0]
+        print(f"  goal reached at (s, per seed): {reached}  (load average {load:.2f})")
     if args.s1_seeds > 0:
         s1_speed(args.s1_seeds)
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
