@@ -27,18 +27,8 @@ def test_window_scene_has_a_route_at_the_default_resolution():
     assert route.status == "found"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="plan_route reports status 'no route' when the grid would exceed max_nodes "
-    "(detail: 'exceeds max_nodes'), although it never searched and a route exists; "
-    "a finer route_resolution (e.g. 0.01 in a 5 m scene) turns a solvable scene into a "
-    "false 'no route' in metrics.json",
-)
 def test_grid_over_max_nodes_is_not_reported_as_no_route():
     free_arena, wall, goal = _window_scene()
     settings = RouteSettings(resolution=0.01)  # 19.3 M nodes > max_nodes = 3 M
-    try:
-        route = plan_route(free_arena, wall, np.array([0.5, 0, 0]), goal, settings)
-    except NerfreachError:
-        return  # refusing the setting with a message is an honest answer too
-    assert route.status != "no route", route.detail
+    with pytest.raises(NerfreachError, match="^route_resolution: .* exceeds"):
+        plan_route(free_arena, wall, np.array([0.5, 0, 0]), goal, settings)

@@ -705,7 +705,15 @@ def plan_route(
         lower, upper = _free_arena_box(free_arena, r)
         nodes = float(np.prod(np.floor(np.maximum(upper - lower, 0) / spacing) + 1))
         if nodes > settings.max_nodes:
-            detail = f"grid of {nodes:.0f} nodes at h={spacing:g} m exceeds max_nodes"
+            if level == 0:  # nothing searched: a setting to change, not an answer
+                raise NerfreachError(
+                    f"route_resolution: a grid of {nodes:.0f} nodes at {spacing:g} m exceeds "
+                    f"RouteSettings.max_nodes = {settings.max_nodes}; expected a coarser "
+                    "resolution for this arena"
+                )
+            # Refinement stops here; the coarser level's answer stands.
+            detail = f"{detail}; refinement to h={spacing:g} m exceeds max_nodes"
+            spacing *= 2.0
             break
         grid = _build_grid(free_arena, exact, spacing, r, settings.preferred_clearance)
         if grid is None:
