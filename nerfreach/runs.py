@@ -87,6 +87,11 @@ class CorridorMetrics:
 
     route_status: str
     """The current route's status ("found", "no route", ...)."""
+    route_detail: str
+    """Why the route search ended as it did (grid spacing, what was not connected)."""
+    corridor_status: str
+    """The corridor's status: "ok", "corridor incomplete" (the regions stop short of the
+    route's end, e.g. under the region budget) or the route's status."""
     route_ms: float
     """Wall time of the first route search (ms)."""
     corridor_regions: int
@@ -277,6 +282,8 @@ def run_navigation(
             metrics,
             corridor=CorridorMetrics(
                 route_status=str(route.status),
+                route_detail=str(route.detail),
+                corridor_status=str(corridor.status),
                 route_ms=float(first.route_ms),
                 corridor_regions=len(corridor.regions),
                 corridor_ms=float(first.corridor_ms),

@@ -228,12 +228,15 @@ def test_corridor_mode_reaches_the_goal_of_a_hard_scene(name, duration_s):
     assert metrics.final_goal_distance_m <= resolved.goal_tolerance_m
     assert metrics.mode == "corridor" and metrics.corridor is not None
     assert metrics.corridor.route_status == "found" and metrics.corridor.corridor_regions >= 2
+    assert metrics.corridor.corridor_status == "ok"
     assert metrics.guarantee_from_tick == 0
 
 
 def test_no_route_scene_ends_with_its_status_holding_without_collision():
     resolved, metrics = _corridor_run("noroute", 4.0)
     assert metrics.corridor.route_status == "no route"
+    assert metrics.corridor.corridor_status == "no route"
+    assert "not connected" in metrics.corridor.route_detail
     assert metrics.corridor.corridor_regions == 0
     assert metrics.collisions == 0 and metrics.arena_violations == 0
     assert not metrics.goal_reached
