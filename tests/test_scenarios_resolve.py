@@ -261,3 +261,15 @@ def test_mpc_settings_follow_the_scenario(tmp_path):
         0.5,
         0.2,
     )
+
+
+def test_dynamics_outside_the_guarantee_are_refused_in_yaml_terms(tmp_path):
+    """Error boxes under which the fallback's hold could saturate (issue 8, hole 1) are refused
+    when the scenario is resolved, naming the scenario's own keys."""
+    message = resolve_error(
+        tmp_path,
+        BASE + "dynamics: {max_acceleration: 1.0, actuation_error: 0.3, "
+        "estimation_error_position: 0.05, estimation_error_velocity: 0.05}\n",
+    )
+    assert "hold can saturate" in message
+    assert "dynamics.actuation_error=0.3" in message and "MpcSettings" not in message

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -198,7 +199,10 @@ class ResolvedScenario:
             "mode": self.mpc.mode,
         }
         accepted = {item.name for item in dataclasses.fields(MpcSettings)}
-        return MpcSettings(**{key: value for key, value in values.items() if key in accepted})
+        try:
+            return MpcSettings(**{key: value for key, value in values.items() if key in accepted})
+        except NerfreachError as error:
+            raise NerfreachError(f"{_origin(self.scenario)}: {_yaml_names(str(error))}") from None
 
     def scene_dict(self) -> dict:
         """JSON-ready scene: arena, body, goal and obstacles as {A, b, vertices}, plus labels."""
@@ -212,6 +216,28 @@ class ResolvedScenario:
             "obstacle_labels": list(self.obstacle_labels),
             "start_state": self.start_state.tolist(),
         }
+
+
+_SETTINGS_TO_YAML = {
+    "max_acceleration": "dynamics.max_acceleration",
+    "max_speed": "dynamics.max_speed",
+    "actuation_error": "dynamics.actuation_error",
+    "estimation_error_position": "dynamics.estimation_error_position",
+    "estimation_error_velocity": "dynamics.estimation_error_velocity",
+    "horizon": "mpc.horizon",
+    "time_step": "mpc.control_period_s",
+}
+"""MpcSettings field names and the scenario keys they are read from."""
+
+
+def _yaml_names(message: str) -> str:
+    """``message`` with MpcSettings field names replaced by the scenario's YAML keys."""
+    message = message.removeprefix("MpcSettings: ").replace("MpcSettings.", "")
+    return re.sub(
+        r"\b(" + "|".join(_SETTINGS_TO_YAML) + r")\b",
+        lambda match: _SETTINGS_TO_YAML[match.group(1)],
+        message,
+    )
 
 
 def _origin(scenario: Scenario) -> str:
@@ -578,7 +604,7 @@ def resolve_scenario(scenario: Scenario) -> ResolvedScenario:
     start_state.setflags(write=False)
     free_lower.setflags(write=False)
     free_upper.setflags(write=False)
-    return ResolvedScenario(
+    resolved = ResolvedScenario(
         scenario=scenario,
         arena=arena,
         body=body,
@@ -591,3 +617,5 @@ def resolve_scenario(scenario: Scenario) -> ResolvedScenario:
         dynamics=scenario.dynamics,
         mpc=scenario.mpc,
     )
+    resolved.mpc_settings()  # settings outside the guarantee are refused here, in YAML terms
+    return resolved
