@@ -202,7 +202,9 @@ class ResolvedScenario:
         try:
             return MpcSettings(**{key: value for key, value in values.items() if key in accepted})
         except NerfreachError as error:
-            raise NerfreachError(f"{_origin(self.scenario)}: {_yaml_names(str(error))}") from None
+            scenario = getattr(self, "scenario", None)  # campaigns pass a lighter stand-in
+            where = _origin(scenario) if scenario is not None else "scenario"
+            raise NerfreachError(f"{where}: {_yaml_names(str(error))}") from None
 
     def scene_dict(self) -> dict:
         """JSON-ready scene: arena, body, goal and obstacles as {A, b, vertices}, plus labels."""

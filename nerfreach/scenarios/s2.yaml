@@ -33,7 +33,9 @@ dynamics:
   actuation_error: 0.05
   estimation_error_position: 0.01
   estimation_error_velocity: 0.01
+# The paper's form of the MPC: one separating facet per obstacle and step (DESIGN §6).
 mpc:
+  mode: facets
   horizon: 20
   control_period_s: 0.1
   goal_weight: 10.0

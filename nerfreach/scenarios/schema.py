@@ -263,11 +263,12 @@ class MpcSpec:
     input_weight: float = 0.05
     """Weight of the input effort sum ||u_k||^2 (>= 0)."""
 
-    mode: str = "facets"
-    """The MPC's obstacle constraints (``nerfreach.planning.MPC_MODES``): "facets" (the
-    paper's form, one separating facet per obstacle and step) or "corridor" (DESIGN §6b: a
-    route through the free C-space, convex Iris regions along it, and per step the rows of
-    one region shrunk by the error tube; the rows do not grow with the obstacle count)."""
+    mode: str = "corridor"
+    """The MPC's obstacle constraints (``nerfreach.planning.MPC_MODES``): "corridor" (the
+    default; DESIGN §6b: a route through the free C-space, convex Iris regions along it, and
+    per step the rows of one region shrunk by the error tube; the rows do not grow with the
+    obstacle count) or "facets" (the paper's form, one separating facet per obstacle and
+    step; a local method that stalls in front of pillars and windows, see the README)."""
 
     route_resolution: float = 0.1
     """Corridor mode: grid spacing of the route search, metres (> 0). A C-space passage of
