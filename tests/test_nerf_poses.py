@@ -79,8 +79,16 @@ def room_photos(tmp_path_factory):
     distance = camera_distance(radius, field_of_view)
     focal = focal_length_for(width, height, field_of_view)
     transforms = capture_dataset_at_poses(
-        mesh, folder / "capture", orbit_poses(30, centre, distance, (10.0, 50.0)), width, height, focal,
-        focal, near=0.02, far=10.0 * distance, background="room",
+        mesh,
+        folder / "capture",
+        orbit_poses(30, centre, distance, (10.0, 50.0)),
+        width,
+        height,
+        focal,
+        focal,
+        near=0.02,
+        far=10.0 * distance,
+        background="room",
         room=(centre, np.asarray(ROOM_SIZE_FACTOR) * distance), progress=False,
     )  # fmt: skip
     return transforms, distance

@@ -221,7 +221,7 @@ def _face_colours(mesh: trimesh.Trimesh) -> np.ndarray:
             colours = np.asarray(visual.face_colors, dtype=np.uint8)
             if colours.shape == (count, 4):
                 return colours
-    except Exception:  # noqa: BLE001 - a visual trimesh cannot convert: fall back to grey
+    except Exception:
         pass
     return np.tile(np.array([178, 178, 178, 255], np.uint8), (count, 1))
 
@@ -311,7 +311,7 @@ def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
         raise NerfreachError(f"mesh file {path} does not exist")
     try:
         loaded = trimesh.load(str(path), process=False)
-    except Exception as error:  # noqa: BLE001 - trimesh raises many types for bad files
+    except Exception as error:
         message = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise NerfreachError(f"mesh file {path} could not be read: {message}") from None
     if isinstance(loaded, trimesh.Scene):
