@@ -450,7 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "campaign",
         type=Path,
-        help="campaign YAML file, or a packaged campaign's name: paper, quick, readme",
+        help="campaign YAML file, or a packaged campaign's name: ablation, paper, quick, readme",
     )
     evaluate.add_argument("--out", type=Path, required=True, help="results folder to write")
     evaluate.add_argument(

@@ -273,3 +273,16 @@ def test_dynamics_outside_the_guarantee_are_refused_in_yaml_terms(tmp_path):
     )
     assert "hold can saturate" in message
     assert "dynamics.actuation_error=0.3" in message and "MpcSettings" not in message
+
+
+def test_a_softer_hold_admits_larger_error_boxes(tmp_path):
+    """mpc.hold_stiffness reaches the planner: the same boxes refused with the default hold
+    are accepted with a softer one, and a non-positive stiffness names the field."""
+    boxes = "dynamics: {actuation_error: 0.2, estimation_error_position: 0.04}\n"
+    assert "mpc.hold_stiffness" in resolve_error(tmp_path, BASE + boxes)
+    resolved = resolve_scenario(
+        load_scenario(write(tmp_path, BASE + boxes + "mpc: {hold_stiffness: 1.0}\n"))
+    )
+    assert resolved.mpc_settings().hold_stiffness == 1.0
+    message = resolve_error(tmp_path, BASE + "mpc: {hold_stiffness: 0}\n")
+    assert "mpc.hold_stiffness" in message

@@ -53,7 +53,7 @@ and no chord margin, simulated with the real W and E0 (the ablation); "cvxpy" th
 written in CVXPY and solved with OSQP each tick; "gcs_open_loop" a GCS path through Iris
 regions, tracked open loop."""
 
-PACKAGED_CAMPAIGNS = ("paper", "quick", "readme")
+PACKAGED_CAMPAIGNS = ("ablation", "paper", "quick", "readme")
 """Names of the campaign files shipped in this package."""
 
 

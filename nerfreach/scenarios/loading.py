@@ -43,6 +43,7 @@ __all__ = ["PACKAGED_SCENARIOS", "load_scenario", "scenario_path", "validate_sce
 PACKAGED_SCENARIOS = (
     "s1",
     "s2",
+    "s2_uncertain",
     "wall",
     "forest",
     "window",
@@ -384,6 +385,7 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_scalar(scenario, "mpc.control_period_s", mpc.control_period_s, 0.0, strict=True)
     for name in ("goal_weight", "running_goal_weight", "input_weight"):
         _check_scalar(scenario, f"mpc.{name}", getattr(mpc, name), 0.0, strict=False)
+    _check_scalar(scenario, "mpc.hold_stiffness", mpc.hold_stiffness, 0.0, strict=True)
     if mpc.mode not in MPC_MODES:
         _fail(scenario, "mpc.mode", f"expected one of {', '.join(MPC_MODES)}, got {mpc.mode!r}")
     _check_scalar(scenario, "mpc.route_resolution", mpc.route_resolution, 0.0, strict=True)

@@ -196,6 +196,7 @@ class ResolvedScenario:
             "goal_weight": self.mpc.goal_weight,
             "running_goal_weight": self.mpc.running_goal_weight,
             "input_weight": self.mpc.input_weight,
+            "hold_stiffness": self.mpc.hold_stiffness,
             "mode": self.mpc.mode,
         }
         accepted = {item.name for item in dataclasses.fields(MpcSettings)}
@@ -228,6 +229,7 @@ _SETTINGS_TO_YAML = {
     "estimation_error_velocity": "dynamics.estimation_error_velocity",
     "horizon": "mpc.horizon",
     "time_step": "mpc.control_period_s",
+    "hold_stiffness": "mpc.hold_stiffness",
 }
 """MpcSettings field names and the scenario keys they are read from."""
 

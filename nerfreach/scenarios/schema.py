@@ -263,6 +263,11 @@ class MpcSpec:
     input_weight: float = 0.05
     """Weight of the input effort sum ||u_k||^2 (>= 0)."""
 
+    hold_stiffness: float = 6.0
+    """Stiffness k_p of the fallback's position hold, 1/s^2 (> 0; damping 2 sqrt(k_p)). A
+    softer hold saturates later, so it admits larger error boxes (the scenario is refused
+    when the hold could saturate), at the price of a wider hold envelope on the last step."""
+
     mode: str = "corridor"
     """The MPC's obstacle constraints (``nerfreach.planning.MPC_MODES``): "corridor" (the
     default; DESIGN §6b: a route through the free C-space, convex Iris regions along it, and
