@@ -51,6 +51,10 @@ class SamplingConfig:
     """A mask voxel stays occupied while its peak one-voxel opacity is above this."""
     carve_resolution: int = 96
     """Longest-axis resolution of the silhouette carving that bounds the scene."""
+    visible_fraction: float = 1.0
+    """Images without alpha: the scene box, the initial occupancy and the automatic crop's
+    region hold the points inside the frusta of at least this fraction of the training views
+    (below 1 where an object that fills the frame leaves some views in part)."""
 
 
 @dataclass(frozen=True)

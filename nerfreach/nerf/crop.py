@@ -8,9 +8,10 @@ Rx(roll)``, and the full side lengths; a point ``p`` is inside when
 The default crop (:func:`automatic_crop`):
 
 - images with alpha or masks: the silhouette-carved scene box (the field holds nothing else);
-- images without: the matter of the field (grid nodes of high opacity) inside every training
-  camera's frustum (the region all cameras look at); up to two supporting planes (floor,
-  table, wall) found with open3d's ``segment_plane`` and removed with what lies behind them
+- images without: the matter of the field (grid nodes of high opacity) inside the frusta of
+  most training cameras (``visible_fraction``: the region the cameras look at); up to two
+  supporting planes (floor, table, wall) found with open3d's ``segment_plane`` and removed
+  with what lies behind them
   (a plane counts as a support when it holds enough of the matter, has nearly all the rest
   on one side, and spreads beyond that rest: a slab, not one face of the object); then the
   largest connected component of what is left (26-connected grid nodes), boxed with a
@@ -148,20 +149,21 @@ def parse_crop(text: str) -> CropBox | str:
     return CropBox(center=values[:3], rotation=values[3:6], scale=values[6:])
 
 
-def _in_all_frusta(cameras, points: np.ndarray) -> np.ndarray:
+def _in_enough_frusta(cameras, points: np.ndarray, fraction: float) -> np.ndarray:
+    """(K,) bool: inside the frusta of at least ``fraction`` of the cameras."""
     from nerfreach.nerf.sampling import project_points
 
-    keep = np.ones(len(points), bool)
+    count = np.zeros(len(points), int)
     for view in range(len(cameras.fx)):
         uv, depth = project_points(cameras, view, points)
-        keep &= (
+        count += (
             (depth > 1e-6)
             & (uv[:, 0] >= 0)
             & (uv[:, 0] <= cameras.width)
             & (uv[:, 1] >= 0)
             & (uv[:, 1] <= cameras.height)
         )
-    return keep
+    return count >= fraction * len(cameras.fx)
 
 
 def _in_plane_extent(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
@@ -235,8 +237,9 @@ def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
     shape = field_.grid_shape
     matter = opacity > config.crop_density_threshold
     index = np.flatnonzero(matter)
-    index = index[_in_all_frusta(model.cameras, nodes[index])]
-    details = {"matter_nodes": int(matter.sum()), "in_all_views": int(len(index))}
+    fraction = model.config.sampling.visible_fraction if model.config is not None else 0.5
+    index = index[_in_enough_frusta(model.cameras, nodes[index], fraction)]
+    details = {"matter_nodes": int(matter.sum()), "in_enough_views": int(len(index))}
     if len(index) == 0:
         raise NerfreachError(
             f"model directory {model.model_dir}: no matter in the region all cameras see "

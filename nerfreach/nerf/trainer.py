@@ -43,7 +43,14 @@ from nerfreach.nerf.config import TrainerConfig
 from nerfreach.nerf.field import VoxelRadianceField, grid_shape_for
 from nerfreach.nerf.losses import RayBatch, training_loss
 from nerfreach.nerf.rendering import render_rays
-from nerfreach.nerf.sampling import all_camera_rays, carve_occupancy, intersect_box, scene_bounds
+from nerfreach.nerf.sampling import (
+    all_camera_rays,
+    carve_occupancy,
+    intersect_box,
+    look_at_center,
+    project_points,
+    scene_bounds,
+)
 
 CHECKPOINT_NAME = "checkpoint.pt"
 CHECKPOINT_FORMAT = "nerfreach-checkpoint-2"
@@ -224,6 +231,46 @@ def psnr_from_mse(mse: float) -> float:
     return float(-10.0 * math.log10(max(mse, 1e-12)))
 
 
+def _seen_by_enough(dataset, views: np.ndarray, points: np.ndarray, fraction: float):
+    """(K,) bool: inside the frusta (in front, within the image) of ``fraction`` of ``views``."""
+    count = np.zeros(len(points), int)
+    for view in views:
+        uv, depth = project_points(dataset, int(view), points)
+        count += (
+            (depth > 1e-6)
+            & (uv[:, 0] >= 0)
+            & (uv[:, 0] <= dataset.width)
+            & (uv[:, 1] >= 0)
+            & (uv[:, 1] <= dataset.height)
+        )
+    return count >= fraction * len(views)
+
+
+def _cell_centres(lower: np.ndarray, upper: np.ndarray, shape) -> np.ndarray:
+    cell = (upper - lower) / np.array(shape)
+    axes = [lower[i] + (np.arange(shape[i]) + 0.5) * cell[i] for i in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _visible_region(dataset, views: np.ndarray, config: TrainerConfig):
+    """Scene box and occupancy for images without alpha: what enough views see."""
+    centre = look_at_center(dataset)
+    half = float(np.linalg.norm(dataset.camera_to_world[views, :3, 3] - centre, axis=1).min())
+    lower, upper = centre - half, centre + half
+    shape = (48, 48, 48)
+    points = _cell_centres(lower, upper, shape)
+    fraction = config.sampling.visible_fraction
+    kept = points[_seen_by_enough(dataset, views, points, fraction)]
+    if len(kept) == 0:
+        raise NerfreachError(f"dataset {dataset.source}: the views share no common region")
+    cell = 2 * half / shape[0]
+    lower, upper = kept.min(axis=0) - cell, kept.max(axis=0) + cell
+    mask_shape = grid_shape_for(lower, upper, config.field.num_voxels_final // 8)
+    centres = _cell_centres(lower, upper, mask_shape)
+    occupancy = _seen_by_enough(dataset, views, centres, fraction).reshape(mask_shape)
+    return lower, upper, occupancy
+
+
 def has_alpha(images: np.ndarray) -> bool:
     """Whether RGBA images carry a silhouette (alpha or a mask): some alpha below 0.5."""
     return bool((images[..., 3] < 0.5).any())
@@ -396,12 +443,15 @@ def train_model(
             metres_per_unit = meta.get("metres_per_unit")
     else:
         torch.manual_seed(seed)
-        bounds = scene_bounds(dataset, train_views, config.sampling.carve_resolution)
-        field = VoxelRadianceField(bounds.lower, bounds.upper, config.field)
-        mask_shape = grid_shape_for(bounds.lower, bounds.upper, config.field.num_voxels_final // 8)
-        silhouette = torch.as_tensor(
-            carve_occupancy(dataset, train_views, bounds.lower, bounds.upper, mask_shape)
-        )
+        if alpha:
+            bounds = scene_bounds(dataset, train_views, config.sampling.carve_resolution)
+            lower, upper = bounds.lower, bounds.upper
+            mask_shape = grid_shape_for(lower, upper, config.field.num_voxels_final // 8)
+            carved = carve_occupancy(dataset, train_views, lower, upper, mask_shape)
+        else:
+            lower, upper, carved = _visible_region(dataset, train_views, config)
+        field = VoxelRadianceField(lower, upper, config.field)
+        silhouette = torch.as_tensor(carved)
         field.occupancy = silhouette.clone()
         field = field.to(torch_device)
         silhouette = silhouette.to(torch_device)
