@@ -59,6 +59,7 @@ def _run_cli(*args, cwd):
         ["simulate", "missing.yaml", "--out", "run"],
     ],
 )
+@pytest.mark.slow
 def test_missing_input_gives_one_line_error_naming_it(args, tmp_path):
     result = _run_cli(*args, cwd=tmp_path)
     assert result.returncode == 2, result.stderr
@@ -68,6 +69,7 @@ def test_missing_input_gives_one_line_error_naming_it(args, tmp_path):
     assert "missing" in lines[0]
 
 
+@pytest.mark.slow
 def test_simulate_accepts_a_packaged_scenario_name(tmp_path):
     result = _run_cli("simulate", "s2", "--out", "run", "--seed", "1", cwd=tmp_path)
     assert result.returncode == 0, result.stderr

@@ -44,6 +44,7 @@ def trained(tmp_path_factory, dataset):
     return out, summary
 
 
+@pytest.mark.slow
 def test_training_writes_model_folder_and_reaches_quality(trained):
     out, summary = trained
     for name in ("checkpoint.pt", "cameras.json", "train_metrics.json"):
@@ -58,6 +59,7 @@ def test_training_writes_model_folder_and_reaches_quality(trained):
     assert np.all(np.array(metrics["scene_upper"]) >= BOX_UPPER)
 
 
+@pytest.mark.slow
 def test_extraction_gives_a_covering_hull_with_modest_iou(trained, tmp_path):
     model_dir, _ = trained
     mesh_path = tmp_path / "box.obj"
@@ -102,6 +104,7 @@ def test_extraction_gives_a_covering_hull_with_modest_iou(trained, tmp_path):
     assert summary["facets"] == metrics["facets"] == hull.num_facets
 
 
+@pytest.mark.slow
 def test_facet_budget_is_respected(trained, tmp_path):
     model_dir, _ = trained
     summary = extract_object(model_dir, tmp_path / "object", max_facets=12, margin=0.0)
@@ -117,6 +120,7 @@ def trimesh_points(path):
     return read_ply(path).points
 
 
+@pytest.mark.slow
 def test_resume_continues_from_the_saved_step(dataset, tmp_path):
     direct = tmp_path / "direct"
     resumed = tmp_path / "resumed"
@@ -146,6 +150,7 @@ def test_resume_continues_from_the_saved_step(dataset, tmp_path):
         assert torch.allclose(first[key].float(), second[key].float(), atol=1e-4), key
 
 
+@pytest.mark.slow
 def test_interrupt_keeps_the_last_checkpoint_and_reraises(dataset, tmp_path, monkeypatch):
     calls = {"count": 0}
     original = trainer_module.render_rays
@@ -201,6 +206,7 @@ class _RunsCode:
         return (os.system, (f"touch {self.marker}",))
 
 
+@pytest.mark.slow
 def test_checkpoint_with_a_pickled_callable_is_refused_without_running_it(trained, tmp_path):
     model_dir, _ = trained
     state, _ = read_checkpoint(model_dir / "checkpoint.pt")
@@ -216,6 +222,7 @@ def test_checkpoint_with_a_pickled_callable_is_refused_without_running_it(traine
     assert torch.load(model_dir / "checkpoint.pt", weights_only=True)["format"]
 
 
+@pytest.mark.slow
 def test_cli_refuses_the_crafted_checkpoint_in_one_line(trained, tmp_path, capsys):
     from nerfreach.cli import main
 
@@ -230,6 +237,7 @@ def test_cli_refuses_the_crafted_checkpoint_in_one_line(trained, tmp_path, capsy
     assert not (tmp_path / "ran").exists()
 
 
+@pytest.mark.slow
 def test_a_failed_run_says_so_and_strict_exits_nonzero(dataset, tmp_path, capsys):
     import dataclasses
 
