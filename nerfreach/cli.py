@@ -433,7 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument(
         "scenario",
         type=Path,
-        help="scenario YAML file, or a packaged scenario's name: s1, s2, wall",
+        help="scenario YAML file, or a packaged scenario's name: s1, s2, s2_uncertain, wall, "
+        "forest, window, slalom, bugtrap, maze, clutter100, clutter1000, noroute",
     )
     simulate.add_argument("--out", type=Path, required=True, help="run folder to write")
     simulate.add_argument("--meshcat", action="store_true", help="serve a live Meshcat viewer")

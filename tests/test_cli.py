@@ -75,3 +75,13 @@ def test_simulate_accepts_a_packaged_scenario_name(tmp_path):
     assert result.returncode == 0, result.stderr
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["goal_reached"] and metrics["collisions"] == 0
+
+
+def test_simulate_help_names_every_packaged_scenario(capsys):
+    from nerfreach.scenarios import PACKAGED_SCENARIOS
+
+    with pytest.raises(SystemExit):
+        main(["simulate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for name in PACKAGED_SCENARIOS:
+        assert name in text, name
