@@ -34,6 +34,7 @@ from pydrake.geometry.optimization import (
 from pydrake.planning import GcsTrajectoryOptimization
 
 from nerfreach.errors import NerfreachError
+from nerfreach.planning import polyline
 
 __all__ = [
     "GlobalGuide",
@@ -125,9 +126,7 @@ class GlobalGuide:
 
     def __post_init__(self) -> None:
         waypoints = np.asarray(self.waypoints, dtype=float).reshape(-1, 3)
-        lengths = np.concatenate(
-            [[0.0], np.cumsum(np.linalg.norm(np.diff(waypoints, axis=0), axis=1))]
-        )
+        lengths = polyline.arc_lengths(waypoints)
         waypoints.flags.writeable = False
         lengths.flags.writeable = False
         object.__setattr__(self, "waypoints", waypoints)
@@ -277,26 +276,13 @@ class GlobalGuide:
 
     def project(self, position: np.ndarray) -> float:
         """Arc length (m) of the path point closest to ``position``."""
-        points = self.waypoints
-        if len(points) < 2:
-            return 0.0
-        position = np.asarray(position, dtype=float).reshape(3)
-        segments = np.diff(points, axis=0)
-        squared = np.einsum("ij,ij->i", segments, segments)
-        fraction = np.einsum("ij,ij->i", position - points[:-1], segments)
-        fraction = np.clip(fraction / np.where(squared > 0, squared, 1.0), 0.0, 1.0)
-        closest = points[:-1] + fraction[:, None] * segments
-        index = int(np.argmin(np.linalg.norm(closest - position, axis=1)))
-        lengths = self._arc_lengths
-        return float(lengths[index] + fraction[index] * (lengths[index + 1] - lengths[index]))
+        return polyline.project(self.waypoints, self._arc_lengths, position)
 
     def point_at(self, arc_length: float) -> np.ndarray:
         """The path point at ``arc_length`` (m), clamped to the path's ends."""
         if len(self.waypoints) == 0:
             raise NerfreachError("GlobalGuide.point_at: the guide has no path")
-        lengths = self._arc_lengths
-        s = float(np.clip(arc_length, 0.0, lengths[-1]))
-        return np.array([np.interp(s, lengths, self.waypoints[:, d]) for d in range(3)])
+        return polyline.point_at(self.waypoints, self._arc_lengths, arc_length)
 
     def carrot(self, position: np.ndarray, lookahead: float, progress: float = 0.0) -> np.ndarray:
         """The path point ``lookahead`` m beyond the point closest to ``position``.

@@ -47,6 +47,7 @@ from scipy import ndimage
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
+from nerfreach.planning import polyline
 
 __all__ = [
     "ROUTE_STATUSES",
@@ -164,9 +165,7 @@ class Route:
                 f"Route.status: expected one of {', '.join(ROUTE_STATUSES)}, got {self.status!r}"
             )
         points = np.array(self.waypoints, dtype=float).reshape(-1, 3)
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
-        if len(points) == 0:
-            arc = np.zeros(0)
+        arc = polyline.arc_lengths(points)
         points.flags.writeable = False
         arc.flags.writeable = False
         object.__setattr__(self, "waypoints", points)
@@ -190,22 +189,11 @@ class Route:
         """The route point at ``arc_length`` (clamped to the ends)."""
         if len(self.waypoints) == 0:
             raise NerfreachError("Route.point_at: the route has no waypoints")
-        s = float(np.clip(arc_length, 0.0, self.length()))
-        return np.array([np.interp(s, self._arc, self.waypoints[:, d]) for d in range(3)])
+        return polyline.point_at(self.waypoints, self._arc, arc_length)
 
     def project(self, position: np.ndarray) -> float:
         """Arc length of the route point closest to ``position`` (0 without a route)."""
-        points = self.waypoints
-        if len(points) < 2:
-            return 0.0
-        position = np.asarray(position, dtype=float).reshape(3)
-        segments = np.diff(points, axis=0)
-        squared = np.einsum("ij,ij->i", segments, segments)
-        fraction = np.einsum("ij,ij->i", position - points[:-1], segments)
-        fraction = np.clip(fraction / np.where(squared > 0, squared, 1.0), 0.0, 1.0)
-        closest = points[:-1] + fraction[:, None] * segments
-        index = int(np.argmin(np.linalg.norm(closest - position, axis=1)))
-        return float(self._arc[index] + fraction[index] * (self._arc[index + 1] - self._arc[index]))
+        return polyline.project(self.waypoints, self._arc, position)
 
 
 # ----------------------------------------------------------------------------- obstacles
