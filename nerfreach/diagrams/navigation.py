@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
-from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, System
 from pydrake.systems.primitives import Adder, LogVectorOutput, Multiplexer, VectorLogSink
 
 from nerfreach.planning import MpcProblem
@@ -327,6 +327,22 @@ class Trajectory:
         return stream.getvalue()
 
 
+def logged_states(
+    state_log: VectorLogSink, plant: System, context: Context
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(times, states)`` of the plant's state log in the root ``context``, plus the final
+    state when the run ended between two samples."""
+    log = state_log.FindLog(context)
+    times = np.asarray(log.sample_times(), dtype=float)
+    states = np.asarray(log.data(), dtype=float).T.reshape(-1, 6)
+    final_time = context.get_time()
+    if len(times) == 0 or final_time > times[-1] + 1e-9:
+        plant_context = plant.GetMyContextFromRoot(context)
+        times = np.append(times, final_time)
+        states = np.vstack([states, plant_context.get_continuous_state_vector().CopyToVector()])
+    return times, states
+
+
 def read_trajectory(navigation: NavigationDiagram, context: Context) -> Trajectory:
     """Collects the executed trajectory from the root ``context``.
 
@@ -336,14 +352,7 @@ def read_trajectory(navigation: NavigationDiagram, context: Context) -> Trajecto
     log published at ``t_k`` would show the values from before that tick's update, since
     Drake handles publish events at the end of a step and updates at the start of the next.
     """
-    log = navigation.state_log.FindLog(context)
-    times = np.asarray(log.sample_times(), dtype=float)
-    states = np.asarray(log.data(), dtype=float).T.reshape(-1, 6)
-    final_time = context.get_time()
-    if len(times) == 0 or final_time > times[-1] + 1e-9:
-        plant_context = navigation.plant.GetMyContextFromRoot(context)
-        times = np.append(times, final_time)
-        states = np.vstack([states, plant_context.get_continuous_state_vector().CopyToVector()])
+    times, states = logged_states(navigation.state_log, navigation.plant, context)
     controller = navigation.controller
     controller_context = controller.GetMyContextFromRoot(context)
     statistics = controller.get_statistics(controller_context)

@@ -19,7 +19,7 @@ import numpy as np
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink
 
-from nerfreach.diagrams.navigation import Trajectory
+from nerfreach.diagrams.navigation import Trajectory, logged_states
 from nerfreach.planning.gcs_open_loop import OpenLoopPlan
 from nerfreach.scenarios import ResolvedScenario
 from nerfreach.systems import BoxNoiseSource, make_double_integrator_plant
@@ -86,14 +86,7 @@ def build_open_loop_diagram(
 def read_open_loop_trajectory(navigation: OpenLoopDiagram, context: Context) -> Trajectory:
     """The executed trajectory at the ticks (plus the final state), with the schedule's
     inputs and the error source's draws held on ``[t_k, t_{k+1})``."""
-    log = navigation.state_log.FindLog(context)
-    times = np.asarray(log.sample_times(), dtype=float)
-    states = np.asarray(log.data(), dtype=float).T.reshape(-1, 6)
-    final_time = context.get_time()
-    if len(times) == 0 or final_time > times[-1] + 1e-9:
-        plant_context = navigation.plant.GetMyContextFromRoot(context)
-        times = np.append(times, final_time)
-        states = np.vstack([states, plant_context.get_continuous_state_vector().CopyToVector()])
+    times, states = logged_states(navigation.state_log, navigation.plant, context)
     period = navigation.controller.control_period
     ticks = [int(np.floor(time / period + 1e-9)) for time in times]
     plan = navigation.controller.plan
