@@ -250,16 +250,7 @@ def run_navigation(
     trajectory = read_trajectory(navigation, context)
     controller = navigation.controller
     statistics = controller.get_statistics(controller.GetMyContextFromRoot(context))
-    report = check_clearance(
-        trajectory.times,
-        trajectory.positions,
-        trajectory.velocities,
-        trajectory.applied_inputs,
-        resolved.body,
-        resolved.obstacles,
-        arena=resolved.arena,
-        dense_clearances=dense_clearances,
-    )
+    report = _clearance(resolved, trajectory, dense_clearances)
     metrics = _metrics(resolved, trajectory, statistics, report, sim_wall_s, context.get_time())
     guide = controller.guide
     if guide is not None:
@@ -349,16 +340,7 @@ def run_open_loop(
     sim_wall_s = wall_clock.perf_counter() - start
 
     trajectory = read_open_loop_trajectory(navigation, context)
-    report = check_clearance(
-        trajectory.times,
-        trajectory.positions,
-        trajectory.velocities,
-        trajectory.applied_inputs,
-        resolved.body,
-        resolved.obstacles,
-        arena=resolved.arena,
-        dense_clearances=dense_clearances,
-    )
+    report = _clearance(resolved, trajectory, dense_clearances)
     metrics = _metrics(
         resolved, trajectory, ControllerStatistics(), report, sim_wall_s, context.get_time()
     )
@@ -509,6 +491,22 @@ def _resolve(
             scenario = dataclasses.replace(scenario, seed=int(seed))
         return resolve_scenario(scenario)
     return resolve_scenario(load_scenario(scenario, seed=seed))
+
+
+def _clearance(
+    resolved: ResolvedScenario, trajectory: Trajectory, dense_clearances: bool
+) -> ClearanceReport:
+    """The certified clearance check of an executed trajectory against the scene."""
+    return check_clearance(
+        trajectory.times,
+        trajectory.positions,
+        trajectory.velocities,
+        trajectory.applied_inputs,
+        resolved.body,
+        resolved.obstacles,
+        arena=resolved.arena,
+        dense_clearances=dense_clearances,
+    )
 
 
 def _metrics(
