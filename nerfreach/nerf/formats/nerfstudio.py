@@ -516,11 +516,7 @@ class NerfstudioWriter:
                 _image_bytes(encode_depth_millimetres(depth), "png", 0)
             )
             frame["depth_file_path"] = f"depth/{depth_name}"
-        frame["transform_matrix"] = np.asarray(camera_to_world, dtype=float).tolist()
-        frame.update(fl_x=float(fx), fl_y=float(fy), cx=float(cx), cy=float(cy))
-        frame.update(_lens_keys(camera_model, np.zeros(8) if distortion is None else distortion))
-        self._frames.append(frame)
-        return frame["file_path"]
+        return self._append(frame, camera_to_world, fx, fy, cx, cy, camera_model, distortion)
 
     def add_file(
         self,
@@ -541,6 +537,13 @@ class NerfstudioWriter:
             raise NerfreachError(f"frame {len(self._frames)}: two images named {name}")
         shutil.copyfile(image_path, self.temporary_dir / "images" / name)
         frame: dict = {"file_path": f"images/{name}"}
+        return self._append(frame, camera_to_world, fx, fy, cx, cy, camera_model, distortion)
+
+    def _append(
+        self, frame: dict, camera_to_world, fx, fy, cx, cy, camera_model, distortion
+    ) -> str:
+        """Adds the pose, intrinsics and lens keys to ``frame``, records it and returns its
+        ``file_path``."""
         frame["transform_matrix"] = np.asarray(camera_to_world, dtype=float).tolist()
         frame.update(fl_x=float(fx), fl_y=float(fy), cx=float(cx), cy=float(cy))
         frame.update(_lens_keys(camera_model, np.zeros(8) if distortion is None else distortion))
