@@ -1,10 +1,12 @@
 """Shared test scenes (fixtures). Planning: the MPC scene of the planning tests (``mpc_scene``)
 with its independent references (exact dynamics by the matrix exponential, constraints
-re-derived from the error sets)."""
+re-derived from the error sets); the random C-space clutter of the route and corridor
+tests (``clutter_scene``)."""
 
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -189,3 +191,37 @@ class CorridorScene:
 def corridor_scene() -> CorridorScene:
     """The planning tests' hand-made corridor scene (see ``CorridorScene``)."""
     return CorridorScene()
+
+
+@dataclass(frozen=True)
+class ClutterScene:
+    """Random C-space boxes in a 3 m cube between a start at the origin and a goal box."""
+
+    arena: Polytope
+    start: np.ndarray
+    goal: Polytope
+    obstacles: list[Polytope]
+
+
+@pytest.fixture(scope="session")
+def clutter_scene():
+    """``clutter_scene(seed, count)``: ``count`` C-space boxes (0.1-0.3 m obstacles grown by a
+    0.2 m body) drawn with ``seed``, none within 0.3 m of the start or the goal box."""
+
+    def make(seed: int, count: int) -> ClutterScene:
+        rng = np.random.default_rng(seed)
+        start = np.zeros(3)
+        goal = Polytope.box([2.8, 2.8, 2.8], [3.1, 3.1, 3.1])
+        obstacles: list[Polytope] = []
+        while len(obstacles) < count:
+            centre = rng.uniform(0.0, 3.0, 3)
+            size = rng.uniform(0.1, 0.3, 3)
+            box = Polytope.box(centre - size / 2 - 0.1, centre + size / 2 + 0.1)
+            grown = box.inflate(0.3)
+            if grown.contains(start) or np.any(grown.contains(goal.vertices)):
+                continue
+            obstacles.append(box)
+        arena = Polytope.box([-0.2, -0.2, -0.2], [3.2, 3.2, 3.2])
+        return ClutterScene(arena=arena, start=start, goal=goal, obstacles=obstacles)
+
+    return make

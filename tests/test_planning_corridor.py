@@ -102,19 +102,9 @@ def test_slalom_corridor_is_free_connected_and_covers_the_route():
     assert corridor.progress(corridor.route.waypoints[-1]) == pytest.approx(corridor.route.length())
 
 
-def test_random_clutter_corridor_is_free_of_every_obstacle():
-    rng = np.random.default_rng(11)
-    arena = Polytope.box([-0.2, -0.2, -0.2], [3.2, 3.2, 3.2])
-    start = np.zeros(3)
-    goal = Polytope.box([2.8, 2.8, 2.8], [3.1, 3.1, 3.1])
-    obstacles = []
-    while len(obstacles) < 50:
-        centre = rng.uniform(0.0, 3.0, 3)
-        size = rng.uniform(0.1, 0.3, 3)
-        box = cspace_box(centre - size / 2, centre + size / 2)
-        if box.inflate(0.3).contains(start) or np.any(box.inflate(0.3).contains(goal.vertices)):
-            continue
-        obstacles.append(box)
+def test_random_clutter_corridor_is_free_of_every_obstacle(clutter_scene):
+    scene = clutter_scene(11, 50)
+    arena, start, goal, obstacles = scene.arena, scene.start, scene.goal, scene.obstacles
     # Small regions (boxes of half-side 0.6 m) make many of them.
     settings = CorridorSettings(region_radius=0.6)
     corridor = plan_corridor(arena, obstacles, start, goal, RouteSettings(), settings)

@@ -137,19 +137,9 @@ def test_straight_line_when_nothing_is_in_the_way():
     assert np.allclose(route.point_at(1.6), [1.6, 0, 0])
 
 
-def test_random_clutter_route_is_clear():
-    rng = np.random.default_rng(4)
-    arena = Polytope.box([-0.2, -0.2, -0.2], [3.2, 3.2, 3.2])
-    start = np.zeros(3)
-    goal = Polytope.box([2.8, 2.8, 2.8], [3.1, 3.1, 3.1])
-    obstacles = []
-    while len(obstacles) < 60:
-        centre = rng.uniform(0.0, 3.0, 3)
-        size = rng.uniform(0.1, 0.3, 3)
-        box = cspace_box(centre - size / 2, centre + size / 2)
-        if box.inflate(0.3).contains(start) or np.any(box.inflate(0.3).contains(goal.vertices)):
-            continue
-        obstacles.append(box)
+def test_random_clutter_route_is_clear(clutter_scene):
+    scene = clutter_scene(4, 60)
+    arena, start, goal, obstacles = scene.arena, scene.start, scene.goal, scene.obstacles
     settings = RouteSettings(resolution=0.1)
     route = plan_route(arena, obstacles, start, goal, settings)
     assert route.found, route.detail
