@@ -4,6 +4,7 @@ import os
 import shutil
 import signal
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -20,12 +21,27 @@ pytestmark = pytest.mark.skipif(
     "or apt-get install -y chromium)",
 )
 
+ATTEMPT_TIMEOUT_S = 20.0
+"""How long one headless Chromium attempt may take before it is killed and tried again."""
+
+PNG_END = b"IEND\xaeB`\x82"
+"""The last 8 bytes of every PNG file: the IEND chunk and its CRC."""
+
+
+def _complete_png(path) -> bool:
+    """Whether ``path`` holds a whole PNG (it ends with the IEND chunk)."""
+    try:
+        return path.read_bytes().endswith(PNG_END)
+    except OSError:
+        return False
+
 
 def _screenshot(url: str, out_png, profile_dir, budget_ms: int = 3000) -> np.ndarray:
     """Renders ``url`` headless and returns the screenshot as an (H, W, 3) uint8 array.
 
     Headless Chromium now and then hangs after taking a screenshot; each attempt runs in its
-    own process group, which is killed whole after a timeout, and is tried up to 3 times.
+    own process group, which is killed whole after ``ATTEMPT_TIMEOUT_S`` (a good attempt takes
+    a few seconds), and is tried up to 3 times.
     """
     command = [
         CHROMIUM,
@@ -53,14 +69,20 @@ def _screenshot(url: str, out_png, profile_dir, budget_ms: int = 3000) -> np.nda
             text=True,
             start_new_session=True,
         )
-        try:
-            stderr = process.communicate(timeout=60)[1]
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            stderr = process.communicate()[1]
-        if out_png.is_file():
+        deadline = time.monotonic() + ATTEMPT_TIMEOUT_S
+        while True:
+            try:
+                stderr = process.communicate(timeout=0.5)[1]
+                break
+            except subprocess.TimeoutExpired:
+                # Hung after writing the whole screenshot, or past the attempt's time.
+                if _complete_png(out_png) or time.monotonic() > deadline:
+                    os.killpg(process.pid, signal.SIGKILL)
+                    stderr = process.communicate()[1]
+                    break
+        if _complete_png(out_png):
             break
-    assert out_png.is_file(), f"no screenshot; chromium said:\n{stderr[-2000:]}"
+    assert _complete_png(out_png), f"no screenshot; chromium said:\n{stderr[-2000:]}"
     return np.asarray(Image.open(out_png).convert("RGB"))
 
 
