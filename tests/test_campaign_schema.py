@@ -132,19 +132,12 @@ def test_unreachable_address_is_a_prompt_one_line_error(tmp_path):
         evaluate(_write(tmp_path, BASE), tmp_path / "out", workers=0, progress=False)
 
 
-def test_cli_evaluate_reports_a_bad_campaign_in_one_line(tmp_path):
-    import subprocess
-    import sys
+def test_cli_evaluate_reports_a_bad_campaign_in_one_line(tmp_path, capsys):
+    from nerfreach.cli import main
 
     path = _write(tmp_path, BASE.replace("variants: [default, no_tube]", "variants: [nope]"))
-    result = subprocess.run(
-        [sys.executable, "-m", "nerfreach.cli", "evaluate", str(path), "--out", "out"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert result.returncode == 2
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "variants[0]" in lines[0], result.stderr
+    assert main(["evaluate", str(path), "--out", str(tmp_path / "out")]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "variants[0]" in lines[0], lines
+    assert lines[0].startswith("nerfreach evaluate: error:")
     assert not (tmp_path / "out").exists()

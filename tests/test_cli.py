@@ -39,40 +39,47 @@ def test_bad_option_value_is_rejected_by_the_parser():
     assert exit_info.value.code == 2
 
 
-def _run_cli(*args, cwd):
-    return subprocess.run(
-        [sys.executable, "-m", "nerfreach.cli", *args],
+MISSING_INPUTS = [
+    ["capture", "missing.obj", "--out", "ds"],
+    ["train", "missing_dataset", "--out", "model"],
+    ["extract", "missing_model", "--out", "object"],
+    ["hull", "missing.ply", "--out", "object"],
+    ["simulate", "missing.yaml", "--out", "run"],
+]
+
+
+@pytest.mark.parametrize("args", MISSING_INPUTS, ids=lambda args: args[0])
+def test_missing_input_gives_one_line_error_naming_it(args, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(args) == 2
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if line.strip()]
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith(f"nerfreach {args[0]}: error:") and "missing" in lines[0]
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_the_console_entry_point_exits_with_status_2_and_one_line(tmp_path):
+    """The one test through a real ``python -m nerfreach.cli`` process: exit status and the
+    whole stderr of the process (native libraries included) are one line."""
+    result = subprocess.run(
+        [sys.executable, "-m", "nerfreach.cli", "simulate", "missing.yaml", "--out", "run"],
         capture_output=True,
         text=True,
-        cwd=cwd,
+        cwd=tmp_path,
         timeout=300,
     )
-
-
-@pytest.mark.parametrize(
-    "args",
-    [
-        ["capture", "missing.obj", "--out", "ds"],
-        ["train", "missing_dataset", "--out", "model"],
-        ["extract", "missing_model", "--out", "object"],
-        ["hull", "missing.ply", "--out", "object"],
-        ["simulate", "missing.yaml", "--out", "run"],
-    ],
-)
-@pytest.mark.slow
-def test_missing_input_gives_one_line_error_naming_it(args, tmp_path):
-    result = _run_cli(*args, cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, result.stderr
     assert "Traceback" not in result.stderr
-    assert "missing" in lines[0]
+    assert "missing.yaml" in lines[0]
 
 
 @pytest.mark.slow
-def test_simulate_accepts_a_packaged_scenario_name(tmp_path):
-    result = _run_cli("simulate", "s2", "--out", "run", "--seed", "1", cwd=tmp_path)
-    assert result.returncode == 0, result.stderr
+def test_simulate_accepts_a_packaged_scenario_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "s2", "--out", "run", "--seed", "1"]) == 0
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["goal_reached"] and metrics["collisions"] == 0
 
