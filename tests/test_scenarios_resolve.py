@@ -94,8 +94,15 @@ def test_random_obstacles_leave_start_and_goal_free(name):
 
 
 @pytest.mark.parametrize("name", ["s1", "s2"])
-def test_a_path_exists_for_seeds_0_to_19(name):
-    for seed in range(20):
+def test_a_path_exists_for_seeds_0_to_4(name):
+    for seed in range(5):
+        assert path_exists(packaged(name, seed=seed)), f"{name} seed {seed}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["s1", "s2"])
+def test_a_path_exists_for_seeds_5_to_19(name):
+    for seed in range(5, 20):
         assert path_exists(packaged(name, seed=seed)), f"{name} seed {seed}"
 
 
