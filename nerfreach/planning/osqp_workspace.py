@@ -59,6 +59,9 @@ _OSQP_BASE_OPTIONS: dict[str, float | int] = {
 }
 
 
+_DEFAULT_RHO = 0.1
+"""OSQP's default step size rho (used when the options do not set one)."""
+
 _INTEGER_OPTIONS = frozenset(
     {
         "verbose",
@@ -261,6 +264,7 @@ class OsqpWorkspace:
         self._shift_sources: dict[int, np.ndarray] = {}
         self._solver: Any = None
         self._matrix_changed = False
+        self._rho_adapted = False  # a solve since the last reset changed rho
 
     def A(self) -> sp.csc_matrix:
         """The stacked constraint matrix as it stands (a copy)."""
@@ -336,16 +340,24 @@ class OsqpWorkspace:
         primal: np.ndarray | None,
         duals: np.ndarray | None,
         overrides: dict[str, float | int] | None = None,
+        *,
+        reset_rho: bool = False,
     ) -> QpAnswer:
         """Solves with the current data, warm-started from ``primal``/``duals`` (None: the
         cold start, zero). ``overrides``: OSQP settings (updatable ones: tolerances,
-        ``max_iter``, ``polishing``) used for this solve only."""
+        ``max_iter``, ``polishing``) used for this solve only. ``reset_rho``: start from the
+        options' step size rho (OSQP's default 0.1) instead of the one that the adaptive rule
+        left at the end of the previous solve (one refactorization, only when a solve since the
+        last reset changed rho)."""
         osqp = self._osqp
         if self._solver is None:
             self._solver = osqp.OSQP()
             self._solver.setup(self._P, self._q, self.A(), self.lower, self.upper, **self._options)
             self._matrix_changed = False
         else:
+            if reset_rho and self._rho_adapted:
+                self._solver.update_settings(rho=float(self._options.get("rho", _DEFAULT_RHO)))
+                self._rho_adapted = False
             if self._matrix_changed:
                 self._solver.update(
                     Ax=self._A_data[self._separation_positions], Ax_idx=self._separation_positions
@@ -369,6 +381,7 @@ class OsqpWorkspace:
         finally:
             if overrides:
                 self._solver.update_settings(**{name: self._options[name] for name in overrides})
+        self._rho_adapted = self._rho_adapted or int(result.info.rho_updates) > 0
         status = osqp.SolverStatus(result.info.status_val)
         solved = status in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
         limit = status == osqp.SolverStatus.OSQP_MAX_ITER_REACHED

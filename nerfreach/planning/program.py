@@ -37,6 +37,18 @@ the obstacle facets of mode ``"facets"`` or the region rows of mode ``"corridor"
 (``nerfreach.planning.constraints``); a row with ``l = −inf`` is inactive. Every inequality
 row is tightened by ``constraint_tightening`` (the exact check of ``plan_check`` is not).
 
+Warm start: the primal from the shifted previous plan; the duals shifted along the horizon
+(``OsqpWorkspace.shift_duals``). In mode ``"corridor"`` the separation rows' duals start at
+zero and each solve starts from the options' rho (OSQP's default 0.1) rather than the one the
+adaptive rule left: the active region rows sit at the plan's end, which moves with the
+horizon rather than with time, so shifted region-row duals are worse than none (clutter1000,
+seeds 0-2: median OSQP iterations 90 -> 50, p99 595 -> 480). Only the warm start changes;
+the answer is checked as before. Also in mode ``"corridor"``, of two equal region rows on the
+same point (segments k−1 and k in one region, both on ``p_k``) the weaker is dropped from the
+QP (``drop_repeated_rows``; median iterations 50 -> 45, p90 150 -> 134). In mode
+``"facets"`` neither change gave a clear gain on S2, so it keeps the shifted duals and every
+row.
+
 Target tracking (``target_tracking=True``): ``set_target(r)`` makes the goal terms pull toward
 the point ``r`` instead, ``goal_weight ||p_N − r||² + running_goal_weight Σ_k ||p_k − r||²``
 (y and e then only keep to their sets). The program holds both sets of cost terms; a switch
@@ -66,10 +78,18 @@ from nerfreach.planning.osqp_workspace import (
 from nerfreach.planning.settings import MpcSettings
 
 __all__ = [
+    "NON_FINAL_ITERATION_FRACTION",
     "MpcProgram",
     "QpMatrices",
+    "drop_repeated_rows",
     "separation_pattern",
 ]
+
+NON_FINAL_ITERATION_FRACTION = 0.5
+"""Share of ``MpcSettings.max_iterations`` that a solve with ``final=False`` may use (another
+row set follows it this tick). On clutter1000 (seeds 0-2) 98 % of the route-reference solves
+that give a verified plan take at most half of the 400 iterations, and those that reach 400
+are almost all infeasible assignments that fail the check."""
 
 
 def separation_pattern(num_rows: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -82,6 +102,39 @@ def separation_pattern(num_rows: int, horizon: int) -> tuple[np.ndarray, np.ndar
     rows = (2 * (r * horizon + k) + s).ravel()
     cols = (3 * (k + s) + d).ravel()
     return rows.astype(int), cols.astype(int)
+
+
+def drop_repeated_rows(
+    coefficients: np.ndarray, lower: np.ndarray, num_rows: int, horizon: int
+) -> np.ndarray:
+    """``lower`` with the weaker of each pair of repeated separation rows made inactive
+    (``−inf``).
+
+    Segments k−1 and k both constrain ``p_k``: row ``(r, k−1, s=1)`` is ``a^T p_k >= l`` and
+    row ``(r, k, s=0)`` is ``a'^T p_k >= l'``. Where ``a = a'`` (the same facet or region row
+    on consecutive segments, the usual case) the larger bound implies the smaller one, so the
+    weaker row is dropped from the QP (a tie drops ``(r, k−1, 1)``). The feasible set is
+    unchanged and the exact plan check still tests every row; ADMM converges faster without
+    the duplicates.
+
+    Args:
+        coefficients: the separation coefficients in the pattern's ``(r, k, s, d)`` order.
+        lower: ``(2 N R,)`` lower bounds in ``2(rN + k) + s`` order (``−inf``: inactive).
+        num_rows: R.
+        horizon: N.
+    """
+    R, N = int(num_rows), int(horizon)
+    if N < 2 or R == 0:
+        return lower
+    normals = coefficients.reshape(R, N, 2, 3)
+    bounds = np.array(lower, dtype=float).reshape(R, N, 2)
+    same = np.all(normals[:, :-1, 1] == normals[:, 1:, 0], axis=2)  # (R, N−1)
+    end, start = bounds[:, :-1, 1], bounds[:, 1:, 0]  # views on p_1..p_{N−1}
+    drop_end = same & (end <= start)
+    drop_start = same & ~drop_end
+    end[drop_end] = -np.inf
+    start[drop_start] = -np.inf
+    return bounds.ravel()
 
 
 @dataclass(frozen=True)
@@ -135,6 +188,12 @@ class MpcProgram:
         self._pattern = separation_pattern(self._num_separation, self._horizon)
         self._osqp_options = osqp_options(settings)
         self._refinement_overrides = refinement_overrides(settings)
+        self._non_final_overrides: dict[str, float | int] = {
+            "max_iter": max(1, int(NON_FINAL_ITERATION_FRACTION * settings.max_iterations))
+        }
+        # Mode "corridor": the region rows' duals are not warm-started and each solve starts
+        # from the options' rho (see the module docstring).
+        self._cold_separation_duals = settings.mode == "corridor"
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         self._refinement_options = SolverOptions()
@@ -363,6 +422,8 @@ class MpcProgram:
         self._center = center
         if self._num_separation and coefficients is not None and lower is not None:
             lower = lower - coefficients.reshape(-1, 3) @ center
+            if self._cold_separation_duals:  # mode "corridor" (see the module docstring)
+                lower = drop_repeated_rows(coefficients, lower, self._num_separation, self._horizon)
         workspace = self._workspace
         if workspace is None:
             self._update_program(coefficients, lower, state)
@@ -403,25 +464,44 @@ class MpcProgram:
         guess: np.ndarray,
         duals: np.ndarray | None,
         refine: QpAnswer | None = None,
+        *,
+        final: bool = True,
     ) -> QpAnswer:
         """Solves the tick's QP with the configured backend, warm-started from ``guess`` and
         ``duals`` (the persistent workspace only); with ``refine`` (an earlier answer of this
         tick), the refinement solve: warm-started from it, at ``refinement_tolerance`` with
-        polishing."""
-        answer = self._solve(self.centered(guess), duals, refine)
+        polishing. ``final=False``: another row set follows this tick if this one gives no
+        verified plan, so the solve stops at ``NON_FINAL_ITERATION_FRACTION`` of
+        ``max_iterations`` (osqp and cvxpy backends): such a QP is often infeasible, and OSQP
+        spends its whole budget before saying so."""
+        answer = self._solve(self.centered(guess), duals, refine, final)
+        if not final and refine is None and answer.solved and answer.status != "OSQP_SOLVED":
+            # Stopped at the cap with OSQP's low-accuracy test passed ("solved inaccurate"):
+            # an iteration-limit answer, so that the caller tries the next row set instead of
+            # refining this one (the check still accepts it if it passes).
+            cap = int(self._non_final_overrides["max_iter"])
+            if answer.iterations >= cap:
+                answer.solved, answer.iteration_limit = False, True
         if self._answer_hook is not None:
             answer = self._answer_hook(answer)
         return answer
 
     def _solve(
-        self, guess: np.ndarray, duals: np.ndarray | None, refine: QpAnswer | None
+        self,
+        guess: np.ndarray,
+        duals: np.ndarray | None,
+        refine: QpAnswer | None,
+        final: bool = True,
     ) -> QpAnswer:
         workspace = self._workspace
+        cap = None if final or refine is not None else self._non_final_overrides
         if self._cvxpy_solve is not None:
             qp = self.qp_matrices()
             options = dict(self._osqp_options)
             if refine is not None:
                 options.update(self._refinement_overrides)
+            if cap is not None:
+                options.update(cap)
             answer = self._cvxpy_solve(
                 qp.P,
                 qp.q,
@@ -455,8 +535,15 @@ class MpcProgram:
         if refine is not None:
             return workspace.solve(refine.solution, refine.duals, self._refinement_overrides)
         if not self._settings.warm_start:
-            return workspace.solve(None, None)
-        return workspace.solve(guess, duals)
+            return workspace.solve(None, None, cap)
+        if duals is not None and self._num_separation:
+            rows = workspace.block_rows[SEPARATION_BLOCK]
+            duals = duals.copy()
+            if self._cold_separation_duals:
+                duals[rows] = 0.0
+            else:
+                duals[rows[np.isneginf(workspace.lower[rows])]] = 0.0  # inactive rows
+        return workspace.solve(guess, duals, cap, reset_rho=self._cold_separation_duals)
 
     def shift_duals(self, duals: np.ndarray, shift: int) -> np.ndarray | None:
         """``duals`` of a solve ``shift`` steps ago moved along the horizon (None without a

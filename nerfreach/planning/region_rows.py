@@ -110,6 +110,10 @@ class RegionRows:
         self.normals = F  # (G, R, 3) region rows (padding zero)
         self.limits = limits  # (N, G, R) shrunk right-hand sides (padding +inf)
         self.base = [b for _, b in halfspaces]
+        # The same data laid out for ``segment_table``'s one matrix product: rows (G·R, 3)
+        # and limits (G, R, N), contiguous.
+        self._stacked_normals = np.ascontiguousarray(F.reshape(-1, 3))
+        self._limits_by_region = np.ascontiguousarray(limits.transpose(1, 2, 0))
 
     def inside(self, region: int, step: int, points: np.ndarray) -> bool:
         """Whether every point ``(k, 3)`` lies in ``region`` shrunk for segment ``step``."""
@@ -126,9 +130,12 @@ class RegionRows:
     def segment_table(self, reference: np.ndarray) -> np.ndarray:
         """``(G, N)`` bool: region g shrunk for segment k holds both ends of the reference
         segment ``[p̄_k, p̄_{k+1}]`` (one batched product; padding rows always hold)."""
-        heights = np.einsum("grd,nd->gnr", self.normals, np.asarray(reference, dtype=float))
-        limits = self.limits.transpose(1, 0, 2)  # (G, N, R)
-        return np.all((heights[:, :-1] <= limits) & (heights[:, 1:] <= limits), axis=2)
+        G, R = self.num_regions, self.num_rows
+        points = np.asarray(reference, dtype=float)
+        heights = (self._stacked_normals @ points.T).reshape(G, R, len(points))
+        limits = self._limits_by_region  # (G, R, N)
+        inside = (heights[:, :, :-1] <= limits) & (heights[:, :, 1:] <= limits)
+        return inside.all(axis=1)
 
     def assign(self, reference: np.ndarray, first: int | None) -> np.ndarray:
         """σ ``(N,)`` for the reference path ``(N+1, 3)`` (see the module docstring).
