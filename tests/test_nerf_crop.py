@@ -154,6 +154,40 @@ def test_automatic_crop_finds_the_object_and_removes_its_support():
     assert np.all(lower[:2] >= -np.array([0.12, 0.08]) - pad)
 
 
+def _floating_rotor_model() -> TrainedModel:
+    """A quadrotor-like object floating in the scene box (no support): four rotor rings and
+    two arms in the plane z = 0.05 (flat, spread wider than the rest, but sparse) above a
+    small body."""
+    dataset = box_dataset(views=12, size=32)
+    lower, upper = np.array([-0.5, -0.5, -0.3]), np.array([0.5, 0.5, 0.5])
+    field = VoxelRadianceField(lower, upper, FieldConfig(), num_voxels=50**3)
+    axes = [np.linspace(lower[i], upper[i], field.grid_shape[i]) for i in range(3)]
+    x, y, z = np.meshgrid(*axes, indexing="ij")
+    in_plane = np.abs(z - 0.05) <= 0.012
+    rings = np.zeros_like(in_plane)
+    for cx, cy in ((0.2, 0.2), (-0.2, 0.2), (0.2, -0.2), (-0.2, -0.2)):
+        radius = np.hypot(x - cx, y - cy)
+        rings |= (radius >= 0.07) & (radius <= 0.09)
+    arms = (np.abs(np.abs(x) - np.abs(y)) <= 0.02) & (np.abs(x) <= 0.2)
+    body = (np.abs(x) <= 0.06) & (np.abs(y) <= 0.06) & (z >= -0.06) & (z < 0.04)
+    raw = np.where((in_plane & (rings | arms)) | body, 20.0, -20.0)
+    field.density = torch.nn.Parameter(torch.tensor(raw, dtype=torch.float32)[None, None])
+    return TrainedModel(
+        field=field, config=None, cameras=dataset, ground_truth_mesh=None, step=0,
+        model_dir=None, masks=None,
+    )  # fmt: skip
+
+
+def test_automatic_crop_keeps_the_sparse_rotor_plane_of_a_floating_object():
+    model = _floating_rotor_model()
+    crop = automatic_crop(model, ExtractConfig())
+    assert crop.planes == ()  # the rotor plane is flat and wide but no support
+    nodes, opacity = model.field.density_nodes()
+    matter = nodes.numpy()[opacity.numpy() > 0.5]
+    seen = matter[np.abs(matter).max(axis=1) <= 0.25]  # well inside every view
+    assert crop.contains(seen).all()
+
+
 def test_cli_extract_rejects_a_flat_crop_box_before_loading(tmp_path, capsys):
     status = main(
         ["extract", str(tmp_path), "--out", str(tmp_path / "o"), "--crop", "0,0,0,0,0,0,1,1,0"]

@@ -13,7 +13,8 @@ The default crop (:func:`automatic_crop`):
   supporting planes (floor, table, wall) found with open3d's ``segment_plane`` and removed
   with what lies behind them
   (a plane counts as a support when it holds enough of the matter, has nearly all the rest
-  on one side, and spreads beyond that rest: a slab, not one face of the object); then the
+  on one side, spreads beyond that rest and fills its extent: a slab, not one face or the
+  sparse flat part of the object, such as a quadrotor's rotor plane); then the
   largest connected component of what is left (26-connected grid nodes), boxed with a
   small padding. The removed planes are part of the crop: points
   behind them are dropped, and the object is completed down to its support.
@@ -181,7 +182,24 @@ def _robust_area(points_2d: np.ndarray) -> float:
     return float(np.prod(high - low))
 
 
-def _find_support(points: np.ndarray, distance: float, config: ExtractConfig):
+SUPPORT_MIN_FILL = 0.6
+"""A support (floor, table top, wall) is a filled slab: at least this fraction of the cells
+of its inliers' 5-95 % box (cells of one voxel) hold an inlier. The flat parts of an object
+(a quadrotor's rotor plane: rings and arms) are sparse and stay."""
+
+
+def _filled_fraction(points_2d: np.ndarray, cell: float) -> float:
+    """The fraction of ``cell``-sized squares of the 5-95 % box of 2-D points holding one."""
+    low, high = np.percentile(points_2d, [5, 95], axis=0)
+    inside = np.all((points_2d >= low) & (points_2d <= high), axis=1)
+    cells = np.floor((points_2d[inside] - low) / cell).astype(np.int64)
+    counts = np.maximum(1, np.ceil((high - low) / cell).astype(np.int64))
+    cells = np.minimum(cells, counts - 1)
+    occupied = len(np.unique(cells[:, 0] * counts[1] + cells[:, 1]))
+    return occupied / float(np.prod(counts))
+
+
+def _find_support(points: np.ndarray, distance: float, config: ExtractConfig, cell: float):
     """A supporting plane ``(n, d)`` of ``points`` (n toward the rest), or None."""
     import open3d
 
@@ -193,11 +211,18 @@ def _find_support(points: np.ndarray, distance: float, config: ExtractConfig):
         distance_threshold=distance, ransac_n=3, num_iterations=400
     )
     inliers = np.asarray(inliers, int)
-    if len(inliers) < config.plane_min_fraction * len(points):
-        return None
     normal = np.array([a, b, c], float)
     scale = np.linalg.norm(normal)
     normal, offset = normal / scale, -d / scale
+    for _ in range(3):  # least-squares refit: RANSAC's plane may tilt inside a thick slab
+        if len(inliers) < 3:
+            return None
+        centre = points[inliers].mean(axis=0)
+        normal = np.linalg.svd(points[inliers] - centre, full_matrices=False)[2][-1]
+        offset = float(normal @ centre)
+        inliers = np.flatnonzero(np.abs(points @ normal - offset) <= distance)
+    if len(inliers) < config.plane_min_fraction * len(points):
+        return None
     rest = np.setdiff1d(np.arange(len(points)), inliers)
     if len(rest) < 10:
         return None
@@ -209,9 +234,13 @@ def _find_support(points: np.ndarray, distance: float, config: ExtractConfig):
     behind = np.count_nonzero(signed < -distance)
     if len(above) < 10 or behind > 0.1 * len(above):  # a plane through the matter, no support
         return None
-    plane_area = _robust_area(_in_plane_extent(points[inliers], normal))
+    in_plane = _in_plane_extent(points[inliers], normal)
+    plane_area = _robust_area(in_plane)
     rest_area = _robust_area(_in_plane_extent(points[above], normal))
     if plane_area <= 1.5 * rest_area:  # a face of the object, not a support beyond it
+        return None
+    fill = _filled_fraction(in_plane, cell)
+    if fill < SUPPORT_MIN_FILL:  # a sparse flat part of the object, not a slab
         return None
     return normal, float(offset), int(len(inliers))
 
@@ -248,7 +277,7 @@ def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
     planes = []
     distance = config.plane_distance_voxels * voxel
     for _ in range(2):
-        support = _find_support(nodes[index], distance, config)
+        support = _find_support(nodes[index], distance, config, voxel)
         if support is None:
             break
         normal, offset, inliers = support
