@@ -257,3 +257,122 @@ def test_dropped_region_rows_hold_on_every_reachable_path():
                 ends = paths[:, k : k + 2] @ normals[k, r]
                 assert np.all(ends >= offsets[k, r] + tight)
     assert 0 < live[:, :-1].sum() < N * (R - 1)  # the case drops some rows and keeps some
+
+
+def test_repeated_rows_dropped_only_where_the_other_row_implies_them():
+    """``drop_repeated_rows``: brute force over random points. A row ``(r, k−1, s=1)`` and
+    ``(r, k, s=0)`` constrain the same ``p_k``; where their normals are equal exactly one of
+    the two (the weaker) is made inactive, every other row is untouched, and the points that
+    satisfy the kept rows are exactly those that satisfy all rows."""
+    from nerfreach.planning.program import drop_repeated_rows
+
+    rng = np.random.default_rng(5)
+    R, N = 4, 6
+    normals = rng.normal(size=(R, N, 3))
+    normals /= np.linalg.norm(normals, axis=2, keepdims=True)
+    repeat = rng.uniform(size=(R, N)) < 0.6
+    repeat[:, 0] = False
+    for k in range(1, N):
+        normals[repeat[:, k], k] = normals[repeat[:, k], k - 1]
+    lower = rng.uniform(-1.6, -0.4, (R, N, 2))
+    lower[rng.uniform(size=(R, N, 2)) < 0.15] = -np.inf
+    lower[0, 1, 0] = lower[0, 0, 1]  # a tie
+    repeat[0, 1] = True
+    normals[0, 1] = normals[0, 0]
+    coefficients = np.broadcast_to(normals[:, :, None, :], (R, N, 2, 3)).ravel()
+    kept = drop_repeated_rows(coefficients, lower.ravel(), R, N).reshape(R, N, 2)
+    for r in range(R):
+        for k in range(N):
+            for s in range(2):
+                pair = (s == 1 and k + 1 < N and repeat[r, k + 1]) or (s == 0 and repeat[r, k])
+                if not pair:
+                    assert kept[r, k, s] == lower[r, k, s]
+        for k in range(1, N):
+            if repeat[r, k]:
+                end, start = kept[r, k - 1, 1], kept[r, k, 0]
+                assert np.isneginf(end) or np.isneginf(start)
+                assert max(end, start) == max(lower[r, k - 1, 1], lower[r, k, 0])
+    assert np.isneginf(kept[0, 0, 1]) and kept[0, 1, 0] == lower[0, 1, 0]  # tie: the end goes
+    points = rng.uniform(-1.0, 1.0, (4000, N + 1, 3))
+    ends = np.stack([points[:, :-1], points[:, 1:]], axis=3)  # (S, N, 3, 2)
+    heights = np.einsum("rkd,nkds->nrks", normals, ends)
+    every = np.all(heights >= lower, axis=(1, 2, 3))
+    reduced = np.all(heights >= kept, axis=(1, 2, 3))
+    np.testing.assert_array_equal(every, reduced)
+    assert 0 < every.sum() < len(points)
+    for r, k in zip(*np.nonzero(repeat), strict=True):  # each pair on its own point p_k
+        pair = np.s_[:, r, [k - 1, k], [1, 0]]
+        np.testing.assert_array_equal(
+            np.all(heights[pair] >= lower[r, [k - 1, k], [1, 0]], axis=1),
+            np.all(heights[pair] >= kept[r, [k - 1, k], [1, 0]], axis=1),
+        )
+
+
+def test_corridor_plans_satisfy_rows_dropped_from_the_qp(corridor_scene, corridor_run):
+    """Every verified plan meets every row of its regions at both ends of every segment (the
+    QP dropped the repeated and unreachable ones; the plan must still meet them all)."""
+    problem, _, plans, _ = corridor_run
+    rows = problem.region_rows
+    checked = 0
+    for plan in plans:
+        if plan.fallback:
+            continue
+        for k, region in enumerate(plan.region_indices):
+            for p in (plan.positions[k], plan.positions[k + 1]):
+                assert rows.inside(int(region), k, p)
+                checked += 1
+    assert checked > 0
+
+
+def test_a_non_final_solve_stops_at_its_share_of_the_iterations(corridor_scene):
+    """``final=False`` caps OSQP at ``NON_FINAL_ITERATION_FRACTION`` of max_iterations, and
+    an answer stopped there counts as an iteration limit (never as solved)."""
+    from nerfreach.planning.program import NON_FINAL_ITERATION_FRACTION
+
+    settings = replace(corridor_scene.settings, max_iterations=20, warm_start=False)
+    problem = corridor_scene.problem(settings)
+    problem.solve(corridor_scene.start, 0.0)  # writes a tick into the program
+    qp = problem.qp
+    guess = np.zeros(qp.num_vars)
+    cap = int(NON_FINAL_ITERATION_FRACTION * 20)
+    capped = qp.solve(guess, None, final=False)
+    full = qp.solve(guess, None)
+    assert capped.iterations <= cap < full.iterations <= 20
+    assert capped.iteration_limit and not capped.solved
+
+
+def test_reset_rho_gives_the_solve_of_a_fresh_workspace(corridor_scene):
+    """A workspace whose rho the adaptive rule moved, solved again with ``reset_rho``, takes
+    the same iterations to the same answer as a fresh workspace from the same warm start;
+    without the reset its answer differs."""
+    from nerfreach.planning.osqp_workspace import OsqpWorkspace, osqp_options
+    from nerfreach.planning.program import separation_pattern
+
+    problem = corridor_scene.problem()
+    problem.solve(corridor_scene.start, 0.0)
+    qp = problem.qp
+    prog = problem.program
+    R, N = qp.num_separation_rows, problem.settings.horizon
+    pattern = separation_pattern(R, N)
+    binding = next(b for b in qp.row_blocks if b.name == "separation").binding
+    matrix = binding.evaluator().get_sparse_A().tocsc()
+    values = np.asarray(matrix[pattern[0], pattern[1]]).ravel()
+    options = {**osqp_options(problem.settings), "adaptive_rho_interval": 5, "rho": 0.1}
+
+    def workspace():
+        ws = OsqpWorkspace(prog, list(qp.row_blocks), pattern, options)
+        ws.set_separation_coefficients(values)
+        return ws
+
+    first = workspace()
+    cold = first.solve(None, None)
+    assert cold.solved
+    guess = cold.solution + 0.05
+    again = workspace()
+    again.solve(None, None)
+    fresh = workspace().solve(guess, None)
+    reset = first.solve(guess, None, reset_rho=True)
+    kept = again.solve(guess, None)
+    assert reset.iterations == fresh.iterations
+    np.testing.assert_allclose(reset.solution, fresh.solution, atol=1e-12)
+    assert np.abs(kept.solution - fresh.solution).max() > 1e-9  # rho had moved

@@ -535,7 +535,7 @@ class MpcProgram:
         if refine is not None:
             return workspace.solve(refine.solution, refine.duals, self._refinement_overrides)
         if not self._settings.warm_start:
-            return workspace.solve(None, None, cap)
+            return workspace.solve(None, None, cap, reset_rho=self._cold_separation_duals)
         if duals is not None and self._num_separation:
             rows = workspace.block_rows[SEPARATION_BLOCK]
             duals = duals.copy()
