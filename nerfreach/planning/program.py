@@ -78,6 +78,7 @@ from nerfreach.planning.osqp_workspace import (
 from nerfreach.planning.settings import MpcSettings
 
 __all__ = [
+    "INACTIVE_ROW_BOUND",
     "NON_FINAL_ITERATION_FRACTION",
     "MpcProgram",
     "QpMatrices",
@@ -102,6 +103,16 @@ def separation_pattern(num_rows: int, horizon: int) -> tuple[np.ndarray, np.ndar
     rows = (2 * (r * horizon + k) + s).ravel()
     cols = (3 * (k + s) + d).ravel()
     return rows.astype(int), cols.astype(int)
+
+
+INACTIVE_ROW_BOUND = 1.0e3
+"""Mode "corridor", persistent workspace: an inactive separation row (``−inf`` lower bound:
+dropped as repeated or unreachable, or padding) goes to OSQP as the zero row ``0 >= −1000``
+instead of ``a^T p̃ >= −inf``. The QP is the same (both rows hold everywhere), but every
+row stays an inequality from tick to tick: OSQP refactors its KKT matrix whenever a row
+switches between free and inequality (its step size changes), which the dropped rows would
+do nearly every tick, on top of the refactorization for the new region rows' values. The
+MathematicalProgram keeps the rows as given."""
 
 
 def drop_repeated_rows(
@@ -430,6 +441,12 @@ class MpcProgram:
             return
         self._pending = (coefficients, lower, state)  # the program, when looked at
         if self._num_separation and coefficients is not None and lower is not None:
+            if self._cold_separation_duals:
+                # Inactive rows (dropped, unreachable, padding) as zero rows with a finite
+                # bound (see INACTIVE_ROW_BOUND): the same QP, and no row changes its kind.
+                inactive = np.isneginf(lower)
+                coefficients = np.where(np.repeat(inactive, 3), 0.0, coefficients)
+                lower = np.where(inactive, -INACTIVE_ROW_BOUND, lower)
             workspace.set_separation_coefficients(coefficients)
             workspace.lower[workspace.block_rows[SEPARATION_BLOCK]] = lower
         initial = workspace.block_rows["initial"]
