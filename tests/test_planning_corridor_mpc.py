@@ -376,3 +376,57 @@ def test_reset_rho_gives_the_solve_of_a_fresh_workspace(corridor_scene):
     assert reset.iterations == fresh.iterations
     np.testing.assert_allclose(reset.solution, fresh.solution, atol=1e-12)
     assert np.abs(kept.solution - fresh.solution).max() > 1e-9  # rho had moved
+
+
+def test_an_assignment_beyond_reach_is_refused_only_when_no_checked_plan_exists(
+    corridor_scene,
+):
+    """Random states and assignments σ: whenever the program refuses a tick's rows without
+    solving ("infeasible (not solved)"), an exact LP finds no inputs |u| <= u_max − w_max
+    whose rollout keeps |v_k| <= v_max (k >= 1) and meets every untightened region row at
+    both ends of every segment, i.e. no plan that the exact check could accept."""
+    from scipy.optimize import linprog
+
+    from nerfreach.planning.rollout import _rollout_matrix
+
+    problem = corridor_scene.problem()
+    s = problem.settings
+    N, h = s.horizon, s.time_step
+    rows_of = problem.region_rows
+    qp = problem.qp
+    transfer = _rollout_matrix(N, h).reshape(N + 1, 6, 6 + 3 * N)
+    rng = np.random.default_rng(11)
+    refused = solved = 0
+    for _ in range(60):
+        state = np.concatenate(
+            [rng.uniform([0.5, 0.5, 0.5], [5.5, 1.5, 2.5]), rng.uniform(-2, 2, 3)]
+        )
+        switch = int(rng.integers(0, N + 1))
+        sigma = np.where(np.arange(N) < switch, 0, 1)
+        rows = rows_of.tick_rows(sigma)
+        qp.set_tick(rows.coefficients(), rows.lower_bounds(s.constraint_tightening), state)
+        answer = qp.solve(np.zeros(qp.num_vars), None)
+        if not answer.status.startswith("infeasible (not solved)"):
+            solved += 1
+            continue
+        refused += 1
+        assert answer.iterations == 0 and answer.solution is None
+        x0, Bu = transfer[:, :, :6] @ state, transfer[:, :, 6:]  # states = x0 + Bu u
+        A_ub, b_ub = [], []
+        for k in range(1, N + 1):  # speeds
+            A_ub += [Bu[k, 3:], -Bu[k, 3:]]
+            b_ub += [s.max_speed - x0[k, 3:], s.max_speed + x0[k, 3:]]
+        for k in range(N):
+            for r in np.flatnonzero(rows.active[k]):
+                for j in (k, k + 1):  # a^T p_j >= offset
+                    A_ub.append(-(rows.normals[k, r] @ Bu[j, :3])[None, :])
+                    b_ub.append(np.atleast_1d(rows.normals[k, r] @ x0[j, :3] - rows.offsets[k, r]))
+        result = linprog(
+            np.zeros(3 * N),
+            A_ub=np.vstack(A_ub),
+            b_ub=np.concatenate(b_ub),
+            bounds=[(-s.nominal_acceleration, s.nominal_acceleration)] * (3 * N),
+            method="highs",
+        )
+        assert result.status == 2, "refused a tick that has a plan the check accepts"
+    assert refused > 0 and solved > 0

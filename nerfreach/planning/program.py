@@ -227,6 +227,7 @@ class MpcProgram:
         self._program_target: np.ndarray | None = None
         self._pending: tuple[np.ndarray | None, np.ndarray | None, np.ndarray] | None = None
         self._center = np.zeros(3)
+        self._beyond_reach: str | None = None
         self.build()
 
     # ----------------------------------------------------------------- construction
@@ -431,10 +432,12 @@ class MpcProgram:
         target of ``set_target``)."""
         center = np.asarray(state[:3], dtype=float).copy()
         self._center = center
+        self._beyond_reach = None
         if self._num_separation and coefficients is not None and lower is not None:
             lower = lower - coefficients.reshape(-1, 3) @ center
             if self._cold_separation_duals:  # mode "corridor" (see the module docstring)
                 lower = drop_repeated_rows(coefficients, lower, self._num_separation, self._horizon)
+                self._beyond_reach = self._unreachable_row(coefficients, lower, state)
         workspace = self._workspace
         if workspace is None:
             self._update_program(coefficients, lower, state)
@@ -491,6 +494,17 @@ class MpcProgram:
         verified plan, so the solve stops at ``NON_FINAL_ITERATION_FRACTION`` of
         ``max_iterations`` (osqp and cvxpy backends): such a QP is often infeasible, and OSQP
         spends its whole budget before saying so."""
+        if self._beyond_reach is not None and refine is None:
+            # No plan that the exact check could accept exists: the QP is not solved.
+            return QpAnswer(
+                solution=None,
+                duals=None,
+                cost=float("inf"),
+                iterations=0,
+                solved=False,
+                iteration_limit=False,
+                status=f"infeasible (not solved): {self._beyond_reach}",
+            )
         answer = self._solve(self.centered(guess), duals, refine, final)
         if not final and refine is None and answer.solved and answer.status != "OSQP_SOLVED":
             # Stopped at the cap with OSQP's low-accuracy test passed ("solved inaccurate"):
@@ -615,6 +629,41 @@ class MpcProgram:
         )
 
     # ----------------------------------------------------------------- helpers
+
+    def _unreachable_row(
+        self, coefficients: np.ndarray, lower: np.ndarray, state: np.ndarray
+    ) -> str | None:
+        """A description of a separation row that no plan the exact check accepts can meet
+        (None: every row is within reach); ``lower`` centred and tightened.
+
+        A checked plan has ``|u_k,i| <= u_max − w_max`` and ``|v_k,i| <= v_max`` (k >= 1) and
+        starts at the measured state, so ``p̃_j = p_j − p_0`` lies per axis in
+        ``j h v̂_0 ± (u_max − w_max) h² j²/2`` (exact ZOH: ``Σ_{m<j} (j − m − ½) = j²/2``) and
+        in ``± (h (|v̂_0,i| + v_max)/2 + (j − 1) h v_max)`` (``p_{m+1} − p_m = h (v_m +
+        v_{m+1})/2``). A row ``a^T p̃_j >= l`` whose maximum over that box is below the
+        untightened ``l − constraint_tightening`` fails the check for every such plan: such
+        an assignment (typically one that enters a region the robot cannot reach in time)
+        is refused at once instead of spending OSQP's iterations on an infeasible QP."""
+        s = self._settings
+        N, R, h = self._horizon, self._num_separation, s.time_step
+        j = np.arange(N + 1, dtype=float)[:, None]
+        velocity = np.asarray(state[3:], dtype=float)[None, :]
+        middle = j * h * velocity
+        half = 0.5 * s.nominal_acceleration * h * h * j * j
+        speed = np.where(
+            j >= 1, 0.5 * h * (np.abs(velocity) + s.max_speed) + (j - 1) * h * s.max_speed, 0.0
+        )
+        low = np.maximum(middle - half, -speed)  # (N + 1, 3)
+        high = np.minimum(middle + half, speed)
+        points = (np.arange(N)[:, None] + np.arange(2)[None, :]).ravel()  # row (k, s): p_{k+s}
+        normals = coefficients.reshape(R, 2 * N, 3)
+        best = np.maximum(normals * low[points], normals * high[points]).sum(axis=2)
+        gap = best.ravel() - (lower - s.constraint_tightening)
+        worst = int(np.argmin(gap))
+        if gap[worst] >= 0:
+            return None
+        r, rest = divmod(worst, 2 * N)
+        return f"row {r} of segment {rest // 2} beyond reach by {-gap[worst]:.3g} m"
 
     def _initial_bounds(self, state: np.ndarray) -> np.ndarray:
         """[p̃_0; v_0] = [0; v̂_0]."""
