@@ -21,7 +21,7 @@ pytestmark = pytest.mark.skipif(
     "or apt-get install -y chromium)",
 )
 
-ATTEMPT_TIMEOUT_S = 20.0
+ATTEMPT_TIMEOUT_S = 15.0
 """How long one headless Chromium attempt may take before it is killed and tried again."""
 
 PNG_END = b"IEND\xaeB`\x82"
@@ -41,7 +41,7 @@ def _screenshot(url: str, out_png, profile_dir, budget_ms: int = 3000) -> np.nda
 
     Headless Chromium now and then hangs after taking a screenshot; each attempt runs in its
     own process group, which is killed whole after ``ATTEMPT_TIMEOUT_S`` (a good attempt takes
-    a few seconds), and is tried up to 3 times.
+    under 5 s on a loaded 2-core machine), and is tried up to 3 times.
     """
     command = [
         CHROMIUM,
