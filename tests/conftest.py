@@ -5,6 +5,19 @@ tests (``clutter_scene``)."""
 
 from __future__ import annotations
 
+import os
+
+# Thread pools, set before numpy or torch is imported (they read these once); a value the user
+# set is kept. numpy/scipy's OpenBLAS runs one thread: the tests' matrices are tiny, and a
+# second BLAS thread only waits on a busy core (a 6 x 6 expm took 18 ms instead of 47 us on a
+# loaded 2-core machine). Under pytest-xdist each worker gets an equal share of the cores for
+# torch's OpenMP/MKL threads, so that N workers do not each start a pool as wide as the machine.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
+    _THREADS = max(1, (os.cpu_count() or 1) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
+    for _variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_variable, str(_THREADS))
+
 import functools
 from dataclasses import dataclass
 
