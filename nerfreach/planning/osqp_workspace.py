@@ -112,6 +112,11 @@ def osqp_options(settings: MpcSettings) -> dict[str, float | int]:
         # interval halves the rho updates (each a refactorization) and shortens the slowest
         # solves (clutter1000, seeds 0-2: p99 iterations 455-1008 -> 400-620).
         options["adaptive_rho_interval"] = 100
+        # Every tick writes new region rows into A, and OSQP then recomputes its Ruiz
+        # equilibration before refactoring: 2 passes instead of 10 cost 0.07 instead of
+        # 0.16 ms per update and take no more iterations (clutter1000 seeds 0-2: median
+        # 45 -> 40, p99 273 -> 258; clutter100, forest, window, maze: the same or fewer).
+        options["scaling"] = 2
     options["eps_abs"] = float(settings.solver_tolerance)
     options["eps_rel"] = float(settings.solver_tolerance)
     options["max_iter"] = int(settings.max_iterations)
