@@ -15,6 +15,10 @@ Corridor mode (DESIGN §6b): the packaged scenes S2 (facets), clutter100 and clu
 (corridor: route and Iris regions first, then the MPC alone in closed loop) report the same
 tick figures. Target at 1000 obstacles: median <= 2 ms, p99 <= 10 ms.
 
+``--compare GIT_REF`` prints only these scene figures, for this tree and for the code of
+a git commit side by side (seed by seed in turn, each run in a fresh process, so that both
+see the same load).
+
 Last, scenario S1 runs through the whole Drake diagram (MPC, reachable-set estimator, plant,
 Meshcat recording; no NeRF steps) for a few seeds and its simulated time is compared with
 the wall time. Target: at least 10x faster than real time. `bench_navigation.py` runs S1 and
@@ -26,11 +30,13 @@ Wall times depend on the machine's load; the CPU time of the process is printed 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -182,7 +188,17 @@ def main() -> None:
     parser.add_argument(
         "--scene-seeds", type=int, default=1, help="scene seeds 0..K-1, pooled per scene"
     )
+    parser.add_argument(
+        "--compare",
+        metavar="GIT_REF",
+        help="also run the packaged scenes with the code of this git commit (exported to a "
+        "temporary folder), interleaved seed by seed with this tree's runs, each run in a "
+        "fresh process, so that both see the same load; figures side by side",
+    )
     args = parser.parse_args()
+    if args.compare:
+        compare_scenes(args.compare, args.scenes, args.scene_ticks, args.scene_seeds)
+        return
     base = MpcSettings(horizon=20, time_step=0.1)
     print(f"MPC tick, horizon {base.horizon}, 10 cuboids, {args.seeds} seeds x {args.ticks}")
     print(f"default backend: {base.solver_backend}")
@@ -247,10 +263,73 @@ def main() -> None:
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
 
 
+def _scene_run_in(tree: Path, name: str, ticks: int, seed: int) -> dict:
+    """``scene_run`` in a fresh Python process whose ``nerfreach`` and ``bench_mpc`` are
+    those of ``tree`` (the working directory comes first on a ``-c`` process's path)."""
+    code = (
+        "import json, sys; sys.path.insert(0, 'benchmarks'); import bench_mpc; "
+        f"print(json.dumps(bench_mpc.scene_run({name!r}, {ticks}, {seed})))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=tree, capture_output=True, text=True, check=False
+    )
+    if done.returncode != 0:
+        raise SystemExit(
+            f"bench_mpc --compare: {name} seed {seed} in {tree} failed:\n{done.stderr}"
+        )
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def compare_scenes(ref: str, scenes: list[str], ticks: int, seeds: int) -> None:
+    """Tick figures of the packaged scenes for this tree and for git commit ``ref``."""
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    commit = subprocess.run(
+        ["git", "-C", str(root), "rev-parse", "--short", ref],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    print(f"packaged scenes, this tree vs {ref} ({commit}); each run in a fresh process")
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    with tempfile.TemporaryDirectory(prefix="bench_mpc_ref_") as work:
+        archive = subprocess.run(
+            ["git", "-C", str(root), "archive", commit, "nerfreach", "benchmarks"],
+            capture_output=True,
+            check=True,
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", work], input=archive, check=True)
+        trees = {"this tree": root, f"{ref} ({commit})": Path(work)}
+        for name in scenes:
+            runs: dict[str, list[dict]] = {label: [] for label in trees}
+            for seed in range(seeds):
+                for label, tree in trees.items():
+                    runs[label].append(_scene_run_in(tree, name, ticks, seed))
+            load = os.getloadavg()[0]
+            for label, pooled in runs.items():
+                result = {
+                    key: sum((r[key] for r in pooled), []) for key in ("wall", "cpu", "iterations")
+                }
+                for key in ("refined", "fallbacks"):
+                    result[key] = sum(r[key] for r in pooled)
+                first = pooled[0]
+                title = f"{name}, {label}: {first['obstacles']} obstacles, mode {first['mode']}"
+                if first["mode"] == "corridor":
+                    build = ", ".join(f"{r['corridor_s']:.2f}" for r in pooled)
+                    title += f", route + corridor {build} s"
+                title += f", seeds 0-{seeds - 1}"
+                print_figures(title, result)
+                reached = ", ".join(
+                    "-" if r["reached"] is None else f"{r['reached']:.1f}" for r in pooled
+                )
+                print(f"  goal reached at (s, per seed): {reached}  (load average {load:.2f})")
+    print(f"\nload average after: {os.getloadavg()[0]:.2f}")
+
+
 def s1_speed(num_seeds: int) -> None:
     """Prints how much faster than real time the S1 diagram simulates."""
     import tempfile
-    from pathlib import Path
 
     from nerfreach.runs import simulate
     from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
