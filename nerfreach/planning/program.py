@@ -38,12 +38,14 @@ the obstacle facets of mode ``"facets"`` or the region rows of mode ``"corridor"
 row is tightened by ``constraint_tightening`` (the exact check of ``plan_check`` is not).
 
 Warm start: the primal from the shifted previous plan; the duals shifted along the horizon
-(``OsqpWorkspace.shift_duals``). In mode ``"corridor"`` the separation rows' duals start at
-zero and each solve starts from the options' rho (OSQP's default 0.1) rather than the one the
-adaptive rule left: the active region rows sit at the plan's end, which moves with the
-horizon rather than with time, so shifted region-row duals are worse than none (clutter1000,
-seeds 0-2: median OSQP iterations 90 -> 50, p99 595 -> 480). Only the warm start changes;
-the answer is checked as before. Also in mode ``"corridor"``, of two equal region rows on the
+(``OsqpWorkspace.shift_duals``). In mode ``"corridor"`` the duals start at zero (``shift_duals``
+gives None; the separation rows' duals are zeroed whatever the caller passes) and each solve
+starts from the options' rho (OSQP's default 0.1) rather than the one the adaptive rule left:
+the active region rows sit at the plan's end, which moves with the horizon rather than with
+time, so shifted region-row duals are worse than none (clutter1000, seeds 0-2: median OSQP
+iterations 90 -> 50, p99 595 -> 480), and the other rows' shifted duals gain nothing over
+zero (the same median, a lower p99). Only the warm start changes; the answer is checked as
+before. Also in mode ``"corridor"``, of two equal region rows on the
 same point (segments k−1 and k in one region, both on ``p_k``) the weaker is dropped from the
 QP (``drop_repeated_rows``; median iterations 50 -> 45, p90 150 -> 134). In mode
 ``"facets"`` neither change gave a clear gain on S2, so it keeps the shifted duals and every
@@ -579,8 +581,8 @@ class MpcProgram:
     def shift_duals(self, duals: np.ndarray, shift: int) -> np.ndarray | None:
         """``duals`` of a solve ``shift`` steps ago moved along the horizon (None without a
         persistent workspace)."""
-        if self._workspace is None:
-            return None
+        if self._workspace is None or self._cold_separation_duals:
+            return None  # mode "corridor": no dual warm start (see the module docstring)
         return self._workspace.shift_duals(duals, shift)
 
     def separation_row_indices(self) -> np.ndarray:
