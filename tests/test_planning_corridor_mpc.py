@@ -430,3 +430,37 @@ def test_an_assignment_beyond_reach_is_refused_only_when_no_checked_plan_exists(
         )
         assert result.status == 2, "refused a tick that has a plan the check accepts"
     assert refused > 0 and solved > 0
+
+
+def test_regions_beyond_the_arena_never_give_a_plan_outside_it(corridor_scene):
+    """The corridor QP leaves the arena rows out (implied for regions inside Ω ⊖ S). With a
+    region that reaches past the arena and a goal at the wall, the QP proposes plans that
+    leave the arena, the exact check refuses them, and every plan returned still meets every
+    arena row (untightened, both tubes), verified or fallback."""
+    from nerfreach.planning.corridor import Corridor
+    from nerfreach.planning.route import Route
+
+    s = corridor_scene.settings
+    goal = Polytope.box([5.3, 0.6, 0.6], [5.9, 1.4, 1.4])  # against the wall x = 6
+    wide = (Polytope.box([0.3, 0.3, 0.3], [7.0, 1.7, 2.7]),)
+    route = Route("found", np.array([[1.0, 1.0, 1.0], [5.6, 1.0, 1.0]]), 0.0)
+    corridor = Corridor(
+        wide, route, "ok", 0.0, seeds=np.array([[1.0, 1.0, 1.0]]), arcs=np.array([[0.0, 4.6]])
+    )
+    problem = MpcProblem(
+        s, corridor_scene.arena, corridor_scene.body, goal, [], corridor_scene.error_sets(s)
+    )
+    problem.set_corridor(corridor)
+    assert not problem.qp.arena_in_qp
+    A, limits = problem.arena_limits
+    rng = np.random.default_rng(2)
+    state = corridor_scene.start.copy()
+    verified, refused = 0, 0
+    for tick in range(60):
+        plan = problem.solve(state, tick * s.time_step)
+        assert np.all(plan.positions @ A.T <= limits + 1e-12)
+        verified += not plan.fallback
+        refused += "check failed: arena" in plan.status  # the QP's plan left the arena
+        u = plan.inputs[0] + rng.uniform(-s.actuation_error, s.actuation_error, 3)
+        state = corridor_scene.exact_step(state, u, s.time_step)
+    assert verified > 0 and refused > 0
