@@ -1,6 +1,7 @@
 """The navigation diagram: short AdvanceTos in facets and corridor mode, one full run each of
 S1 and S2 (slow), short runs with injected failures, corridor mode in the hard scenes
-(forest, window and bugtrap reach the goal; noroute holds with its status)."""
+(forest, window, bugtrap, slalom and maze reach the goal; noroute holds with its status),
+and corridor mode's time to goal on S1 and S2 against facets mode."""
 
 import csv
 import functools
@@ -230,6 +231,33 @@ def test_corridor_mode_reaches_the_goal_of_a_hard_scene(name, duration_s):
     assert metrics.corridor.route_status == "found" and metrics.corridor.corridor_regions >= 2
     assert metrics.corridor.corridor_status == "ok"
     assert metrics.guarantee_from_tick == 0
+
+
+@pytest.mark.parametrize(("name", "duration_s"), [("slalom", 14.0), ("maze", 16.0)])
+def test_corridor_mode_turns_the_corners_of_slalom_and_maze_without_stalling(name, duration_s):
+    """The winding scenes reach the goal with at most a rare safe fallback (the region
+    assignment keeps room for the QP's tightening, the previous plan's σ is a candidate)."""
+    resolved, metrics = _corridor_run(name, duration_s)
+    assert metrics.collisions == 0 and metrics.arena_violations == 0
+    assert metrics.goal_reached, metrics
+    assert metrics.corridor is not None and metrics.corridor.replans == 0
+    assert metrics.fallbacks <= 2, metrics
+
+
+@pytest.mark.parametrize("name", ["s1", "s2"])
+def test_corridor_mode_reaches_the_goal_about_as_fast_as_facets(name):
+    """Issue 7's target on seed 0, in simulated time: corridor mode within 10 % of the
+    paper's facets form (benchmarks/bench_clutter.py measures it over more seeds)."""
+    import dataclasses
+
+    times = {}
+    for mode in ("facets", "corridor"):
+        scenario = load_scenario(scenario_path(name), seed=0)
+        scenario = dataclasses.replace(scenario, mpc=dataclasses.replace(scenario.mpc, mode=mode))
+        metrics = run_navigation(resolve_scenario(scenario)).metrics
+        assert metrics.mode == mode and metrics.collisions == 0 and metrics.goal_reached
+        times[mode] = metrics.time_to_goal_s
+    assert times["corridor"] <= 1.1 * times["facets"], times
 
 
 def test_no_route_scene_ends_with_its_status_holding_without_collision():

@@ -199,3 +199,125 @@ def test_packaged_scene_corridor_with_the_quadrotor_body(name):
     )
     assert corridor.ok, corridor.detail
     check_corridor(corridor, scene.free_arena, obstacles)
+
+
+# ------------------------------------------------------------- the corridor MPC's carrot
+
+
+def _corridor_problem(waypoints, settings=None):
+    """A corridor-mode MpcProblem in an empty 12 m cube, with a hand-made corridor of one
+    region around the given route (the carrot depends on the route only)."""
+    from nerfreach.planning import MpcProblem, MpcSettings
+
+    settings = settings or MpcSettings(mode="corridor")
+    arena = Polytope.box([-1.0] * 3, [11.0] * 3)
+    route = Route(status="found", waypoints=np.asarray(waypoints, dtype=float), build_ms=0.0)
+    end = route.waypoints[-1]
+    problem = MpcProblem(
+        settings,
+        arena=arena,
+        body=Polytope.box([-BODY_HALF] * 3, [BODY_HALF] * 3),
+        goal=Polytope.box(end - 0.2, end + 0.2),
+        obstacles=[],
+    )
+    region = Polytope.box([-0.8] * 3, [10.8] * 3)
+    corridor = Corridor(
+        regions=(region,), route=route, status="ok", build_ms=0.0, arcs=[[0.0, route.length()]]
+    )
+    problem.set_corridor(corridor)
+    return problem, route
+
+
+def test_full_speed_reach_matches_an_lp_of_the_exact_discrete_dynamics():
+    """The longest carrot distance against the farthest an axis can travel in the horizon
+    from full speed to rest (exact zero-order-hold steps, |u| <= u_max - w_max, |v| <= v_max),
+    by an LP; along a diagonal every axis does the same, so the reach is √3 times it."""
+    from nerfreach.planning import MpcSettings
+    from nerfreach.planning.mpc import _corridor_full_speed_reach, _corridor_lookahead
+
+    for max_speed in (2.0, 1.0):
+        s = MpcSettings(mode="corridor", max_speed=max_speed)
+        N, h, a, v = s.horizon, s.time_step, s.nominal_acceleration, s.max_speed
+        # Variables: p_0..p_N, v_0..v_N, u_0..u_{N-1}.
+        n = 2 * (N + 1) + N
+        P, V, U = 0, N + 1, 2 * (N + 1)
+        rows, rhs = [], []
+        for k in range(N):
+            row = np.zeros(n)
+            row[[P + k + 1, P + k, V + k, U + k]] = [1.0, -1.0, -h, -0.5 * h * h]
+            rows.append(row)
+            rhs.append(0.0)
+            row = np.zeros(n)
+            row[[V + k + 1, V + k, U + k]] = [1.0, -1.0, -h]
+            rows.append(row)
+            rhs.append(0.0)
+        for index, value in ((P, 0.0), (V, v), (V + N, 0.0)):
+            row = np.zeros(n)
+            row[index] = 1.0
+            rows.append(row)
+            rhs.append(value)
+        bounds = [(None, None)] * (N + 1) + [(-v, v)] * (N + 1) + [(-a, a)] * N
+        objective = np.zeros(n)
+        objective[P + N] = -1.0
+        answer = linprog(objective, A_eq=np.array(rows), b_eq=rhs, bounds=bounds, method="highs")
+        assert answer.status == 0
+        lp_reach = np.sqrt(3.0) * -answer.fun
+        expected = max(lp_reach, _corridor_lookahead(s))
+        assert _corridor_full_speed_reach(s) == pytest.approx(expected, rel=0.01)
+    # The default settings: the full-speed reach is well beyond the rest-to-rest lookahead.
+    default = MpcSettings(mode="corridor")
+    assert _corridor_full_speed_reach(default) > 1.4 * _corridor_lookahead(default)
+
+
+def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight():
+    from nerfreach.planning.mpc import (
+        STRAIGHT_ROUTE_TOLERANCE,
+        _corridor_full_speed_reach,
+        _corridor_lookahead,
+    )
+
+    start = np.array([0.5, 0.5, 0.5])
+    # A straight diagonal route of 17 m (waypoints on the line, as a grid route has).
+    straight = start + np.linspace(0.0, 9.5, 8)[:, None] * np.ones(3)[None, :]
+    problem, route = _corridor_problem(straight)
+    base = _corridor_lookahead(problem.settings)
+    longest = _corridor_full_speed_reach(problem.settings)
+    carrot = problem._carrot(start)
+    assert carrot is not None
+    assert route.project(carrot) == pytest.approx(longest, abs=1e-6)
+    # An L-shaped route with its corner at the base lookahead minus 0.1 m: the chord to any
+    # longer carrot passes the corner by more than the tolerance, so the carrot stays at the
+    # base lookahead.
+    corner = start + np.array([base - 0.1, 0.0, 0.0])
+    bent = np.array([start, corner, corner + np.array([0.0, 6.0, 0.0])])
+    problem, route = _corridor_problem(bent)
+    carrot = problem._carrot(start)
+    assert carrot is not None
+    assert route.project(carrot) == pytest.approx(base, abs=1e-6)
+    # Independently: the first longer carrot's chord misses the corner by more than that.
+    further = route.point_at(base + (longest - base) / 5)
+    chord = further - start
+    foot = start + np.clip((corner - start) @ chord / (chord @ chord), 0, 1) * chord
+    assert np.linalg.norm(corner - foot) > STRAIGHT_ROUTE_TOLERANCE
+    # Near the end of a fully covered route the goal set takes over (no carrot).
+    assert problem._carrot(corner + np.array([0.0, 6.0 - 0.5 * base, 0.0])) is None
+
+
+def test_route_reference_starts_at_the_robot_and_joins_the_route():
+    """Off the route (a cut corner), the assignment's reference starts at the measured
+    position and lies on the route from half the horizon on."""
+    start = np.array([0.5, 0.5, 0.5])
+    waypoints = np.array([start, start + np.array([8.0, 0.0, 0.0])])
+    problem, route = _corridor_problem(waypoints)
+    N = problem.settings.horizon
+    state = np.concatenate([start + np.array([0.5, 0.3, 0.0]), [1.0, 0.0, 0.0]])
+    problem._carrot(state[:3])
+    reference = problem._route_reference(state)
+    assert reference.shape == (N + 1, 3)
+    np.testing.assert_allclose(reference[0], state[:3])
+    # The first step stays near the robot (0.3 m off the route, fading over N/2 steps).
+    assert abs(reference[1, 1] - start[1]) == pytest.approx(0.3 * (1 - 2 / N), abs=1e-9)
+    for point in reference[N // 2 :]:
+        assert np.linalg.norm(route.point_at(route.project(point)) - point) < 1e-9
+    # Progress along the route never goes backwards.
+    assert np.all(np.diff(reference[1:, 0]) >= -1e-12)

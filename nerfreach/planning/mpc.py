@@ -86,6 +86,7 @@ from nerfreach.reach import ErrorSets
 
 if TYPE_CHECKING:
     from nerfreach.planning.corridor import Corridor
+    from nerfreach.planning.route import Route
 
 __all__ = [
     "MpcProblem",
@@ -107,6 +108,27 @@ def _corridor_lookahead(settings: MpcSettings) -> float:
     T = settings.duration
     reach = min(settings.max_speed * T, settings.nominal_acceleration * T * T / 4.0)
     return float(np.sqrt(3.0)) * reach
+
+
+def _corridor_full_speed_reach(settings: MpcSettings) -> float:
+    """The farthest a plan can end from its start along a diagonal when it starts at full
+    speed: cruise, then brake to rest, ``√3 (v T − v²/(2a))`` with ``v = min(v_max, a T)``,
+    ``a = u_max − w_max`` and ``T = N h`` (at least ``_corridor_lookahead``)."""
+    T, a = settings.duration, settings.nominal_acceleration
+    speed = min(settings.max_speed, a * T)
+    reach = float(np.sqrt(3.0)) * (speed * T - speed * speed / (2.0 * a))
+    return max(reach, _corridor_lookahead(settings))
+
+
+STRAIGHT_ROUTE_TOLERANCE = 0.3
+"""How far (m) the route between the progress point and the carrot may stray from their chord
+for the carrot to move beyond the base lookahead (``MpcProblem._straight_lookahead``)."""
+
+ASSIGNMENT_ROOM = 2.0
+"""The region assignment σ keeps the reference inside each region shrunk by this many
+``constraint_tightening`` more than the QP's rows (``MpcProblem._assignment_rows``): a
+reference point with less room than the QP's tightening is infeasible for the QP, and σ
+chosen from it would fail the tick."""
 
 
 class MpcProblem:
@@ -209,6 +231,8 @@ class MpcProblem:
         self._corridor_status = "no corridor set"
         self._route_progress = 0.0
         self._lookahead = _corridor_lookahead(settings)
+        self._longest_lookahead = _corridor_full_speed_reach(settings)
+        self._assignment_rows: RegionRows | None = None
         self._arena_A, self._arena_limits = arena_rows(
             arena, body, self._tube_support, self._margins
         )
@@ -297,6 +321,7 @@ class MpcProblem:
         regions = () if corridor is None else tuple(corridor.regions)
         if not regions:
             self._region_rows = None
+            self._assignment_rows = None
             self._corridor_status = (
                 "no corridor set" if corridor is None else f"no corridor ({corridor.status})"
             )
@@ -309,6 +334,15 @@ class MpcProblem:
             num_rows=self._program.num_separation_rows,
         )
         self._region_rows = rows
+        room = ASSIGNMENT_ROOM * self._settings.constraint_tightening
+        margins = self._margins
+        self._assignment_rows = RegionRows(
+            regions,
+            self._horizon,
+            self._tube_support,
+            lambda normals: np.asarray(margins(normals), dtype=float) + room,
+            num_rows=rows.num_rows,
+        )
         self._corridor_status = f"corridor {corridor.status}" if corridor is not None else ""
         if rows.num_rows != self._program.num_separation_rows:
             self._program = self._make_program(rows.num_rows)
@@ -518,14 +552,17 @@ class MpcProblem:
             if target is None:
                 target = self._carrot(state[:3])
             first = self._first_region(time)
-            # Two assignments: from a reference along the route (timed from the state; it lets
-            # a plan cross a region that is too narrow to rest in, e.g. a window) and from the
-            # previous plan shifted (dynamically consistent); the second is solved only when
-            # it differs and the first gives no verified plan.
-            assignments = [self._region_rows.assign(self._route_reference(state), first)]
-            fallback_sigma = self._region_rows.assign(reference, first)
-            if not np.array_equal(fallback_sigma, assignments[0]):
-                assignments.append(fallback_sigma)
+            # Up to three assignments, each solved only when it differs from the earlier ones
+            # and they gave no verified plan: from a reference along the route (timed from the
+            # state; it lets a plan cross a region too narrow to rest in, e.g. a window), from
+            # the previous plan's positions shifted, and the previous plan's own σ shifted (the
+            # one its shifted plan keeps to). The first two are chosen with room to spare
+            # (``_assignment_rows``); all three are imposed and checked with the same rows.
+            assign = (self._assignment_rows or self._region_rows).assign
+            assignments = [assign(self._route_reference(state), first)]
+            for sigma in (assign(reference, first), self._shifted_sigma(time)):
+                if sigma is not None and not any(np.array_equal(sigma, a) for a in assignments):
+                    assignments.append(sigma)
             candidates = [(sigma, self._region_rows.tick_rows(sigma)) for sigma in assignments]
             active = np.zeros(0, dtype=bool)
             facets = np.zeros((N, 0), dtype=int)
@@ -619,7 +656,7 @@ class MpcProblem:
             program.set_tick(None, None, state)
         arena = (self._arena_A, self._arena_limits)
         inputs_index = program.variable_indices("u")
-        answer = program.solve(guess, self._shifted_duals(time, rows, live))
+        answer = program.solve(guess, self._shifted_duals(time, rows, live), final=last)
         iterations = max(answer.iterations, 0)
         outcome, status = check_answer(answer, state, s, inputs_index, arena, rows)
         if (
@@ -675,7 +712,25 @@ class MpcProblem:
         waypoints, knots = route.waypoints, route.arc_lengths
         for d in range(3):
             positions[1:, d] = np.interp(arcs, knots, waypoints[:, d])
+        # The robot may be off the route (it cuts corners, or a new corridor starts beside it):
+        # the reference starts at its position and joins the route over the first half of
+        # the horizon, so that segment 0's regions are those around the robot.
+        offset = state[:3] - route.point_at(self._route_progress)
+        fade = np.clip(1.0 - np.arange(1, N + 1) / (0.5 * N), 0.0, 1.0)
+        positions[1:] += fade[:, None] * offset
         return positions
+
+    def _shifted_sigma(self, time: float) -> np.ndarray | None:
+        """The previous plan's assignment σ moved to ``time`` (its last region repeated), as
+        its shifted plan keeps to it; None without a previous plan or after a new corridor."""
+        previous = self._previous
+        if previous is None or self._corridor_changed:
+            return None
+        shift = self._shift_of(time)
+        sigma = np.asarray(previous.region_indices, dtype=int)
+        if shift < 0 or shift >= self._horizon or sigma[0] < 0:
+            return None
+        return np.concatenate([sigma[shift:], np.repeat(sigma[-1:], shift)])
 
     def _first_region(self, time: float) -> int | None:
         """The previous plan's region at the current step (None: none, or a new corridor)."""
@@ -699,9 +754,36 @@ class MpcProblem:
         self._route_progress = max(self._route_progress, float(route.project(position)))
         length = float(route.length())
         covered = length if corridor.ok else min(float(corridor.covered_arc), length)
-        if corridor.ok and length - self._route_progress <= self._lookahead:
+        lookahead = self._straight_lookahead(route, covered)
+        if corridor.ok and length - self._route_progress <= lookahead:
             return None
-        return np.asarray(route.point_at(min(self._route_progress + self._lookahead, covered)))
+        return np.asarray(route.point_at(min(self._route_progress + lookahead, covered)))
+
+    def _straight_lookahead(self, route: Route, covered: float) -> float:
+        """The carrot distance: the base ``_corridor_lookahead``, extended toward the reach
+        at full speed (``_corridor_full_speed_reach``) for as long as the route ahead stays
+        within ``STRAIGHT_ROUTE_TOLERANCE`` of the chord from the progress point to the
+        carrot. With the base distance a rest-to-rest plan to the carrot cruises below
+        ``max_speed`` along a diagonal; on a straight stretch the longer one lets it keep full
+        speed, and before a corner the base one keeps the carrot from cutting it."""
+        base, longest = self._lookahead, self._longest_lookahead
+        start_arc = self._route_progress
+        start = route.point_at(start_arc)
+        knots, waypoints = route.arc_lengths, route.waypoints
+        best = base
+        for lookahead in np.linspace(base, longest, 6)[1:]:
+            end_arc = min(start_arc + lookahead, covered)
+            inner = waypoints[(knots > start_arc) & (knots < end_arc)]
+            if len(inner):
+                chord = route.point_at(end_arc) - start
+                along = np.clip((inner - start) @ chord / max(float(chord @ chord), 1e-12), 0, 1)
+                deviation = np.linalg.norm(start + along[:, None] * chord - inner, axis=1)
+                if float(np.max(deviation)) > STRAIGHT_ROUTE_TOLERANCE:
+                    break
+            best = float(lookahead)
+            if end_arc >= covered:
+                break
+        return best
 
     def _shifted_duals(
         self, time: float, rows: TickRows, live: np.ndarray | None = None
