@@ -45,6 +45,8 @@ MISSING_INPUTS = [
     ["extract", "missing_model", "--out", "object"],
     ["hull", "missing.ply", "--out", "object"],
     ["simulate", "missing.yaml", "--out", "run"],
+    ["evaluate", "missing.yaml", "--out", "results"],
+    ["poses", "missing_photos", "--out", "posed"],
 ]
 
 
@@ -61,9 +63,10 @@ def test_missing_input_gives_one_line_error_naming_it(args, tmp_path, monkeypatc
 
 def test_the_console_entry_point_exits_with_status_2_and_one_line(tmp_path):
     """The one test through a real ``python -m nerfreach.cli`` process: exit status and the
-    whole stderr of the process (native libraries included) are one line."""
+    whole stderr of the process (native libraries included) are one line. ``poses`` is the
+    subcommand that imports least before it checks its input."""
     result = subprocess.run(
-        [sys.executable, "-m", "nerfreach.cli", "simulate", "missing.yaml", "--out", "run"],
+        [sys.executable, "-m", "nerfreach.cli", "poses", "missing_photos", "--out", "posed"],
         capture_output=True,
         text=True,
         cwd=tmp_path,
@@ -73,7 +76,8 @@ def test_the_console_entry_point_exits_with_status_2_and_one_line(tmp_path):
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, result.stderr
     assert "Traceback" not in result.stderr
-    assert "missing.yaml" in lines[0]
+    assert lines[0].startswith("nerfreach poses: error:") and "missing_photos" in lines[0]
+    assert not (tmp_path / "posed").exists()
 
 
 @pytest.mark.slow
