@@ -294,9 +294,11 @@ def test_closed_form_refused_for_general_system():
         )
 
 
-def test_ode_support_is_rounded_outward_on_a_fast_rotation():
-    """The ODE support of a 500 rad/s rotation never comes out under the closed form."""
-    omega, t = 500.0, 2.0
+@pytest.mark.parametrize("t", [0.5, pytest.param(2.0, marks=pytest.mark.slow)])
+def test_ode_support_is_rounded_outward_on_a_fast_rotation(t):
+    """The ODE support of a 500 rad/s rotation never comes out under the closed form (79 and
+    318 half periods; unrounded, the value is 2e-13 and 3e-12 under it)."""
+    omega = 500.0
     system = TimeVaryingSystem.from_lti(
         LinearSystem(np.array([[0.0, omega], [-omega, 0.0]]), np.array([[0.0], [1.0]]))
     )
