@@ -26,13 +26,17 @@ Usage (runs take long on a shared machine; it prints progress as it goes)::
     nice .venv/bin/python benchmarks/bench_clutter.py --quick             # 2 seeds, short runs
     nice .venv/bin/python benchmarks/bench_clutter.py --scenes forest window --modes corridor
     nice .venv/bin/python benchmarks/bench_clutter.py --out outputs/bench_clutter.png
+    nice .venv/bin/python benchmarks/bench_clutter.py --compare HEAD~1   # S1/S2 only, both trees
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -280,6 +284,75 @@ def time_to_goal_comparison(seeds, duration_s: float | None) -> list[str]:
     return lines
 
 
+def _goal_times_in(tree: Path, seeds) -> list[list]:
+    """``[name, mode, seed, time_to_goal_s, fallbacks]`` of S1 and S2 in both modes, run in
+    a fresh Python process whose ``nerfreach`` and ``bench_clutter`` are those of ``tree``
+    (the working directory comes first on a ``-c`` process's path)."""
+    code = (
+        "import json, sys; sys.path.insert(0, 'benchmarks'); from bench_clutter import run_one; "
+        "rows = [(n, m, s, run_one(n, m, s, None)) for n in ('s1', 's2') "
+        f"for m in ('facets', 'corridor') for s in {list(seeds)!r}]; "
+        "print(json.dumps([[n, m, s, r['time_to_goal_s'], r['fallbacks']] for n, m, s, r in rows]))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=tree, capture_output=True, text=True, check=False
+    )
+    if done.returncode != 0:
+        raise SystemExit(f"bench_clutter --compare: the runs in {tree} failed:\n{done.stderr}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def compare_goal_times(ref: str, seeds) -> None:
+    """S1 and S2 time to goal, facets and corridor mode, for this tree and git commit ``ref``
+    (exported with ``git archive`` into a temporary folder), each tree in its own process."""
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    commit = subprocess.run(
+        ["git", "-C", str(root), "rev-parse", "--short", ref],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    print(f"S1/S2 time to goal, this tree vs {ref} ({commit}), seeds {list(seeds)}")
+    print(f"load average before: {open('/proc/loadavg').read().strip()}", flush=True)
+    with tempfile.TemporaryDirectory(prefix="bench_clutter_ref_") as work:
+        archive = subprocess.run(
+            ["git", "-C", str(root), "archive", commit, "nerfreach", "benchmarks"],
+            capture_output=True,
+            check=True,
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", work], input=archive, check=True)
+        trees = {"this tree": root, f"{ref} ({commit})": Path(work)}
+        results = {label: _goal_times_in(tree, seeds) for label, tree in trees.items()}
+    print(
+        f"\n{'tree':<22} {'scene':<5} {'facets_s':>8} {'corridor_s':>10} {'ratio':>6} "
+        f"{'fb_f':>4} {'fb_c':>4}  per seed (corridor)"
+    )
+    for label, rows in results.items():
+        for name in ("s1", "s2"):
+            mine = [row for row in rows if row[0] == name]
+            both = [
+                seed
+                for seed in seeds
+                if all(r[3] is not None for r in mine if r[2] == seed) and mine
+            ]
+            mean = {
+                mode: float(np.mean([r[3] for r in mine if r[1] == mode and r[2] in both]))
+                if both
+                else float("nan")
+                for mode in ("facets", "corridor")
+            }
+            fallbacks = {mode: sum(r[4] for r in mine if r[1] == mode) for mode in mean}
+            per_seed = ", ".join(_format(r[3], 1) for r in mine if r[1] == "corridor")
+            print(
+                f"{label:<22} {name:<5} {mean['facets']:>8.2f} {mean['corridor']:>10.2f} "
+                f"{mean['corridor'] / mean['facets']:>6.3f} {fallbacks['facets']:>4} "
+                f"{fallbacks['corridor']:>4}  {per_seed}"
+            )
+    print(f"load average after: {open('/proc/loadavg').read().strip()}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=parse_seeds, default=None, help="default 0-4")
@@ -301,8 +374,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, default=Path("outputs/bench_clutter.png"), help="the figure"
     )
+    parser.add_argument(
+        "--compare",
+        metavar="GIT_REF",
+        default=None,
+        help="only the S1/S2 time-to-goal comparison, for this tree and a git commit",
+    )
     args = parser.parse_args(argv)
     seeds = args.seeds or (list(range(2)) if args.quick else list(range(5)))
+    if args.compare:
+        compare_goal_times(args.compare, seeds)
+        return 0
     duration = args.duration if args.duration is not None else (15.0 if args.quick else None)
     print(f"load average at start: {open('/proc/loadavg').read().strip()}", flush=True)
 
