@@ -47,7 +47,13 @@ SEPARATION_BLOCK = "separation"
 # keeps the iteration counts deterministic (OSQP's default ties it to the measured setup
 # time); checking termination every 5 iterations instead of 25 stops warm-started solves
 # early; polishing is off because every answer is checked exactly anyway (and the QP's
-# rows are tightened by ``constraint_tightening`` for that check).
+# rows are tightened by ``constraint_tightening`` for that check). Every tick writes new
+# separation rows into A (facets or region rows), and OSQP then recomputes its Ruiz
+# equilibration before refactoring: 2 passes instead of OSQP's 10 make that update cheaper
+# (0.07 instead of 0.16 ms) and the solves shorter (seeds 0-2, median / p99 OSQP iterations
+# and refined ticks: S2 148 / 948 / 12 -> 65 / 450 / 2, s2_uncertain 120 / 1279 / 16 ->
+# 65 / 502 / 6, S1 78 / 634 / 2 -> 70 / 400 / 1, clutter1000 45 / 273 -> 40 / 258; the ten
+# random cuboids unchanged).
 _OSQP_BASE_OPTIONS: dict[str, float | int] = {
     "verbose": 0,
     "polishing": 0,
@@ -56,6 +62,7 @@ _OSQP_BASE_OPTIONS: dict[str, float | int] = {
     "adaptive_rho": 1,
     "adaptive_rho_interval": 50,
     "adaptive_rho_tolerance": 2.0,
+    "scaling": 2,
 }
 
 
@@ -112,11 +119,6 @@ def osqp_options(settings: MpcSettings) -> dict[str, float | int]:
         # interval halves the rho updates (each a refactorization) and shortens the slowest
         # solves (clutter1000, seeds 0-2: p99 iterations 455-1008 -> 400-620).
         options["adaptive_rho_interval"] = 100
-        # Every tick writes new region rows into A, and OSQP then recomputes its Ruiz
-        # equilibration before refactoring: 2 passes instead of 10 cost 0.07 instead of
-        # 0.16 ms per update and take no more iterations (clutter1000 seeds 0-2: median
-        # 45 -> 40, p99 273 -> 258; clutter100, forest, window, maze: the same or fewer).
-        options["scaling"] = 2
     options["eps_abs"] = float(settings.solver_tolerance)
     options["eps_rel"] = float(settings.solver_tolerance)
     options["max_iter"] = int(settings.max_iterations)
