@@ -119,6 +119,11 @@ def osqp_options(settings: MpcSettings) -> dict[str, float | int]:
         # interval halves the rho updates (each a refactorization) and shortens the slowest
         # solves (clutter1000, seeds 0-2: p99 iterations 455-1008 -> 400-620).
         options["adaptive_rho_interval"] = 100
+        # Each corridor solve starts from this rho (``reset_rho``); 0.15 rather than OSQP's
+        # 0.1 (seeds 0-2, median / p90 iterations: clutter1000 50 / 155 -> 45 / 126,
+        # clutter100 60 / 200 -> 50 / 200, window 115 / 570 -> 85 / 575, forest and maze
+        # within 5 of the median, lower p99).
+        options["rho"] = 0.15
     options["eps_abs"] = float(settings.solver_tolerance)
     options["eps_rel"] = float(settings.solver_tolerance)
     options["max_iter"] = int(settings.max_iterations)
