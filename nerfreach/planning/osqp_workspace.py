@@ -7,7 +7,8 @@ preallocated CSC data array (one indexed assignment; ``update(Ax=..., Ax_idx=...
 a row changed), the initial-state and separation bounds (``update(l=..., u=...)``), and
 warm-starts from the shifted previous primal (the shifted plan) and dual solution (duals of
 step-indexed rows moved along the horizon; separation rows keep theirs only where the same
-row is imposed again).
+row is imposed again). Mode "corridor" warm-starts the primal only and resets rho before
+each solve (``solve(..., reset_rho=True)``; see ``nerfreach.planning.program``).
 
 Both backends (this one and Drake's ``OsqpSolver``) use the same OSQP options
 (``osqp_options``: ``_OSQP_BASE_OPTIONS``, then the settings' tolerances and
