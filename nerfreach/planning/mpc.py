@@ -253,6 +253,8 @@ class MpcProblem:
         self._fallback = Fallback(settings, M)
         self._tick = 0
         self._guarantee_from_tick: int | None = None
+        if not self._corridor_mode:
+            self._obstacle_rows  # noqa: B018 - C_i and their tubes now, not in the first tick
 
     def _make_program(self, separation_rows: int) -> MpcProgram:
         return MpcProgram(
