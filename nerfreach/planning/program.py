@@ -230,6 +230,7 @@ class MpcProgram:
         self._pending: tuple[np.ndarray | None, np.ndarray | None, np.ndarray] | None = None
         self._center = np.zeros(3)
         self._beyond_reach: str | None = None
+        self._reach_terms: tuple[np.ndarray, ...] | None = None
         self.build()
 
     # ----------------------------------------------------------------- construction
@@ -666,18 +667,27 @@ class MpcProgram:
         is refused at once instead of spending OSQP's iterations on an infeasible QP."""
         s = self._settings
         N, R, h = self._horizon, self._num_separation, s.time_step
-        j = np.arange(N + 1, dtype=float)[:, None]
-        velocity = np.asarray(state[3:], dtype=float)[None, :]
-        middle = j * h * velocity
-        half = 0.5 * s.nominal_acceleration * h * h * j * j
-        speed = np.where(
-            j >= 1, 0.5 * h * (np.abs(velocity) + s.max_speed) + (j - 1) * h * s.max_speed, 0.0
-        )
-        low = np.maximum(middle - half, -speed)  # (N + 1, 3)
+        if self._reach_terms is None:
+            # Per row end (k, s), the point p_j with j = k + s: j h, the box half-widths
+            # from the inputs, and the speed bound's part that does not depend on v̂_0.
+            j = (np.arange(N)[:, None] + np.arange(2)[None, :]).reshape(-1, 1).astype(float)
+            moved = j >= 1
+            self._reach_terms = (
+                j * h,
+                0.5 * s.nominal_acceleration * h * h * j * j,
+                np.where(moved, 0.5 * h * s.max_speed + (j - 1) * h * s.max_speed, 0.0),
+                np.where(moved, 0.5 * h, 0.0),
+            )
+        jh, half, speed_base, speed_slope = self._reach_terms
+        velocity = np.asarray(state[3:], dtype=float)
+        middle = jh * velocity  # (2N, 3)
+        speed = speed_base + speed_slope * np.abs(velocity)
+        low = np.maximum(middle - half, -speed)
         high = np.minimum(middle + half, speed)
-        points = (np.arange(N)[:, None] + np.arange(2)[None, :]).ravel()  # row (k, s): p_{k+s}
         normals = coefficients.reshape(R, 2 * N, 3)
-        best = np.maximum(normals * low[points], normals * high[points]).sum(axis=2)
+        # max of a^T x over the box [low, high] (per row end): a^T centre + |a|^T half-width
+        best = np.einsum("rpd,pd->rp", normals, 0.5 * (low + high))
+        best += np.einsum("rpd,pd->rp", np.abs(normals), 0.5 * (high - low))
         gap = best.ravel() - (lower - s.constraint_tightening)
         worst = int(np.argmin(gap))
         if gap[worst] >= 0:
