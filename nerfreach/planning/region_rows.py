@@ -159,22 +159,25 @@ class RegionRows:
                 violations = [self.violation(r, 0, reference[0]) for r in range(self.num_regions)]
                 current = int(np.argmin(violations))
         lowest = current
-        sigma = np.empty(N, dtype=int)
+        holds = table.tolist()  # holds[g][k]: Python lists, for the scalar loops below
+        last = self.num_regions - 1
+        sigma = [0] * N
         for k in range(N):
-            while current + 1 < self.num_regions and table[current + 1, k]:
+            while current < last and holds[current + 1][k]:
                 current += 1
             sigma[k] = current
         # Backward repair: a region whose shrunk set (the tube grows along the horizon) no
         # longer holds the reference segment is replaced by the latest earlier one that does.
-        cap = self.num_regions - 1
+        cap = last
         for k in range(N - 1, -1, -1):
-            sigma[k] = min(sigma[k], cap)
-            if not table[sigma[k], k]:
-                earlier = np.flatnonzero(table[lowest : sigma[k], k])
-                if len(earlier):
-                    sigma[k] = lowest + int(earlier[-1])
-            cap = int(sigma[k])
-        return sigma
+            region = min(sigma[k], cap)
+            if not holds[region][k]:
+                for earlier in range(region - 1, lowest - 1, -1):
+                    if holds[earlier][k]:
+                        region = earlier
+                        break
+            sigma[k] = cap = region
+        return np.array(sigma, dtype=int)
 
     def tick_rows(self, sigma: np.ndarray) -> TickRows:
         """The separation rows ``a^T p >= offset`` (``a = −F``) of the assignment σ."""
