@@ -17,8 +17,8 @@ distance, coverage, the margin and its parts, the crop, facets and peak memory b
 targets, and the load average (``/proc/loadavg``) before and after (the machine may be
 shared; compare timings only from the same run).
 
-    .venv/bin/python benchmarks/bench_nerf.py [--cases rgbd,rgb,room,mug] [--threads 2]
-        [--iterations N] [--dataset DIR (one case)]
+    .venv/bin/python benchmarks/bench_nerf.py [--cases rgbd,rgb,room,mug,hd] [--threads 2]
+        [--iterations N] [--dataset DIR (one case)] [--keep DIR (models and objects)]
 """
 
 from __future__ import annotations
@@ -79,17 +79,23 @@ def _load() -> str:
     return " ".join(Path("/proc/loadavg").read_text().split()[:3])
 
 
-def _run_case(dataset: Path, case: str, threads: int, iterations: int | None) -> dict:
+def _run_case(
+    dataset: Path, case: str, threads: int, iterations: int | None, keep: Path | None = None
+) -> dict:
     import torch
 
     torch.set_num_threads(threads)
+    from nerfreach.nerf.dataset import DEFAULT_MAX_IMAGE_SIDE, load_dataset
     from nerfreach.nerf.extract import extract_object
     from nerfreach.nerf.trainer import train_model
 
-    with tempfile.TemporaryDirectory(prefix="bench_nerf_") as folder:
+    with tempfile.TemporaryDirectory(prefix="bench_nerf_") as scratch:
+        folder = scratch if keep is None else keep / case
         started = time.perf_counter()
+        # the default cap on the training resolution, as `nerfreach train` applies it
+        loaded = load_dataset(dataset, downscale=None, max_image_side=DEFAULT_MAX_IMAGE_SIDE)
         trained = train_model(
-            dataset,
+            loaded,
             Path(folder) / "model",
             use_depth=CASES[case]["depth"],
             max_iterations=iterations,
@@ -124,6 +130,8 @@ def _run_case(dataset: Path, case: str, threads: int, iterations: int | None) ->
         "flags": extracted.get("flags", []),
         "peak_memory_gib": peak_kib / 2**20,
         "iterations": trained["step"],
+        "downscale": int(loaded.downscale),
+        "full_size": [int(loaded.full_width), int(loaded.full_height)],
     }
 
 
@@ -166,7 +174,11 @@ def _report(result: dict, load_before: str, load_after: str) -> None:
         ("  of which train", f"{result['train_seconds']:.1f} s", ""),
         ("  of which held-out eval", f"{result['evaluation_seconds']:.1f} s", ""),
         ("  of which extract", f"{result['extract_seconds']:.1f} s", ""),
-        ("training resolution", f"{result['resolution']}", ""),
+        (
+            "training resolution",
+            f"{result['resolution']} (1/{result['downscale']} of {result['full_size']})",
+            "",
+        ),
         ("held-out PSNR", f"{result['psnr']:.2f} dB", f">= {target['psnr']:.0f} dB"),
         ("hull IoU (inflated)", f"{result['iou']:.4f}", f">= {target['iou']:.2f}"),
         ("hull IoU (before margin)", f"{result['exact_hull_iou']:.4f}", ""),
@@ -201,10 +213,14 @@ def main() -> int:
     parser.add_argument(
         "--cases", "--modes", default="rgbd,rgb", help=f"comma list of {list(CASES)}"
     )
+    parser.add_argument(
+        "--keep", type=Path, default=None, help="keep each case's model and object in DIR/CASE"
+    )
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        print(json.dumps(_run_case(args.dataset, args.child, args.threads, args.iterations)))
+        result = _run_case(args.dataset, args.child, args.threads, args.iterations, args.keep)
+        print(json.dumps(result))
         return 0
     cases = args.cases.split(",")
     unknown = [case for case in cases if case not in CASES]
@@ -226,6 +242,8 @@ def main() -> int:
             command += ["--threads", str(args.threads)]
             if args.iterations is not None:
                 command += ["--iterations", str(args.iterations)]
+            if args.keep is not None:
+                command += ["--keep", str(args.keep.resolve())]
             before = _load()
             completed = subprocess.run(command, capture_output=True, text=True, check=False)
             if completed.returncode != 0:
