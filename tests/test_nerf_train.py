@@ -258,3 +258,20 @@ def test_a_failed_run_says_so_and_strict_exits_nonzero(dataset, tmp_path, capsys
     assert metrics["failed"] and any("FAILED MODEL" in flag for flag in hull["flags"])
     status = main(["extract", str(tmp_path / "model"), "--out", str(tmp_path / "again")])
     assert status == 0  # without --strict the flags are reported, not fatal
+
+
+def test_edge_pixels_are_both_sides_of_each_outline_within_one_view():
+    rng = np.random.default_rng(4)
+    masks = rng.random((3, 9, 11)) < 0.3
+    masks[2] = True  # a view filled by the object has no outline (the border is not one)
+    band = np.zeros(masks.shape, bool)
+    band.reshape(-1)[trainer_module._edge_pixels(masks)] = True
+    # brute force: a pixel is on the band when an 8-neighbour in its own view differs from it
+    expected = np.zeros(masks.shape, bool)
+    for view, row, col in np.ndindex(*masks.shape):
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                r, c = row + dr, col + dc
+                if 0 <= r < masks.shape[1] and 0 <= c < masks.shape[2]:
+                    expected[view, row, col] |= masks[view, r, c] != masks[view, row, col]
+    assert np.array_equal(band, expected) and not band[2].any()

@@ -86,6 +86,10 @@ class TrainerConfig:
     """Optimisation steps."""
     rays_per_batch: int = 2048
     """Rays per step, drawn uniformly from the training pixels that meet the scene box."""
+    edge_ray_fraction: float = 0.0
+    """Images with alpha: this fraction of each batch is drawn from the pixels within one
+    pixel of a silhouette's outline instead (where a held-out view's error lies: which
+    pixels the object covers); 0 draws every ray uniformly."""
     growth_iterations: tuple[int, ...] = (150, 350)
     """Steps at which the density grid grows toward ``num_voxels_final`` (coarse to fine)."""
     occupancy_update_iterations: tuple[int, ...] = (100, 150, 250, 350, 450)

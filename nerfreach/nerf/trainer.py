@@ -202,7 +202,9 @@ def _make_optimizer(
                 "name": "background",
             }
         )
-    return torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15)
+    # fused: one kernel per step over the dense grids (the same update, several times faster
+    # on the CPU than the per-tensor loop, which made the optimiser a tenth of a training step)
+    return torch.optim.Adam(groups, betas=(0.9, 0.99), eps=1e-15, fused=True)
 
 
 def _set_learning_rates(optimizer, config: TrainerConfig, step: int) -> None:
@@ -269,6 +271,19 @@ def _visible_region(dataset, views: np.ndarray, config: TrainerConfig):
     centres = _cell_centres(lower, upper, mask_shape)
     occupancy = _seen_by_enough(dataset, views, centres, fraction).reshape(mask_shape)
     return lower, upper, occupancy
+
+
+def _edge_pixels(masks: np.ndarray) -> np.ndarray:
+    """Flat indices (view-major, row-major) of the pixels within one pixel (8-neighbours) of
+    an outline of the (V, H, W) bool masks: both sides of every silhouette edge."""
+    from scipy import ndimage
+
+    structure = np.zeros((3, 3, 3), bool)
+    structure[1] = True  # within one view only
+    band = ndimage.binary_dilation(masks, structure) & ~ndimage.binary_erosion(
+        masks, structure, border_value=1
+    )
+    return np.flatnonzero(band)
 
 
 def has_alpha(images: np.ndarray) -> bool:
@@ -510,6 +525,11 @@ def train_model(
         useful = torch.nonzero(t_far > t_near).squeeze(-1)
     else:  # every pixel sees something: the object or the background
         useful = torch.arange(origins.shape[0], device=torch_device)
+    edge_rays = _edge_pixels(dataset.images[train_views, :, :, 3] > 0.5) if alpha else None
+    edge_count = 0
+    if edge_rays is not None and edge_rays.size:
+        edge_rays = torch.as_tensor(edge_rays, device=torch_device)
+        edge_count = int(round(config.edge_ray_fraction * config.rays_per_batch))
 
     # ---------------------------------------------------------------------- the loop
     bar = tqdm(
@@ -530,9 +550,14 @@ def train_model(
                 field.update_occupancy(config.sampling.occupancy_threshold, silhouette)
             _set_learning_rates(optimizer, config, step)
             generator = torch.Generator().manual_seed(seed * 1_000_003 + step)
-            pick = torch.randint(0, useful.numel(), (config.rays_per_batch,), generator=generator)
+            pick = torch.randint(
+                0, useful.numel(), (config.rays_per_batch - edge_count,), generator=generator
+            )
             offsets = torch.rand(config.rays_per_batch, generator=generator).to(torch_device)
             batch = useful[pick.to(torch_device)]
+            if edge_count:
+                edge = torch.randint(0, edge_rays.numel(), (edge_count,), generator=generator)
+                batch = torch.cat([batch, edge_rays[edge.to(torch_device)]])
             behind = _background_colours(
                 background, config, origins[batch], directions[batch], offsets
             )
