@@ -218,6 +218,7 @@ class OsqpWorkspace:
         rows, cols, data, source = [], [], [], []
         lower, upper = [], []
         self.block_rows: dict[str, np.ndarray] = {}
+        self.block_slices: dict[str, slice] = {}  # the same rows, as slices
         shift_blocks: list[tuple[int, tuple[int, ...], int]] = []
         offset = 0
         for block in blocks:
@@ -250,6 +251,7 @@ class OsqpWorkspace:
             lower.append(np.asarray(evaluator.lower_bound(), dtype=float))
             upper.append(np.asarray(evaluator.upper_bound(), dtype=float))
             self.block_rows[block.name] = np.arange(offset, offset + count)
+            self.block_slices[block.name] = slice(offset, offset + count)
             if block.layout is not None:
                 shape, axis = block.layout
                 assert int(np.prod(shape)) == count

@@ -471,12 +471,12 @@ class MpcProgram:
                 coefficients = np.where(np.repeat(inactive, 3), 0.0, coefficients)
                 lower = np.where(inactive, -INACTIVE_ROW_BOUND, lower)
             workspace.set_separation_coefficients(coefficients)
-            workspace.lower[workspace.block_rows[SEPARATION_BLOCK]] = lower
-        initial = workspace.block_rows["initial"]
+            workspace.lower[workspace.block_slices[SEPARATION_BLOCK]] = lower
+        initial = workspace.block_slices["initial"]
         workspace.lower[initial] = workspace.upper[initial] = self._initial_bounds(state)
         if self._arena_binding is not None:
-            workspace.upper[workspace.block_rows["arena"]] = self._centered_arena_upper(center)
-        workspace.upper[workspace.block_rows["goal"]] = self._goal_b - self._goal_A @ center
+            workspace.upper[workspace.block_slices["arena"]] = self._centered_arena_upper(center)
+        workspace.upper[workspace.block_slices["goal"]] = self._goal_b - self._goal_A @ center
         self._write_workspace_costs()
 
     def set_target(self, target: np.ndarray | None) -> None:
@@ -589,12 +589,12 @@ class MpcProgram:
         if not self._settings.warm_start:
             return workspace.solve(None, None, cap, reset_rho=self._cold_separation_duals)
         if duals is not None and self._num_separation:
-            rows = workspace.block_rows[SEPARATION_BLOCK]
+            rows = workspace.block_slices[SEPARATION_BLOCK]
             duals = duals.copy()
             if self._cold_separation_duals:
                 duals[rows] = 0.0
             else:
-                duals[rows[np.isneginf(workspace.lower[rows])]] = 0.0  # inactive rows
+                duals[rows][np.isneginf(workspace.lower[rows])] = 0.0  # inactive rows (a view)
         return workspace.solve(guess, duals, cap, reset_rho=self._cold_separation_duals)
 
     def shift_duals(self, duals: np.ndarray, shift: int) -> np.ndarray | None:
