@@ -28,12 +28,21 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/nerfreach demo --out $(OUT)
 
+# Tests run on pytest-xdist workers, one per core; tests/conftest.py gives each worker its
+# share of the cores for torch, starts the slow tests first and keeps each module's slow tests
+# on one worker (--dist loadgroup). `make test TEST_WORKERS=0` runs them in this process.
+TEST_WORKERS ?= auto
+# Python and pytest keep compiled and assertion-rewritten modules in __pycache__ (gitignored);
+# where the environment turns that off (PYTHONDONTWRITEBYTECODE=1, as many container images
+# do), every worker recompiles every test and package module on every run (~3 s each).
+TEST_ENV := PYTHONDONTWRITEBYTECODE=
+
 test: $(STAMP)
-	$(PY) -m pytest tests
+	$(TEST_ENV) $(PY) -m pytest tests -n $(TEST_WORKERS) --dist loadgroup
 
 # The edit-test loop: everything but the tests marked slow (full missions, trainings).
 test-fast: $(STAMP)
-	$(PY) -m pytest tests -m "not slow"
+	$(TEST_ENV) $(PY) -m pytest tests -n $(TEST_WORKERS) --dist loadgroup -m "not slow"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check nerfreach tests benchmarks examples

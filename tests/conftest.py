@@ -30,6 +30,19 @@ from nerfreach.planning import MpcProblem, MpcSettings, Plan
 from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``make test``: ``-n auto --dist loadgroup``) the slow tests start
+    first, so that no 10 s test is left for one worker at the end, and each module's slow
+    tests form one group that runs on one worker, so that a module-scoped fixture (a trained
+    model, rendered photos) is built once. The order elsewhere is pytest's."""
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        return
+    for item in items:
+        if item.get_closest_marker("slow") is not None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable
+
+
 @functools.lru_cache(maxsize=32)
 def _transition(dt: float) -> np.ndarray:
     A = np.zeros((9, 9))
