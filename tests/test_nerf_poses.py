@@ -59,6 +59,11 @@ def test_bad_photo_folders_are_one_line_errors(tmp_path, capsys):
     assert "has 2 photos" in error and "\n" not in error
 
 
+PHOTOS = 24
+"""Photos of the orbit. 24 match as well as 30 did (0.4 % of the radius, 0.1 deg) in 40 % less
+time; 16-20 put the worst camera at 0.7-0.9 %, too near the 1 % bound."""
+
+
 @pytest.fixture(scope="module")
 def room_photos(tmp_path_factory):
     """Photos the rig renders of the quadrotor in the textured room, walking around it."""
@@ -81,7 +86,7 @@ def room_photos(tmp_path_factory):
     transforms = capture_dataset_at_poses(
         mesh,
         folder / "capture",
-        orbit_poses(30, centre, distance, (10.0, 50.0)),
+        orbit_poses(PHOTOS, centre, distance, (10.0, 50.0)),
         width,
         height,
         focal,
@@ -99,7 +104,7 @@ def test_structure_from_motion_recovers_the_rig_poses(room_photos, tmp_path):
     transforms, camera_radius = room_photos
     truth = json.loads(transforms.read_text())
     summary = estimate_poses(transforms.parent / "images", tmp_path / "posed", seed=0)
-    assert summary["registered"] == summary["photos"] == 30
+    assert summary["registered"] == summary["photos"] == PHOTOS
     meta = json.loads((tmp_path / "posed" / "transforms.json").read_text())
     assert meta["camera_model"] == "OPENCV"
     assert {"k1", "k2", "p1", "p2", "fl_x", "cx"} <= set(meta)
