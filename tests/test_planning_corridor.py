@@ -113,6 +113,32 @@ def test_random_clutter_corridor_is_free_of_every_obstacle(clutter_scene):
     check_corridor(corridor, arena, obstacles)
 
 
+def test_last_region_is_grown_around_the_route_end():
+    """In an open arena the covering stops with a seed before the route's end; one more
+    region around the end (a point of the goal set) gives the approach room: the end lies
+    deeper in it than in the region before it, by the depth measured here."""
+    arena = Polytope.box([-0.4, -0.4, -0.4], [6.4, 6.4, 6.4])
+    goal = Polytope.box([5.0, 5.0, 5.0], [5.5, 5.5, 5.5])
+    corridor = plan_corridor(arena, [], np.zeros(3), goal)
+    assert corridor.ok, corridor.detail
+    check_corridor(corridor, arena, [])
+    end = corridor.route.waypoints[-1]
+    np.testing.assert_allclose(corridor.seeds[-1], end)
+    assert corridor.arcs[-1] == pytest.approx([corridor.route.length()] * 2)
+    assert corridor.arcs[-2, 0] < corridor.route.length() - 0.1
+
+    def depth(region: Polytope) -> float:
+        return float(np.min(region.b - region.A @ end))
+
+    assert depth(corridor.regions[-1]) > depth(corridor.regions[-2]) + 0.1
+    # Within the region budget: with one region fewer than that corridor used, the covering
+    # still completes and no final region is added beyond the budget.
+    budget = CorridorSettings(max_regions=corridor.num_regions - 1)
+    smaller = plan_corridor(arena, [], np.zeros(3), goal, corridor_settings=budget)
+    assert smaller.ok and smaller.num_regions == corridor.num_regions - 1
+    assert smaller.arcs[-1, 0] < smaller.route.length() - 0.1
+
+
 def test_no_route_gives_an_empty_corridor_with_the_route_status():
     arena = Polytope.box([-0.4, -1.4, -1.4], [4.4, 1.4, 1.4])
     wall = cspace_box([1.9, -1.5, -1.5], [2.1, 1.5, 1.5])

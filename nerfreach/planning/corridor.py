@@ -13,7 +13,10 @@ it is kept. So consecutive regions share a piece of the route (they intersect), 
 contains the route between its seed and its exit, and the route lies in the union of the
 regions, region by region in order. When no seed extends the corridor or the region
 budget runs out, the status is "corridor incomplete" and the regions cover the route up
-to ``Corridor.covered_arc``.
+to ``Corridor.covered_arc``. Once the route is covered, one more region is seeded at its end
+(a point of the goal set) when the last seed lies before it and the two overlap by
+``min_overlap``: the last region, grown around a seed up to a back-off earlier, may hold
+only a sliver of the goal set once the MPC shrinks it, and a plan must come to rest there.
 
 The regions are not shrunk by any tube: the corridor MPC shrinks each region's rows by the
 tube support and the chord margin (``nerfreach.planning`` corridor mode).
@@ -31,7 +34,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -408,7 +411,42 @@ def build_corridor(
         arcs.append((arc, exit_arc))
         overlaps.append(best_overlap)
         previous_seed, covered = arc, exit_arc
+    final = _final_region(grow, regions, previous_seed, total, settings)
+    if final is not None:
+        regions.append(final[0])
+        seeds.append(final[1])
+        arcs.append((total, total))
+        overlaps.append(final[2])
     return result("ok", regions, seeds, arcs, f"{len(regions)} regions")
+
+
+def _final_region(
+    grow: Callable[[float], tuple[Polytope, np.ndarray, float, float]],
+    regions: list[Polytope],
+    last_seed: float,
+    total: float,
+    settings: CorridorSettings,
+) -> tuple[Polytope, np.ndarray, float] | None:
+    """A region seeded at the route's end (a point of the goal set), when the last region's
+    seed lies before it: ``(region, seed, overlap)``, or None (no budget, Iris failed, or too
+    little overlap with the last region).
+
+    The last region covers the end but is grown around a seed up to an overlap back-off
+    earlier, inside a box of half-side ``region_radius`` around it; shrunk by the MPC's tube,
+    it may hold only a sliver of the goal set, where a plan must come to rest. A region
+    around the end gives the approach its full room."""
+    if last_seed >= total - settings.min_progress or len(regions) >= settings.max_regions:
+        return None
+    try:
+        region, seed, _, _ = grow(total)
+    except Exception:  # Iris reports failures as RuntimeError
+        return None
+    overlap = chebyshev_radius(
+        np.vstack([regions[-1].A, region.A]), np.concatenate([regions[-1].b, region.b])
+    )
+    if overlap < settings.min_overlap:
+        return None
+    return region, seed, overlap
 
 
 def _first_line(error: BaseException) -> str:
