@@ -7,7 +7,9 @@ import pytest
 from nerfreach.demo import DemoSettings, run_demo
 from nerfreach.runs import RUN_FILES
 
-TINY = DemoSettings(views=12, image_size=48, train_iterations=120)
+TINY = DemoSettings(views=12, image_size=48, train_iterations=40)
+"""Every stage on tiny inputs (40 training steps: the hull still covers the object, IoU ~0.7;
+this test checks the outputs and the cache, not the reconstruction)."""
 
 
 @pytest.mark.slow
