@@ -184,6 +184,9 @@ def test_bad_arguments_are_errors(dataset, tmp_path):
         train_model(dataset, tmp_path, preset="slow")
     with pytest.raises(NerfreachError, match="device"):
         train_model(dataset, tmp_path, device="no-such-device")
+    with pytest.raises(NerfreachError, match="edge_ray_fraction"):
+        bad = TrainerConfig(edge_ray_fraction=1.5)
+        train_model(dataset, tmp_path, config=bad, progress=False)
     if not torch.cuda.is_available():
         with pytest.raises(NerfreachError, match="cuda"):
             train_model(dataset, tmp_path, device="cuda")

@@ -413,6 +413,10 @@ def train_model(
         if int(max_iterations) < 0:
             raise NerfreachError(f"max_iterations: expected >= 0, got {max_iterations}")
         config = TrainerConfig.from_dict({**config.to_dict(), "iterations": int(max_iterations)})
+    if not 0.0 <= config.edge_ray_fraction <= 1.0:
+        raise NerfreachError(
+            f"edge_ray_fraction: expected a fraction in [0, 1], got {config.edge_ray_fraction}"
+        )
     if config.background_model not in ("auto", "colour", "grid"):
         raise NerfreachError(
             "background_model: expected 'auto', 'colour' or 'grid',"
