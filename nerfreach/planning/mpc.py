@@ -565,7 +565,10 @@ class MpcProblem:
             for sigma in (assign(reference, first), self._shifted_sigma(time)):
                 if sigma is not None and not any(np.array_equal(sigma, a) for a in assignments):
                     assignments.append(sigma)
-            candidates = [(sigma, self._region_rows.tick_rows(sigma)) for sigma in assignments]
+            # The rows of a candidate are built when it is solved (usually only the first).
+            candidates: list[tuple[np.ndarray, TickRows | None]] = [
+                (sigma, None) for sigma in assignments
+            ]
             active = np.zeros(0, dtype=bool)
             facets = np.zeros((N, 0), dtype=int)
             normals, offsets = np.zeros((N, 0, 3)), np.zeros((N, 0))
@@ -589,8 +592,12 @@ class MpcProblem:
             status = "injected failure"
             candidates = []
         solve_start = _time.perf_counter()
-        for index, (sigma, rows) in enumerate(candidates):
+        for index, (sigma, tick_rows) in enumerate(candidates):
             last = index == len(candidates) - 1
+            if tick_rows is None:
+                assert self._region_rows is not None  # corridor mode with a corridor
+                tick_rows = self._region_rows.tick_rows(sigma)
+            rows = tick_rows
             answer, outcome, attempt, used = self._attempt(state, rows, guess, time, last)
             iterations = used + max(iterations, 0)
             status = attempt if not status else f"{status}; other regions: {attempt}"
@@ -767,25 +774,34 @@ class MpcProblem:
         within ``STRAIGHT_ROUTE_TOLERANCE`` of the chord from the progress point to the
         carrot. With the base distance a rest-to-rest plan to the carrot cruises below
         ``max_speed`` along a diagonal; on a straight stretch the longer one lets it keep full
-        speed, and before a corner the base one keeps the carrot from cutting it."""
+        speed, and before a corner the base one keeps the carrot from cutting it. Five longer
+        distances up to the full-speed reach are tried at once; the longest one whose
+        shorter ones all pass is kept."""
         base, longest = self._lookahead, self._longest_lookahead
         start_arc = self._route_progress
-        start = route.point_at(start_arc)
         knots, waypoints = route.arc_lengths, route.waypoints
-        best = base
-        for lookahead in np.linspace(base, longest, 6)[1:]:
-            end_arc = min(start_arc + lookahead, covered)
-            inner = waypoints[(knots > start_arc) & (knots < end_arc)]
-            if len(inner):
-                chord = route.point_at(end_arc) - start
-                along = np.clip((inner - start) @ chord / max(float(chord @ chord), 1e-12), 0, 1)
-                deviation = np.linalg.norm(start + along[:, None] * chord - inner, axis=1)
-                if float(np.max(deviation)) > STRAIGHT_ROUTE_TOLERANCE:
-                    break
-            best = float(lookahead)
-            if end_arc >= covered:
-                break
-        return best
+        if longest <= base or len(waypoints) < 2 or start_arc >= covered:
+            return base
+        lookaheads = np.linspace(base, longest, 6)[1:]  # (L,)
+        end_arcs = np.minimum(start_arc + lookaheads, covered)
+        anchors = np.concatenate([[start_arc], end_arcs])
+        points = np.stack([np.interp(anchors, knots, waypoints[:, d]) for d in range(3)], axis=1)
+        start, chords = points[0], points[1:] - points[0]  # (3,), (L, 3)
+        # Waypoints strictly inside each stretch: distance to that stretch's chord.
+        ahead = (knots > start_arc) & (knots < end_arcs[-1])
+        inner, inner_arcs = waypoints[ahead] - start, knots[ahead]  # (K, 3), (K,)
+        squared = np.maximum(np.einsum("ld,ld->l", chords, chords), 1e-12)
+        along = np.clip(inner @ chords.T / squared, 0.0, 1.0)  # (K, L)
+        gaps = inner[:, None, :] - along[:, :, None] * chords[None, :, :]  # (K, L, 3)
+        deviation = np.linalg.norm(gaps, axis=2)
+        deviation[inner_arcs[:, None] >= end_arcs[None, :]] = 0.0  # beyond that stretch
+        passing = deviation.max(axis=0, initial=0.0) <= STRAIGHT_ROUTE_TOLERANCE  # (L,)
+        # Stop at the first failure, and at the first stretch that reaches the covered end.
+        count = int(np.argmin(passing)) if not passing.all() else len(lookaheads)
+        reaching = np.flatnonzero(end_arcs[:count] >= covered)
+        if len(reaching):
+            count = int(reaching[0]) + 1
+        return float(lookaheads[count - 1]) if count else base
 
     def _shifted_duals(
         self, time: float, rows: TickRows, live: np.ndarray | None = None
