@@ -188,6 +188,27 @@ def test_automatic_crop_keeps_the_sparse_rotor_plane_of_a_floating_object():
     assert crop.contains(seen).all()
 
 
+def test_automatic_crop_keeps_detached_parts_and_drops_specks():
+    model = _floating_rotor_model()
+    nodes, _ = model.field.density_nodes()
+    x, y, z = (nodes[:, i].numpy().reshape(model.field.grid_shape) for i in range(3))
+    raw = model.field.density.data[0, 0].numpy().copy()
+    raw[np.abs(np.abs(x) - np.abs(y)) <= 0.02] = -20.0  # no arms: rings apart from the body
+    raw[(np.abs(z - 0.05) <= 0.012) & (np.abs(x) <= 0.12) & (np.abs(y) <= 0.12)] = -20.0
+    speck = (np.abs(x + 0.15) <= 0.01) & (np.abs(y) <= 0.01) & (np.abs(z - 0.2) <= 0.01)
+    raw[speck] = 20.0
+    model.field.density = torch.nn.Parameter(torch.tensor(raw)[None, None])
+    crop = automatic_crop(model, ExtractConfig())
+    # the body, the pieces of the four rings (the arms' removal cuts them) and the speck
+    assert crop.details["components"] >= 6
+    assert crop.details["components_kept"] == crop.details["components"] - 1
+    nodes, opacity = model.field.density_nodes()
+    matter = nodes.numpy()[opacity.numpy() > 0.5]
+    rings_and_body = matter[matter[:, 2] < 0.15]
+    assert crop.contains(rings_and_body).all()  # every ring and the body
+    assert not crop.contains(np.array([[-0.15, 0.0, 0.2]])).any()  # not the speck
+
+
 def test_cli_extract_rejects_a_flat_crop_box_before_loading(tmp_path, capsys):
     status = main(
         ["extract", str(tmp_path), "--out", str(tmp_path / "o"), "--crop", "0,0,0,0,0,0,1,1,0"]

@@ -15,9 +15,10 @@ The default crop (:func:`automatic_crop`):
   (a plane counts as a support when it holds enough of the matter, has nearly all the rest
   on one side, spreads beyond that rest and fills its extent: a slab, not one face or the
   sparse flat part of the object, such as a quadrotor's rotor plane); then the
-  largest connected component of what is left (26-connected grid nodes), boxed with a
-  small padding. The removed planes are part of the crop: points
-  behind them are dropped, and the object is completed down to its support.
+  connected components of what is left (26-connected grid nodes) that hold at least
+  :data:`COMPONENT_MIN_FRACTION` of the largest one (parts of the object the field has not
+  joined stay, specks go), boxed with a small padding. The removed planes are part of the
+  crop: points behind them are dropped, and the object is completed down to its support.
 """
 
 from __future__ import annotations
@@ -245,6 +246,12 @@ def _find_support(points: np.ndarray, distance: float, config: ExtractConfig, ce
     return normal, float(offset), int(len(inliers))
 
 
+COMPONENT_MIN_FRACTION = 0.1
+"""The automatic crop keeps every connected component of the matter holding at least this
+fraction of the largest one's nodes: the parts of an object whose links the field has not
+(yet) resolved, e.g. a quadrotor's rotor rings apart from its body, stay; specks go."""
+
+
 def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
     """The default crop of a trained model, found without ground truth (module docstring)."""
     from scipy import ndimage
@@ -288,10 +295,16 @@ def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
     grid[index] = True
     grid = grid.reshape(shape)
     labels, count = ndimage.label(grid, structure=np.ones((3, 3, 3)))
-    sizes = ndimage.sum(grid, labels, index=np.arange(1, count + 1))
-    largest = int(np.argmax(sizes)) + 1
-    component = labels == largest
-    details.update({"components": int(count), "component_nodes": int(component.sum())})
+    sizes = np.asarray(ndimage.sum(grid, labels, index=np.arange(1, count + 1)))
+    kept = np.flatnonzero(sizes >= COMPONENT_MIN_FRACTION * sizes.max()) + 1
+    component = np.isin(labels, kept)
+    details.update(
+        {
+            "components": int(count),
+            "components_kept": int(len(kept)),
+            "component_nodes": int(component.sum()),
+        }
+    )
     if planes:
         details["support_gap"] = distance
     points = nodes[component.reshape(-1)]
@@ -302,7 +315,7 @@ def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
         rotation=(0.0, 0.0, 0.0),
         scale=box_upper - box_lower,
         planes=tuple(planes),
-        method="automatic (matter in all views, supports removed, largest component)",
+        method="automatic (matter in all views, supports removed, largest components)",
         details=details,
     )
 
