@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 from bench_navigation import _format, parse_seeds
+from git_tree import ROOT, exported_tree
 
 from nerfreach.runs import run_navigation
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
@@ -305,25 +306,10 @@ def _goal_times_in(tree: Path, seeds) -> list[list]:
 def compare_goal_times(ref: str, seeds) -> None:
     """S1 and S2 time to goal, facets and corridor mode, for this tree and git commit ``ref``
     (exported with ``git archive`` into a temporary folder), each tree in its own process."""
-    import tempfile
-
-    root = Path(__file__).resolve().parents[1]
-    commit = subprocess.run(
-        ["git", "-C", str(root), "rev-parse", "--short", ref],
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout.strip()
-    print(f"S1/S2 time to goal, this tree vs {ref} ({commit}), seeds {list(seeds)}")
-    print(f"load average before: {open('/proc/loadavg').read().strip()}", flush=True)
-    with tempfile.TemporaryDirectory(prefix="bench_clutter_ref_") as work:
-        archive = subprocess.run(
-            ["git", "-C", str(root), "archive", commit, "nerfreach", "benchmarks"],
-            capture_output=True,
-            check=True,
-        ).stdout
-        subprocess.run(["tar", "-x", "-C", work], input=archive, check=True)
-        trees = {"this tree": root, f"{ref} ({commit})": Path(work)}
+    with exported_tree(ref) as (commit, work):
+        print(f"S1/S2 time to goal, this tree vs {ref} ({commit}), seeds {list(seeds)}")
+        print(f"load average before: {open('/proc/loadavg').read().strip()}", flush=True)
+        trees = {"this tree": ROOT, f"{ref} ({commit})": work}
         results = {label: _goal_times_in(tree, seeds) for label, tree in trees.items()}
     print(
         f"\n{'tree':<22} {'scene':<5} {'facets_s':>8} {'corridor_s':>10} {'ratio':>6} "

@@ -39,6 +39,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from git_tree import ROOT, exported_tree
 
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem, MpcSettings, rollout
@@ -245,22 +246,26 @@ def main() -> None:
         print(f"  goal reached at (s, per seed): {reached}")
     for name in args.scenes:
         runs = [scene_run(name, args.scene_ticks, seed) for seed in range(args.scene_seeds)]
-        result = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "iterations")}
-        for key in ("refined", "fallbacks"):
-            result[key] = sum(r[key] for r in runs)
-        first = runs[0]
-        label = f"{name}: {first['obstacles']} obstacles, mode {first['mode']}"
-        if first["mode"] == "corridor":
-            build = ", ".join(f"{r['corridor_s']:.2f}" for r in runs)
-            label += f", route + corridor {build} s"
-        label += f", seeds 0-{len(runs) - 1}"
-        print_figures(label, result)
-        reached = ", ".join("-" if r["reached"] is None else f"{r['reached']:.1f}" for r in runs)
-        load = os.getloadavg()[0]
-        print(f"  goal reached at (s, per seed): {reached}  (load average {load:.2f})")
+        print_scene(name, runs, os.getloadavg()[0])
     if args.s1_seeds > 0:
         s1_speed(args.s1_seeds)
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
+
+
+def print_scene(title: str, runs: list[dict], load: float) -> None:
+    """Prints the pooled tick figures of one scene's ``scene_run`` results (one per seed)."""
+    result: dict = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "iterations")}
+    for key in ("refined", "fallbacks"):
+        result[key] = sum(r[key] for r in runs)
+    first = runs[0]
+    title += f": {first['obstacles']} obstacles, mode {first['mode']}"
+    if first["mode"] == "corridor":
+        build = ", ".join(f"{r['corridor_s']:.2f}" for r in runs)
+        title += f", route + corridor {build} s"
+    title += f", seeds 0-{len(runs) - 1}"
+    print_figures(title, result)
+    reached = ", ".join("-" if r["reached"] is None else f"{r['reached']:.1f}" for r in runs)
+    print(f"  goal reached at (s, per seed): {reached}  (load average {load:.2f})")
 
 
 def _scene_run_in(tree: Path, name: str, ticks: int, seed: int) -> dict:
@@ -282,25 +287,10 @@ def _scene_run_in(tree: Path, name: str, ticks: int, seed: int) -> dict:
 
 def compare_scenes(ref: str, scenes: list[str], ticks: int, seeds: int) -> None:
     """Tick figures of the packaged scenes for this tree and for git commit ``ref``."""
-    import tempfile
-
-    root = Path(__file__).resolve().parents[1]
-    commit = subprocess.run(
-        ["git", "-C", str(root), "rev-parse", "--short", ref],
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout.strip()
-    print(f"packaged scenes, this tree vs {ref} ({commit}); each run in a fresh process")
-    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    with tempfile.TemporaryDirectory(prefix="bench_mpc_ref_") as work:
-        archive = subprocess.run(
-            ["git", "-C", str(root), "archive", commit, "nerfreach", "benchmarks"],
-            capture_output=True,
-            check=True,
-        ).stdout
-        subprocess.run(["tar", "-x", "-C", work], input=archive, check=True)
-        trees = {"this tree": root, f"{ref} ({commit})": Path(work)}
+    with exported_tree(ref) as (commit, work):
+        print(f"packaged scenes, this tree vs {ref} ({commit}); each run in a fresh process")
+        print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+        trees = {"this tree": ROOT, f"{ref} ({commit})": work}
         for name in scenes:
             runs: dict[str, list[dict]] = {label: [] for label in trees}
             for seed in range(seeds):
@@ -308,22 +298,7 @@ def compare_scenes(ref: str, scenes: list[str], ticks: int, seeds: int) -> None:
                     runs[label].append(_scene_run_in(tree, name, ticks, seed))
             load = os.getloadavg()[0]
             for label, pooled in runs.items():
-                result = {
-                    key: sum((r[key] for r in pooled), []) for key in ("wall", "cpu", "iterations")
-                }
-                for key in ("refined", "fallbacks"):
-                    result[key] = sum(r[key] for r in pooled)
-                first = pooled[0]
-                title = f"{name}, {label}: {first['obstacles']} obstacles, mode {first['mode']}"
-                if first["mode"] == "corridor":
-                    build = ", ".join(f"{r['corridor_s']:.2f}" for r in pooled)
-                    title += f", route + corridor {build} s"
-                title += f", seeds 0-{seeds - 1}"
-                print_figures(title, result)
-                reached = ", ".join(
-                    "-" if r["reached"] is None else f"{r['reached']:.1f}" for r in pooled
-                )
-                print(f"  goal reached at (s, per seed): {reached}  (load average {load:.2f})")
+                print_scene(f"{name}, {label}", pooled, load)
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
 
 
