@@ -66,8 +66,19 @@ def random_cuboids(seed: int, count: int = 10) -> list[Polytope]:
 def run(settings: MpcSettings, seed: int, ticks: int, rebuild: bool) -> dict:
     obstacles = random_cuboids(seed)
     problem = MpcProblem(settings, ARENA, BODY, GOAL, obstacles, None, rebuild_each_tick=rebuild)
+    return closed_loop(problem, START, seed, ticks, GOAL.contains, stop_at_goal=False)
+
+
+def closed_loop(
+    problem: MpcProblem, state: np.ndarray, seed: int, ticks: int, in_goal, stop_at_goal: bool
+) -> dict:
+    """Runs ``problem`` for ``ticks`` ticks from ``state`` (exact ZOH, actuation error drawn
+    in W from seed ``100 + seed``) and returns each tick's wall, CPU and in-OSQP times and
+    iterations, the refined ticks, the fallbacks and the time the goal was first reached
+    (``in_goal(position)``; None if never). ``stop_at_goal`` ends the run there."""
+    settings = problem.settings
     rng = np.random.default_rng(100 + seed)
-    state = START.copy()
+    state = state.copy()
     wall, cpu, solver, iterations = [], [], [], []
     refined = 0
     reached = None
@@ -81,8 +92,10 @@ def run(settings: MpcSettings, seed: int, ticks: int, rebuild: bool) -> dict:
         refined += "refine" in plan.status
         w = rng.uniform(-settings.actuation_error, settings.actuation_error, 3)
         state = rollout(state, (plan.inputs[0] + w)[None], settings.time_step)[-1]
-        if reached is None and GOAL.contains(state[:3]):
-            reached = tick * settings.time_step
+        if reached is None and in_goal(state[:3]):
+            reached = (tick + 1) * settings.time_step
+            if stop_at_goal:
+                break
     return {
         "wall": wall,
         "cpu": cpu,
@@ -119,32 +132,11 @@ def scene_run(name: str, ticks: int, seed: int = 0) -> dict:
         )
         corridor_s = time.perf_counter() - began
         problem.set_corridor(corridor)
-    rng = np.random.default_rng(100 + seed)
-    wall, cpu, iterations = [], [], []
-    refined = 0
-    reached = None
-    for tick in range(ticks):
-        cpu_start = time.process_time()
-        plan = problem.solve(state, time=tick * settings.time_step)
-        cpu.append(1e3 * (time.process_time() - cpu_start))
-        wall.append(plan.solve_ms)
-        iterations.append(plan.iterations)
-        refined += "refine" in plan.status
-        w = rng.uniform(-settings.actuation_error, settings.actuation_error, 3)
-        state = rollout(state, (plan.inputs[0] + w)[None], settings.time_step)[-1]
-        if resolved.goal_reached(state[:3]):
-            reached = (tick + 1) * settings.time_step
-            break
     return {
         "mode": settings.mode,
         "obstacles": len(resolved.obstacles),
         "corridor_s": corridor_s,
-        "wall": wall,
-        "cpu": cpu,
-        "iterations": iterations,
-        "refined": refined,
-        "fallbacks": problem.fallback_count,
-        "reached": reached,
+        **closed_loop(problem, state, seed, ticks, resolved.goal_reached, stop_at_goal=True),
     }
 
 
