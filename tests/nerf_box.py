@@ -57,23 +57,53 @@ def _cast_box(origins, directions):
     return np.where(hit, t_near, np.inf), axis * 2 + side
 
 
-def box_dataset(views: int = 16, size: int = 32, radius: float = 0.75, test_every: int = 8):
-    """A CameraDataset of the analytic box: RGBA (checker-textured faces), z-depth, poses."""
+def _orbit_rays(k: int, views: int, size: int, radius: float, z_span: float):
+    """View ``k`` of ``views`` on a golden-angle orbit at elevations from 0.85 down by
+    ``z_span`` (unit sphere, scaled by ``radius``), looking at the origin: its pose, eye, unit
+    pixel-centre ray directions and their lengths before normalising (for z-depth)."""
     golden = np.pi * (3.0 - np.sqrt(5.0))
-    poses, images, depths = [], [], []
     focal = 1.1 * size
     rows, cols = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
+    z = 0.85 - z_span * (k + 0.5) / views
+    ring = np.sqrt(1 - z * z)
+    eye = radius * np.array([ring * np.cos(golden * k), ring * np.sin(golden * k), z])
+    pose = look_at(eye, np.zeros(3))
+    x = (cols.ravel() + 0.5 - size / 2) / focal
+    y = -(rows.ravel() + 0.5 - size / 2) / focal
+    directions = np.stack([x, y, -np.ones_like(x)], axis=1) @ pose[:3, :3].T
+    lengths = np.linalg.norm(directions, axis=1)
+    return pose, eye, directions / lengths[:, None], lengths
+
+
+def _dataset(images, depths, poses, size: int, test_every: int, source: str) -> CameraDataset:
+    """The orbit's views as a CameraDataset (every ``test_every``-th view held out)."""
+    views = len(poses)
+    focal = 1.1 * size
+    indices = np.arange(views)
+    test = indices[::test_every]
+    return CameraDataset(
+        images=np.stack(images),
+        depths=None if depths is None else np.stack(depths),
+        camera_to_world=np.stack(poses),
+        fx=np.full(views, focal),
+        fy=np.full(views, focal),
+        cx=np.full(views, size / 2),
+        cy=np.full(views, size / 2),
+        width=size,
+        height=size,
+        train_indices=np.setdiff1d(indices, test),
+        test_indices=test,
+        ground_truth_mesh=None,
+        source=Path(source),
+    )
+
+
+def box_dataset(views: int = 16, size: int = 32, radius: float = 0.75, test_every: int = 8):
+    """A CameraDataset of the analytic box: RGBA (checker-textured faces), z-depth, poses."""
+    poses, images, depths = [], [], []
     for k in range(views):
-        z = 0.85 - 1.6 * (k + 0.5) / views  # elevations from above to somewhat below
-        ring = np.sqrt(1 - z * z)
-        eye = radius * np.array([ring * np.cos(golden * k), ring * np.sin(golden * k), z])
-        pose = look_at(eye, np.zeros(3))
-        x = (cols.ravel() + 0.5 - size / 2) / focal
-        y = -(rows.ravel() + 0.5 - size / 2) / focal
-        d_camera = np.stack([x, y, -np.ones_like(x)], axis=1)
-        directions = d_camera @ pose[:3, :3].T
-        lengths = np.linalg.norm(directions, axis=1)
-        directions /= lengths[:, None]
+        # elevations from above to somewhat below
+        pose, eye, directions, lengths = _orbit_rays(k, views, size, radius, z_span=1.6)
         origins = np.broadcast_to(eye, directions.shape)
         distance, face = _cast_box(origins, directions)
         hit = np.isfinite(distance)
@@ -87,24 +117,7 @@ def box_dataset(views: int = 16, size: int = 32, radius: float = 0.75, test_ever
         poses.append(pose)
         images.append(rgba.reshape(size, size, 4))
         depths.append(depth.reshape(size, size))
-    indices = np.arange(views)
-    test = indices[::test_every]
-    train = np.setdiff1d(indices, test)
-    return CameraDataset(
-        images=np.stack(images),
-        depths=np.stack(depths),
-        camera_to_world=np.stack(poses),
-        fx=np.full(views, focal),
-        fy=np.full(views, focal),
-        cx=np.full(views, size / 2),
-        cy=np.full(views, size / 2),
-        width=size,
-        height=size,
-        train_indices=train,
-        test_indices=test,
-        ground_truth_mesh=None,
-        source=Path("<analytic box>"),
-    )
+    return _dataset(images, depths, poses, size, test_every, "<analytic box>")
 
 
 def box_mesh() -> trimesh.Trimesh:
@@ -144,19 +157,9 @@ def _exit_room(origins, directions):
 def room_dataset(views: int = 16, size: int = 32, radius: float = 0.75, test_every: int = 8):
     """The box on the floor of a textured room, RGB without alpha or depth (a real capture's
     kind of images), cameras above the floor looking at the box."""
-    golden = np.pi * (3.0 - np.sqrt(5.0))
     poses, images = [], []
-    focal = 1.1 * size
-    rows, cols = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
     for k in range(views):
-        z = 0.85 - 0.6 * (k + 0.5) / views
-        ring = np.sqrt(1 - z * z)
-        eye = radius * np.array([ring * np.cos(golden * k), ring * np.sin(golden * k), z])
-        pose = look_at(eye, np.zeros(3))
-        x = (cols.ravel() + 0.5 - size / 2) / focal
-        y = -(rows.ravel() + 0.5 - size / 2) / focal
-        directions = np.stack([x, y, -np.ones_like(x)], axis=1) @ pose[:3, :3].T
-        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        pose, eye, directions, _ = _orbit_rays(k, views, size, radius, z_span=0.6)
         origins = np.broadcast_to(eye, directions.shape)
         box_distance, face = _cast_box(origins, directions)
         room_distance, wall = _exit_room(origins, directions)
@@ -173,20 +176,4 @@ def room_dataset(views: int = 16, size: int = 32, radius: float = 0.75, test_eve
         rgba[:, :3] = rgb
         poses.append(pose)
         images.append(rgba.reshape(size, size, 4))
-    indices = np.arange(views)
-    test = indices[::test_every]
-    return CameraDataset(
-        images=np.stack(images),
-        depths=None,
-        camera_to_world=np.stack(poses),
-        fx=np.full(views, focal),
-        fy=np.full(views, focal),
-        cx=np.full(views, size / 2),
-        cy=np.full(views, size / 2),
-        width=size,
-        height=size,
-        train_indices=np.setdiff1d(indices, test),
-        test_indices=test,
-        ground_truth_mesh=None,
-        source=Path("<analytic room>"),
-    )
+    return _dataset(images, None, poses, size, test_every, "<analytic room>")
