@@ -365,6 +365,24 @@ class Cameras:
         return np.stack([u, v], axis=-1), depth
 
 
+def in_enough_frusta(cameras, points: np.ndarray, fraction: float, views=None) -> np.ndarray:
+    """(K,) bool: ``points`` in front of and inside the image of at least ``fraction`` of
+    ``views`` (indices into camera-like ``cameras``; None: all of them)."""
+    cameras = cameras_of(cameras)
+    views = range(len(cameras.fx)) if views is None else views
+    count = np.zeros(len(points), int)
+    for view in views:
+        uv, depth = cameras.project(int(view), points)
+        count += (
+            (depth > 1e-6)
+            & (uv[:, 0] >= 0)
+            & (uv[:, 0] <= cameras.width)
+            & (uv[:, 1] >= 0)
+            & (uv[:, 1] <= cameras.height)
+        )
+    return count >= fraction * len(views)
+
+
 def cameras_of(obj) -> Cameras:
     """``obj`` as :class:`Cameras`: itself, or a camera-like object's fields (pinhole if none)."""
     if isinstance(obj, Cameras):

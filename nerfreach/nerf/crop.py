@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from nerfreach.errors import NerfreachError
+from nerfreach.nerf.cameras import in_enough_frusta
 from nerfreach.nerf.config import ExtractConfig
 
 
@@ -151,23 +152,6 @@ def parse_crop(text: str) -> CropBox | str:
     return CropBox(center=values[:3], rotation=values[3:6], scale=values[6:])
 
 
-def _in_enough_frusta(cameras, points: np.ndarray, fraction: float) -> np.ndarray:
-    """(K,) bool: inside the frusta of at least ``fraction`` of the cameras."""
-    from nerfreach.nerf.sampling import project_points
-
-    count = np.zeros(len(points), int)
-    for view in range(len(cameras.fx)):
-        uv, depth = project_points(cameras, view, points)
-        count += (
-            (depth > 1e-6)
-            & (uv[:, 0] >= 0)
-            & (uv[:, 0] <= cameras.width)
-            & (uv[:, 1] >= 0)
-            & (uv[:, 1] <= cameras.height)
-        )
-    return count >= fraction * len(cameras.fx)
-
-
 def _in_plane_extent(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
     """Points projected into the plane's 2-D frame."""
     helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
@@ -274,7 +258,7 @@ def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
     matter = opacity > config.crop_density_threshold
     index = np.flatnonzero(matter)
     fraction = model.config.sampling.visible_fraction if model.config is not None else 0.5
-    index = index[_in_enough_frusta(model.cameras, nodes[index], fraction)]
+    index = index[in_enough_frusta(model.cameras, nodes[index], fraction)]
     details = {"matter_nodes": int(matter.sum()), "in_enough_views": int(len(index))}
     if len(index) == 0:
         raise NerfreachError(

@@ -38,7 +38,7 @@ from torch import nn
 from nerfreach.errors import NerfreachError
 from nerfreach.io_utils import atomic_save, atomic_write_json
 from nerfreach.nerf.background import BackgroundField
-from nerfreach.nerf.cameras import Cameras, cameras_of
+from nerfreach.nerf.cameras import Cameras, cameras_of, in_enough_frusta
 from nerfreach.nerf.config import TrainerConfig
 from nerfreach.nerf.field import VoxelRadianceField, grid_shape_for
 from nerfreach.nerf.losses import RayBatch, training_loss
@@ -48,7 +48,6 @@ from nerfreach.nerf.sampling import (
     carve_occupancy,
     intersect_box,
     look_at_center,
-    project_points,
     scene_bounds,
 )
 
@@ -233,21 +232,6 @@ def psnr_from_mse(mse: float) -> float:
     return float(-10.0 * math.log10(max(mse, 1e-12)))
 
 
-def _seen_by_enough(dataset, views: np.ndarray, points: np.ndarray, fraction: float):
-    """(K,) bool: inside the frusta (in front, within the image) of ``fraction`` of ``views``."""
-    count = np.zeros(len(points), int)
-    for view in views:
-        uv, depth = project_points(dataset, int(view), points)
-        count += (
-            (depth > 1e-6)
-            & (uv[:, 0] >= 0)
-            & (uv[:, 0] <= dataset.width)
-            & (uv[:, 1] >= 0)
-            & (uv[:, 1] <= dataset.height)
-        )
-    return count >= fraction * len(views)
-
-
 def _cell_centres(lower: np.ndarray, upper: np.ndarray, shape) -> np.ndarray:
     cell = (upper - lower) / np.array(shape)
     axes = [lower[i] + (np.arange(shape[i]) + 0.5) * cell[i] for i in range(3)]
@@ -262,14 +246,14 @@ def _visible_region(dataset, views: np.ndarray, config: TrainerConfig):
     shape = (48, 48, 48)
     points = _cell_centres(lower, upper, shape)
     fraction = config.sampling.visible_fraction
-    kept = points[_seen_by_enough(dataset, views, points, fraction)]
+    kept = points[in_enough_frusta(dataset, points, fraction, views)]
     if len(kept) == 0:
         raise NerfreachError(f"dataset {dataset.source}: the views share no common region")
     cell = 2 * half / shape[0]
     lower, upper = kept.min(axis=0) - cell, kept.max(axis=0) + cell
     mask_shape = grid_shape_for(lower, upper, config.field.num_voxels_final // 8)
     centres = _cell_centres(lower, upper, mask_shape)
-    occupancy = _seen_by_enough(dataset, views, centres, fraction).reshape(mask_shape)
+    occupancy = in_enough_frusta(dataset, centres, fraction, views).reshape(mask_shape)
     return lower, upper, occupancy
 
 
