@@ -204,9 +204,9 @@ class MpcProgram:
         self._non_final_overrides: dict[str, float | int] = {
             "max_iter": max(1, int(NON_FINAL_ITERATION_FRACTION * settings.max_iterations))
         }
-        # Mode "corridor": the region rows' duals are not warm-started and each solve starts
-        # from the options' rho (see the module docstring).
-        self._cold_separation_duals = settings.mode == "corridor"
+        # Mode "corridor" (see the module docstring): no dual warm start, each solve from the
+        # options' rho, repeated and unreachable region rows dropped, no arena rows.
+        self._corridor = settings.mode == "corridor"
         self._solver = OsqpSolver()
         self._options = SolverOptions()
         self._refinement_options = SolverOptions()
@@ -429,7 +429,7 @@ class MpcProgram:
         (clutter1000 seeds 0-2: median iterations 55 -> 50, p99 247 -> 202); the exact check
         still tests every arena row, so a region outside the arena costs availability (the
         fallback), never safety."""
-        return not (self._cold_separation_duals and self._num_separation > 0)
+        return not (self._corridor and self._num_separation > 0)
 
     def variable_indices(self, name: str) -> np.ndarray:
         """Indices in the decision vector of the variable block ``name`` ("p", "v", "u", "y",
@@ -455,7 +455,7 @@ class MpcProgram:
         self._beyond_reach = None
         if self._num_separation and coefficients is not None and lower is not None:
             lower = lower - coefficients.reshape(-1, 3) @ center
-            if self._cold_separation_duals:  # mode "corridor" (see the module docstring)
+            if self._corridor:  # mode "corridor" (see the module docstring)
                 lower = drop_repeated_rows(coefficients, lower, self._num_separation, self._horizon)
                 self._beyond_reach = self._unreachable_row(coefficients, lower, state)
         workspace = self._workspace
@@ -464,7 +464,7 @@ class MpcProgram:
             return
         self._pending = (coefficients, lower, state)  # the program, when looked at
         if self._num_separation and coefficients is not None and lower is not None:
-            if self._cold_separation_duals:
+            if self._corridor:
                 # Inactive rows (dropped, unreachable, padding) as zero rows with a finite
                 # bound (see INACTIVE_ROW_BOUND): the same QP, and no row changes its kind.
                 inactive = np.isneginf(lower)
@@ -587,20 +587,20 @@ class MpcProgram:
         if refine is not None:
             return workspace.solve(refine.solution, refine.duals, self._refinement_overrides)
         if not self._settings.warm_start:
-            return workspace.solve(None, None, cap, reset_rho=self._cold_separation_duals)
+            return workspace.solve(None, None, cap, reset_rho=self._corridor)
         if duals is not None and self._num_separation:
             rows = workspace.block_slices[SEPARATION_BLOCK]
             duals = duals.copy()
-            if self._cold_separation_duals:
+            if self._corridor:
                 duals[rows] = 0.0
             else:
                 duals[rows][np.isneginf(workspace.lower[rows])] = 0.0  # inactive rows (a view)
-        return workspace.solve(guess, duals, cap, reset_rho=self._cold_separation_duals)
+        return workspace.solve(guess, duals, cap, reset_rho=self._corridor)
 
     def shift_duals(self, duals: np.ndarray, shift: int) -> np.ndarray | None:
         """``duals`` of a solve ``shift`` steps ago moved along the horizon (None without a
         persistent workspace)."""
-        if self._workspace is None or self._cold_separation_duals:
+        if self._workspace is None or self._corridor:
             return None  # mode "corridor": no dual warm start (see the module docstring)
         return self._workspace.shift_duals(duals, shift)
 
