@@ -135,6 +135,11 @@ def test_straight_line_when_nothing_is_in_the_way():
     assert route.length() == pytest.approx(3.2)
     assert route.project([1.0, 0.5, 0.0]) == pytest.approx(1.0)
     assert np.allclose(route.point_at(1.6), [1.6, 0, 0])
+    # An array of arc lengths gives the points one by one (clamped at both ends).
+    arcs = np.array([-0.5, 0.0, 1.6, 3.2, 4.0])
+    expected = [[0, 0, 0], [0, 0, 0], [1.6, 0, 0], [3.2, 0, 0], [3.2, 0, 0]]
+    assert route.point_at(arcs).shape == (5, 3)
+    assert np.allclose(route.point_at(arcs), expected)
 
 
 def test_random_clutter_route_is_clear(clutter_scene):

@@ -716,11 +716,7 @@ class MpcProblem:
             arc = min(arc + 0.5 * h * (speed + new_speed), end)
             speed = new_speed
             arcs[k] = arc
-        # route.point_at for every step in one interpolation per axis.
-        arcs = np.clip(arcs, 0.0, length)
-        waypoints, knots = route.waypoints, route.arc_lengths
-        for d in range(3):
-            positions[1:, d] = np.interp(arcs, knots, waypoints[:, d])
+        positions[1:] = route.point_at(arcs)
         # The robot may be off the route (it cuts corners, or a new corridor starts beside it):
         # the reference starts at its position and joins the route over the first half of
         # the horizon, so that segment 0's regions are those around the robot.
@@ -785,7 +781,7 @@ class MpcProblem:
         lookaheads = np.linspace(base, longest, 6)[1:]  # (L,)
         end_arcs = np.minimum(start_arc + lookaheads, covered)
         anchors = np.concatenate([[start_arc], end_arcs])
-        points = np.stack([np.interp(anchors, knots, waypoints[:, d]) for d in range(3)], axis=1)
+        points = route.point_at(anchors)
         start, chords = points[0], points[1:] - points[0]  # (3,), (L, 3)
         # Waypoints strictly inside each stretch: distance to that stretch's chord.
         ahead = (knots > start_arc) & (knots < end_arcs[-1])

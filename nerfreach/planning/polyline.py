@@ -15,10 +15,11 @@ def arc_lengths(points: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
 
 
-def point_at(points: np.ndarray, lengths: np.ndarray, arc_length: float) -> np.ndarray:
-    """The point at ``arc_length`` along the polyline (clamped to its ends)."""
-    s = float(np.clip(arc_length, 0.0, lengths[-1]))
-    return np.array([np.interp(s, lengths, points[:, d]) for d in range(points.shape[1])])
+def point_at(points: np.ndarray, lengths: np.ndarray, arc_length) -> np.ndarray:
+    """The point at ``arc_length`` along the polyline (clamped to its ends): ``(D,)`` for a
+    float, ``(..., D)`` for an array of arc lengths."""
+    s = np.clip(np.asarray(arc_length, dtype=float), 0.0, lengths[-1])
+    return np.stack([np.interp(s, lengths, points[:, d]) for d in range(points.shape[1])], -1)
 
 
 def project(points: np.ndarray, lengths: np.ndarray, position: np.ndarray) -> float:

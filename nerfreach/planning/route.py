@@ -185,8 +185,9 @@ class Route:
         """Length of the polyline, metres (0 without a route)."""
         return float(self._arc[-1]) if len(self._arc) else 0.0
 
-    def point_at(self, arc_length: float) -> np.ndarray:
-        """The route point at ``arc_length`` (clamped to the ends)."""
+    def point_at(self, arc_length) -> np.ndarray:
+        """The route point at ``arc_length`` (clamped to the ends): ``(3,)`` for a float,
+        ``(..., 3)`` for an array of arc lengths."""
         if len(self.waypoints) == 0:
             raise NerfreachError("Route.point_at: the route has no waypoints")
         return polyline.point_at(self.waypoints, self._arc, arc_length)
