@@ -171,8 +171,7 @@ def scene_bounds(dataset, views: np.ndarray, resolution: int = 96) -> SceneBound
         extent = upper - lower
         cell = float(extent.max()) / resolution
         counts = np.maximum(np.ceil(extent / cell).astype(int), 2)
-        axes = [lower[i] + (np.arange(counts[i]) + 0.5) * extent[i] / counts[i] for i in range(3)]
-        points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        points = cell_centres(lower, upper, counts)
         keep = _carve(dataset, points, 0.5 * np.sqrt(3.0) * cell, views)
         if not keep.any():
             raise NerfreachError(
@@ -184,13 +183,21 @@ def scene_bounds(dataset, views: np.ndarray, resolution: int = 96) -> SceneBound
     return SceneBounds(lower=lower, upper=upper)
 
 
+def cell_centres(lower, upper, shape) -> np.ndarray:
+    """``(prod(shape), 3)`` centres of the cells of a ``shape`` grid over [lower, upper]
+    (x slowest: ``reshape(shape)`` gives the grid)."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    cell = (upper - lower) / np.asarray(shape, float)
+    axes = [lower[i] + (np.arange(int(shape[i])) + 0.5) * cell[i] for i in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
 def carve_occupancy(dataset, views: np.ndarray, lower, upper, shape) -> np.ndarray:
     """Boolean (shape) grid of cells (centres over [lower, upper]) inside the visual hull."""
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     shape = tuple(int(s) for s in shape)
     cell = (upper - lower) / np.array(shape)
-    axes = [lower[i] + (np.arange(shape[i]) + 0.5) * cell[i] for i in range(3)]
-    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    points = cell_centres(lower, upper, shape)
     keep = _carve(dataset, points, 0.5 * float(np.linalg.norm(cell)), views)
     return keep.reshape(shape)
 

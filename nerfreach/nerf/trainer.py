@@ -46,6 +46,7 @@ from nerfreach.nerf.rendering import render_rays
 from nerfreach.nerf.sampling import (
     all_camera_rays,
     carve_occupancy,
+    cell_centres,
     intersect_box,
     look_at_center,
     scene_bounds,
@@ -232,19 +233,13 @@ def psnr_from_mse(mse: float) -> float:
     return float(-10.0 * math.log10(max(mse, 1e-12)))
 
 
-def _cell_centres(lower: np.ndarray, upper: np.ndarray, shape) -> np.ndarray:
-    cell = (upper - lower) / np.array(shape)
-    axes = [lower[i] + (np.arange(shape[i]) + 0.5) * cell[i] for i in range(3)]
-    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-
-
 def _visible_region(dataset, views: np.ndarray, config: TrainerConfig):
     """Scene box and occupancy for images without alpha: what enough views see."""
     centre = look_at_center(dataset)
     half = float(np.linalg.norm(dataset.camera_to_world[views, :3, 3] - centre, axis=1).min())
     lower, upper = centre - half, centre + half
     shape = (48, 48, 48)
-    points = _cell_centres(lower, upper, shape)
+    points = cell_centres(lower, upper, shape)
     fraction = config.sampling.visible_fraction
     kept = points[in_enough_frusta(dataset, points, fraction, views)]
     if len(kept) == 0:
@@ -252,7 +247,7 @@ def _visible_region(dataset, views: np.ndarray, config: TrainerConfig):
     cell = 2 * half / shape[0]
     lower, upper = kept.min(axis=0) - cell, kept.max(axis=0) + cell
     mask_shape = grid_shape_for(lower, upper, config.field.num_voxels_final // 8)
-    centres = _cell_centres(lower, upper, mask_shape)
+    centres = cell_centres(lower, upper, mask_shape)
     occupancy = in_enough_frusta(dataset, centres, fraction, views).reshape(mask_shape)
     return lower, upper, occupancy
 
