@@ -299,7 +299,7 @@ def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
         rotation=(0.0, 0.0, 0.0),
         scale=box_upper - box_lower,
         planes=tuple(planes),
-        method="automatic (matter in all views, supports removed, largest components)",
+        method="automatic (matter the views see, supports removed, the larger components)",
         details=details,
     )
 
