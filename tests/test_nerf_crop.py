@@ -209,6 +209,25 @@ def test_automatic_crop_keeps_detached_parts_and_drops_specks():
     assert not crop.contains(np.array([[-0.15, 0.0, 0.2]])).any()  # not the speck
 
 
+def test_automatic_crop_keeps_a_part_of_a_twentieth_of_the_body_and_drops_single_nodes():
+    """A quadrotor's rotor ring, apart from its body, holds about 8 % of the body's nodes;
+    the specks of a trained room field are single nodes."""
+    model = _floating_rotor_model()
+    nodes, _ = model.field.density_nodes()
+    x, y, z = (nodes[:, i].numpy().reshape(model.field.grid_shape) for i in range(3))
+    body = (np.abs(x) <= 0.15) & (np.abs(y) <= 0.15) & (np.abs(z) <= 0.1)
+    part = (np.abs(x - 0.3) <= 0.04) & (np.abs(y) <= 0.04) & (np.abs(z) <= 0.04)
+    speck = np.zeros_like(body)
+    speck[np.unravel_index(np.argmin(np.abs(x + 0.3) + np.abs(y + 0.3) + np.abs(z)), x.shape)] = 1
+    raw = np.where(body | part | speck, 20.0, -20.0)
+    model.field.density = torch.nn.Parameter(torch.tensor(raw, dtype=torch.float32)[None, None])
+    assert 0.02 < part.sum() / body.sum() < 0.1
+    crop = automatic_crop(model, ExtractConfig())
+    assert crop.details["components"] == 3 and crop.details["components_kept"] == 2
+    assert crop.contains(np.array([[0.3, 0.0, 0.0], [0.0, 0.0, 0.0]])).all()
+    assert not crop.contains(np.array([[-0.3, -0.3, 0.0]])).any()
+
+
 def test_cli_extract_rejects_a_flat_crop_box_before_loading(tmp_path, capsys):
     status = main(
         ["extract", str(tmp_path), "--out", str(tmp_path / "o"), "--crop", "0,0,0,0,0,0,1,1,0"]

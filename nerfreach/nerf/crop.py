@@ -16,9 +16,10 @@ The default crop (:func:`automatic_crop`):
   on one side, spreads beyond that rest and fills its extent: a slab, not one face or the
   sparse flat part of the object, such as a quadrotor's rotor plane); then the
   connected components of what is left (26-connected grid nodes) that hold at least
-  :data:`COMPONENT_MIN_FRACTION` of the largest one (parts of the object the field has not
-  joined stay, specks go), boxed with a small padding. The removed planes are part of the
-  crop: points behind them are dropped, and the object is completed down to its support.
+  :data:`COMPONENT_MIN_FRACTION` of the largest one and :data:`COMPONENT_MIN_NODES` nodes
+  (separate parts of the object stay, specks go), boxed with a small padding. The removed
+  planes are part of the crop: points behind them are dropped, and the object is completed
+  down to its support.
 """
 
 from __future__ import annotations
@@ -230,10 +231,17 @@ def _find_support(points: np.ndarray, distance: float, config: ExtractConfig, ce
     return normal, float(offset), int(len(inliers))
 
 
-COMPONENT_MIN_FRACTION = 0.1
+COMPONENT_MIN_FRACTION = 0.01
 """The automatic crop keeps every connected component of the matter holding at least this
-fraction of the largest one's nodes: the parts of an object whose links the field has not
-(yet) resolved, e.g. a quadrotor's rotor rings apart from its body, stay; specks go."""
+fraction of the largest one's nodes: the separate parts of an object stay, specks go. A
+quadrotor's rotor rings do not touch its body (a gap around each motor); each holds 8 % of
+the body's nodes, and 0.1 dropped all four (coverage 0.75), while the specks of a trained
+room field are single nodes. Keeping too much only makes the hull larger; dropping a part
+makes it unsafe."""
+
+COMPONENT_MIN_NODES = 3
+"""... and at least this many nodes: one or two isolated nodes are a speck at any
+resolution."""
 
 
 def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
@@ -280,7 +288,8 @@ def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
     grid = grid.reshape(shape)
     labels, count = ndimage.label(grid, structure=np.ones((3, 3, 3)))
     sizes = np.asarray(ndimage.sum(grid, labels, index=np.arange(1, count + 1)))
-    kept = np.flatnonzero(sizes >= COMPONENT_MIN_FRACTION * sizes.max()) + 1
+    large = (sizes >= COMPONENT_MIN_FRACTION * sizes.max()) & (sizes >= COMPONENT_MIN_NODES)
+    kept = np.flatnonzero(large | (sizes == sizes.max())) + 1
     component = np.isin(labels, kept)
     details.update(
         {
