@@ -1,11 +1,13 @@
-"""The contracted background grid and the median-depth point of a ray."""
+"""The background models (the contracted grid, the shells) and the median-depth point of a
+ray."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
-from nerfreach.nerf.background import BackgroundField, contract
+from nerfreach.nerf.background import BackgroundField, ShellBackground, contract
 from nerfreach.nerf.point_cloud import _median_distance
 from nerfreach.nerf.rendering import RenderOutput
 from nerfreach.nerf.sampling import RaySamples
@@ -72,3 +74,133 @@ def test_median_distance_interpolates_inside_the_crossing_sample():
     # ray 0: 0.3 before the third sample, which holds 0.4: half of it reaches 1/2, so the
     # crossing is the middle of [0.2, 0.3); ray 1 never reaches 1/2 and keeps its mean
     assert torch.allclose(median, torch.tensor([0.25, 0.1]), atol=1e-6)
+
+
+BOX = (torch.tensor([-0.2, -0.15, -0.1]), torch.tensor([0.2, 0.15, 0.1]))
+
+
+def _shells(shells=8, height=16):
+    return ShellBackground(*BOX, 1.0, shells=shells, height=height, far_factor=8.0)
+
+
+def _mixed_rays(count=400, seed=2):
+    """Origins at the centre, between the box and the cameras, and at the cameras."""
+    rng = np.random.default_rng(seed)
+    radius = rng.choice([0.0, 0.5, 0.9, 1.0], count)[:, None]
+    origins = rng.normal(size=(count, 3))
+    origins *= radius / np.linalg.norm(origins, axis=1, keepdims=True)
+    directions = rng.normal(size=(count, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    return torch.tensor(origins, dtype=torch.float64), torch.tensor(directions, dtype=torch.float64)
+
+
+def test_shell_crossings_are_where_a_fine_march_crosses_each_shell():
+    background = _shells().double()
+    origins, directions = _mixed_rays()
+    t, valid, unit = background.hits(origins, directions)
+    radii = background.radii.numpy()
+    near = background.near.numpy()
+    assert radii[0] == pytest.approx(float(np.linalg.norm([0.2, 0.15, 0.1])))
+    assert near.any() and not near.all() and radii[~near].min() >= 1.05
+    lower, upper = (b.numpy() for b in BOX)
+    steps = np.linspace(0.0, 20.0, 400_001)
+    for ray in range(0, len(origins), 5):
+        o, d = origins[ray].numpy(), directions[ray].numpy()
+        points = o[None] + steps[:, None] * d[None]
+        distance = np.linalg.norm(points, axis=1)
+        misses_box = not ((points >= lower) & (points <= upper)).all(axis=1).any()
+        expected = []
+        for k, r in enumerate(radii):
+            if near[k] and not misses_box:
+                continue  # a near shell counts only on rays that miss the box
+            side = distance > r
+            for i in np.flatnonzero(side[1:] != side[:-1]):
+                expected.append(steps[i])
+        found = t[ray][valid[ray]].numpy()
+        assert np.allclose(found, sorted(expected), atol=1e-4), ray  # and in that order
+        radius = np.linalg.norm(o[None] + found[:, None] * d[None], axis=1)
+        order = radii[background.crossing_shells.numpy()]
+        assert np.allclose(radius, order[valid[ray].numpy()])
+        assert np.allclose(unit[ray][valid[ray]].norm(dim=-1).numpy(), 1.0)
+
+
+def test_shell_render_is_a_plain_front_to_back_compositing_of_the_crossings():
+    background = _shells().double()
+    rng = np.random.default_rng(3)
+    opacity_logit = rng.normal(size=background.shells)
+    colour_logit = rng.normal(size=(background.shells, 3))
+    with torch.no_grad():
+        texels = background.texels.view(background.shells, -1, 4)
+        texels[..., 0] = torch.tensor(opacity_logit)[:, None]
+        texels[..., 1:] = torch.tensor(colour_logit)[:, None, :]
+    origins, directions = _mixed_rays(60)
+    rendered, weights = background.render_with_weights(origins, directions)
+    t, valid, _ = background.hits(origins, directions)
+    order = background.crossing_shells.numpy()
+    alpha = 1.0 - np.exp(-np.log1p(np.exp(opacity_logit + background.shift)))
+    colour = 1.0 / (1.0 + np.exp(-colour_logit))
+    for ray in range(len(origins)):
+        crossings = sorted(
+            (float(t[ray, i]), int(order[i])) for i in np.flatnonzero(valid[ray].numpy())
+        )
+        light, left = np.zeros(3), 1.0
+        for index, (_, shell) in enumerate(crossings):
+            last = index == len(crossings) - 1  # the last shell's exit: opaque
+            a = 1.0 if last else alpha[shell]
+            light, left = light + left * a * colour[shell], left * (1.0 - a)
+        assert np.allclose(rendered[ray].detach().numpy(), light, atol=1e-7)
+    assert torch.allclose(weights.sum(-1), torch.ones(len(origins), dtype=weights.dtype))
+
+
+def test_shell_texture_is_bilinear_over_rows_and_wraps_around_columns():
+    background = _shells(shells=2, height=32)
+    rows, columns = np.meshgrid(np.arange(32), np.arange(64), indexing="ij")
+    with torch.no_grad():
+        texels = background.texels.view(2, 32, 64, 4)
+        texels[..., 1] = torch.tensor(rows * 1.0 + np.cos(2 * np.pi * (columns + 0.5) / 64))
+    rng = np.random.default_rng(4)
+    polar = rng.uniform(0.0, np.pi, 300)
+    azimuth = rng.uniform(-np.pi, np.pi, 300)
+    directions = np.stack(
+        [np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth), np.cos(polar)], -1
+    )
+    crossings = background.crossing_shells.numel()
+    unit = torch.tensor(directions, dtype=torch.float32)[:, None, :].expand(-1, crossings, -1)
+    value = background._lookup(unit)[..., 1].detach().numpy()
+    # rows: exactly linear; columns: the cosine's linear interpolation between texel centres,
+    # across the seam at -pi too
+    column = (azimuth / (2 * np.pi) + 0.5) * 64 - 0.5
+    left = np.floor(column)
+    fraction = column - left
+    cosine = (1 - fraction) * np.cos(2 * np.pi * (left + 0.5) / 64) + fraction * np.cos(
+        2 * np.pi * (left + 1.5) / 64
+    )
+    expected = polar / np.pi * 31 + cosine
+    assert np.allclose(value, expected[:, None], atol=1e-4)
+
+
+def test_shell_texels_get_gradients_only_where_rays_cross():
+    background = _shells()
+    origins, directions = _rays(16)
+    background.render(origins / 1.6, directions).sum().backward()
+    touched = background.texels.grad.abs().sum(-1) > 0
+    assert 0 < int(touched.sum()) <= 16 * background.crossing_shells.numel() * 4
+
+
+def test_shell_distortion_is_the_double_sum_over_crossing_pairs():
+    background = _shells(shells=4)
+    origins, directions = _mixed_rays(7)
+    t, _, _ = background.hits(origins, directions)
+    rng = np.random.default_rng(5)
+    count = t.shape[1]
+    weights = rng.dirichlet(np.ones(count), size=7)
+    expected = []
+    for ray, w in enumerate(weights):  # sum_ij w_i w_j |s_i - s_j|, s = max(t, 0) / r_last
+        s = np.maximum(t[ray].numpy(), 0.0) / float(background.radii[-1])
+        pairs = [w[i] * w[j] * abs(s[i] - s[j]) for i in range(count) for j in range(count)]
+        expected.append(sum(pairs))
+    value = background.distortion(torch.tensor(weights), origins, directions)
+    assert float(value) == pytest.approx(np.mean(expected), rel=1e-9)
+    one = torch.zeros(7, count, dtype=torch.float64)
+    one[:, -1] = 1.0
+    assert float(background.distortion(one, origins, directions)) == 0.0

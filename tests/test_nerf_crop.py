@@ -255,6 +255,7 @@ def test_room_capture_trains_and_the_default_crop_holds_the_object(tmp_path):
         growth_iterations=(80,),
         occupancy_update_iterations=(80, 160),
         checkpoint_every=10_000,
+        background_model="grid",  # 32 px: too few pixels for the default shells' texels
         background_resolution=32,
         background_samples=24,
         field=FieldConfig(num_voxels_initial=24**3, num_voxels_final=40**3, feature_channels=6),

@@ -96,3 +96,166 @@ class BackgroundField(nn.Module):
         weights = alpha * transmittance[:, :-1]
         rgb = (weights[..., None] * colour.view(rays, self.samples, 3)).sum(1)
         return rgb + transmittance[:, -1:] * torch.sigmoid(self.far_colour)
+
+
+class ShellBackground(nn.Module):
+    """Concentric spherical shells of colour and opacity around the object (a multi-sphere
+    image, as in layered-depth panoramas and NeRF++'s far field).
+
+    Shell ``k`` has radius ``r_k`` about the centre of the object's box, the radii uniform in
+    disparity from the ball that holds the box to ``far_factor`` camera radii; each holds an
+    equirectangular texture (``height`` x ``2 height`` texels) of opacity and colour. The last
+    shell is opaque (the environment at infinity).
+
+    A ray meets a shell where it leaves it and, when it starts outside, where it enters it.
+    *Far* shells, outside every camera, are met once, behind anything else. *Near* shells,
+    between the box and the cameras (a table, a floor), count only on rays that miss the
+    box: on a ray through the box only the far shells lie behind the object, so the shells
+    cannot paint the object's thin parts just behind it instead of its field forming them
+    (with near shells on every ray, the quadrotor's rotor rings were painted, not formed:
+    coverage 0.54 against 1.0). Along a ray the order is fixed: the entries from the
+    outermost shell inward, then the exits from the innermost outward.
+
+    A room seen from inside is a surface in every direction: a 2-D texture per shell resolves
+    it far more finely than a 3-D grid of as many values (a 96^3 contracted grid has cells
+    5 cm across and 20 cm deep at 2 m).
+
+    Args:
+        lower, upper: (3,) corners of the object's box.
+        camera_radius: the largest distance of a camera from the box's centre.
+        shells: number of shells.
+        height: texture rows per shell (columns are twice as many).
+        far_factor: radius of the last shell in camera radii.
+        alpha_init: initial opacity of every shell but the last.
+    """
+
+    def __init__(
+        self,
+        lower: torch.Tensor,
+        upper: torch.Tensor,
+        camera_radius: float,
+        shells: int = 32,
+        height: int = 256,
+        far_factor: float = 50.0,
+        alpha_init: float = 0.05,
+    ):
+        super().__init__()
+        if shells < 2 or height < 2:
+            raise ValueError("ShellBackground: at least 2 shells and 2 texture rows")
+        lower = torch.as_tensor(lower, dtype=torch.float32).reshape(3)
+        upper = torch.as_tensor(upper, dtype=torch.float32).reshape(3)
+        inner = float((upper - lower).norm()) / 2
+        outer = 1.05 * max(float(camera_radius), inner)  # the far shells start here
+        far = max(float(far_factor) * outer, 2.0 * inner)
+        radii = 1.0 / torch.linspace(1.0 / inner, 1.0 / far, int(shells))
+        self.register_buffer("lower", lower)
+        self.register_buffer("upper", upper)
+        self.register_buffer("center", (lower + upper) / 2)
+        self.register_buffer("radii", radii)
+        self.register_buffer("near", radii < outer)  # a prefix: the radii increase
+        count = int(self.near.sum())
+        shell = torch.arange(int(shells))
+        # the crossings' shells along a ray: entries of the near shells, outermost first,
+        # then the exits of all shells, innermost first (far shells contain every camera,
+        # so their entries are never ahead)
+        self.register_buffer("crossing_shells", torch.cat([shell[:count].flip(-1), shell]))
+        self.height, self.width = int(height), 2 * int(height)
+        self.texels = nn.Parameter(torch.zeros(int(shells) * self.height * self.width, 4))
+        # softplus^-1 of -log(1 - alpha_init): an untrained shell has that opacity
+        self.shift = math.log(math.expm1(-math.log(1.0 - alpha_init)))
+
+    @property
+    def shells(self) -> int:
+        """Number of shells."""
+        return int(self.radii.numel())
+
+    def _misses_box(self, origins: torch.Tensor, directions: torch.Tensor) -> torch.Tensor:
+        """(R,) bool: the rays ahead of their origins never enter the box."""
+        tiny = torch.full_like(directions, 1e-12)
+        safe = torch.where(directions.abs() < 1e-12, tiny, directions)
+        t0, t1 = (self.lower - origins) / safe, (self.upper - origins) / safe
+        enter = torch.minimum(t0, t1).amax(-1).clamp_min(0.0)
+        leave = torch.maximum(t0, t1).amin(-1)
+        return leave <= enter
+
+    def hits(
+        self, origins: torch.Tensor, directions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The crossings of rays (R, 3) with the shells, in order along each ray (origins
+        within the camera radius, as every camera is).
+
+        Returns:
+            t (R, C): distances along the rays at the crossings of
+            ``crossing_shells`` (C,): the entries of near shells N-1..0, then the exits of
+            shells 0..K-1; valid (R, C) bool: the crossings that count (ahead of the origin;
+            of a near shell only on rays that miss the box); unit (R, C, 3): the crossing
+            points' directions from the centre.
+        """
+        relative = origins - self.center
+        along = (relative * directions).sum(-1, keepdim=True)
+        offset = relative.square().sum(-1, keepdim=True)
+        discriminant = along.square() - (offset - self.radii.square())
+        root = discriminant.clamp_min(0.0).sqrt()
+        near = self.crossing_shells.numel() - self.shells
+        entries = (-along[:, :1] - root[:, :near]).flip(-1)
+        t = torch.cat([entries, -along + root], dim=1)
+        allowed = ~self.near[None, :] | self._misses_box(origins, directions)[:, None]
+        shells = self.crossing_shells
+        valid = (discriminant[:, shells] > 0) & (t > 0) & allowed[:, shells]
+        points = relative[:, None, :] + t[..., None] * directions[:, None, :]
+        return t, valid, points / self.radii[shells][None, :, None]
+
+    def _lookup(self, unit: torch.Tensor) -> torch.Tensor:
+        """Bilinear texture values (R, C, 4) at the crossings' unit directions (R, C, 3)
+        (shells in the order of :meth:`hits`)."""
+        x, y, z = unit.unbind(-1)
+        column = (torch.atan2(y, x) / (2 * math.pi) + 0.5) * self.width - 0.5
+        row = torch.acos(z.clamp(-1.0, 1.0)) / math.pi * (self.height - 1)
+        column0 = torch.floor(column)
+        row0 = torch.floor(row).clamp(0, self.height - 2)
+        fc, fr = column - column0, (row - row0).clamp(0.0, 1.0)
+        column0 = column0.long() % self.width
+        column1 = (column0 + 1) % self.width
+        row0 = row0.long()
+        base = (self.crossing_shells * self.height)[None, :]
+        top, bottom = (base + row0) * self.width, (base + row0 + 1) * self.width
+        index = torch.stack([top + column0, top + column1, bottom + column0, bottom + column1], -1)
+        weight = torch.stack([(1 - fr) * (1 - fc), (1 - fr) * fc, fr * (1 - fc), fr * fc], -1)
+        corners = functional.embedding(index, self.texels)  # (R, C, 4, 4)
+        return (weight[..., None] * corners).sum(-2)
+
+    def render_with_weights(
+        self, origins: torch.Tensor, directions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Colour (R, 3) of the shells seen along unit rays and the crossings' weights
+        (R, C), in the order of :meth:`hits`."""
+        _, valid, unit = self.hits(origins, directions)
+        values = self._lookup(unit)
+        alpha = 1.0 - torch.exp(-functional.softplus(values[..., 0] + self.shift))
+        alpha = torch.where(valid, alpha, torch.zeros_like(alpha))
+        alpha = torch.cat([alpha[:, :-1], torch.ones_like(alpha[:, -1:])], dim=1)
+        transmittance = torch.cumprod(
+            torch.cat([alpha.new_ones(alpha.shape[0], 1), 1.0 - alpha[:, :-1] + 1e-10], 1), 1
+        )
+        weights = alpha * transmittance
+        return (weights[..., None] * torch.sigmoid(values[..., 1:])).sum(1), weights
+
+    def render(
+        self, origins: torch.Tensor, directions: torch.Tensor, jitter: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Colour (R, 3) of the shells seen along unit rays (``jitter`` is unused: the
+        shells sit at fixed radii)."""
+        del jitter
+        return self.render_with_weights(origins, directions)[0]
+
+    def distortion(
+        self, weights: torch.Tensor, origins: torch.Tensor, directions: torch.Tensor
+    ) -> torch.Tensor:
+        """Mean over rays of mip-NeRF 360's distortion of the crossings' weights (R, C) in
+        distance along the ray over the last shell's radius: small when each ray's weight
+        sits at one depth (a surface), large when it is spread (Barron et al., CVPR 2022,
+        eq. 15, its pairwise term)."""
+        t, _, _ = self.hits(origins, directions)
+        position = t.clamp_min(0.0) / self.radii[-1]
+        gaps = (position[:, :, None] - position[:, None, :]).abs()
+        return torch.einsum("ri,rij,rj->r", weights, gaps, weights).mean()

@@ -37,7 +37,7 @@ from torch import nn
 
 from nerfreach.errors import NerfreachError
 from nerfreach.io_utils import atomic_save, atomic_write_json
-from nerfreach.nerf.background import BackgroundField
+from nerfreach.nerf.background import BackgroundField, ShellBackground
 from nerfreach.nerf.cameras import Cameras, cameras_of, in_enough_frusta
 from nerfreach.nerf.config import TrainerConfig
 from nerfreach.nerf.field import VoxelRadianceField, grid_shape_for
@@ -86,8 +86,8 @@ class TrainedModel:
     masks: np.ndarray | None = None
     """(V, H, W) bool foreground masks (alpha > 0.5) of the training views, when the images
     carry alpha or masks."""
-    background: BackgroundField | None = None
-    """The far-space background grid, for images without alpha."""
+    background: BackgroundField | ShellBackground | None = None
+    """The model of what lies beyond the object, for images without alpha."""
     metres_per_unit: float | None = None
     """The scale of the dataset's units, when training was told it."""
     held_out_psnr: float | None = None
@@ -134,21 +134,39 @@ def _build_field(state: dict, config: TrainerConfig, device: torch.device) -> Vo
     return field.to(device)
 
 
-def _make_background(field: VoxelRadianceField, config: TrainerConfig) -> BackgroundField:
-    return BackgroundField(
-        field.lower.cpu(),
-        field.upper.cpu(),
-        resolution=config.background_resolution,
-        samples=config.background_samples,
-        far_factor=config.background_far,
-    ).to(field.lower.device)
+def _make_background(
+    field: VoxelRadianceField,
+    config: TrainerConfig,
+    kind: str,
+    camera_radius: float = 1.0,
+) -> BackgroundField | ShellBackground:
+    """The background model ``kind`` (``grid`` or ``shells``) around the field's box."""
+    if kind == "shells":
+        background: nn.Module = ShellBackground(
+            field.lower.cpu(),
+            field.upper.cpu(),
+            camera_radius,
+            shells=config.background_shells,
+            height=config.background_texture_height,
+            far_factor=config.background_far,
+        )
+    else:
+        background = BackgroundField(
+            field.lower.cpu(),
+            field.upper.cpu(),
+            resolution=config.background_resolution,
+            samples=config.background_samples,
+            far_factor=config.background_far,
+        )
+    return background.to(field.lower.device)
 
 
-def _build_background(state: dict, field, config: TrainerConfig) -> BackgroundField | None:
+def _build_background(state: dict, field, config: TrainerConfig):
     if "background" not in state:
         return None
-    background = _make_background(field, config)
-    background.load_state_dict(state["background"])
+    kind = "shells" if "texels" in state["background"] else "grid"
+    background = _make_background(field, config, kind)
+    background.load_state_dict(state["background"])  # the shells' radii and centre too
     return background
 
 
@@ -187,7 +205,9 @@ def load_model(model_dir: str | Path, device: str = "cpu") -> TrainedModel:
 
 
 def _make_optimizer(
-    field: VoxelRadianceField, config: TrainerConfig, background: BackgroundField | None
+    field: VoxelRadianceField,
+    config: TrainerConfig,
+    background: BackgroundField | ShellBackground | None,
 ) -> torch.optim.Adam:
     groups = [
         {"params": [field.density], "lr": config.learning_rate_density, "name": "density"},
@@ -396,9 +416,9 @@ def train_model(
         raise NerfreachError(
             f"edge_ray_fraction: expected a fraction in [0, 1], got {config.edge_ray_fraction}"
         )
-    if config.background_model not in ("auto", "colour", "grid"):
+    if config.background_model not in ("auto", "colour", "grid", "shells"):
         raise NerfreachError(
-            "background_model: expected 'auto', 'colour' or 'grid',"
+            "background_model: expected 'auto', 'colour', 'grid' or 'shells',"
             f" got {config.background_model!r}"
         )
     dataset = _load_dataset_argument(dataset)
@@ -410,7 +430,7 @@ def train_model(
     alpha = has_alpha(dataset.images[train_views])
     model_kind = config.background_model
     if model_kind == "auto":
-        model_kind = "colour" if alpha else "grid"
+        model_kind = "colour" if alpha else "shells"
     if preset_schedule and not alpha and config.unbounded_iteration_factor != 1.0:
         config = config.scaled_schedule(config.unbounded_iteration_factor)
         print(
@@ -453,7 +473,11 @@ def train_model(
         field.occupancy = silhouette.clone()
         field = field.to(torch_device)
         silhouette = silhouette.to(torch_device)
-        background = _make_background(field, config) if model_kind == "grid" else None
+        background = None
+        if model_kind != "colour":
+            centre = (lower + upper) / 2
+            radius = float(np.linalg.norm(dataset.camera_to_world[:, :3, 3] - centre, axis=1).max())
+            background = _make_background(field, config, model_kind, radius)
         optimizer = _make_optimizer(field, config, background)
         step, stage, history, elapsed_before = 0, 0, [], 0.0
     masks = torch.as_tensor(dataset.images[train_views, :, :, 3] > 0.5) if alpha else None
@@ -541,9 +565,15 @@ def train_model(
             if edge_count:
                 edge = torch.randint(0, edge_rays.numel(), (edge_count,), generator=generator)
                 batch = torch.cat([batch, edge_rays[edge.to(torch_device)]])
-            behind = _background_colours(
-                background, config, origins[batch], directions[batch], offsets
-            )
+            shell_weights = None
+            if isinstance(background, ShellBackground):
+                behind, shell_weights = background.render_with_weights(
+                    origins[batch], directions[batch]
+                )
+            else:
+                behind = _background_colours(
+                    background, config, origins[batch], directions[batch], offsets
+                )
             output, samples = render_rays(
                 field, origins[batch], directions[batch], config.sampling, behind, offsets
             )
@@ -554,6 +584,11 @@ def train_model(
                 z_scale=z_scale[batch],
             )
             loss, parts = training_loss(output, samples, rays, field, config.loss, step)
+            if shell_weights is not None and config.loss.background_distortion > 0:
+                parts["distortion"] = background.distortion(
+                    shell_weights, origins[batch], directions[batch]
+                )
+                loss = loss + config.loss.background_distortion * parts["distortion"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -602,7 +637,9 @@ def train_model(
         "preset": preset,
         "use_depth": has_depth,
         "has_alpha": alpha,
-        "background_model": "grid" if background is not None else "colour",
+        "background_model": {BackgroundField: "grid", ShellBackground: "shells"}.get(
+            type(background), "colour"
+        ),
         "device": str(torch_device),
         "seed": seed,
         "held_out_psnr": held_out_psnr,
