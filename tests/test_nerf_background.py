@@ -204,3 +204,34 @@ def test_shell_distortion_is_the_double_sum_over_crossing_pairs():
     one = torch.zeros(7, count, dtype=torch.float64)
     one[:, -1] = 1.0
     assert float(background.distortion(one, origins, directions)) == 0.0
+
+
+def test_a_model_trained_on_shells_loads_with_its_shells_and_texels(tmp_path):
+    from nerf_box import room_dataset
+
+    from nerfreach.nerf.config import FieldConfig, TrainerConfig
+    from nerfreach.nerf.trainer import load_model, train_model
+
+    config = TrainerConfig(
+        iterations=3,
+        rays_per_batch=256,
+        growth_iterations=(),
+        occupancy_update_iterations=(),
+        background_shells=6,
+        background_texture_height=8,
+        eval_max_views=1,
+        field=FieldConfig(num_voxels_initial=12**3, num_voxels_final=12**3, feature_channels=4),
+    )
+    dataset = room_dataset(views=5, size=12, radius=1.0)  # the loader does not know it
+    summary = train_model(dataset, tmp_path / "m", config=config, progress=False)
+    assert summary["background_model"] == "shells"
+    model = load_model(tmp_path / "m")
+    assert isinstance(model.background, ShellBackground)
+    centre = (model.field.lower + model.field.upper) / 2
+    radius = float((torch.tensor(dataset.camera_to_world[:, :3, 3]) - centre).norm(dim=1).max())
+    fresh = ShellBackground(model.field.lower, model.field.upper, radius, shells=6, height=8)
+    assert torch.equal(model.background.crossing_shells, fresh.crossing_shells)
+    assert torch.allclose(model.background.radii, fresh.radii)
+    state = torch.load(tmp_path / "m" / "checkpoint.pt", weights_only=True)["background"]
+    assert torch.equal(model.background.texels, state["texels"])
+    assert model.background.texels.abs().sum() > 0  # trained, not the initial zeros

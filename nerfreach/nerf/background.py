@@ -152,13 +152,7 @@ class ShellBackground(nn.Module):
         self.register_buffer("upper", upper)
         self.register_buffer("center", (lower + upper) / 2)
         self.register_buffer("radii", radii)
-        self.register_buffer("near", radii < outer)  # a prefix: the radii increase
-        count = int(self.near.sum())
-        shell = torch.arange(int(shells))
-        # the crossings' shells along a ray: entries of the near shells, outermost first,
-        # then the exits of all shells, innermost first (far shells contain every camera,
-        # so their entries are never ahead)
-        self.register_buffer("crossing_shells", torch.cat([shell[:count].flip(-1), shell]))
+        self.register_buffer("outer", torch.tensor(outer, dtype=torch.float32))
         self.height, self.width = int(height), 2 * int(height)
         self.texels = nn.Parameter(torch.zeros(int(shells) * self.height * self.width, 4))
         # softplus^-1 of -log(1 - alpha_init): an untrained shell has that opacity
@@ -168,6 +162,19 @@ class ShellBackground(nn.Module):
     def shells(self) -> int:
         """Number of shells."""
         return int(self.radii.numel())
+
+    @property
+    def near(self) -> torch.Tensor:
+        """(K,) bool: the shells inside ``1.05`` camera radii (a prefix: the radii grow)."""
+        return self.radii < self.outer
+
+    @property
+    def crossing_shells(self) -> torch.Tensor:
+        """The shells of the crossings along a ray, in order: the entries of the near shells,
+        outermost first, then the exits of all shells, innermost first (the far shells hold
+        every camera, so their entries are never ahead)."""
+        shell = torch.arange(self.shells, device=self.radii.device)
+        return torch.cat([shell[: int(self.near.sum())].flip(-1), shell])
 
     def _misses_box(self, origins: torch.Tensor, directions: torch.Tensor) -> torch.Tensor:
         """(R,) bool: the rays ahead of their origins never enter the box."""
