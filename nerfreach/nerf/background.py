@@ -212,9 +212,10 @@ class ShellBackground(nn.Module):
         points = relative[:, None, :] + t[..., None] * directions[:, None, :]
         return t, valid, points / self.radii[shells][None, :, None]
 
-    def _lookup(self, unit: torch.Tensor) -> torch.Tensor:
+    def _lookup(self, unit: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
         """Bilinear texture values (R, C, 4) at the crossings' unit directions (R, C, 3)
-        (shells in the order of :meth:`hits`)."""
+        (shells in the order of :meth:`hits`); crossings not ``valid`` all read texel 0 (they
+        carry no weight, and one shared row keeps the gather and its backward in cache)."""
         x, y, z = unit.unbind(-1)
         column = (torch.atan2(y, x) / (2 * math.pi) + 0.5) * self.width - 0.5
         row = torch.acos(z.clamp(-1.0, 1.0)) / math.pi * (self.height - 1)
@@ -227,8 +228,12 @@ class ShellBackground(nn.Module):
         base = (self.crossing_shells * self.height)[None, :]
         top, bottom = (base + row0) * self.width, (base + row0 + 1) * self.width
         index = torch.stack([top + column0, top + column1, bottom + column0, bottom + column1], -1)
+        if valid is not None:
+            index = torch.where(valid[..., None], index, torch.zeros_like(index))
         weight = torch.stack([(1 - fr) * (1 - fc), (1 - fr) * fc, fr * (1 - fc), fr * fc], -1)
-        corners = functional.embedding(index, self.texels)  # (R, C, 4, 4)
+        # index_select: its backward is one index_add (embedding's dense backward cost
+        # 40 ms a step on 2048 rays)
+        corners = self.texels.index_select(0, index.reshape(-1)).view(*index.shape, 4)
         return (weight[..., None] * corners).sum(-2)
 
     def render_with_weights(
@@ -237,7 +242,7 @@ class ShellBackground(nn.Module):
         """Colour (R, 3) of the shells seen along unit rays and the crossings' weights
         (R, C), in the order of :meth:`hits`."""
         _, valid, unit = self.hits(origins, directions)
-        values = self._lookup(unit)
+        values = self._lookup(unit, valid)
         alpha = 1.0 - torch.exp(-functional.softplus(values[..., 0] + self.shift))
         alpha = torch.where(valid, alpha, torch.zeros_like(alpha))
         alpha = torch.cat([alpha[:, :-1], torch.ones_like(alpha[:, -1:])], dim=1)
@@ -261,8 +266,12 @@ class ShellBackground(nn.Module):
         """Mean over rays of mip-NeRF 360's distortion of the crossings' weights (R, C) in
         distance along the ray over the last shell's radius: small when each ray's weight
         sits at one depth (a surface), large when it is spread (Barron et al., CVPR 2022,
-        eq. 15, its pairwise term)."""
+        eq. 15, its pairwise term). The crossings that count are in order along the ray, so
+        ``sum_ij w_i w_j |s_i - s_j| = 2 sum_i w_i (s_i W_i - S_i)`` with ``W_i``, ``S_i`` the
+        sums of ``w_j`` and ``w_j s_j`` over ``j < i`` (the others have no weight)."""
         t, _, _ = self.hits(origins, directions)
         position = t.clamp_min(0.0) / self.radii[-1]
-        gaps = (position[:, :, None] - position[:, None, :]).abs()
-        return torch.einsum("ri,rij,rj->r", weights, gaps, weights).mean()
+        weighted = weights * position
+        before = torch.cumsum(weights, dim=1) - weights
+        weighted_before = torch.cumsum(weighted, dim=1) - weighted
+        return (2.0 * (weighted * before - weights * weighted_before).sum(-1)).mean()
