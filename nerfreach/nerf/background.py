@@ -1,6 +1,10 @@
-"""What lies beyond the object: a coarse grid over contracted far space (mip-NeRF 360).
+"""What lies beyond the object, for images without alpha: two models.
 
-Positions are normalised by the scene box (centre ``c``, half diagonal ``h``, so the
+- :class:`ShellBackground` (the default): textured spherical shells around the object's box,
+  a multi-sphere image (its docstring says why a room needs 2-D textures, not a 3-D grid).
+- :class:`BackgroundField`: a coarse grid over contracted far space (mip-NeRF 360).
+
+For the grid, positions are normalised by the scene box (centre ``c``, half diagonal ``h``, so the
 unit ball holds the box):
 ``u = (x - c) / h``; the contraction ``contract(u) = u`` for ``|u| <= 1`` and
 ``(2 - 1 / |u|) u / |u|`` beyond maps all of space into the ball of radius 2, so a dense

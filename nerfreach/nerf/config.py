@@ -135,7 +135,7 @@ class TrainerConfig:
     with it): no silhouette constrains the geometry, only colour across the views. Applied
     when the preset's own count is used (not with ``max_iterations`` or an explicit config)."""
     learning_rate_background: float = 0.1
-    """Adam learning rate of the background grid."""
+    """Adam learning rate of the background model (the grid's nodes or the shells' texels)."""
     checkpoint_every: int = 200
     """Write a checkpoint every this many steps (and at the end)."""
     eval_chunk_rays: int = 8192

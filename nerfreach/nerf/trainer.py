@@ -12,9 +12,10 @@
 - ``held_out_views.png`` (held-out views beside their renderings), ``training_curve.png``.
 
 Images with alpha (or masks) are composited over the known background colour and their
-alpha trains the opacity; images without alpha are rendered in front of a background grid
-over contracted far space (:mod:`nerfreach.nerf.background`). A held-out PSNR below
-``min_held_out_psnr`` is reported in one line and flagged (``failed``) in the metrics.
+alpha trains the opacity; images without alpha are rendered in front of a model of the room
+beyond the object (textured spherical shells by default, :mod:`nerfreach.nerf.background`).
+A held-out PSNR below ``min_held_out_psnr`` is reported in one line and flagged (``failed``)
+in the metrics.
 
 Training is seeded: ray batches come from a generator seeded by ``(seed, step)``, so a resumed
 run draws the same batches as an uninterrupted one.
@@ -291,7 +292,7 @@ def has_alpha(images: np.ndarray) -> bool:
 
 
 def _background_colours(background, config: TrainerConfig, origins, directions, jitter=None):
-    """Per-ray colour behind the object: the background grid, or the known colour."""
+    """Per-ray colour behind the object: the background model's, or the known colour."""
     if background is not None:
         return background.render(origins, directions, jitter)
     return torch.tensor(config.background, dtype=torch.float32, device=origins.device)
