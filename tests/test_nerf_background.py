@@ -134,8 +134,9 @@ def test_shell_render_is_a_plain_front_to_back_compositing_of_the_crossings():
         texels[..., 0] = torch.tensor(opacity_logit)[:, None]
         texels[..., 1:] = torch.tensor(colour_logit)[:, None, :]
     origins, directions = _mixed_rays(60)
-    rendered, weights = background.render_with_weights(origins, directions)
+    rendered, weights, distances = background.render_with_weights(origins, directions)
     t, valid, _ = background.hits(origins, directions)
+    assert torch.equal(distances, t)
     order = background.crossing_shells.numpy()
     alpha = 1.0 - np.exp(-np.log1p(np.exp(opacity_logit + background.shift)))
     colour = 1.0 / (1.0 + np.exp(-colour_logit))
@@ -199,11 +200,11 @@ def test_shell_distortion_is_the_double_sum_over_crossing_pairs():
         s = np.maximum(t[ray].numpy(), 0.0) / float(background.radii[-1])
         pairs = [w[i] * w[j] * abs(s[i] - s[j]) for i in range(count) for j in range(count)]
         expected.append(sum(pairs))
-    value = background.distortion(torch.tensor(weights), origins, directions)
+    value = background.distortion(torch.tensor(weights), t)
     assert float(value) == pytest.approx(np.mean(expected), rel=1e-9)
     one = torch.zeros(7, count, dtype=torch.float64)
     one[:, -1] = 1.0
-    assert float(background.distortion(one, origins, directions)) == 0.0
+    assert float(background.distortion(one, t)) == 0.0
 
 
 def test_a_model_trained_on_shells_loads_with_its_shells_and_texels(tmp_path):

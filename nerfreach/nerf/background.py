@@ -23,6 +23,8 @@ import torch
 import torch.nn.functional as functional
 from torch import nn
 
+from nerfreach.nerf.sampling import intersect_box
+
 
 def contract(u: torch.Tensor) -> torch.Tensor:
     """mip-NeRF 360's contraction of normalised positions (K, 3) into the radius-2 ball."""
@@ -180,15 +182,6 @@ class ShellBackground(nn.Module):
         shell = torch.arange(self.shells, device=self.radii.device)
         return torch.cat([shell[: int(self.near.sum())].flip(-1), shell])
 
-    def _misses_box(self, origins: torch.Tensor, directions: torch.Tensor) -> torch.Tensor:
-        """(R,) bool: the rays ahead of their origins never enter the box."""
-        tiny = torch.full_like(directions, 1e-12)
-        safe = torch.where(directions.abs() < 1e-12, tiny, directions)
-        t0, t1 = (self.lower - origins) / safe, (self.upper - origins) / safe
-        enter = torch.minimum(t0, t1).amax(-1).clamp_min(0.0)
-        leave = torch.maximum(t0, t1).amin(-1)
-        return leave <= enter
-
     def hits(
         self, origins: torch.Tensor, directions: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -210,7 +203,8 @@ class ShellBackground(nn.Module):
         near = self.crossing_shells.numel() - self.shells
         entries = (-along[:, :1] - root[:, :near]).flip(-1)
         t = torch.cat([entries, -along + root], dim=1)
-        allowed = ~self.near[None, :] | self._misses_box(origins, directions)[:, None]
+        enter, leave = intersect_box(origins, directions, self.lower, self.upper)
+        allowed = ~self.near[None, :] | (leave <= enter)[:, None]  # near: rays missing the box
         shells = self.crossing_shells
         valid = (discriminant[:, shells] > 0) & (t > 0) & allowed[:, shells]
         points = relative[:, None, :] + t[..., None] * directions[:, None, :]
@@ -242,10 +236,10 @@ class ShellBackground(nn.Module):
 
     def render_with_weights(
         self, origins: torch.Tensor, directions: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Colour (R, 3) of the shells seen along unit rays and the crossings' weights
-        (R, C), in the order of :meth:`hits`."""
-        _, valid, unit = self.hits(origins, directions)
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Colour (R, 3) of the shells seen along unit rays, and the crossings' weights and
+        distances (R, C), in the order of :meth:`hits` (what :meth:`distortion` takes)."""
+        t, valid, unit = self.hits(origins, directions)
         values = self._lookup(unit, valid)
         alpha = 1.0 - torch.exp(-functional.softplus(values[..., 0] + self.shift))
         alpha = torch.where(valid, alpha, torch.zeros_like(alpha))
@@ -254,7 +248,7 @@ class ShellBackground(nn.Module):
             torch.cat([alpha.new_ones(alpha.shape[0], 1), 1.0 - alpha[:, :-1] + 1e-10], 1), 1
         )
         weights = alpha * transmittance
-        return (weights[..., None] * torch.sigmoid(values[..., 1:])).sum(1), weights
+        return (weights[..., None] * torch.sigmoid(values[..., 1:])).sum(1), weights, t
 
     def render(
         self, origins: torch.Tensor, directions: torch.Tensor, jitter: torch.Tensor | None = None
@@ -264,16 +258,14 @@ class ShellBackground(nn.Module):
         del jitter
         return self.render_with_weights(origins, directions)[0]
 
-    def distortion(
-        self, weights: torch.Tensor, origins: torch.Tensor, directions: torch.Tensor
-    ) -> torch.Tensor:
-        """Mean over rays of mip-NeRF 360's distortion of the crossings' weights (R, C) in
-        distance along the ray over the last shell's radius: small when each ray's weight
-        sits at one depth (a surface), large when it is spread (Barron et al., CVPR 2022,
-        eq. 15, its pairwise term). The crossings that count are in order along the ray, so
-        ``sum_ij w_i w_j |s_i - s_j| = 2 sum_i w_i (s_i W_i - S_i)`` with ``W_i``, ``S_i`` the
-        sums of ``w_j`` and ``w_j s_j`` over ``j < i`` (the others have no weight)."""
-        t, _, _ = self.hits(origins, directions)
+    def distortion(self, weights: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """Mean over rays of mip-NeRF 360's distortion of the crossings' weights (R, C) at
+        their distances ``t`` (R, C) along the ray over the last shell's radius: small when
+        each ray's weight sits at one depth (a surface), large when it is spread (Barron et
+        al., CVPR 2022, eq. 15, its pairwise term). The crossings that count are in order
+        along the ray, so ``sum_ij w_i w_j |s_i - s_j| = 2 sum_i w_i (s_i W_i - S_i)`` with
+        ``W_i``, ``S_i`` the sums of ``w_j`` and ``w_j s_j`` over ``j < i`` (the others have
+        no weight)."""
         position = t.clamp_min(0.0) / self.radii[-1]
         weighted = weights * position
         before = torch.cumsum(weights, dim=1) - weights

@@ -566,9 +566,9 @@ def train_model(
             if edge_count:
                 edge = torch.randint(0, edge_rays.numel(), (edge_count,), generator=generator)
                 batch = torch.cat([batch, edge_rays[edge.to(torch_device)]])
-            shell_weights = None
+            shell_weights = shell_distances = None
             if isinstance(background, ShellBackground):
-                behind, shell_weights = background.render_with_weights(
+                behind, shell_weights, shell_distances = background.render_with_weights(
                     origins[batch], directions[batch]
                 )
             else:
@@ -586,9 +586,7 @@ def train_model(
             )
             loss, parts = training_loss(output, samples, rays, field, config.loss, step)
             if shell_weights is not None and config.loss.background_distortion > 0:
-                parts["distortion"] = background.distortion(
-                    shell_weights, origins[batch], directions[batch]
-                )
+                parts["distortion"] = background.distortion(shell_weights, shell_distances)
                 loss = loss + config.loss.background_distortion * parts["distortion"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
