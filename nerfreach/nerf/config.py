@@ -115,8 +115,8 @@ class TrainerConfig:
     """What lies behind the object (:mod:`nerfreach.nerf.background`): ``colour`` (the known
     ``background``), ``shells`` (textured spherical shells around the object's box), ``grid``
     (a coarse grid over contracted far space), or ``auto``: ``colour`` when the images carry
-    alpha or masks, ``shells`` otherwise (on the room capture: IoU 0.88 and coverage 1.0
-    against 0.46 and 0.61 with ``grid``)."""
+    alpha or masks, ``shells`` otherwise (on the room capture with seed 0: IoU 0.88 and
+    coverage 1.0 against 0.46 and 0.61 with ``grid``; neither is reliable across seeds yet)."""
     background_resolution: int = 96
     """``grid``: nodes per axis of the contracted background grid."""
     background_samples: int = 40
