@@ -236,3 +236,24 @@ def test_a_model_trained_on_shells_loads_with_its_shells_and_texels(tmp_path):
     state = torch.load(tmp_path / "m" / "checkpoint.pt", weights_only=True)["background"]
     assert torch.equal(model.background.texels, state["texels"])
     assert model.background.texels.abs().sum() > 0  # trained, not the initial zeros
+
+
+def test_shell_total_variation_is_the_mean_squared_neighbour_difference_with_wrap():
+    background = _shells(shells=2, height=4)
+    rng = np.random.default_rng(6)
+    values = rng.normal(size=(2, 4, 8, 4))
+    with torch.no_grad():
+        background.texels.copy_(torch.tensor(values.reshape(-1, 4), dtype=torch.float32))
+    rows = [
+        (values[k, i + 1, j, c] - values[k, i, j, c]) ** 2
+        for k in range(2) for i in range(3) for j in range(8) for c in range(4)
+    ]
+    columns = [  # column 7's neighbour is column 0: the texture wraps around the azimuth
+        (values[k, i, (j + 1) % 8, c] - values[k, i, j, c]) ** 2
+        for k in range(2) for i in range(4) for j in range(8) for c in range(4)
+    ]
+    value = float(background.total_variation().detach())
+    assert value == pytest.approx(np.mean(rows) + np.mean(columns), rel=1e-5)
+    with torch.no_grad():
+        background.texels.fill_(0.7)
+    assert float(background.total_variation().detach()) == 0.0

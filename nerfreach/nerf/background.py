@@ -258,6 +258,17 @@ class ShellBackground(nn.Module):
         del jitter
         return self.render_with_weights(origins, directions)[0]
 
+    def total_variation(self) -> torch.Tensor:
+        """Mean squared difference of neighbouring texels (rows, and columns with the wrap
+        around), of opacity and colour before their activations: Plenoxels' prior on its
+        multi-sphere background. The texels behind the object are seen only through it, so
+        without a prior they can paint the object view by view; smooth, they take the
+        colour of the room around it."""
+        grid = self.texels.view(self.shells, self.height, self.width, 4)
+        rows = (grid[:, 1:] - grid[:, :-1]).square().mean()
+        columns = (torch.roll(grid, -1, dims=2) - grid).square().mean()
+        return rows + columns
+
     def distortion(self, weights: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Mean over rays of mip-NeRF 360's distortion of the crossings' weights (R, C) at
         their distances ``t`` (R, C) along the ray over the last shell's radius: small when

@@ -81,6 +81,12 @@ class LossConfig:
     """Distortion of the background shells' weights along each ray (mip-NeRF 360): pulls
     each ray's background onto one depth, a surface, rather than a blend of shells (room
     capture: held-out PSNR 18.0 -> 19.5 dB)."""
+    background_total_variation: float = 1e-2
+    """Total variation of the background shells' texels (applied with the density grid's,
+    every ``total_variation_every`` iterations): Plenoxels' prior on its multi-sphere
+    background. Room capture, background rate 0.03: held-out PSNR 20.3 -> 21.6 dB (seed 0)
+    and 20.6 -> 22.2 dB (seed 1), the shells no longer fitting each training view's room
+    texel by texel."""
 
 
 @dataclass(frozen=True)
@@ -115,8 +121,9 @@ class TrainerConfig:
     """What lies behind the object (:mod:`nerfreach.nerf.background`): ``colour`` (the known
     ``background``), ``shells`` (textured spherical shells around the object's box), ``grid``
     (a coarse grid over contracted far space), or ``auto``: ``colour`` when the images carry
-    alpha or masks, ``shells`` otherwise (on the room capture with seed 0: IoU 0.88 and
-    coverage 1.0 against 0.46 and 0.61 with ``grid``; neither is reliable across seeds yet)."""
+    alpha or masks, ``shells`` otherwise (on the room capture with seed 0 and a background
+    rate of 0.1: IoU 0.88 and coverage 1.0 against 0.46 and 0.61 with ``grid``; neither is
+    reliable across seeds yet)."""
     background_resolution: int = 96
     """``grid``: nodes per axis of the contracted background grid."""
     background_samples: int = 40
@@ -134,8 +141,12 @@ class TrainerConfig:
     """Images without alpha train this many times longer (the steps of the schedule scale
     with it): no silhouette constrains the geometry, only colour across the views. Applied
     when the preset's own count is used (not with ``max_iterations`` or an explicit config)."""
-    learning_rate_background: float = 0.1
-    """Adam learning rate of the background model (the grid's nodes or the shells' texels)."""
+    learning_rate_background: float = 0.03
+    """Adam learning rate of the background model (the grid's nodes or the shells' texels).
+    A texel is seen by few rays, and Adam moves it by about this much at each sighting: at 0.1
+    the shells painted the quadrotor's body in the first 100 steps, view by view, before the
+    field could form it (seed 1: coverage 0.67); at 0.03 the body forms (the grid's figures
+    in ``background_model`` were measured at 0.1)."""
     checkpoint_every: int = 200
     """Write a checkpoint every this many steps (and at the end)."""
     eval_chunk_rays: int = 8192

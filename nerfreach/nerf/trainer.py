@@ -588,6 +588,13 @@ def train_model(
             if shell_weights is not None and config.loss.background_distortion > 0:
                 parts["distortion"] = background.distortion(shell_weights, shell_distances)
                 loss = loss + config.loss.background_distortion * parts["distortion"]
+            if (
+                isinstance(background, ShellBackground)
+                and config.loss.background_total_variation > 0
+                and step % config.loss.total_variation_every == 0
+            ):
+                parts["shell_tv"] = background.total_variation()
+                loss = loss + config.loss.background_total_variation * parts["shell_tv"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
