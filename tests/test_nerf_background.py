@@ -246,11 +246,17 @@ def test_shell_total_variation_is_the_mean_squared_neighbour_difference_with_wra
         background.texels.copy_(torch.tensor(values.reshape(-1, 4), dtype=torch.float32))
     rows = [
         (values[k, i + 1, j, c] - values[k, i, j, c]) ** 2
-        for k in range(2) for i in range(3) for j in range(8) for c in range(4)
+        for k in range(2)
+        for i in range(3)
+        for j in range(8)
+        for c in range(4)
     ]
     columns = [  # column 7's neighbour is column 0: the texture wraps around the azimuth
         (values[k, i, (j + 1) % 8, c] - values[k, i, j, c]) ** 2
-        for k in range(2) for i in range(4) for j in range(8) for c in range(4)
+        for k in range(2)
+        for i in range(4)
+        for j in range(8)
+        for c in range(4)
     ]
     value = float(background.total_variation().detach())
     assert value == pytest.approx(np.mean(rows) + np.mean(columns), rel=1e-5)
