@@ -141,12 +141,13 @@ class TrainerConfig:
     """Images without alpha train this many times longer (the steps of the schedule scale
     with it): no silhouette constrains the geometry, only colour across the views. Applied
     when the preset's own count is used (not with ``max_iterations`` or an explicit config)."""
-    learning_rate_background: float = 0.03
+    learning_rate_background: float = 0.05
     """Adam learning rate of the background model (the grid's nodes or the shells' texels).
-    A texel is seen by few rays, and Adam moves it by about this much at each sighting: at 0.1
-    the shells painted the quadrotor's body in the first 100 steps, view by view, before the
-    field could form it (seed 1: coverage 0.67); at 0.03 the body forms (the grid's figures
-    in ``background_model`` were measured at 0.1)."""
+    A texel is seen by few rays, and Adam moves it by about this much at each sighting. Room
+    capture of the quadrotor: at 0.1 the shells painted its body view by view in the first
+    100 steps, before the field could form it (seed 1: coverage 0.67); at 0.05 the body forms
+    (seed 1: 22.6 dB, coverage 1.0); at 0.03 the 1080x1920 capture turned into a blob (IoU
+    0.21). The grid's figures in ``background_model`` were measured at 0.1."""
     checkpoint_every: int = 200
     """Write a checkpoint every this many steps (and at the end)."""
     eval_chunk_rays: int = 8192
