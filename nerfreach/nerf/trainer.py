@@ -42,7 +42,7 @@ from nerfreach.nerf.background import BackgroundField, ShellBackground
 from nerfreach.nerf.cameras import Cameras, cameras_of, in_enough_frusta
 from nerfreach.nerf.config import TrainerConfig
 from nerfreach.nerf.field import VoxelRadianceField, grid_shape_for
-from nerfreach.nerf.losses import RayBatch, training_loss
+from nerfreach.nerf.losses import RayBatch, shell_loss, training_loss
 from nerfreach.nerf.rendering import render_rays
 from nerfreach.nerf.sampling import (
     all_camera_rays,
@@ -585,16 +585,13 @@ def train_model(
                 z_scale=z_scale[batch],
             )
             loss, parts = training_loss(output, samples, rays, field, config.loss, step)
-            if shell_weights is not None and config.loss.background_distortion > 0:
-                parts["distortion"] = background.distortion(shell_weights, shell_distances)
-                loss = loss + config.loss.background_distortion * parts["distortion"]
-            if (
-                isinstance(background, ShellBackground)
-                and config.loss.background_total_variation > 0
-                and step % config.loss.total_variation_every == 0
-            ):
-                parts["shell_tv"] = background.total_variation()
-                loss = loss + config.loss.background_total_variation * parts["shell_tv"]
+            if shell_weights is not None:
+                extra, shell_parts = shell_loss(
+                    background, shell_weights, shell_distances, config.loss, step
+                )
+                if extra is not None:
+                    loss = loss + extra
+                parts.update(shell_parts)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
