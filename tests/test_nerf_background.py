@@ -50,6 +50,23 @@ def test_empty_background_shows_its_far_colour_and_dense_one_its_grid_colour():
         assert torch.allclose(dense, expected.expand_as(dense), atol=1e-4)
 
 
+def test_start_colour_makes_either_background_render_exactly_that_colour():
+    lower, upper = torch.tensor([-0.2, -0.2, -0.2]), torch.tensor([0.2, 0.2, 0.2])
+    origins, directions = _rays()
+    rgb = torch.tensor([0.35, 0.32, 0.8])
+    grid = BackgroundField(lower, upper, resolution=16, samples=24)
+    shells = ShellBackground(lower, upper, camera_radius=1.0, shells=6, height=8)
+    generator = torch.Generator().manual_seed(2)
+    with torch.no_grad():  # any opacities: the weights of a ray sum to one over one colour
+        grid.grid[:, 0] = torch.randn(grid.grid[:, 0].shape, generator=generator) * 3
+        shells.texels[:, 0] = torch.randn(shells.texels.shape[0], generator=generator) * 3
+    for background in (grid, shells):
+        background.start_colour(rgb.numpy())
+        with torch.no_grad():
+            rendered = background.render(origins, directions)
+        assert torch.allclose(rendered, rgb.expand_as(rendered), atol=1e-5)
+
+
 def test_background_colour_has_gradients_for_training():
     lower, upper = torch.tensor([-0.2, -0.2, -0.2]), torch.tensor([0.2, 0.2, 0.2])
     background = BackgroundField(lower, upper, resolution=8, samples=8)
@@ -235,7 +252,7 @@ def test_a_model_trained_on_shells_loads_with_its_shells_and_texels(tmp_path):
     assert torch.allclose(model.background.radii, fresh.radii)
     state = torch.load(tmp_path / "m" / "checkpoint.pt", weights_only=True)["background"]
     assert torch.equal(model.background.texels, state["texels"])
-    assert model.background.texels.abs().sum() > 0  # trained, not the initial zeros
+    assert model.background.texels[:, 0].abs().sum() > 0  # trained: opacities start at 0
 
 
 def test_shell_total_variation_is_the_mean_squared_neighbour_difference_with_wrap():
@@ -263,3 +280,34 @@ def test_shell_total_variation_is_the_mean_squared_neighbour_difference_with_wra
     with torch.no_grad():
         background.texels.fill_(0.7)
     assert float(background.total_variation().detach()) == 0.0
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_the_field_does_not_fill_the_room_captures_box_in_its_first_steps(tmp_path, seed):
+    """With the field and the shells at different untrained colours, the first steps' density
+    gradient had one sign over the whole box and Adam moved every voxel by the full rate: on
+    this small room capture, seeds 3 and 4 left the field opaque on 60 % and 40 % of the
+    training pixels after 25 steps (the box covers 26 % of them). Both start at the images' mean
+    colour now."""
+    from nerf_box import room_dataset
+
+    from nerfreach.nerf.config import FieldConfig, TrainerConfig
+    from nerfreach.nerf.trainer import load_model, render_views, train_model
+
+    torch.set_num_threads(1)
+    config = TrainerConfig(
+        iterations=25,
+        rays_per_batch=1024,
+        growth_iterations=(),
+        occupancy_update_iterations=(),
+        background_shells=16,
+        background_texture_height=32,
+        eval_max_views=1,
+        field=FieldConfig(num_voxels_initial=32**3, num_voxels_final=32**3),
+    )
+    dataset = room_dataset(views=16, size=32)
+    train_model(dataset, tmp_path / "m", config=config, progress=False, seed=seed)
+    model = load_model(tmp_path / "m")
+    views = list(dataset.train_indices[:4])
+    opacity = render_views(model.field, dataset, views, model.config, "cpu", model.background)
+    assert float((opacity["opacity"] > 0.5).mean()) < 0.3  # 0.09 and 0.13 measured

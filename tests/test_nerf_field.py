@@ -41,6 +41,20 @@ def test_initial_opacity_of_one_voxel_step_is_alpha_init():
     assert abs(float(alpha) - field.config.alpha_init) < 1e-6
 
 
+def test_start_colour_centres_an_untrained_field_on_that_colour():
+    rgb = np.array([0.35, 0.32, 0.8])
+    positions = torch.rand(400, 3) * torch.tensor(UPPER - LOWER).float()
+    positions = positions + torch.tensor(LOWER).float()
+    directions = torch.nn.functional.normalize(torch.randn(400, 3), dim=-1)
+    field = _field()
+    before = field(positions, directions)[1]
+    field.start_colour(rgb)
+    after = field(positions, directions)[1]
+    # the logit shifts by logit(rgb) - bias; what is left is the decoder's small random term
+    assert np.abs(after.detach().numpy().mean(0) - rgb).max() < 0.05
+    assert np.abs(before.detach().numpy().mean(0) - rgb).max() > 0.1
+
+
 def test_grid_is_cubic_voxels_over_the_box():
     shape = grid_shape_for(LOWER, UPPER, 20**3)
     extent = UPPER - LOWER

@@ -63,6 +63,13 @@ class BackgroundField(nn.Module):
         self.cell = 4.0 / (int(resolution) - 1)
         self.shift = math.log(1.0 / (1.0 - 1e-2) - 1.0)
 
+    def start_colour(self, rgb) -> None:
+        """Gives every node and the far colour the colour ``rgb`` (3,) in (0, 1)."""
+        with torch.no_grad():
+            logit = torch.logit(torch.as_tensor(rgb).to(self.grid).reshape(3).clamp(0.01, 0.99))
+            self.grid[0, 1:] = logit.view(3, 1, 1, 1)
+            self.far_colour.copy_(logit)
+
     def _query(self, contracted: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         grid = (contracted / 2.0).flip(-1).view(1, -1, 1, 1, 3)
         values = functional.grid_sample(self.grid, grid, align_corners=True).view(4, -1).t()
@@ -163,6 +170,12 @@ class ShellBackground(nn.Module):
         self.texels = nn.Parameter(torch.zeros(int(shells) * self.height * self.width, 4))
         # softplus^-1 of -log(1 - alpha_init): an untrained shell has that opacity
         self.shift = math.log(math.expm1(-math.log(1.0 - alpha_init)))
+
+    def start_colour(self, rgb) -> None:
+        """Gives every texel the colour ``rgb`` (3,) in (0, 1)."""
+        with torch.no_grad():
+            rgb = torch.as_tensor(rgb).to(self.texels).reshape(3)
+            self.texels[:, 1:] = torch.logit(rgb.clamp(0.01, 0.99))
 
     @property
     def shells(self) -> int:

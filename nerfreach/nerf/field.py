@@ -71,6 +71,14 @@ class VoxelRadianceField(nn.Module):
         )
         self.register_buffer("occupancy", torch.ones(shape, dtype=torch.bool))
 
+    def start_colour(self, rgb) -> None:
+        """Sets the decoder's output bias so that an untrained field has about colour ``rgb``
+        (3,) in (0, 1) everywhere (the rest of the decoder's output stays a small random
+        term)."""
+        with torch.no_grad():
+            bias = self.decoder[-1].bias
+            bias.copy_(torch.logit(torch.as_tensor(rgb).to(bias).reshape(3).clamp(0.01, 0.99)))
+
     # ----------------------------------------------------------------- geometry of the grid
     @property
     def grid_shape(self) -> tuple[int, int, int]:

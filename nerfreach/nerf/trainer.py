@@ -479,6 +479,14 @@ def train_model(
             centre = (lower + upper) / 2
             radius = float(np.linalg.norm(dataset.camera_to_world[:, :3, 3] - centre, axis=1).max())
             background = _make_background(field, config, model_kind, radius)
+            # The field and the background start at the images' mean colour. Otherwise the
+            # first steps' density gradient has the sign of which of the two untrained colours
+            # is nearer the room's, everywhere at once, and Adam moves every voxel by the full
+            # rate: on seeds 2 and 3 of the room capture the field was opaque over the whole
+            # visible region by step 25 (a blob painted with the room; held-out 14.5 dB).
+            start = dataset.images[train_views, :, :, :3].reshape(-1, 3).mean(axis=0)
+            field.start_colour(start)
+            background.start_colour(start)
         optimizer = _make_optimizer(field, config, background)
         step, stage, history, elapsed_before = 0, 0, [], 0.0
     masks = torch.as_tensor(dataset.images[train_views, :, :, 3] > 0.5) if alpha else None
