@@ -81,12 +81,14 @@ class LossConfig:
     """Distortion of the background shells' weights along each ray (mip-NeRF 360): pulls
     each ray's background onto one depth, a surface, rather than a blend of shells (room
     capture: held-out PSNR 18.0 -> 19.5 dB)."""
-    background_total_variation: float = 1e-2
+    background_total_variation: float = 0.1
     """Total variation of the background shells' texels (applied with the density grid's,
     every ``total_variation_every`` iterations): Plenoxels' prior on its multi-sphere
-    background. Room capture, background rate 0.03: held-out PSNR 20.3 -> 21.6 dB (seed 0)
-    and 20.6 -> 22.2 dB (seed 1), the shells no longer fitting each training view's room
-    texel by texel."""
+    background. Room capture, background rate 0.03: none -> 1e-2 raised the held-out PSNR
+    20.3 -> 21.6 dB (seed 0) and 20.6 -> 22.2 dB (seed 1), the shells no longer fitting each
+    training view's room texel by texel. At rate 0.05, 1e-2 -> 0.1 raised it 22.5 -> 23.4 dB
+    (quadrotor, seed 0), 21.6 -> 22.6 dB (seed 3), 21.6 -> 22.7 dB (mug) and 23.7 -> 23.8 dB
+    (1080x1920), with the same coverage."""
 
 
 @dataclass(frozen=True)
@@ -147,7 +149,10 @@ class TrainerConfig:
     capture of the quadrotor: at 0.1 the shells painted its body view by view in the first
     100 steps, before the field could form it (seed 1: coverage 0.67); at 0.05 the body forms
     (seed 1: 22.6 dB, coverage 1.0); at 0.03 the 1080x1920 capture turned into a blob (IoU
-    0.21). The grid's figures in ``background_model`` were measured at 0.1."""
+    0.21). These runs predate the field and the shells starting at the images' mean colour;
+    since then 0.03 and 0.05 give the same coverage on seeds 0-3 (seed 3 misses a rotor ring
+    with both) and 0.03 a 0.2 dB lower held-out PSNR. The
+    grid's figures in ``background_model`` were measured at 0.1."""
     checkpoint_every: int = 200
     """Write a checkpoint every this many steps (and at the end)."""
     eval_chunk_rays: int = 8192
