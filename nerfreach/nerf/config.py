@@ -151,8 +151,8 @@ class TrainerConfig:
     (seed 1: 22.6 dB, coverage 1.0); at 0.03 the 1080x1920 capture turned into a blob (IoU
     0.21). These runs predate the field and the shells starting at the images' mean colour;
     since then 0.03 and 0.05 give the same coverage on seeds 0-3 (seed 3 misses a rotor ring
-    with both) and 0.03 a 0.2 dB lower held-out PSNR. The
-    grid's figures in ``background_model`` were measured at 0.1."""
+    with both) and 0.03 a 0.2 dB lower held-out PSNR. The grid's figures in
+    ``background_model`` were measured at 0.1."""
     checkpoint_every: int = 200
     """Write a checkpoint every this many steps (and at the end)."""
     eval_chunk_rays: int = 8192
