@@ -23,6 +23,7 @@ import torch
 import torch.nn.functional as functional
 from torch import nn
 
+from nerfreach.nerf.rendering import colour_logit
 from nerfreach.nerf.sampling import intersect_box
 
 
@@ -66,7 +67,7 @@ class BackgroundField(nn.Module):
     def start_colour(self, rgb) -> None:
         """Gives every node and the far colour the colour ``rgb`` (3,) in (0, 1)."""
         with torch.no_grad():
-            logit = torch.logit(torch.as_tensor(rgb).to(self.grid).reshape(3).clamp(0.01, 0.99))
+            logit = colour_logit(rgb, self.grid)
             self.grid[0, 1:] = logit.view(3, 1, 1, 1)
             self.far_colour.copy_(logit)
 
@@ -174,8 +175,7 @@ class ShellBackground(nn.Module):
     def start_colour(self, rgb) -> None:
         """Gives every texel the colour ``rgb`` (3,) in (0, 1)."""
         with torch.no_grad():
-            rgb = torch.as_tensor(rgb).to(self.texels).reshape(3)
-            self.texels[:, 1:] = torch.logit(rgb.clamp(0.01, 0.99))
+            self.texels[:, 1:] = colour_logit(rgb, self.texels)
 
     @property
     def shells(self) -> int:

@@ -18,6 +18,7 @@ import torch.nn.functional as functional
 from torch import nn
 
 from nerfreach.nerf.config import FieldConfig
+from nerfreach.nerf.rendering import colour_logit
 
 
 def grid_shape_for(lower: np.ndarray, upper: np.ndarray, num_voxels: int) -> tuple[int, ...]:
@@ -77,7 +78,7 @@ class VoxelRadianceField(nn.Module):
         term)."""
         with torch.no_grad():
             bias = self.decoder[-1].bias
-            bias.copy_(torch.logit(torch.as_tensor(rgb).to(bias).reshape(3).clamp(0.01, 0.99)))
+            bias.copy_(colour_logit(rgb, bias))
 
     # ----------------------------------------------------------------- geometry of the grid
     @property

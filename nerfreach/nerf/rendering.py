@@ -45,6 +45,12 @@ def compositing_weights(
     return transmittance * alpha, transmittance
 
 
+def colour_logit(rgb, like: torch.Tensor) -> torch.Tensor:
+    """The sigmoid's inverse of a colour ``rgb`` (3,), clamped into [0.01, 0.99], with the
+    dtype and device of ``like``: the pre-activation value at which a model shows that colour."""
+    return torch.logit(torch.as_tensor(rgb).to(like).reshape(3).clamp(0.01, 0.99))
+
+
 @dataclass
 class RenderOutput:
     """Per-ray results of volume rendering."""
