@@ -59,7 +59,7 @@ def test_start_colour_makes_either_background_render_exactly_that_colour():
     generator = torch.Generator().manual_seed(2)
     with torch.no_grad():  # any opacities: the weights of a ray sum to one over one colour
         grid.grid[:, 0] = torch.randn(grid.grid[:, 0].shape, generator=generator) * 3
-        shells.texels[:, 0] = torch.randn(shells.texels.shape[0], generator=generator) * 3
+        shells.opacity[:] = torch.randn(shells.opacity.shape[0], generator=generator) * 3
     for background in (grid, shells):
         background.start_colour(rgb.numpy())
         with torch.no_grad():
@@ -96,8 +96,10 @@ def test_median_distance_interpolates_inside_the_crossing_sample():
 BOX = (torch.tensor([-0.2, -0.15, -0.1]), torch.tensor([0.2, 0.15, 0.1]))
 
 
-def _shells(shells=8, height=16):
-    return ShellBackground(*BOX, 1.0, shells=shells, height=height, far_factor=8.0)
+def _shells(shells=8, height=16, colour_height=24):
+    return ShellBackground(
+        *BOX, 1.0, shells=shells, height=height, colour_height=colour_height, far_factor=8.0
+    )
 
 
 def _mixed_rays(count=400, seed=2):
@@ -142,40 +144,53 @@ def test_shell_crossings_are_where_a_fine_march_crosses_each_shell():
 
 
 def test_shell_render_is_a_plain_front_to_back_compositing_of_the_crossings():
+    """Each shell of one opacity, the panorama's colour linear in its row (which bilinear
+    interpolation reproduces exactly): the colour of a ray is the front-to-back compositing
+    of the panorama's colours at its crossing points' directions from the centre."""
     background = _shells().double()
     rng = np.random.default_rng(3)
     opacity_logit = rng.normal(size=background.shells)
-    colour_logit = rng.normal(size=(background.shells, 3))
+    offset, slope = rng.normal(size=3), rng.normal(size=3) / background.colour_height
+    rows = np.arange(background.colour_height, dtype=float)
     with torch.no_grad():
-        texels = background.texels.view(background.shells, -1, 4)
-        texels[..., 0] = torch.tensor(opacity_logit)[:, None]
-        texels[..., 1:] = torch.tensor(colour_logit)[:, None, :]
+        background.opacity.view(background.shells, -1)[:] = torch.tensor(opacity_logit)[:, None]
+        panorama = background.colour.view(background.colour_height, -1, 3)
+        panorama[:] = torch.tensor(offset + slope * rows[:, None])[:, None, :]
     origins, directions = _mixed_rays(60)
     rendered, weights, distances = background.render_with_weights(origins, directions)
     t, valid, _ = background.hits(origins, directions)
     assert torch.equal(distances, t)
     order = background.crossing_shells.numpy()
     alpha = 1.0 - np.exp(-np.log1p(np.exp(opacity_logit + background.shift)))
-    colour = 1.0 / (1.0 + np.exp(-colour_logit))
+    centre = background.center.numpy()
     for ray in range(len(origins)):
         crossings = sorted(
             (float(t[ray, i]), int(order[i])) for i in np.flatnonzero(valid[ray].numpy())
         )
         light, left = np.zeros(3), 1.0
-        for index, (_, shell) in enumerate(crossings):
+        for index, (distance, shell) in enumerate(crossings):
+            point = origins[ray].numpy() + distance * directions[ray].numpy() - centre
+            row = np.arccos(np.clip(point[2] / np.linalg.norm(point), -1, 1)) / np.pi
+            colour = 1.0 / (1.0 + np.exp(-(offset + slope * row * (background.colour_height - 1))))
             last = index == len(crossings) - 1  # the last shell's exit: opaque
             a = 1.0 if last else alpha[shell]
-            light, left = light + left * a * colour[shell], left * (1.0 - a)
+            light, left = light + left * a * colour, left * (1.0 - a)
         assert np.allclose(rendered[ray].detach().numpy(), light, atol=1e-7)
     assert torch.allclose(weights.sum(-1), torch.ones(len(origins), dtype=weights.dtype))
 
 
-def test_shell_texture_is_bilinear_over_rows_and_wraps_around_columns():
-    background = _shells(shells=2, height=32)
-    rows, columns = np.meshgrid(np.arange(32), np.arange(64), indexing="ij")
+def test_shell_textures_are_bilinear_over_rows_and_wrap_around_columns():
+    """The opacity textures (32 x 64) and the colour panorama (16 x 32) hold the same
+    function of the texel's row and column; each lookup is its bilinear interpolation."""
+    background = _shells(shells=2, height=32, colour_height=16)
+
+    def texture(height):
+        rows, columns = np.meshgrid(np.arange(height), np.arange(2 * height), indexing="ij")
+        return torch.tensor(rows * 1.0 + np.cos(2 * np.pi * (columns + 0.5) / (2 * height)))
+
     with torch.no_grad():
-        texels = background.texels.view(2, 32, 64, 4)
-        texels[..., 1] = torch.tensor(rows * 1.0 + np.cos(2 * np.pi * (columns + 0.5) / 64))
+        background.opacity.view(2, 32, 64)[:] = texture(32)
+        background.colour.view(16, 32, 3)[..., 1] = texture(16)
     rng = np.random.default_rng(4)
     polar = rng.uniform(0.0, np.pi, 300)
     azimuth = rng.uniform(-np.pi, np.pi, 300)
@@ -184,25 +199,27 @@ def test_shell_texture_is_bilinear_over_rows_and_wraps_around_columns():
     )
     crossings = background.crossing_shells.numel()
     unit = torch.tensor(directions, dtype=torch.float32)[:, None, :].expand(-1, crossings, -1)
-    value = background._lookup(unit)[..., 1].detach().numpy()
-    # rows: exactly linear; columns: the cosine's linear interpolation between texel centres,
-    # across the seam at -pi too
-    column = (azimuth / (2 * np.pi) + 0.5) * 64 - 0.5
-    left = np.floor(column)
-    fraction = column - left
-    cosine = (1 - fraction) * np.cos(2 * np.pi * (left + 0.5) / 64) + fraction * np.cos(
-        2 * np.pi * (left + 1.5) / 64
-    )
-    expected = polar / np.pi * 31 + cosine
-    assert np.allclose(value, expected[:, None], atol=1e-4)
+    values = background._lookup(unit).detach().numpy()
+    for channel, height in ((0, 32), (2, 16)):
+        # rows: exactly linear; columns: the cosine's linear interpolation between texel
+        # centres, across the seam at -pi too
+        width = 2 * height
+        column = (azimuth / (2 * np.pi) + 0.5) * width - 0.5
+        left = np.floor(column)
+        fraction = column - left
+        cosine = (1 - fraction) * np.cos(2 * np.pi * (left + 0.5) / width) + fraction * np.cos(
+            2 * np.pi * (left + 1.5) / width
+        )
+        expected = polar / np.pi * (height - 1) + cosine
+        assert np.allclose(values[..., channel], expected[:, None], atol=1e-4)
 
 
-def test_shell_texels_get_gradients_only_where_rays_cross():
+def test_shell_textures_get_gradients_only_where_rays_cross():
     background = _shells()
     origins, directions = _rays(16)
     background.render(origins / 1.6, directions).sum().backward()
-    touched = background.texels.grad.abs().sum(-1) > 0
-    assert 0 < int(touched.sum()) <= 16 * background.crossing_shells.numel() * 4
+    for touched in (background.opacity.grad != 0, background.colour.grad.abs().sum(-1) > 0):
+        assert 0 < int(touched.sum()) <= 16 * background.crossing_shells.numel() * 4
 
 
 def test_shell_distortion_is_the_double_sum_over_crossing_pairs():
@@ -224,7 +241,7 @@ def test_shell_distortion_is_the_double_sum_over_crossing_pairs():
     assert float(background.distortion(one, t)) == 0.0
 
 
-def test_a_model_trained_on_shells_loads_with_its_shells_and_texels(tmp_path):
+def test_a_model_trained_on_shells_loads_with_its_shells_and_textures(tmp_path):
     from nerf_box import room_dataset
 
     from nerfreach.nerf.config import FieldConfig, TrainerConfig
@@ -237,6 +254,7 @@ def test_a_model_trained_on_shells_loads_with_its_shells_and_texels(tmp_path):
         occupancy_update_iterations=(),
         background_shells=6,
         background_texture_height=8,
+        background_colour_height=12,
         eval_max_views=1,
         field=FieldConfig(num_voxels_initial=12**3, num_voxels_final=12**3, feature_channels=4),
     )
@@ -247,39 +265,55 @@ def test_a_model_trained_on_shells_loads_with_its_shells_and_texels(tmp_path):
     assert isinstance(model.background, ShellBackground)
     centre = (model.field.lower + model.field.upper) / 2
     radius = float((torch.tensor(dataset.camera_to_world[:, :3, 3]) - centre).norm(dim=1).max())
-    fresh = ShellBackground(model.field.lower, model.field.upper, radius, shells=6, height=8)
+    fresh = ShellBackground(
+        model.field.lower, model.field.upper, radius, shells=6, height=8, colour_height=12
+    )
     assert torch.equal(model.background.crossing_shells, fresh.crossing_shells)
     assert torch.allclose(model.background.radii, fresh.radii)
     state = torch.load(tmp_path / "m" / "checkpoint.pt", weights_only=True)["background"]
-    assert torch.equal(model.background.texels, state["texels"])
-    assert model.background.texels[:, 0].abs().sum() > 0  # trained: opacities start at 0
+    assert torch.equal(model.background.opacity, state["opacity"])
+    assert torch.equal(model.background.colour, state["colour"])
+    assert model.background.colour.shape == (12 * 24, 3)
+    assert model.background.opacity.abs().sum() > 0  # trained: opacities start at 0
 
 
-def test_shell_total_variation_is_the_mean_squared_neighbour_difference_with_wrap():
-    background = _shells(shells=2, height=4)
-    rng = np.random.default_rng(6)
-    values = rng.normal(size=(2, 4, 8, 4))
-    with torch.no_grad():
-        background.texels.copy_(torch.tensor(values.reshape(-1, 4), dtype=torch.float32))
-    rows = [
+def _wrapped_total_variation(values):
+    """Brute force over (shells, rows, columns, channels): mean over row pairs plus mean over
+    column pairs, column ``-1``'s neighbour being column 0 (the wrap around the azimuth)."""
+    shells, rows, columns, channels = values.shape
+    down = [
         (values[k, i + 1, j, c] - values[k, i, j, c]) ** 2
-        for k in range(2)
-        for i in range(3)
-        for j in range(8)
-        for c in range(4)
+        for k in range(shells)
+        for i in range(rows - 1)
+        for j in range(columns)
+        for c in range(channels)
     ]
-    columns = [  # column 7's neighbour is column 0: the texture wraps around the azimuth
-        (values[k, i, (j + 1) % 8, c] - values[k, i, j, c]) ** 2
-        for k in range(2)
-        for i in range(4)
-        for j in range(8)
-        for c in range(4)
+    across = [
+        (values[k, i, (j + 1) % columns, c] - values[k, i, j, c]) ** 2
+        for k in range(shells)
+        for i in range(rows)
+        for j in range(columns)
+        for c in range(channels)
     ]
-    value = float(background.total_variation().detach())
-    assert value == pytest.approx(np.mean(rows) + np.mean(columns), rel=1e-5)
+    return np.mean(down) + np.mean(across)
+
+
+def test_shell_total_variations_are_the_mean_squared_neighbour_differences_with_wrap():
+    background = _shells(shells=2, height=4, colour_height=3)
+    rng = np.random.default_rng(6)
+    opacity, colour = rng.normal(size=(2, 4, 8, 1)), rng.normal(size=(1, 3, 6, 3))
     with torch.no_grad():
-        background.texels.fill_(0.7)
-    assert float(background.total_variation().detach()) == 0.0
+        background.opacity.copy_(torch.tensor(opacity.reshape(-1), dtype=torch.float32))
+        background.colour.copy_(torch.tensor(colour.reshape(-1, 3), dtype=torch.float32))
+    value = float(background.opacity_total_variation().detach())
+    assert value == pytest.approx(_wrapped_total_variation(opacity), rel=1e-5)
+    value = float(background.colour_total_variation().detach())
+    assert value == pytest.approx(_wrapped_total_variation(colour), rel=1e-5)
+    with torch.no_grad():
+        background.opacity.fill_(0.7)
+        background.colour.fill_(-0.3)
+    assert float(background.opacity_total_variation().detach()) == 0.0
+    assert float(background.colour_total_variation().detach()) == 0.0
 
 
 @pytest.mark.parametrize("seed", [3, 4])

@@ -1,7 +1,8 @@
 """What lies beyond the object, for images without alpha: two models.
 
-- :class:`ShellBackground` (the default): textured spherical shells around the object's box,
-  a multi-sphere image (its docstring says why a room needs 2-D textures, not a 3-D grid).
+- :class:`ShellBackground` (the default): spherical shells of opacity around the object's box
+  and one colour panorama, a multi-sphere image (its docstring says why a room needs 2-D
+  textures, not a 3-D grid, and one colour panorama, not a colour texture per shell).
 - :class:`BackgroundField`: a coarse grid over contracted far space (mip-NeRF 360).
 
 For the grid, positions are normalised by the scene box (centre ``c``, half diagonal ``h``, so the
@@ -113,13 +114,28 @@ class BackgroundField(nn.Module):
 
 
 class ShellBackground(nn.Module):
-    """Concentric spherical shells of colour and opacity around the object (a multi-sphere
-    image, as in layered-depth panoramas and NeRF++'s far field).
+    """Concentric spherical shells of opacity around the object, coloured by one panorama (a
+    multi-sphere image, as in layered-depth panoramas and NeRF++'s far field).
 
     Shell ``k`` has radius ``r_k`` about the centre of the object's box, the radii uniform in
     disparity from the ball that holds the box to ``far_factor`` camera radii; each holds an
-    equirectangular texture (``height`` x ``2 height`` texels) of opacity and colour. The last
-    shell is opaque (the environment at infinity).
+    equirectangular texture of opacity (``height`` x ``2 height`` texels). The last shell is
+    opaque (the environment at infinity). Colour is one equirectangular panorama
+    (``colour_height`` x ``2 colour_height`` texels) about the same centre, which every shell
+    reads at its crossing point's direction: where a ray's weight spreads over neighbouring
+    shells, they read the colour of neighbouring directions, not each its own copy of the room.
+
+    Why one panorama for colour:
+    - A room seen from the object is one surface in every direction (it is star-shaped about
+      the object), so its colour is a function of the direction alone, and a shell's opacity
+      says only how far away that surface is.
+    - With a colour texture per shell, each ray's weight spread over about two shells (the
+      quadrotor's room capture), each shell learnt its own copy of the room, and the copies
+      disagreed. The walls came out smeared in training views as well as held-out ones.
+    - One panorama holds four times the resolution for fewer values: 512 x 1024 x 3, against
+      32 shells x 128 x 256 x 3. Held-out PSNR of the room capture: 23.4 -> 24.1 dB (seed 0).
+    - What it gives up: parts of a room hidden from the object's centre (behind a chair) take
+      the colour of what hides them.
 
     A ray meets a shell where it leaves it and, when it starts outside, where it enters it.
     *Far* shells, outside every camera, are met once, behind anything else. *Near* shells,
@@ -130,15 +146,16 @@ class ShellBackground(nn.Module):
     coverage 0.54 against 1.0). Along a ray the order is fixed: the entries from the
     outermost shell inward, then the exits from the innermost outward.
 
-    A room seen from inside is a surface in every direction: a 2-D texture per shell resolves
-    it far more finely than a 3-D grid of as many values (a 96^3 contracted grid has cells
-    5 cm across and 20 cm deep at 2 m).
+    Being a surface, a room is resolved far more finely by 2-D textures than by a 3-D grid of
+    as many values (a 96^3 contracted grid has cells 5 cm across
+    and 20 cm deep at 2 m).
 
     Args:
         lower, upper: (3,) corners of the object's box.
         camera_radius: the largest distance of a camera from the box's centre.
         shells: number of shells.
-        height: texture rows per shell (columns are twice as many).
+        height: opacity texture rows per shell (columns are twice as many).
+        colour_height: rows of the colour panorama (columns are twice as many).
         far_factor: radius of the last shell in camera radii.
         alpha_init: initial opacity of every shell but the last.
     """
@@ -149,12 +166,13 @@ class ShellBackground(nn.Module):
         upper: torch.Tensor,
         camera_radius: float,
         shells: int = 32,
-        height: int = 256,
+        height: int = 128,
+        colour_height: int = 512,
         far_factor: float = 50.0,
         alpha_init: float = 0.05,
     ):
         super().__init__()
-        if shells < 2 or height < 2:
+        if shells < 2 or height < 2 or colour_height < 2:
             raise ValueError("ShellBackground: at least 2 shells and 2 texture rows")
         lower = torch.as_tensor(lower, dtype=torch.float32).reshape(3)
         upper = torch.as_tensor(upper, dtype=torch.float32).reshape(3)
@@ -168,14 +186,16 @@ class ShellBackground(nn.Module):
         self.register_buffer("radii", radii)
         self.register_buffer("outer", torch.tensor(outer, dtype=torch.float32))
         self.height, self.width = int(height), 2 * int(height)
-        self.texels = nn.Parameter(torch.zeros(int(shells) * self.height * self.width, 4))
+        self.colour_height, self.colour_width = int(colour_height), 2 * int(colour_height)
+        self.opacity = nn.Parameter(torch.zeros(int(shells) * self.height * self.width))
+        self.colour = nn.Parameter(torch.zeros(self.colour_height * self.colour_width, 3))
         # softplus^-1 of -log(1 - alpha_init): an untrained shell has that opacity
         self.shift = math.log(math.expm1(-math.log(1.0 - alpha_init)))
 
     def start_colour(self, rgb) -> None:
-        """Gives every texel the colour ``rgb`` (3,) in (0, 1)."""
+        """Gives the whole panorama the colour ``rgb`` (3,) in (0, 1)."""
         with torch.no_grad():
-            self.texels[:, 1:] = colour_logit(rgb, self.texels)
+            self.colour[:] = colour_logit(rgb, self.colour)
 
     @property
     def shells(self) -> int:
@@ -223,29 +243,48 @@ class ShellBackground(nn.Module):
         points = relative[:, None, :] + t[..., None] * directions[:, None, :]
         return t, valid, points / self.radii[shells][None, :, None]
 
-    def _lookup(self, unit: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
-        """Bilinear texture values (R, C, 4) at the crossings' unit directions (R, C, 3)
-        (shells in the order of :meth:`hits`); crossings not ``valid`` all read texel 0 (they
-        carry no weight, and one shared row keeps the gather and its backward in cache)."""
+    @staticmethod
+    def _bilinear(
+        unit: torch.Tensor, height: int, width: int, valid: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The four texels around unit directions (..., 3) in an equirectangular texture of
+        ``height`` x ``width`` (columns wrap around the azimuth): their rows and columns
+        (..., 4) and bilinear weights (..., 4); directions not ``valid`` read texel (0, 0)
+        (they carry no weight, and one shared texel keeps the gather and its backward in
+        cache)."""
         x, y, z = unit.unbind(-1)
-        column = (torch.atan2(y, x) / (2 * math.pi) + 0.5) * self.width - 0.5
-        row = torch.acos(z.clamp(-1.0, 1.0)) / math.pi * (self.height - 1)
+        column = (torch.atan2(y, x) / (2 * math.pi) + 0.5) * width - 0.5
+        row = torch.acos(z.clamp(-1.0, 1.0)) / math.pi * (height - 1)
         column0 = torch.floor(column)
-        row0 = torch.floor(row).clamp(0, self.height - 2)
+        row0 = torch.floor(row).clamp(0, height - 2)
         fc, fr = column - column0, (row - row0).clamp(0.0, 1.0)
-        column0 = column0.long() % self.width
-        column1 = (column0 + 1) % self.width
+        column0 = column0.long() % width
+        column1 = (column0 + 1) % width
         row0 = row0.long()
-        base = (self.crossing_shells * self.height)[None, :]
-        top, bottom = (base + row0) * self.width, (base + row0 + 1) * self.width
-        index = torch.stack([top + column0, top + column1, bottom + column0, bottom + column1], -1)
+        rows = torch.stack([row0, row0, row0 + 1, row0 + 1], -1)
+        columns = torch.stack([column0, column1, column0, column1], -1)
         if valid is not None:
-            index = torch.where(valid[..., None], index, torch.zeros_like(index))
+            rows = torch.where(valid[..., None], rows, torch.zeros_like(rows))
+            columns = torch.where(valid[..., None], columns, torch.zeros_like(columns))
         weight = torch.stack([(1 - fr) * (1 - fc), (1 - fr) * fc, fr * (1 - fc), fr * fc], -1)
+        return rows, columns, weight
+
+    def _lookup(self, unit: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
+        """Bilinear opacity and colour logits (R, C, 4) at the crossings' unit directions
+        (R, C, 3) (shells in the order of :meth:`hits`): each crossing's shell's opacity
+        texture and the one colour panorama."""
+        rows, columns, weight = self._bilinear(unit, self.height, self.width, valid)
+        base = (self.crossing_shells * self.height)[None, :, None]
+        if valid is not None:
+            base = torch.where(valid[..., None], base, torch.zeros_like(base))
+        index = ((base + rows) * self.width + columns).reshape(-1)
         # index_select: its backward is one index_add (embedding's dense backward cost
         # 40 ms a step on 2048 rays)
-        corners = self.texels.index_select(0, index.reshape(-1)).view(*index.shape, 4)
-        return (weight[..., None] * corners).sum(-2)
+        opacity = (weight * self.opacity.index_select(0, index).view(weight.shape)).sum(-1)
+        rows, columns, weight = self._bilinear(unit, self.colour_height, self.colour_width, valid)
+        index = (rows * self.colour_width + columns).reshape(-1)
+        colour = self.colour.index_select(0, index).view(*weight.shape, 3)
+        return torch.cat([opacity[..., None], (weight[..., None] * colour).sum(-2)], -1)
 
     def render_with_weights(
         self, origins: torch.Tensor, directions: torch.Tensor
@@ -271,16 +310,28 @@ class ShellBackground(nn.Module):
         del jitter
         return self.render_with_weights(origins, directions)[0]
 
-    def total_variation(self) -> torch.Tensor:
-        """Mean squared difference of neighbouring texels (rows, and columns with the wrap
-        around), of opacity and colour before their activations: Plenoxels' prior on its
-        multi-sphere background. The texels behind the object are seen only through it, so
-        without a prior they can paint the object view by view; smooth, they take the
-        colour of the room around it."""
-        grid = self.texels.view(self.shells, self.height, self.width, 4)
-        rows = (grid[:, 1:] - grid[:, :-1]).square().mean()
-        columns = (torch.roll(grid, -1, dims=2) - grid).square().mean()
+    @staticmethod
+    def _wrapped_total_variation(texture: torch.Tensor) -> torch.Tensor:
+        """Mean squared difference of neighbouring texels of (..., rows, columns, channels):
+        rows, and columns with the wrap around the azimuth."""
+        rows = (texture[..., 1:, :, :] - texture[..., :-1, :, :]).square().mean()
+        columns = (torch.roll(texture, -1, dims=-2) - texture).square().mean()
         return rows + columns
+
+    def opacity_total_variation(self) -> torch.Tensor:
+        """Total variation of the shells' opacity textures (before the activation):
+        Plenoxels' prior on its multi-sphere background. The texels behind the object are
+        seen only through it, so without a prior they can paint the object view by view;
+        smooth, they take the depth of the room around it."""
+        return self._wrapped_total_variation(
+            self.opacity.view(self.shells, self.height, self.width, 1)
+        )
+
+    def colour_total_variation(self) -> torch.Tensor:
+        """Total variation of the colour panorama (before the activation)."""
+        return self._wrapped_total_variation(
+            self.colour.view(self.colour_height, self.colour_width, 3)
+        )
 
     def distortion(self, weights: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Mean over rays of mip-NeRF 360's distortion of the crossings' weights (R, C) at

@@ -81,14 +81,18 @@ class LossConfig:
     """Distortion of the background shells' weights along each ray (mip-NeRF 360): pulls
     each ray's background onto one depth, a surface, rather than a blend of shells (room
     capture: held-out PSNR 18.0 -> 19.5 dB)."""
-    background_total_variation: float = 0.1
-    """Total variation of the background shells' texels (applied with the density grid's,
-    every ``total_variation_every`` iterations): Plenoxels' prior on its multi-sphere
-    background. Room capture, background rate 0.03: none -> 1e-2 raised the held-out PSNR
-    20.3 -> 21.6 dB (seed 0) and 20.6 -> 22.2 dB (seed 1), the shells no longer fitting each
-    training view's room texel by texel. At rate 0.05, 1e-2 -> 0.1 raised it 22.5 -> 23.4 dB
-    (quadrotor, seed 0), 21.6 -> 22.6 dB (seed 3), 21.6 -> 22.7 dB (mug) and 23.7 -> 23.8 dB
-    (1080x1920), with the same coverage."""
+    background_opacity_total_variation: float = 0.1
+    """Total variation of the background shells' opacity textures (applied with the density
+    grid's, every ``total_variation_every`` iterations): Plenoxels' prior on its
+    multi-sphere background. Measured when each shell had a colour texture of its own, under
+    one weight for both: room capture, background rate 0.03: none -> 1e-2 raised the
+    held-out PSNR 20.3 -> 21.6 dB (seed 0) and 20.6 -> 22.2 dB (seed 1), the shells no
+    longer fitting each training view's room texel by texel; at rate 0.05, 1e-2 -> 0.1
+    raised it 22.5 -> 23.4 dB (quadrotor, seed 0), 21.6 -> 22.7 dB (mug)."""
+    background_colour_total_variation: float = 0.025
+    """Total variation of the shells' colour panorama (with the opacity's). Quadrotor room
+    capture, seed 0, held-out PSNR: 0.005 -> 23.7 dB, 0.025 -> 24.1 dB, 0.1 -> 23.7 dB,
+    0.4 -> 22.6 dB."""
 
 
 @dataclass(frozen=True)
@@ -133,9 +137,14 @@ class TrainerConfig:
     background_shells: int = 32
     """``shells``: number of shells, uniform in disparity."""
     background_texture_height: int = 128
-    """``shells``: texture rows of each shell's equirectangular texture (columns: twice as
-    many). On the room capture 128, 256 and 384 rows gave 19.6, 19.5 and 18.5 dB held-out
-    (the finer textures fit the training views better and the held-out ones worse)."""
+    """``shells``: rows of each shell's opacity texture (equirectangular: columns twice as
+    many). When each shell had a colour texture of this size, 128, 256 and 384 rows gave
+    19.6, 19.5 and 18.5 dB held-out on the room capture (the finer textures fit the training
+    views better and the held-out ones worse)."""
+    background_colour_height: int = 512
+    """``shells``: rows of the shells' one colour panorama (columns twice as many). Quadrotor
+    room capture, seed 0, held-out PSNR: 512 rows 23.70 dB, 1024 rows 23.69 dB (colour total
+    variation 0.1)."""
     background_far: float = 50.0
     """The background's last sample (``grid``: in radii of the scene box beyond it) or last
     shell (``shells``: in camera radii)."""

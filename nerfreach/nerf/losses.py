@@ -105,16 +105,29 @@ def shell_loss(
     background, weights: torch.Tensor, distances: torch.Tensor, config: LossConfig, step: int
 ) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
     """The background shells' terms: the distortion of their weights (R, C) at their
-    distances (R, C) along each ray, and the total variation of their texels (every
-    ``total_variation_every`` steps, with the density grid's). Returns their weighted sum
-    (None when no term applies) and each term (unweighted, detached) by name."""
+    distances (R, C) along each ray, and the total variation of their opacity textures and
+    of their colour panorama (every ``total_variation_every`` steps, with the density
+    grid's). Returns their weighted sum (None when no term applies) and each term
+    (unweighted, detached) by name."""
     terms = []
     parts = {}
     if config.background_distortion > 0:
         parts["distortion"] = background.distortion(weights, distances)
         terms.append(config.background_distortion * parts["distortion"])
-    if config.background_total_variation > 0 and step % config.total_variation_every == 0:
-        parts["shell_tv"] = background.total_variation()
-        terms.append(config.background_total_variation * parts["shell_tv"])
+    if step % config.total_variation_every == 0:
+        priors = {
+            "shell_opacity_tv": (
+                config.background_opacity_total_variation,
+                background.opacity_total_variation,
+            ),
+            "shell_colour_tv": (
+                config.background_colour_total_variation,
+                background.colour_total_variation,
+            ),
+        }
+        for name, (weight, term) in priors.items():
+            if weight > 0:
+                parts[name] = term()
+                terms.append(weight * parts[name])
     total = sum(terms[1:], terms[0]) if terms else None
     return total, {name: value.detach() for name, value in parts.items()}

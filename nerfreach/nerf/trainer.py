@@ -54,7 +54,7 @@ from nerfreach.nerf.sampling import (
 )
 
 CHECKPOINT_NAME = "checkpoint.pt"
-CHECKPOINT_FORMAT = "nerfreach-checkpoint-2"
+CHECKPOINT_FORMAT = "nerfreach-checkpoint-3"
 """Checkpoints hold tensors and one JSON string (``meta``) and load with ``weights_only``."""
 
 
@@ -149,6 +149,7 @@ def _make_background(
             camera_radius,
             shells=config.background_shells,
             height=config.background_texture_height,
+            colour_height=config.background_colour_height,
             far_factor=config.background_far,
         )
     else:
@@ -165,7 +166,7 @@ def _make_background(
 def _build_background(state: dict, field, config: TrainerConfig):
     if "background" not in state:
         return None
-    kind = "shells" if "texels" in state["background"] else "grid"
+    kind = "shells" if "opacity" in state["background"] else "grid"
     background = _make_background(field, config, kind)
     background.load_state_dict(state["background"])  # the shells' radii and centre too
     return background
