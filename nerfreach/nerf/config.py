@@ -152,16 +152,18 @@ class TrainerConfig:
     """Images without alpha train this many times longer (the steps of the schedule scale
     with it): no silhouette constrains the geometry, only colour across the views. Applied
     when the preset's own count is used (not with ``max_iterations`` or an explicit config)."""
-    learning_rate_background: float = 0.05
-    """Adam learning rate of the background model (the grid's nodes or the shells' texels).
-    A texel is seen by few rays, and Adam moves it by about this much at each sighting. Room
-    capture of the quadrotor: at 0.1 the shells painted its body view by view in the first
-    100 steps, before the field could form it (seed 1: coverage 0.67); at 0.05 the body forms
-    (seed 1: 22.6 dB, coverage 1.0); at 0.03 the 1080x1920 capture turned into a blob (IoU
-    0.21). These runs predate the field and the shells starting at the images' mean colour;
-    since then 0.03 and 0.05 give the same coverage on seeds 0-3 (seed 3 misses a rotor ring
-    with both) and 0.03 a 0.2 dB lower held-out PSNR. The grid's figures in
-    ``background_model`` were measured at 0.1."""
+    learning_rate_background: float = 0.1
+    """Adam learning rate of the background model (the grid's nodes, or the shells' opacity
+    textures and colour panorama). A texel is seen by few rays, and Adam moves it by about
+    this much at each sighting. Room capture of the quadrotor, held-out PSNR (coverage):
+    - with a colour texture per shell, before the field and the shells started at the
+      images' mean colour: at 0.1 the shells painted the body view by view in the first 100
+      steps (seed 1: coverage 0.67); at 0.05 it formed (22.6 dB, 1.0); at 0.03 the 1080x1920
+      capture became a blob (IoU 0.21);
+    - with the mean-colour start and one colour panorama, 0.05 -> 0.1: seed 0 24.1 -> 24.9
+      dB, seed 3 23.1 -> 23.8 dB (both 1.0 and 0.94, seed 3 missing a rotor ring either way),
+      mug 23.2 -> 24.1 dB (1.0); 0.2 gave seed 0 no more (24.9 dB).
+    The grid's figures in ``background_model`` were measured at 0.1."""
     checkpoint_every: int = 200
     """Write a checkpoint every this many steps (and at the end)."""
     eval_chunk_rays: int = 8192
