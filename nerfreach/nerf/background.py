@@ -133,7 +133,8 @@ class ShellBackground(nn.Module):
       quadrotor's room capture), each shell learnt its own copy of the room, and the copies
       disagreed. The walls came out smeared in training views as well as held-out ones.
     - One panorama holds four times the resolution for fewer values: 512 x 1024 x 3, against
-      32 shells x 128 x 256 x 3. Held-out PSNR of the room capture: 23.4 -> 24.1 dB (seed 0).
+      32 shells x 128 x 256 x 3. Held-out PSNR of the room capture: 23.4 -> 24.1 dB (seed 0,
+      background rate 0.05).
     - What it gives up: parts of a room hidden from the object's centre (behind a chair) take
       the colour of what hides them.
 
@@ -147,8 +148,7 @@ class ShellBackground(nn.Module):
     outermost shell inward, then the exits from the innermost outward.
 
     Being a surface, a room is resolved far more finely by 2-D textures than by a 3-D grid of
-    as many values (a 96^3 contracted grid has cells 5 cm across
-    and 20 cm deep at 2 m).
+    as many values (a 96^3 contracted grid has cells 5 cm across and 20 cm deep at 2 m).
 
     Args:
         lower, upper: (3,) corners of the object's box.
