@@ -258,6 +258,9 @@ def test_room_capture_trains_and_the_default_crop_holds_the_object(tmp_path):
         background_model="grid",  # 32 px: too few pixels for the default shells' texels
         background_resolution=32,
         background_samples=24,
+        # at 240 steps the grid at the default rate (0.1, set for the shells) takes part of
+        # the box: coverage 0.87, against 0.997 at 0.05
+        learning_rate_background=0.05,
         field=FieldConfig(num_voxels_initial=24**3, num_voxels_final=40**3, feature_channels=6),
     )
     trained = train_model(
