@@ -130,8 +130,8 @@ class ShellBackground(nn.Module):
       the object), so its colour is a function of the direction alone, and a shell's opacity
       says only how far away that surface is.
     - With a colour texture per shell, each ray's weight spread over about two shells (the
-      quadrotor's room capture), each shell learnt its own copy of the room, and the copies
-      disagreed. The walls came out smeared in training views as well as held-out ones.
+      quadrotor's room capture), each with its own copy of the room to learn from the few
+      rays that reach it; the model fit its training views worse (25.1 against 27.2 dB).
     - One panorama holds four times the resolution for fewer values: 512 x 1024 x 3, against
       32 shells x 128 x 256 x 3. Held-out PSNR of the room capture: 23.4 -> 24.1 dB (seed 0,
       background rate 0.05).
