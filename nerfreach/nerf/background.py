@@ -245,11 +245,16 @@ class ShellBackground(nn.Module):
 
     @staticmethod
     def _bilinear(
-        unit: torch.Tensor, height: int, width: int, valid: torch.Tensor | None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        unit: torch.Tensor,
+        height: int,
+        width: int,
+        first_row: torch.Tensor | int,
+        valid: torch.Tensor | None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """The four texels around unit directions (..., 3) in an equirectangular texture of
-        ``height`` x ``width`` (columns wrap around the azimuth): their rows and columns
-        (..., 4) and bilinear weights (..., 4); directions not ``valid`` read texel (0, 0)
+        ``height`` x ``width`` (columns wrap around the azimuth) whose row 0 is row
+        ``first_row`` (broadcast against (..., 4)) of a flat texel array: their flat indices
+        (..., 4) and bilinear weights (..., 4). Directions not ``valid`` all read texel 0
         (they carry no weight, and one shared texel keeps the gather and its backward in
         cache)."""
         x, y, z = unit.unbind(-1)
@@ -261,29 +266,24 @@ class ShellBackground(nn.Module):
         column0 = column0.long() % width
         column1 = (column0 + 1) % width
         row0 = row0.long()
-        rows = torch.stack([row0, row0, row0 + 1, row0 + 1], -1)
-        columns = torch.stack([column0, column1, column0, column1], -1)
+        rows = first_row + torch.stack([row0, row0, row0 + 1, row0 + 1], -1)
+        index = rows * width + torch.stack([column0, column1, column0, column1], -1)
         if valid is not None:
-            rows = torch.where(valid[..., None], rows, torch.zeros_like(rows))
-            columns = torch.where(valid[..., None], columns, torch.zeros_like(columns))
+            index = torch.where(valid[..., None], index, torch.zeros_like(index))
         weight = torch.stack([(1 - fr) * (1 - fc), (1 - fr) * fc, fr * (1 - fc), fr * fc], -1)
-        return rows, columns, weight
+        return index, weight
 
     def _lookup(self, unit: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
         """Bilinear opacity and colour logits (R, C, 4) at the crossings' unit directions
         (R, C, 3) (shells in the order of :meth:`hits`): each crossing's shell's opacity
         texture and the one colour panorama."""
-        rows, columns, weight = self._bilinear(unit, self.height, self.width, valid)
-        base = (self.crossing_shells * self.height)[None, :, None]
-        if valid is not None:
-            base = torch.where(valid[..., None], base, torch.zeros_like(base))
-        index = ((base + rows) * self.width + columns).reshape(-1)
+        first_row = (self.crossing_shells * self.height)[None, :, None]
+        index, weight = self._bilinear(unit, self.height, self.width, first_row, valid)
         # index_select: its backward is one index_add (embedding's dense backward cost
         # 40 ms a step on 2048 rays)
-        opacity = (weight * self.opacity.index_select(0, index).view(weight.shape)).sum(-1)
-        rows, columns, weight = self._bilinear(unit, self.colour_height, self.colour_width, valid)
-        index = (rows * self.colour_width + columns).reshape(-1)
-        colour = self.colour.index_select(0, index).view(*weight.shape, 3)
+        opacity = (weight * self.opacity.index_select(0, index.reshape(-1)).view_as(weight)).sum(-1)
+        index, weight = self._bilinear(unit, self.colour_height, self.colour_width, 0, valid)
+        colour = self.colour.index_select(0, index.reshape(-1)).view(*weight.shape, 3)
         return torch.cat([opacity[..., None], (weight[..., None] * colour).sum(-2)], -1)
 
     def render_with_weights(
