@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from nerfreach.nerf.rendering import composite, compositing_weights
+from nerfreach.nerf.config import FieldConfig, SamplingConfig
+from nerfreach.nerf.field import VoxelRadianceField
+from nerfreach.nerf.rendering import (
+    composite,
+    compositing_weights,
+    render_rays,
+    termination_fraction,
+)
 from nerfreach.nerf.sampling import camera_rays, intersect_box, march_rays, project_points
 
 torch.set_num_threads(1)
@@ -48,6 +55,36 @@ def test_constant_slab_expected_depth_matches_continuous_closed_form():
     assert float(output.opacity[0]) == pytest.approx(opacity, rel=1e-9)
     # black emitters in front of a white background: rgb = 1 - opacity
     assert torch.allclose(output.rgb[0], torch.full((3,), 1.0 - opacity, dtype=torch.float64))
+
+
+def test_termination_fraction_matches_numerical_integration():
+    # light entering an interval of optical depth x stops at s in [0, 1] with density
+    # x exp(-x s); its mean position given that it stops there, by the trapezoidal rule
+    s = np.linspace(0.0, 1.0, 200001)
+    for x in (1e-5, 3e-3, 0.02, 0.3, 1.0, 4.0, 25.0, 120.0):
+        density = x * np.exp(-x * s)
+        expected = np.trapezoid(s * density, s) / np.trapezoid(density, s)
+        got = float(termination_fraction(torch.tensor(x, dtype=torch.float64)))
+        assert got == pytest.approx(expected, abs=1e-6), x
+
+
+def test_rendered_depth_of_an_opaque_box_is_exact_at_a_coarse_step():
+    # a constant field: light stops at entry + 1 / sigma on average; with the samples at
+    # their interval centres it would come out up to half a step deeper
+    field = VoxelRadianceField([-1.0] * 3, [1.0] * 3, FieldConfig(), num_voxels=9**3)
+    sampling = SamplingConfig(step_ratio=0.8)
+    with torch.no_grad():
+        for raw, steps_per_metre in ((2.0, 1.0), (-2.0, 0.05)):
+            field.density.fill_(raw)
+            sigma = float(field.density_per_metre(torch.zeros(1, 3)))
+            origins = torch.tensor([[-3.0, 0.1, 0.2], [0.3, -3.0, -0.1]])
+            directions = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+            output, _ = render_rays(field, origins, directions, sampling, torch.ones(3))
+            length = 2.0
+            opacity = 1.0 - math.exp(-sigma * length)
+            expected = 2.0 + 1.0 / sigma - length * math.exp(-sigma * length) / opacity
+            assert output.opacity.numpy() == pytest.approx([opacity] * 2, rel=1e-4)
+            assert output.distance.numpy() == pytest.approx([expected] * 2, abs=1e-4)
 
 
 def test_packed_weights_equal_brute_force_products():

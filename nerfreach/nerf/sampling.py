@@ -259,7 +259,10 @@ def march_rays(
     longest = int(counts.max())
     j = torch.arange(longest, device=device, dtype=origins.dtype)[None, :]
     if k > 1:
-        centres = t_near[:, None] + (j + 0.5) * coarse_step
+        # the middle of each coarse interval's part inside the box (a last, partial
+        # interval's centre may lie beyond the box, where nothing counts as occupied)
+        starts = t_near[:, None] + j * coarse_step
+        centres = 0.5 * (starts + torch.minimum(starts + coarse_step, t_far[:, None]))
         valid = j < counts[:, None]
         rows, cols = torch.nonzero(valid, as_tuple=True)
         coarse_positions = origins[hits[rows]] + directions[hits[rows]] * centres[rows, cols, None]
