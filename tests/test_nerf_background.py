@@ -8,9 +8,6 @@ import pytest
 import torch
 
 from nerfreach.nerf.background import BackgroundField, ShellBackground, contract
-from nerfreach.nerf.point_cloud import _median_distance
-from nerfreach.nerf.rendering import RenderOutput
-from nerfreach.nerf.sampling import RaySamples
 
 
 def test_contraction_is_identity_inside_bounded_and_radially_monotone():
@@ -73,24 +70,6 @@ def test_background_colour_has_gradients_for_training():
     origins, directions = _rays(16)
     background.render(origins, directions, torch.rand(16)).sum().backward()
     assert background.grid.grad.abs().sum() > 0 and background.far_colour.grad.abs().sum() > 0
-
-
-def test_median_distance_interpolates_inside_the_crossing_sample():
-    step = 0.1
-    distances = torch.tensor([0.05, 0.15, 0.25, 0.35, 0.05, 0.15], dtype=torch.float32)
-    ray_index = torch.tensor([0, 0, 0, 0, 1, 1])
-    weights = torch.tensor([0.1, 0.2, 0.4, 0.3, 0.1, 0.1])
-    samples = RaySamples(distances[:, None].expand(6, 3), ray_index, distances, step)
-    output = RenderOutput(
-        rgb=torch.zeros(2, 3),
-        opacity=torch.tensor([1.0, 0.2]),
-        distance=torch.tensor([0.235, 0.1]),
-        weights=weights,
-    )
-    median = _median_distance(samples, output, 2)
-    # ray 0: 0.3 before the third sample, which holds 0.4: half of it reaches 1/2, so the
-    # crossing is the middle of [0.2, 0.3); ray 1 never reaches 1/2 and keeps its mean
-    assert torch.allclose(median, torch.tensor([0.25, 0.1]), atol=1e-6)
 
 
 BOX = (torch.tensor([-0.2, -0.15, -0.1]), torch.tensor([0.2, 0.15, 0.1]))

@@ -237,10 +237,6 @@ class ExtractConfig:
     """Grid nodes whose one-voxel opacity exceeds this join the point cloud."""
     use_depth_points: bool = True
     """Include back-projected expected-depth points from the training views."""
-    depth_point: str = "mean"
-    """Where a ray's point sits: ``mean`` (the expected termination distance) or ``median``
-    (where the accumulated opacity crosses one half: the surface itself for a sharp field,
-    not pulled inward by the weights behind it)."""
     use_grid_points: bool = True
     """Include occupied density-grid nodes."""
     outlier_neighbors: int = 16

@@ -129,8 +129,6 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
                     ) / output.opacity.clamp_min(1e-6)
                     spreads.append(variance[keep].clamp_min(0).sqrt().cpu().numpy())
                 distance = output.distance
-                if config.depth_point == "median":
-                    distance = _median_distance(samples, output, keep.numel())
                 hit = origins[chunk][keep] + directions[chunk][keep] * distance[keep, None]
                 points.append(hit.cpu().numpy())
                 colours.append(output.rgb[keep].clamp(0, 1).cpu().numpy())
@@ -155,31 +153,6 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
         rendered_views=rendered,
         pixel_stride=stride,
     )
-
-
-def _median_distance(samples, output, num_rays: int):
-    """Per ray, the distance where the accumulated weight crosses 1/2 (linear inside the
-    sample that crosses it); rays that never reach 1/2 keep their expected distance."""
-    import torch
-
-    weights, ray_index = output.weights, samples.ray_index
-    if weights.numel() == 0:
-        return output.distance
-    inclusive = torch.cumsum(weights.double(), 0)
-    counts = torch.bincount(ray_index, minlength=num_rays)
-    starts = torch.cumsum(counts, 0) - counts
-    base = (inclusive - weights.double())[starts.clamp(max=weights.numel() - 1)]
-    accumulated = (inclusive - base[ray_index]).float()
-    order = torch.arange(weights.numel(), device=weights.device)
-    crossing = torch.where(accumulated >= 0.5, order, torch.full_like(order, weights.numel()))
-    first = torch.full((num_rays,), weights.numel(), dtype=order.dtype, device=order.device)
-    first = first.scatter_reduce(0, ray_index, crossing, reduce="amin")
-    found = first < weights.numel()
-    index = first.clamp(max=weights.numel() - 1)
-    before = accumulated[index] - weights[index]
-    fraction = ((0.5 - before) / weights[index].clamp_min(1e-9)).clamp(0, 1)
-    median = samples.distances[index] + (fraction - 0.5) * samples.step
-    return torch.where(found, median, output.distance)
 
 
 def clean_point_cloud(
