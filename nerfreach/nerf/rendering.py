@@ -6,10 +6,10 @@ accumulated opacity ``sum_i w_i = 1 - prod_i (1 - alpha_i)``.
 
 Each sample stands for the interval of one step centred on it, of constant density. The
 distance it contributes to a ray's expected depth is where the light that stops in that
-interval stops on average (:func:`termination_fraction`), not its centre: behind an opaque
-surface's front face the centre lies up to half a step too deep, and depth supervision then
-pulls the surface that far out (white quadrotor: held-out PSNR 26.9 -> 27.1 dB, IoU 0.939 ->
-0.942 on seeds 0-2).
+interval stops on average (:func:`termination_fraction`), not its centre. In an opaque
+interval light stops at its start, half a step before the centre, so surfaces rendered up to
+half a step too deep, and depth supervision pulled the field's surfaces that far out (white
+quadrotor, seeds 0-2: held-out PSNR 26.9 -> 27.1 dB, IoU 0.937-0.939 -> 0.940-0.942).
 """
 
 from __future__ import annotations
