@@ -154,15 +154,15 @@ def render_rays(
             )
             keep = torch.nonzero(keep).squeeze(-1)
         positions, ray_index, distances = positions[keep], ray_index[keep], distances[keep]
-    density = field.density_per_voxel(positions)
-    alpha = 1.0 - torch.exp(-density * step_voxels)
+    optical_depth = field.density_per_voxel(positions) * step_voxels
+    alpha = 1.0 - torch.exp(-optical_depth)
     weights, _ = compositing_weights(alpha, ray_index, num_rays)
     selected = torch.nonzero(weights.detach() > sampling.color_weight_threshold).squeeze(-1)
     colors = torch.zeros((weights.shape[0], 3), dtype=weights.dtype, device=weights.device)
     if selected.numel() > 0:
         decoded = field.color(positions[selected], directions, ray_index[selected])
         colors = colors.index_put((selected,), decoded)
-    distances = distances + (termination_fraction(density * step_voxels) - 0.5) * step
+    distances = distances + (termination_fraction(optical_depth) - 0.5) * step
     output = composite(weights, colors, distances, ray_index, num_rays, background)
     samples = type(samples)(positions, ray_index, distances, samples.step)
     return output, samples
