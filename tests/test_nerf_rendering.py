@@ -74,7 +74,9 @@ def test_rendered_depth_of_an_opaque_box_is_exact_at_a_coarse_step():
     field = VoxelRadianceField([-1.0] * 3, [1.0] * 3, FieldConfig(), num_voxels=9**3)
     sampling = SamplingConfig(step_ratio=0.8)
     with torch.no_grad():
-        for raw in (2.0, -2.0):  # opaque before the far face; faint all through
+        # dense (optical depth 2.7 a step, light stops in the first steps) and faint (0.06 a
+        # step, half the light passes the box)
+        for raw in (8.0, 2.0):
             field.density.fill_(raw)
             sigma = float(field.density_per_metre(torch.zeros(1, 3)))
             origins = torch.tensor([[-3.0, 0.1, 0.2], [0.3, -3.0, -0.1]])
