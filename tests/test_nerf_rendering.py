@@ -10,6 +10,7 @@ import torch
 
 from nerfreach.nerf.config import FieldConfig, SamplingConfig
 from nerfreach.nerf.field import VoxelRadianceField
+from nerfreach.nerf.losses import RayBatch, free_space
 from nerfreach.nerf.rendering import (
     composite,
     compositing_weights,
@@ -87,6 +88,31 @@ def test_rendered_depth_of_an_opaque_box_is_exact_at_a_coarse_step():
             expected = 2.0 + 1.0 / sigma - length * math.exp(-sigma * length) / opacity
             assert output.opacity.numpy() == pytest.approx([opacity] * 2, rel=1e-4)
             assert output.distance.numpy() == pytest.approx([expected] * 2, abs=1e-4)
+
+
+def test_free_space_term_is_the_light_stopped_before_the_depth_target():
+    # a constant field over [-1, 1]^3 (sigma per metre): a ray entering at distance 2 has
+    # lost 1 - exp(-sigma (d - 2)) of its light by distance d, so the weight more than
+    # m voxels before a target z is that at d = z - m voxel (to within one fine step)
+    field = VoxelRadianceField([-1.0] * 3, [1.0] * 3, FieldConfig(), num_voxels=9**3)
+    sampling = SamplingConfig(step_ratio=0.02)
+    with torch.no_grad():
+        field.density.fill_(3.0)
+        sigma = float(field.density_per_metre(torch.zeros(1, 3)))
+        origins = torch.tensor([[-3.0, 0.1, 0.2], [-3.0, -0.2, 0.3], [0.2, -3.0, 0.1]])
+        directions = torch.tensor([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+        output, samples = render_rays(field, origins, directions, sampling, torch.ones(3))
+        voxel, margin = field.voxel_size, 0.5
+        targets = torch.tensor([2.4, 0.0, 2.9])  # the second ray has no depth
+        batch = RayBatch(torch.zeros(3, 3), None, targets, torch.ones(3))
+        got = float(free_space(output, samples, batch, voxel, margin))
+        stopped = [1.0 - math.exp(-sigma * (z - margin * voxel - 2.0)) for z in (2.4, 2.9)]
+        step = sampling.step_ratio * voxel
+        assert got == pytest.approx(sum(stopped) / 2, abs=sigma * step)
+        assert sigma * step < 0.02  # the tolerance is tight against the values (0.4-0.9)
+        # nothing in front of the targets: no charge
+        batch = RayBatch(torch.zeros(3, 3), None, torch.tensor([2.0, 0.0, 1.9]), torch.ones(3))
+        assert float(free_space(output, samples, batch, voxel, margin)) == 0.0
 
 
 def test_packed_weights_equal_brute_force_products():

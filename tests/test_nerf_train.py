@@ -13,8 +13,9 @@ from nerf_box import BOX_LOWER, BOX_UPPER, box_dataset, box_mesh
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, load_polytope_json
 from nerfreach.nerf import trainer as trainer_module
-from nerfreach.nerf.config import FieldConfig, TrainerConfig
+from nerfreach.nerf.config import ExtractConfig, FieldConfig, TrainerConfig
 from nerfreach.nerf.extract import extract_object
+from nerfreach.nerf.point_cloud import captured_surface_points
 from nerfreach.nerf.quality import intersection_over_union
 from nerfreach.nerf.trainer import load_model, read_checkpoint, train_model
 
@@ -57,6 +58,26 @@ def test_training_writes_model_folder_and_reaches_quality(trained):
     # the scene box comes from the cameras and silhouettes, and holds the object
     assert np.all(np.array(metrics["scene_lower"]) <= BOX_LOWER)
     assert np.all(np.array(metrics["scene_upper"]) >= BOX_UPPER)
+
+
+def test_captured_depth_points_lie_on_the_box_and_in_the_hull(trained, tmp_path):
+    model_dir, _ = trained
+    model = load_model(model_dir)
+    assert model.depths is not None and model.depths.shape == model.masks.shape
+    points = captured_surface_points(model)
+    # independent reference: the analytic box; every point lies on one of its faces
+    outside = np.maximum(points - BOX_UPPER, BOX_LOWER - points).max(axis=1)
+    inside = np.minimum(points - BOX_LOWER, BOX_UPPER - points).min(axis=1)
+    assert len(points) == int((model.masks & (model.depths > 0)).sum()) > 1000
+    assert np.abs(np.where(outside > 0, outside, inside)).max() < 1e-5
+    summary = extract_object(model, tmp_path / "object")
+    assert summary["captured_depth_points"] == len(points)
+    hull = load_polytope_json(tmp_path / "object" / "hull.json")
+    assert bool(np.all(hull.contains(points)))
+    without = extract_object(
+        model, tmp_path / "without", config=ExtractConfig(use_captured_depth=False)
+    )
+    assert without["captured_depth_points"] == 0 and without["points"] < summary["points"]
 
 
 @pytest.mark.slow

@@ -69,6 +69,20 @@ class LossConfig:
     depth: float = 0.01
     """Depth term: mean over rays with depth of sum_i w_i ((z_i - z) / voxel)^2 (clamped),
     plus the clamp times the transmittance left past the last sample."""
+    free_space: float = 0.3
+    """Images with depth: weight of the free-space term, the rendering weight a ray spends
+    more than ``free_space_margin`` voxels before its depth target (depth-supervised NeRF's
+    line-of-sight prior). The squared depth error barely charges a thin skin of density
+    just in front of a surface, which a frontal ray crosses in one step, but a novel view
+    grazing that surface crosses it for many: at the silhouettes the skin rendered a halo.
+    White quadrotor, 0 -> 0.3: held-out PSNR 27.09/27.15/27.07 -> 28.21/28.19/28.17 dB
+    (seeds 0-2; seeds 3-4: 28.12, 28.24). Hulls of the field's points alone: IoU
+    0.940-0.942 -> 0.948-0.951, but in seed 4 the field eroded a landing skid's thin end by
+    1.8 mm (coverage 0.9999; hence ``ExtractConfig.use_captured_depth``). Weights 0.1-3 and
+    margins 0.25-0.5 gave 27.8-28.2 dB, the skid eroded in most of those runs."""
+    free_space_margin: float = 0.25
+    """Samples more than this many voxels (of the current grid) before the depth target count
+    as in free space."""
     depth_clamp: float = 25.0
     """Clamp of the per-sample squared normalised depth error."""
     total_variation: float = 1e-5
@@ -239,6 +253,12 @@ class ExtractConfig:
     """Include back-projected expected-depth points from the training views."""
     use_grid_points: bool = True
     """Include occupied density-grid nodes."""
+    use_captured_depth: bool = True
+    """Where training had depth images and masks, add the surface points they measured on
+    the object to the cleaned cloud (after the outlier removal: a sensor's outliers would
+    widen the hull). White quadrotor, seeds 0-4: coverage 1.0 in all (with the field's
+    points alone, 0.9999 in seed 4: a skid end eroded by 1.8 mm), the margin needed 0.76-0.94
+    mm against the rule's 1.6 mm, IoU 0.943-0.945 (0.948-0.951 without them)."""
     outlier_neighbors: int = 16
     """Neighbours of open3d's statistical outlier removal (0 disables it)."""
     outlier_std_ratio: float = 3.0

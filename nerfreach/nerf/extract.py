@@ -40,7 +40,9 @@ from nerfreach.nerf.object_folder import (
 )
 from nerfreach.nerf.point_cloud import (
     PointCloud,
+    captured_surface_points,
     clean_point_cloud,
+    field_colours,
     field_point_cloud,
     read_ply,
     write_ply,
@@ -288,6 +290,16 @@ def extract_object(
                 colours = np.vstack([colours, colours[:1].repeat(added, axis=0)])
             cloud = dataclasses.replace(cloud, points=completed, colours=colours)
     cloud = clean_point_cloud(cloud, 0.5 * voxel, config)
+    captured = captured_surface_points(model) if config.use_captured_depth else None
+    if captured is not None and len(captured):
+        if crop is not None:
+            captured = captured[crop.contains(captured)]
+        colours = cloud.colours
+        if colours is not None:  # the field's colour there, seen from above
+            colours = np.vstack([colours, field_colours(model.field, captured)])
+        cloud = dataclasses.replace(
+            cloud, points=np.vstack([cloud.points, captured]), colours=colours
+        )
     scale, scale_source = _units(cloud, metres_per_unit, known_size, model.metres_per_unit)
     cloud = cloud.scaled(scale)
     if ground_truth is None and model.ground_truth_mesh and Path(model.ground_truth_mesh).is_file():
@@ -315,6 +327,7 @@ def extract_object(
             "raw_points": int(len(raw)),
             "cropped_points": int(cloud.raw_points),
             "depth_views_rendered": raw.rendered_views,
+            "captured_depth_points": 0 if captured is None else int(len(captured)),
             "depth_pixel_stride": raw.pixel_stride,
             "voxel_m": voxel * scale,
             "depth_spread_m": cloud.depth_spread_m,

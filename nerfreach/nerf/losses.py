@@ -65,6 +65,23 @@ def depth(
     return (per_ray * has_target).sum() / has_target.sum().clamp_min(1)
 
 
+def free_space(
+    output: RenderOutput, samples, batch: RayBatch, voxel_size: float, margin: float
+) -> torch.Tensor:
+    """Mean over rays with a depth target of the weight of their samples more than
+    ``margin`` voxels before it: the light that stops where the depth image says space is
+    empty."""
+    if batch.depth is None or samples.ray_index.numel() == 0:
+        return output.opacity.new_zeros(())
+    rays = batch.depth.shape[0]
+    sample_depth = samples.distances * batch.z_scale[samples.ray_index]
+    target = batch.depth[samples.ray_index]
+    ahead = (target > 0) & (sample_depth < target - margin * voxel_size)
+    per_ray = segment_sum(output.weights * ahead, samples.ray_index, rays)
+    has_target = batch.depth > 0
+    return (per_ray * has_target).sum() / has_target.sum().clamp_min(1)
+
+
 def total_variation(density: torch.Tensor) -> torch.Tensor:
     """Mean squared difference of neighbouring cells of a (1, 1, X, Y, Z) grid."""
     grid = density[0, 0]
@@ -95,6 +112,11 @@ def training_loss(
     if batch.depth is not None and config.depth > 0:
         parts["depth"] = depth(output, samples, batch, field.voxel_size, config.depth_clamp)
         total = total + config.depth * parts["depth"]
+    if batch.depth is not None and config.free_space > 0:
+        parts["free_space"] = free_space(
+            output, samples, batch, field.voxel_size, config.free_space_margin
+        )
+        total = total + config.free_space * parts["free_space"]
     if config.total_variation > 0 and step % config.total_variation_every == 0:
         parts["tv"] = total_variation(field.density)
         total = total + config.total_variation * parts["tv"]

@@ -1,10 +1,12 @@
 """Point clouds: from a trained field, cleaned with open3d, and the project's one PLY reader.
 
-The cloud of a field comes from the field only: expected depth rendered from the training
+The cloud of a field comes from the field: expected depth rendered from the training
 cameras and back-projected where the accumulated opacity is high, together with the
-density-grid nodes whose one-voxel opacity is high (the captured depth images are never
-used). Rendering is capped (``ExtractConfig.max_depth_views`` views, each on a lattice of at
-most ``max_depth_pixels`` rays), so its cost does not grow with the capture's resolution.
+density-grid nodes whose one-voxel opacity is high. Rendering is capped
+(``ExtractConfig.max_depth_views`` views, each on a lattice of at most ``max_depth_pixels``
+rays), so its cost does not grow with the capture's resolution. Where training had depth
+images and masks, :func:`captured_surface_points` gives the surface points they measured,
+which the extraction adds to the cleaned cloud.
 """
 
 from __future__ import annotations
@@ -136,10 +138,8 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
         nodes, opacity = field.density_nodes()
         dense = nodes[opacity > config.density_threshold]
         if dense.shape[0] > 0:
-            down = torch.tensor([[0.0, 0.0, -1.0]], device=device)
-            rgb = field.color(dense.to(device), down.expand(dense.shape[0], 3)).cpu().numpy()
             points.append(dense.numpy())
-            colours.append(rgb)
+            colours.append(field_colours(field, dense.numpy()))
     spread = float(np.median(np.concatenate(spreads))) if spreads else 0.0
     rendered = len(views) if config.use_depth_points else 0
     if not points:
@@ -153,6 +153,42 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
         rendered_views=rendered,
         pixel_stride=stride,
     )
+
+
+def field_colours(field, points: np.ndarray) -> np.ndarray:
+    """The field's colour (K, 3) at ``points`` (K, 3), seen from above."""
+    import torch
+
+    device = field.lower.device
+    positions = torch.as_tensor(np.asarray(points), dtype=torch.float32, device=device)
+    down = torch.tensor([[0.0, 0.0, -1.0]], device=device).expand(positions.shape[0], 3)
+    with torch.no_grad():
+        return field.color(positions, down).cpu().numpy().astype(np.float64)
+
+
+def captured_surface_points(model) -> np.ndarray | None:
+    """The surface points (K, 3) that the training views' depth images measured on the
+    object (model units), or None where training had no depth or no masks.
+
+    Each foreground pixel with a depth ``z > 0`` saw the object at ``o + d z / z_scale``
+    along the ray through its centre (depth images are point-sampled like the labels), so
+    a hull that contains the object contains these points. A field eroded by the free-space
+    term (a thin tube rendered thinner than it is) can leave some outside its own hull.
+    """
+    from nerfreach.nerf.sampling import all_camera_rays
+
+    if model.depths is None or model.masks is None:
+        return None
+    points = []
+    for view in range(len(model.depths)):
+        depth = np.where(model.masks[view], model.depths[view], 0.0).reshape(-1)
+        known = depth > 0
+        if known.any():
+            origins, directions, z_scale = all_camera_rays(model.cameras, [view])
+            points.append(
+                origins[known] + directions[known] * (depth[known] / z_scale[known])[:, None]
+            )
+    return np.concatenate(points).astype(np.float64) if points else np.zeros((0, 3))
 
 
 def clean_point_cloud(

@@ -2,7 +2,7 @@
 
 ``train_model(dataset, out)`` writes into ``out``:
 
-- ``checkpoint.pt``: tensors (field, background, optimiser, masks) and one JSON string with
+- ``checkpoint.pt``: tensors (field, background, optimiser, masks, depths) and one JSON string with
   the settings, step, history and training cameras (written atomically every
   ``checkpoint_every`` steps and at the end; an existing one is resumed). It is read with
   ``torch.load(weights_only=True)``: a checkpoint carrying any other pickled object is
@@ -87,6 +87,9 @@ class TrainedModel:
     masks: np.ndarray | None = None
     """(V, H, W) bool foreground masks (alpha > 0.5) of the training views, when the images
     carry alpha or masks."""
+    depths: np.ndarray | None = None
+    """(V, H, W) z-depth images of the training views (0 = unknown), when training used
+    depth."""
     background: BackgroundField | ShellBackground | None = None
     """The model of what lies beyond the object, for images without alpha."""
     metres_per_unit: float | None = None
@@ -191,9 +194,10 @@ def load_model(model_dir: str | Path, device: str = "cpu") -> TrainedModel:
     except Exception as error:  # a checkpoint whose parts do not fit together
         raise NerfreachError(f"checkpoint {path}: unreadable ({type(error).__name__})") from None
     gt = meta.get("ground_truth_mesh")
-    masks = state.get("masks")
+    masks, depths = state.get("masks"), state.get("depths")
     return TrainedModel(
         masks=None if masks is None else masks.numpy().astype(bool),
+        depths=None if depths is None else depths.numpy().astype(np.float32),
         field=field,
         config=config,
         cameras=cameras,
@@ -491,6 +495,9 @@ def train_model(
         optimizer = _make_optimizer(field, config, background)
         step, stage, history, elapsed_before = 0, 0, [], 0.0
     masks = torch.as_tensor(dataset.images[train_views, :, :, 3] > 0.5) if alpha else None
+    depths = (
+        torch.as_tensor(dataset.depths[train_views], dtype=torch.float32) if has_depth else None
+    )
 
     def checkpoint_meta(extra: dict | None = None) -> str:
         meta = {
@@ -526,6 +533,8 @@ def train_model(
             state["background"] = {k: v.detach().cpu() for k, v in background.state_dict().items()}
         if masks is not None:
             state["masks"] = masks
+        if depths is not None:
+            state["depths"] = depths
         atomic_save(checkpoint_path, lambda temporary: torch.save(state, temporary))
 
     # ------------------------------------------------------------------ training rays
