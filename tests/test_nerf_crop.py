@@ -277,6 +277,9 @@ def test_room_capture_trains_and_the_default_crop_holds_the_object(tmp_path):
     scene = np.prod(np.subtract(trained["scene_upper"], trained["scene_lower"]))
     assert np.prod(crop.scale) < 0.8 * scene
     assert summary["coverage"] >= 0.9
+    # the photo-consistency check: the floor agrees, but it reaches the box's faces
+    assert summary["photo_check"]["background_nodes"] > 0
+    assert not any("POSSIBLY MISSING PART" in flag for flag in summary["flags"])
     assert trained["failed"] == (trained["held_out_psnr"] < config.min_held_out_psnr)
     if trained["failed"]:
         assert summary["failed"] and any("FAILED MODEL" in flag for flag in summary["flags"])

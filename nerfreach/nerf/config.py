@@ -259,6 +259,21 @@ class ExtractConfig:
     widen the hull). White quadrotor, seeds 0-4: coverage 1.0 in all (with the field's
     points alone, 0.9999 in seed 4: a skid end eroded by 1.8 mm), the margin needed 0.76-0.94
     mm against the rule's 1.6 mm, IoU 0.943-0.945 (0.948-0.951 without them)."""
+    photo_check_min_nodes: int = 64
+    """Images without alpha: a region of at least this many photo-consistent grid nodes
+    outside the hull is flagged as matter the field may have left out
+    (:mod:`nerfreach.nerf.photo_check`; 0 disables the check). Largest region, quadrotor
+    room capture: seeds 0-2 1 node, seed 3 (a rotor ring missing, coverage 0.94) 311; mug 2;
+    1080x1920 capture 33 (at agreement 0.5: 24, 481, 31 and 165)."""
+    photo_check_spacing_voxels: float = 1.5
+    """Spacing of the check's grid nodes, in final density voxels; only nodes more than three
+    spacings outside the hull, and as far from the field's matter, are tested, each by the
+    views (at least 3/8 of them) that see it with a line of sight clear of the hull."""
+    photo_check_tolerance: float = 0.08
+    """Two colours agree when no channel differs by more than this (colours in [0, 1])."""
+    photo_check_agreement: float = 0.6
+    """A node is photo-consistent when at least this fraction of the views that see it agree
+    with their median colour."""
     outlier_neighbors: int = 16
     """Neighbours of open3d's statistical outlier removal (0 disables it)."""
     outlier_std_ratio: float = 3.0

@@ -38,11 +38,13 @@ from nerfreach.nerf.object_folder import (
     load_object_folder,
     load_object_polytope,
 )
+from nerfreach.nerf.photo_check import unexplained_matter
 from nerfreach.nerf.point_cloud import (
     PointCloud,
     captured_surface_points,
     clean_point_cloud,
     field_colours,
+    field_matter,
     field_point_cloud,
     read_ply,
     write_ply,
@@ -93,8 +95,11 @@ def _hull_and_outputs(
     crop: CropBox | None = None,
     metres_per_unit: float = 1.0,
     flags: list[str] | None = None,
+    photos: tuple | None = None,
 ) -> dict:
-    """Hull, margin, files and checks of a cloud already in metres (the crop in model units)."""
+    """Hull, margin, files and checks of a cloud already in metres (the crop in model units;
+    ``photos``: the photo-consistency check's cameras, images, box corners, node spacing
+    (model units) and :class:`ExtractConfig`)."""
     import trimesh
 
     from nerfreach.nerf import figures
@@ -121,6 +126,38 @@ def _hull_and_outputs(
         extra["silhouette_foreground_pixels"] = check["foreground_pixels"]
     extra = {**extra, "margin_rule": rule, "metres_per_unit": metres_per_unit}
     hull = polytope.inflate(margin) if margin > 0 else polytope
+    suspect_corners = None
+    if photos is not None:
+        cameras, images, lower, upper, spacing, settings, matter = photos
+        outer_A, outer_b = _outer(hull, metres_per_unit)
+        found = unexplained_matter(
+            outer_A,
+            outer_b,
+            cameras,
+            images,
+            lower,
+            upper,
+            spacing,
+            clearance=3.0 * spacing,
+            tolerance=settings.photo_check_tolerance,
+            agreement=settings.photo_check_agreement,
+            matter=matter,
+        )
+        extra["photo_check"] = found
+        if found["largest_nodes"] >= settings.photo_check_min_nodes:
+            box = np.array([found["largest_lower"], found["largest_upper"]]) * metres_per_unit
+            centre = np.round(np.asarray(found["largest_centre"]) * metres_per_unit, 3)
+            suspect_corners = np.array(
+                [[box[(a >> axis) & 1, axis] for axis in range(3)] for a in range(8)]
+            )
+            _flag(
+                flags,
+                f"POSSIBLY MISSING PART: most training views agree on the colour of "
+                f"{found['largest_nodes']} grid nodes around {centre.tolist()} m, more than "
+                f"{3.0 * spacing * metres_per_unit * 1000:.0f} mm outside the hull: the "
+                "background may have painted part of the object (red box in "
+                "point_cloud_hull.png; retrain with another --seed or check the capture)",
+            )
     crop_corners = None
     if crop is not None:
         extra["crop"] = crop.to_dict()
@@ -188,11 +225,19 @@ def _hull_and_outputs(
         hull_mesh.faces,
         out / "point_cloud_hull.png",
         crop_corners=crop_corners,
+        suspect_corners=suspect_corners,
     )
     summary["pictures"] = {"point_cloud_hull": str(picture)}
     summary["metrics"] = str(atomic_write_json(out / "metrics.json", metrics))
     atomic_write_json(out / "summary.json", summary)
     return summary
+
+
+def _outer(hull: Polytope, metres_per_unit: float) -> tuple[np.ndarray, np.ndarray]:
+    """Facets (model units) of an outer polytope of ``hull`` with at most 48 of them, for
+    the photo-consistency check (which tests every node and line of sight against it)."""
+    outer = simplify(hull, 48).polytope if hull.num_facets > 48 else hull
+    return outer.A, outer.b / metres_per_unit
 
 
 def _check_positive(name: str, value: float | None) -> float | None:
@@ -312,9 +357,14 @@ def extract_object(
             f"FAILED MODEL: held-out PSNR {psnr:.1f} dB < {threshold:.0f} dB: the hull comes "
             "from a field that does not reproduce its views",
         )
-    silhouettes = None
+    silhouettes = photos = None
     if model.masks is not None:
         silhouettes = (_scale_cameras(model.cameras, scale), model.masks)
+    elif model.images is not None and config.photo_check_min_nodes > 0:
+        field = model.field
+        lower, upper = field.lower.cpu().numpy(), field.upper.cpu().numpy()
+        spacing = config.photo_check_spacing_voxels * voxel
+        photos = (model.cameras, model.images, lower, upper, spacing, config, field_matter(field))
     return _hull_and_outputs(
         cloud,
         Path(out),
@@ -339,6 +389,7 @@ def extract_object(
         crop=crop,
         metres_per_unit=scale,
         flags=flags,
+        photos=photos,
     )
 
 

@@ -61,11 +61,13 @@ def save_point_cloud_hull(
     title: str = "point cloud and inflated convex hull",
     max_points: int = 20000,
     crop_corners: np.ndarray | None = None,
+    suspect_corners: np.ndarray | None = None,
 ) -> Path:
     """The point cloud with its hull's triangles (like the paper's Figs. 5-6), 2 views.
 
     With ``crop_corners`` ((8, 3), index bits x, y, z as in ``CropBox.corners``), the crop
-    box's edges are drawn too.
+    box's edges are drawn too; with ``suspect_corners`` (the same layout), a box in red
+    around matter the views agree on but the hull leaves out.
     """
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
@@ -75,9 +77,10 @@ def save_point_cloud_hull(
     figure = plt.figure(figsize=(10, 4.6))
     lower = np.minimum(points.min(axis=0), hull_vertices.min(axis=0))
     upper = np.maximum(points.max(axis=0), hull_vertices.max(axis=0))
-    if crop_corners is not None:
-        lower = np.minimum(lower, crop_corners.min(axis=0))
-        upper = np.maximum(upper, crop_corners.max(axis=0))
+    for corners in (crop_corners, suspect_corners):
+        if corners is not None:
+            lower = np.minimum(lower, corners.min(axis=0))
+            upper = np.maximum(upper, corners.max(axis=0))
     edges = [(a, a | bit) for a in range(8) for bit in (1, 2, 4) if not a & bit]
     center, half = (lower + upper) / 2, float((upper - lower).max()) / 2
     for column, (elevation, azimuth) in enumerate([(25, -60), (75, 30)]):
@@ -92,10 +95,10 @@ def save_point_cloud_hull(
                 linewidths=0.3,
             )
         )
-        if crop_corners is not None:
-            for first, second in edges:
-                segment = crop_corners[[first, second]]
-                axis.plot(*segment.T, color="tab:green", linewidth=0.8)
+        for corners, colour in ((crop_corners, "tab:green"), (suspect_corners, "tab:red")):
+            if corners is not None:
+                for first, second in edges:
+                    axis.plot(*corners[[first, second]].T, color=colour, linewidth=0.8)
         for setter, value in zip(
             (axis.set_xlim, axis.set_ylim, axis.set_zlim), center, strict=True
         ):
@@ -106,5 +109,6 @@ def save_point_cloud_hull(
         axis.set_ylabel("y (m)")
         axis.set_zlabel("z (m)")
     crop_text = ", crop box in green" if crop_corners is not None else ""
+    crop_text += ", unexplained matter in red" if suspect_corners is not None else ""
     figure.suptitle(f"{title}: {len(points)} points, {len(hull_faces)} hull triangles{crop_text}")
     return _save(figure, path)

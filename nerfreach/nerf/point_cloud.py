@@ -166,6 +166,24 @@ def field_colours(field, points: np.ndarray) -> np.ndarray:
         return field.color(positions, down).cpu().numpy().astype(np.float64)
 
 
+def field_matter(field, threshold: float = 0.1):
+    """A function of points (K, 3) -> (K,) bool: where one voxel-length step of ``field``
+    is more opaque than ``threshold`` in an occupied cell (matter the field holds, cropped
+    or not)."""
+    import torch
+
+    device = field.lower.device
+
+    def holds(points: np.ndarray) -> np.ndarray:
+        positions = torch.as_tensor(np.asarray(points), dtype=torch.float32, device=device)
+        with torch.no_grad():
+            opacity = 1.0 - torch.exp(-field.density_per_voxel(positions))
+            held = (opacity > threshold) & field.occupied(positions)  # what rendering sees
+        return held.cpu().numpy()
+
+    return holds
+
+
 def captured_surface_points(model) -> np.ndarray | None:
     """The surface points (K, 3) that the training views' depth images measured on the
     object (model units), or None where training had no depth or no masks.

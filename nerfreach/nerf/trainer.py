@@ -2,8 +2,9 @@
 
 ``train_model(dataset, out)`` writes into ``out``:
 
-- ``checkpoint.pt``: tensors (field, background, optimiser, masks, depths) and one JSON string with
-  the settings, step, history and training cameras (written atomically every
+- ``checkpoint.pt``: tensors (field, background, optimiser; the training views' masks and
+  depth, or their colours where the images carry no alpha) and one JSON string with the
+  settings, step, history and training cameras (written atomically every
   ``checkpoint_every`` steps and at the end; an existing one is resumed). It is read with
   ``torch.load(weights_only=True)``: a checkpoint carrying any other pickled object is
   refused, so opening a shared model cannot run code;
@@ -90,6 +91,8 @@ class TrainedModel:
     depths: np.ndarray | None = None
     """(V, H, W) z-depth images of the training views (0 = unknown), when training used
     depth."""
+    images: np.ndarray | None = None
+    """(V, H, W, 3) uint8 colours of the training views, when the images carry no alpha."""
     background: BackgroundField | ShellBackground | None = None
     """The model of what lies beyond the object, for images without alpha."""
     metres_per_unit: float | None = None
@@ -198,6 +201,7 @@ def load_model(model_dir: str | Path, device: str = "cpu") -> TrainedModel:
     return TrainedModel(
         masks=None if masks is None else masks.numpy().astype(bool),
         depths=None if depths is None else depths.numpy().astype(np.float32),
+        images=None if state.get("images") is None else state["images"].numpy(),
         field=field,
         config=config,
         cameras=cameras,
@@ -498,6 +502,10 @@ def train_model(
     depths = (
         torch.as_tensor(dataset.depths[train_views], dtype=torch.float32) if has_depth else None
     )
+    photos = None
+    if not alpha:  # what extraction's photo-consistency check reads
+        colours = np.clip(dataset.images[train_views, :, :, :3], 0.0, 1.0) * 255.0
+        photos = torch.as_tensor(np.round(colours).astype(np.uint8))
 
     def checkpoint_meta(extra: dict | None = None) -> str:
         meta = {
@@ -535,6 +543,8 @@ def train_model(
             state["masks"] = masks
         if depths is not None:
             state["depths"] = depths
+        if photos is not None:
+            state["images"] = photos
         atomic_save(checkpoint_path, lambda temporary: torch.save(state, temporary))
 
     # ------------------------------------------------------------------ training rays
