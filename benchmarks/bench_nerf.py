@@ -124,6 +124,7 @@ def _run_case(
         "depth_spread_m": extracted.get("depth_spread_m", 0.0),
         "silhouette_margin_m": extracted.get("silhouette_margin_m", 0.0),
         "captured_depth_points": extracted.get("captured_depth_points", 0),
+        "photo_region_nodes": (extracted.get("photo_check") or {}).get("largest_nodes"),
         "margin_needed_m": metrics.get("margin_needed_m"),
         "facets": metrics["facets"],
         "crop": crop.get("method", "none"),
@@ -195,6 +196,13 @@ def _report(result: dict, load_before: str, load_after: str) -> None:
             "",
         ),
         ("captured depth points in the cloud", f"{result['captured_depth_points']}", ""),
+        (
+            "photo check, largest region",
+            "-"
+            if result["photo_region_nodes"] is None
+            else f"{result['photo_region_nodes']} nodes",
+            "< 64 nodes (flag)",
+        ),
         ("crop", f"{result['crop'].split(' (')[0]}, {result['crop_planes']} planes", ""),
         ("facets", f"{result['facets']}", ""),
         ("peak memory", f"{result['peak_memory_gib']:.2f} GiB", "<= 4 GiB"),
