@@ -49,7 +49,8 @@ def unexplained_matter(
             (fewer facets, faster). A view whose line of sight through a node meets it sees
             the object behind or in front of the node, not the node, and does not count for
             it (above a cup's opening the views from above see its inside, which agrees).
-        cameras: the training views' cameras (camera-like, with ``project``).
+        cameras: the training views' :class:`~nerfreach.nerf.cameras.Cameras` (or a
+            camera-like object with their fields).
         images: (V, H, W, 3) their images, uint8 or floats in [0, 1].
         lower, upper: (3,) corners of the box searched (the field's box).
         spacing: grid node spacing.
