@@ -551,17 +551,16 @@ def train_model(
     origins, directions, z_scale = all_camera_rays(dataset, train_views)
     targets = _targets(dataset.images[train_views], config.background, alpha).reshape(-1, 3)
     alphas = dataset.images[train_views, :, :, 3].reshape(-1)
-    depth_targets = dataset.depths[train_views].reshape(-1) if has_depth else None
     as_tensor = lambda a: torch.as_tensor(np.asarray(a, np.float32), device=torch_device)  # noqa: E731
     origins, directions, z_scale = as_tensor(origins), as_tensor(directions), as_tensor(z_scale)
     targets, alphas = as_tensor(targets), as_tensor(alphas)
-    depth_targets = None if depth_targets is None else as_tensor(depth_targets)
+    depth_targets = None if depths is None else depths.reshape(-1).to(torch_device)
     if background is None:
         t_near, t_far = intersect_box(origins, directions, field.lower, field.upper)
         useful = torch.nonzero(t_far > t_near).squeeze(-1)
     else:  # every pixel sees something: the object or the background
         useful = torch.arange(origins.shape[0], device=torch_device)
-    edge_rays = _edge_pixels(dataset.images[train_views, :, :, 3] > 0.5) if alpha else None
+    edge_rays = _edge_pixels(masks.numpy()) if masks is not None else None
     edge_count = 0
     if edge_rays is not None and edge_rays.size:
         edge_rays = torch.as_tensor(edge_rays, device=torch_device)
