@@ -124,6 +124,8 @@ def _run_case(
         "depth_spread_m": extracted.get("depth_spread_m", 0.0),
         "silhouette_margin_m": extracted.get("silhouette_margin_m", 0.0),
         "captured_depth_points": extracted.get("captured_depth_points", 0),
+        "grid_points": extracted.get("grid_points", 0),
+        "measured_free_space_points": extracted.get("measured_free_space_points", 0),
         "photo_region_nodes": (extracted.get("photo_check") or {}).get("largest_nodes"),
         "margin_needed_m": metrics.get("margin_needed_m"),
         "facets": metrics["facets"],
@@ -187,7 +189,7 @@ def _report(result: dict, load_before: str, load_after: str) -> None:
         ("Chamfer (symmetric mean)", f"{result['chamfer_m'] * 1000:.2f} mm", ""),
         ("coverage", f"{result['coverage']:.4f}", "= 1.0"),
         ("margin (default rule)", f"{result['margin_m'] * 1000:.2f} mm", ""),
-        ("  one voxel", f"{result['voxel_m'] * 1000:.2f} mm", ""),
+        ("  half a voxel", f"{result['voxel_m'] * 500:.2f} mm", ""),
         ("  depth spread", f"{result['depth_spread_m'] * 1000:.2f} mm", ""),
         ("  silhouette residual", f"{result['silhouette_margin_m'] * 1000:.2f} mm", ""),
         (
@@ -196,6 +198,8 @@ def _report(result: dict, load_before: str, load_after: str) -> None:
             "",
         ),
         ("captured depth points in the cloud", f"{result['captured_depth_points']}", ""),
+        ("field points in measured free space", f"{result['measured_free_space_points']}", ""),
+        ("density-grid nodes in the cloud", f"{result['grid_points']}", ""),
         (
             "photo check, largest region",
             "-"

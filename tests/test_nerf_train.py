@@ -15,7 +15,7 @@ from nerfreach.geometry import Polytope, load_polytope_json
 from nerfreach.nerf import trainer as trainer_module
 from nerfreach.nerf.config import ExtractConfig, FieldConfig, TrainerConfig
 from nerfreach.nerf.extract import extract_object
-from nerfreach.nerf.point_cloud import captured_surface_points
+from nerfreach.nerf.point_cloud import captured_surface_points, field_point_cloud
 from nerfreach.nerf.quality import intersection_over_union
 from nerfreach.nerf.trainer import load_model, read_checkpoint, train_model
 
@@ -77,7 +77,33 @@ def test_captured_depth_points_lie_on_the_box_and_in_the_hull(trained, tmp_path)
     without = extract_object(
         model, tmp_path / "without", config=ExtractConfig(use_captured_depth=False)
     )
-    assert without["captured_depth_points"] == 0 and without["points"] < summary["points"]
+    assert without["captured_depth_points"] == 0 and summary["grid_points"] == 0
+    assert without["grid_points"] > 0 and without["measured_free_space_points"] == 0
+
+
+def test_measured_depth_leaves_out_the_field_points_it_saw_through(trained):
+    model = load_model(trained[0])
+    measured = field_point_cloud(model)
+    field = field_point_cloud(model, ExtractConfig(use_captured_depth=False, use_grid_points=False))
+    with_grid = field_point_cloud(model, ExtractConfig(use_captured_depth=False))
+    assert measured.grid_points == 0 and with_grid.grid_points > 0 and field.grid_points == 0
+    kept = {tuple(point) for point in measured.points}
+    dropped = np.array([point for point in field.points if tuple(point) not in kept])
+    assert len(dropped) == measured.measured_free_space_points > 0
+    assert len(measured) + len(dropped) == len(field)
+
+    # independent reference: the analytic box; a dropped point lies in front of the face its
+    # ray measured, so outside the box, while the points kept straddle the faces
+    def signed(points):
+        outside = np.maximum(points - BOX_UPPER, BOX_LOWER - points).max(axis=1)
+        return np.where(
+            outside > 0,
+            outside,
+            np.minimum(points - BOX_LOWER, BOX_UPPER - points).min(axis=1) * -1,
+        )
+
+    assert signed(dropped).min() > 0
+    assert abs(float(np.median(signed(measured.points)))) < 0.5 * model.field.voxel_size
 
 
 @pytest.mark.slow
@@ -98,7 +124,7 @@ def test_extraction_gives_a_covering_hull_with_modest_iou(trained, tmp_path):
     assert {"A", "b", "vertices", "margin"} <= set(hull_json)
     metrics = json.loads((tmp_path / "object" / "metrics.json").read_text())
     assert {"iou", "chamfer_m", "coverage", "facets"} <= set(metrics)
-    # the default margin: one voxel plus the field's depth spread, or the silhouette residual
+    # the default margin: half a voxel plus the field's depth spread, or the silhouette residual
     voxel = load_model(model_dir).field.voxel_size
     expected = max(0.5 * voxel + summary["depth_spread_m"], summary["silhouette_margin_m"])
     assert hull_json["margin"] == pytest.approx(expected) and hull_json["margin"] >= voxel / 2

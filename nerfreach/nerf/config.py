@@ -252,13 +252,22 @@ class ExtractConfig:
     use_depth_points: bool = True
     """Include back-projected expected-depth points from the training views."""
     use_grid_points: bool = True
-    """Include occupied density-grid nodes."""
+    """Include occupied density-grid nodes (not where the captured depth is used: below)."""
     use_captured_depth: bool = True
-    """Where training had depth images and masks, add the surface points they measured on
-    the object to the cleaned cloud (after the outlier removal: a sensor's outliers would
-    widen the hull). White quadrotor, seeds 0-4: coverage 1.0 in all (with the field's
-    points alone, 0.9999 in seed 4: a skid end eroded by 1.8 mm), the margin needed 0.76-0.94
-    mm against the rule's 1.6 mm, IoU 0.943-0.945 (0.948-0.951 without them)."""
+    """Where training had depth images and masks, what they measured takes precedence over
+    the field:
+
+    - the surface points they measured on the object join the cleaned cloud (after the
+      outlier removal: a sensor's outliers would widen the hull);
+    - an expected-depth point more than half a voxel nearer than the measured depth of its
+      own pixel is left out (the sensor saw through that space);
+    - the density-grid nodes are left out: their one-voxel opacity rule keeps the skin of
+      density in front of the surfaces, and the measured points cover the thin parts they
+      are there for.
+
+    White quadrotor, seeds 0-4: coverage 1.0 in all, margin needed 0.76-0.94 mm against the
+    rule's 1.6 mm, IoU 0.950-0.952 (the measured points alone: 0.943-0.945; without any of
+    this, coverage 0.9999 in seed 4, a skid end the free-space term eroded by 1.8 mm)."""
     photo_check_min_nodes: int = 64
     """Images without alpha: a region of at least this many photo-consistent grid nodes
     outside the hull is flagged as matter the field may have left out

@@ -378,6 +378,8 @@ def extract_object(
             "cropped_points": int(cloud.raw_points),
             "depth_views_rendered": raw.rendered_views,
             "captured_depth_points": 0 if captured is None else int(len(captured)),
+            "grid_points": raw.grid_points,
+            "measured_free_space_points": raw.measured_free_space_points,
             "depth_pixel_stride": raw.pixel_stride,
             "voxel_m": voxel * scale,
             "depth_spread_m": cloud.depth_spread_m,

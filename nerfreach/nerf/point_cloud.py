@@ -39,6 +39,11 @@ class PointCloud:
     """Training views rendered for expected-depth points."""
     pixel_stride: int = 1
     """Stride of the pixel lattice those views were rendered on."""
+    grid_points: int = 0
+    """Occupied density-grid nodes among the points."""
+    measured_free_space_points: int = 0
+    """Expected-depth points left out because the captured depth of their own pixel lies
+    more than half a voxel beyond them (they sit in space the sensor saw through)."""
 
     def __len__(self) -> int:
         return int(len(self.points))
@@ -111,17 +116,32 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
     views = depth_views(len(cameras.fx), config)
     pixels = cameras.width * cameras.height
     stride = max(1, math.ceil(math.sqrt(pixels / max(1, config.max_depth_pixels))))
+    measured = _measures_depth(model, config)
+    tolerance = 0.5 * field.voxel_size
+    grid_points = free_space = 0
     if config.use_depth_points:
         for index in views:
-            origins, directions, _ = _lattice_rays(cameras, int(index), stride)
+            origins, directions, z_scale = _lattice_rays(cameras, int(index), stride)
             origins = torch.as_tensor(origins, dtype=torch.float32, device=device)
             directions = torch.as_tensor(directions, dtype=torch.float32, device=device)
+            z_scale = torch.as_tensor(np.asarray(z_scale), dtype=torch.float32, device=device)
+            surface = torch.zeros_like(z_scale)  # the captured z-depth of each ray (0: none)
+            if measured:
+                offset = stride // 2
+                depth = np.where(model.masks[index], model.depths[index], 0.0)
+                lattice = depth[offset::stride, offset::stride].reshape(-1)
+                surface = torch.as_tensor(lattice, dtype=torch.float32, device=device)
             for start in range(0, origins.shape[0], trainer_config.eval_chunk_rays):
                 chunk = slice(start, start + trainer_config.eval_chunk_rays)
                 output, samples = render_rays(
                     field, origins[chunk], directions[chunk], trainer_config.sampling, background
                 )
                 keep = output.opacity > config.opacity_threshold
+                ahead = (surface[chunk] > 0) & (
+                    output.distance * z_scale[chunk] < surface[chunk] - tolerance
+                )
+                free_space += int((keep & ahead).sum())
+                keep &= ~ahead
                 if not keep.any():
                     continue
                 if samples.ray_index.numel() > 0:
@@ -134,16 +154,18 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
                 hit = origins[chunk][keep] + directions[chunk][keep] * distance[keep, None]
                 points.append(hit.cpu().numpy())
                 colours.append(output.rgb[keep].clamp(0, 1).cpu().numpy())
-    if config.use_grid_points:
+    if config.use_grid_points and not measured:
         nodes, opacity = field.density_nodes()
         dense = nodes[opacity > config.density_threshold]
+        grid_points = int(dense.shape[0])
         if dense.shape[0] > 0:
             points.append(dense.numpy())
             colours.append(field_colours(field, dense.numpy()))
     spread = float(np.median(np.concatenate(spreads))) if spreads else 0.0
     rendered = len(views) if config.use_depth_points else 0
+    counts = {"grid_points": grid_points, "measured_free_space_points": free_space}
     if not points:
-        return PointCloud(np.zeros((0, 3)), None, spread, 0, rendered, stride)
+        return PointCloud(np.zeros((0, 3)), None, spread, 0, rendered, stride, **counts)
     cloud = np.concatenate(points).astype(np.float64)
     return PointCloud(
         points=cloud,
@@ -152,7 +174,13 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
         raw_points=len(cloud),
         rendered_views=rendered,
         pixel_stride=stride,
+        **counts,
     )
+
+
+def _measures_depth(model, config: ExtractConfig) -> bool:
+    """Whether the training views' depth images take precedence over the field."""
+    return bool(config.use_captured_depth and model.depths is not None and model.masks is not None)
 
 
 def field_colours(field, points: np.ndarray) -> np.ndarray:
