@@ -420,7 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
             "--strict",
             action="store_true",
             help="exit 1 when the result is flagged (failed model, crop cuts the object, "
-            "a part the views agree on lies outside the hull, coverage below 1)",
+            "matter the views agree on lay outside the field's hull, coverage below 1)",
         )
         sub.set_defaults(run=_run_extract if name == "extract" else _run_hull)
 

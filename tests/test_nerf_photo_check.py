@@ -113,3 +113,45 @@ def test_lines_of_sight_meet_a_polytope_as_brute_force_sampling_says():
     ]
     assert got.tolist() == expected
     assert 0 < got.sum() < len(points)
+
+
+def test_the_regions_returned_are_the_flagged_nodes():
+    cameras, images = _scene(with_ball=True)
+    hull = Polytope.box(np.array([-0.06, -0.06, -0.06]), np.array([0.06, 0.06, 0.06]))
+    args = (hull.A, hull.b, cameras, images, [-0.3] * 3, [0.3] * 3, 0.01)
+    found = unexplained_matter(*args, clearance=0.03, min_nodes=64)
+    assert found["regions"].shape == (found["largest_nodes"], 3)
+    assert np.linalg.norm(found["regions"] - CENTRE, axis=1).max() < RADIUS + 0.03
+    too_big = unexplained_matter(*args, clearance=0.03, min_nodes=found["largest_nodes"] + 1)
+    assert too_big["regions"].shape == (0, 3)
+
+
+def test_a_flagged_region_is_held_by_the_hull(tmp_path):
+    from nerfreach.geometry import load_polytope_json
+    from nerfreach.nerf.config import ExtractConfig
+    from nerfreach.nerf.extract import _hull_and_outputs
+    from nerfreach.nerf.point_cloud import PointCloud
+
+    cameras, images = _scene(with_ball=True)
+    box = np.array([[x, y, z] for x in (-0.06, 0.06) for y in (-0.06, 0.06) for z in (-0.06, 0.06)])
+    directions = np.random.default_rng(1).normal(size=(2000, 3))
+    sphere = CENTRE + RADIUS * directions / np.linalg.norm(directions, axis=1)[:, None]
+    for grow in (True, False):
+        photos = (
+            cameras,
+            images,
+            [-0.3] * 3,
+            [0.3] * 3,
+            0.01,
+            ExtractConfig(photo_check_grow=grow),
+            None,
+        )
+        summary = _hull_and_outputs(
+            PointCloud(box), tmp_path / str(grow), 0.0, None, None, "test", {}, photos=photos
+        )
+        assert summary["flags"][0].startswith("POSSIBLY MISSING PART")
+        assert ("grown_by_nodes" in summary["photo_check"]) is grow
+        # independent reference: the analytic ball, which the box's hull leaves out
+        hull = load_polytope_json(tmp_path / str(grow) / "hull.json")
+        assert bool(np.all(hull.contains(sphere))) is grow
+        assert bool(np.all(hull.contains(box)))

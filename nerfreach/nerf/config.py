@@ -274,6 +274,10 @@ class ExtractConfig:
     (:mod:`nerfreach.nerf.photo_check`; 0 disables the check). Largest region, quadrotor
     room capture: seeds 0-2 1 node, seed 3 (a rotor ring missing, coverage 0.94) 311; mug 2;
     1080x1920 capture 33 (at agreement 0.5: 24, 481, 31 and 165)."""
+    photo_check_grow: bool = True
+    """The flagged regions join the hull (each node as its cell of the check's grid), so
+    that a hull which may miss a part errs on the safe side. Quadrotor room capture seed 3:
+    coverage 0.938 -> 1.0, IoU 0.872 -> 0.880."""
     photo_check_spacing_voxels: float = 1.5
     """Spacing of the check's grid nodes, in final density voxels; only nodes more than three
     spacings outside the hull, and as far from the field's matter, are tested, each by the

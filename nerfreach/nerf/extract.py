@@ -142,7 +142,9 @@ def _hull_and_outputs(
             tolerance=settings.photo_check_tolerance,
             agreement=settings.photo_check_agreement,
             matter=matter,
+            min_nodes=settings.photo_check_min_nodes,
         )
+        regions = found.pop("regions")
         extra["photo_check"] = found
         if found["largest_nodes"] >= settings.photo_check_min_nodes:
             box = np.array([found["largest_lower"], found["largest_upper"]]) * metres_per_unit
@@ -155,9 +157,22 @@ def _hull_and_outputs(
                 f"POSSIBLY MISSING PART: most training views agree on the colour of "
                 f"{found['largest_nodes']} grid nodes around {centre.tolist()} m, more than "
                 f"{3.0 * spacing * metres_per_unit * 1000:.0f} mm outside the hull: the "
-                "background may have painted part of the object (red box in "
-                "point_cloud_hull.png; retrain with another --seed or check the capture)",
+                "background may have painted part of the object"
+                + (", so the hull was grown to hold them" if settings.photo_check_grow else "")
+                + " (red box in point_cloud_hull.png; retrain with another --seed or check "
+                "the capture)",
             )
+            if settings.photo_check_grow:  # safety first: hold each node's cell
+                corners = np.array([[(a >> axis) & 1 for axis in range(3)] for a in range(8)])
+                cells = regions[:, None, :] + (corners - 0.5) * spacing
+                held = np.vstack([points, cells.reshape(-1, 3) * metres_per_unit])
+                exact = Polytope.from_points(held)
+                if max_facets is not None:
+                    polytope = simplify(exact, int(max_facets)).polytope
+                else:
+                    polytope = exact
+                hull = polytope.inflate(margin) if margin > 0 else polytope
+                found["grown_by_nodes"] = int(len(regions))
     crop_corners = None
     if crop is not None:
         extra["crop"] = crop.to_dict()

@@ -39,6 +39,7 @@ def unexplained_matter(
     agreement: float = 0.6,
     min_view_fraction: float = 0.375,
     matter=None,
+    min_nodes: int | None = None,
     chunk: int = 65536,
 ) -> dict:
     """The largest region of photo-consistent grid nodes outside ``{x : A x <= b}`` that does
@@ -63,14 +64,16 @@ def unexplained_matter(
         matter: a function of points (K, 3) -> (K,) bool, where the model already holds
             matter (the field's density, including what the crop removed: a floor); nodes
             within ``clearance`` of it are not tested (a surface's neighbours agree too).
+        min_nodes: the regions of at least this many nodes are returned whole (None: none).
         chunk: nodes per batch (memory: ``chunk * V * 3`` floats).
 
     Returns:
         ``{"tested_nodes", "consistent_nodes", "background_nodes", "largest_nodes",
-        "largest_centre", "largest_lower", "largest_upper", "spacing"}``: the consistent
-        regions that reach the box's faces are the background's (``background_nodes``), the
-        largest of the others is reported (its centre and corners None where there is
-        none).
+        "largest_centre", "largest_lower", "largest_upper", "spacing", "regions"}``: the
+        consistent regions that reach the box's faces are the background's
+        (``background_nodes``), the largest of the others is reported (its centre and corners
+        None where there is none); ``regions`` is the (K, 3) array of the nodes of every
+        region of at least ``min_nodes`` nodes (not JSON: pop it before writing).
     """
     import torch
 
@@ -154,6 +157,10 @@ def unexplained_matter(
         "spacing": float(spacing),
     }
     sizes = np.bincount(labels.ravel(), minlength=count + 1)[1:]
+    result["regions"] = np.zeros((0, 3))
+    if min_nodes is not None:
+        large = np.flatnonzero(sizes >= max(1, int(min_nodes))) + 1
+        result["regions"] = nodes[np.isin(labels.ravel(), large)]
     if sizes.size and sizes.max() > 0:
         members = nodes[labels.ravel() == int(np.argmax(sizes)) + 1]
         result.update(
