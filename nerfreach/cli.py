@@ -118,6 +118,7 @@ def _run_poses(args: argparse.Namespace) -> int:
         camera_model=args.camera_model,
         max_image_size=args.max_image_size,
         seed=args.seed,
+        max_error=args.max_error,
         verbose=args.verbose,
     )
     if summary["unregistered"]:
@@ -316,6 +317,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="PX",
         help="find features on photos shrunk to this longest side",
+    )
+    poses.add_argument(
+        "--max-error",
+        type=float,
+        default=2.0,
+        metavar="PX",
+        help="inlier threshold of the two-view RANSAC and the mapper's reprojection filter "
+        "(default 2 px; COLMAP's is 4)",
     )
     poses.add_argument("--seed", type=int, default=0, help="COLMAP's random seed")
     poses.add_argument("--verbose", action="store_true", help="show COLMAP's log")

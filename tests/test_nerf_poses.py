@@ -52,6 +52,8 @@ def test_bad_photo_folders_are_one_line_errors(tmp_path, capsys):
         (tmp_path / "two" / name).write_bytes(b"")
     with pytest.raises(NerfreachError, match="has 2 photos"):
         estimate_poses(tmp_path / "two", tmp_path / "out")
+    with pytest.raises(NerfreachError, match="max error: expected a positive number"):
+        estimate_poses(tmp_path / "two", tmp_path / "out", max_error=0.0)
     with pytest.raises(NerfreachError, match="camera model 'KB' is not supported"):
         estimate_poses(tmp_path / "two", tmp_path / "out", camera_model="KB")
     assert main(["poses", str(tmp_path / "two"), "--out", str(tmp_path / "out")]) == 2
@@ -61,7 +63,9 @@ def test_bad_photo_folders_are_one_line_errors(tmp_path, capsys):
 
 PHOTOS = 24
 """Photos of the orbit. 24 match as well as 30 did (0.4 % of the radius, 0.1 deg) in 40 % less
-time; 16-20 put the worst camera at 0.7-0.9 %, too near the 1 % bound."""
+time; 16-20 put the worst camera at 0.7-0.9 %, too near the 1 % bound. Seeded, a run repeats;
+over seeds 0-19 the worst camera is 0.28-0.40 % out (with COLMAP's 4 px thresholds, 2 of 20
+seeds put one 1.2 % out)."""
 
 
 @pytest.fixture(scope="module")

@@ -131,6 +131,7 @@ def estimate_poses(
     seed: int = 0,
     num_threads: int = -1,
     verbose: bool = False,
+    max_error: float = 2.0,
 ) -> dict:
     """Structure from motion on a folder of photos; writes a nerfstudio dataset.
 
@@ -143,9 +144,14 @@ def estimate_poses(
             OPENCV (``k1 k2 p1 p2``) as nerfstudio's ``ns-process-data`` does.
         max_image_size: features are found on photos shrunk to this longest side (None:
             full size).
-        seed: COLMAP's random seed (RANSAC, the mapper).
+        seed: COLMAP's random seed (the matches' two-view RANSAC, the mapper): with it, runs
+            repeat to 0.001 % of the camera radius.
         num_threads: CPU threads (-1: all).
         verbose: show COLMAP's log.
+        max_error: pixels: the two-view RANSAC's inlier threshold and the mapper's
+            reprojection filter (a new image's pose: twice this). COLMAP's defaults are 4, 4
+            and 12 px; on the rig's 320x240 room photos, 2 of 20 seeds then put a camera 1.2 %
+            of the camera radius out, against at most 0.40 % with 2 px (median 0.29 %, 20 seeds).
 
     Returns:
         ``{"transforms", "registered", "photos", "unregistered", "camera_model",
@@ -158,6 +164,10 @@ def estimate_poses(
     import pycolmap
 
     photos_dir, out_dir = Path(photos_dir), Path(out_dir)
+    if not (np.isfinite(max_error) and max_error > 0):
+        raise NerfreachError(
+            f"poses: max error: expected a positive number of pixels, got {max_error}"
+        )
     if camera_model not in COLMAP_CAMERA_MODELS:
         raise NerfreachError(
             f"poses: camera model {camera_model!r} is not supported; expected one of "
@@ -184,11 +194,18 @@ def estimate_poses(
             extraction_options=extraction,
             device=pycolmap.Device.cpu,
         )
-        pycolmap.match_exhaustive(database, device=pycolmap.Device.cpu)
+        verification = pycolmap.TwoViewGeometryOptions()
+        verification.ransac.random_seed = int(seed)
+        verification.ransac.max_error = float(max_error)
+        pycolmap.match_exhaustive(
+            database, verification_options=verification, device=pycolmap.Device.cpu
+        )
         options = pycolmap.IncrementalPipelineOptions()
         options.random_seed = int(seed)
         options.num_threads = int(num_threads)
         options.multiple_models = False
+        options.mapper.filter_max_reproj_error = float(max_error)
+        options.mapper.abs_pose_max_error = 2.0 * float(max_error)
         models = pycolmap.incremental_mapping(database, photos_dir, workspace / "sparse", options)
         if not models:
             raise NerfreachError(
