@@ -125,6 +125,7 @@ def _run_case(
         "silhouette_margin_m": extracted.get("silhouette_margin_m", 0.0),
         "captured_depth_points": extracted.get("captured_depth_points", 0),
         "grid_points": extracted.get("grid_points", 0),
+        "depth_rounding_m": extracted.get("depth_rounding_m", 0.0),
         "measured_free_space_points": extracted.get("measured_free_space_points", 0),
         "photo_region_nodes": (extracted.get("photo_check") or {}).get("largest_nodes"),
         "margin_needed_m": metrics.get("margin_needed_m"),
@@ -191,6 +192,7 @@ def _report(result: dict, load_before: str, load_after: str) -> None:
         ("margin (default rule)", f"{result['margin_m'] * 1000:.2f} mm", ""),
         ("  half a voxel", f"{result['voxel_m'] * 500:.2f} mm", ""),
         ("  depth spread", f"{result['depth_spread_m'] * 1000:.2f} mm", ""),
+        ("  depth rounding (if larger)", f"{result['depth_rounding_m'] * 1000:.2f} mm", ""),
         ("  silhouette residual", f"{result['silhouette_margin_m'] * 1000:.2f} mm", ""),
         (
             "margin needed for coverage",

@@ -400,7 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
             "--margin",
             type=_non_negative_float,
             default=None,
-            help="inflation margin in metres (extract: one final voxel; hull: 0)",
+            help="inflation margin in metres (extract: by default half a final voxel plus the "
+            "larger of the field's depth spread and the depth images' rounding, grown until "
+            "the silhouettes are covered; hull: 0)",
         )
         sub.add_argument(
             "--max-facets", type=_positive_int, default=None, help="facet budget K of the hull"

@@ -15,7 +15,7 @@ from nerfreach.geometry import Polytope, load_polytope_json
 from nerfreach.nerf import trainer as trainer_module
 from nerfreach.nerf.config import ExtractConfig, FieldConfig, TrainerConfig
 from nerfreach.nerf.extract import extract_object
-from nerfreach.nerf.point_cloud import captured_surface_points, field_point_cloud
+from nerfreach.nerf.point_cloud import captured_surface_points, depth_step, field_point_cloud
 from nerfreach.nerf.quality import intersection_over_union
 from nerfreach.nerf.trainer import load_model, read_checkpoint, train_model
 
@@ -104,6 +104,29 @@ def test_measured_depth_leaves_out_the_field_points_it_saw_through(trained):
 
     assert signed(dropped).min() > 0
     assert abs(float(np.median(signed(measured.points)))) < 0.5 * model.field.voxel_size
+
+
+def test_the_depth_step_is_the_images_rounding():
+    rng = np.random.default_rng(0)
+    depths = rng.uniform(0.8, 1.2, (4, 16, 16))
+    assert depth_step(depths) == 0.0  # float depth varies continuously
+    millimetres = np.round(depths * 1000) / 1000
+    millimetres[0, :4] = 0.0  # unknown pixels do not count
+    assert depth_step(millimetres) == pytest.approx(1e-3, rel=1e-4)
+    assert depth_step(np.round(depths * 100) / 100) == pytest.approx(1e-2, rel=1e-4)
+    assert depth_step(np.zeros((2, 3, 3))) == 0.0
+
+
+def test_a_coarse_depth_step_widens_the_margin(trained, tmp_path):
+    model = load_model(trained[0])
+    voxel = model.field.voxel_size
+    fine = extract_object(model, tmp_path / "fine")
+    assert fine["depth_rounding_m"] < 1e-6  # the box's depth images are floats
+    model.depths = np.round(model.depths * 100) / 100  # as if saved in centimetres
+    coarse = extract_object(model, tmp_path / "coarse")
+    assert coarse["depth_rounding_m"] == pytest.approx(0.005, rel=1e-3)
+    assert coarse["margin_m"] >= 0.5 * voxel + 0.005 - 1e-6
+    assert fine["margin_m"] < coarse["margin_m"]
 
 
 @pytest.mark.slow

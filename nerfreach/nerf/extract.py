@@ -43,6 +43,7 @@ from nerfreach.nerf.point_cloud import (
     PointCloud,
     captured_surface_points,
     clean_point_cloud,
+    depth_step,
     field_colours,
     field_matter,
     field_point_cloud,
@@ -116,7 +117,11 @@ def _hull_and_outputs(
     check = silhouette_margin(polytope, *silhouettes) if silhouettes is not None else None
     if margin is None:  # the default rule, grown until the silhouettes are covered
         margin = max(minimum_margin, check["margin_m"] if check else 0.0)
-        rule = "max(voxel / 2 + depth spread, silhouette residual)" if check else "minimum"
+        rule = (
+            "max(voxel / 2 + max(depth spread, depth rounding), silhouette residual)"
+            if check
+            else "minimum"
+        )
     else:
         rule = "given"
     margin = float(margin)
@@ -301,7 +306,9 @@ def extract_object(
         out: the object folder to write.
         margin: inflation in metres; None = the default rule, from the field and the
             training views only: half a final voxel edge plus the field's depth spread at
-            the opaque rays, grown further where the hull's projection misses foreground
+            the opaque rays or, where the captured depth's points join the hull and it is
+            larger, half the depth images' step (:func:`depth_step`: 0.5 mm for uint16
+            millimetres), grown further where the hull's projection misses foreground
             pixels of the training views (see :func:`silhouette_margin`).
         max_facets: facet budget K of the hull (None = the exact hull).
         ground_truth: a mesh to score against (metres); None = the dataset's recorded one.
@@ -351,7 +358,9 @@ def extract_object(
             cloud = dataclasses.replace(cloud, points=completed, colours=colours)
     cloud = clean_point_cloud(cloud, 0.5 * voxel, config)
     captured = captured_surface_points(model) if config.use_captured_depth else None
+    rounding = 0.0  # how far a measured point may sit from the surface: half a depth step
     if captured is not None and len(captured):
+        rounding = 0.5 * depth_step(model.depths)
         if crop is not None:
             captured = captured[crop.contains(captured)]
         colours = cloud.colours
@@ -398,10 +407,11 @@ def extract_object(
             "depth_pixel_stride": raw.pixel_stride,
             "voxel_m": voxel * scale,
             "depth_spread_m": cloud.depth_spread_m,
+            "depth_rounding_m": rounding * scale,
             "held_out_psnr": psnr,
             "scale_source": scale_source,
         },
-        minimum_margin=0.5 * voxel * scale + cloud.depth_spread_m,
+        minimum_margin=0.5 * voxel * scale + max(cloud.depth_spread_m, rounding * scale),
         silhouettes=silhouettes,
         crop=crop,
         metres_per_unit=scale,

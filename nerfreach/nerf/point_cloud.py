@@ -237,6 +237,24 @@ def captured_surface_points(model) -> np.ndarray | None:
     return np.concatenate(points).astype(np.float64) if points else np.zeros((0, 3))
 
 
+def depth_step(depths: np.ndarray) -> float:
+    """The step of the values that depth images take, 0 where they vary continuously: the
+    smallest gap between their distinct positive values, when every gap is a whole number of
+    it. Depth saved as uint16 millimetres steps by 1 mm, so a measured point may sit up to
+    half of that from the surface."""
+    values = np.unique(np.asarray(depths, np.float32)[np.asarray(depths) > 0]).astype(np.float64)
+    if len(values) < 2:
+        return 0.0
+    gaps = np.diff(values)
+    step = float(gaps.min())
+    if step <= 8 * np.finfo(np.float32).eps * float(values[-1]):
+        return 0.0  # as fine as float32 resolves: continuous
+    ratio = gaps / step
+    if not np.all(np.abs(ratio - np.round(ratio)) < 0.01):
+        return 0.0
+    return float(np.median(gaps[np.round(ratio) == 1]))  # float32's error averages out
+
+
 def clean_point_cloud(
     cloud: PointCloud, voxel_size: float, config: ExtractConfig | None = None
 ) -> PointCloud:
