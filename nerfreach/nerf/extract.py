@@ -112,8 +112,7 @@ def _hull_and_outputs(
     if margin is not None and (not np.isfinite(margin) or margin < 0):
         raise NerfreachError(f"margin: expected a finite value >= 0, got {margin}")
     out.mkdir(parents=True, exist_ok=True)
-    exact = Polytope.from_points(points)
-    polytope = simplify(exact, int(max_facets)).polytope if max_facets is not None else exact
+    polytope = _polytope(points, max_facets)
     check = silhouette_margin(polytope, *silhouettes) if silhouettes is not None else None
     if margin is None:  # the default rule, grown until the silhouettes are covered
         margin = max(minimum_margin, check["margin_m"] if check else 0.0)
@@ -154,9 +153,7 @@ def _hull_and_outputs(
         if found["largest_nodes"] >= settings.photo_check_min_nodes:
             box = np.array([found["largest_lower"], found["largest_upper"]]) * metres_per_unit
             centre = np.round(np.asarray(found["largest_centre"]) * metres_per_unit, 3)
-            suspect_corners = np.array(
-                [[box[(a >> axis) & 1, axis] for axis in range(3)] for a in range(8)]
-            )
+            suspect_corners = _box_corners(box[0], box[1])
             _flag(
                 flags,
                 f"POSSIBLY MISSING PART: most training views agree on the colour of "
@@ -168,14 +165,9 @@ def _hull_and_outputs(
                 "the capture)",
             )
             if settings.photo_check_grow:  # safety first: hold each node's cell
-                corners = np.array([[(a >> axis) & 1 for axis in range(3)] for a in range(8)])
-                cells = regions[:, None, :] + (corners - 0.5) * spacing
+                cells = regions[:, None, :] + _box_corners(-0.5 * spacing, 0.5 * spacing)
                 held = np.vstack([points, cells.reshape(-1, 3) * metres_per_unit])
-                exact = Polytope.from_points(held)
-                if max_facets is not None:
-                    polytope = simplify(exact, int(max_facets)).polytope
-                else:
-                    polytope = exact
+                polytope = _polytope(held, max_facets)
                 hull = polytope.inflate(margin) if margin > 0 else polytope
                 found["grown_by_nodes"] = int(len(regions))
     crop_corners = None
@@ -251,6 +243,19 @@ def _hull_and_outputs(
     summary["metrics"] = str(atomic_write_json(out / "metrics.json", metrics))
     atomic_write_json(out / "summary.json", summary)
     return summary
+
+
+def _polytope(points: np.ndarray, max_facets: int | None) -> Polytope:
+    """The convex hull of ``points``, or an outer one of at most ``max_facets`` facets."""
+    exact = Polytope.from_points(points)
+    return simplify(exact, int(max_facets)).polytope if max_facets is not None else exact
+
+
+def _box_corners(lower, upper) -> np.ndarray:
+    """(8, 3) corners of the box [lower, upper], corner ``a``'s bit ``i`` choosing axis i's
+    end (the layout ``figures.save_point_cloud_hull`` draws; a side may be zero)."""
+    bits = (np.arange(8)[:, None] >> np.arange(3)) & 1
+    return np.where(bits == 1, np.asarray(upper, float), np.asarray(lower, float))
 
 
 def _outer(hull: Polytope, metres_per_unit: float) -> tuple[np.ndarray, np.ndarray]:

@@ -4,9 +4,13 @@ The cloud of a field comes from the field: expected depth rendered from the trai
 cameras and back-projected where the accumulated opacity is high, together with the
 density-grid nodes whose one-voxel opacity is high. Rendering is capped
 (``ExtractConfig.max_depth_views`` views, each on a lattice of at most ``max_depth_pixels``
-rays), so its cost does not grow with the capture's resolution. Where training had depth
-images and masks, :func:`captured_surface_points` gives the surface points they measured,
-which the extraction adds to the cleaned cloud.
+rays), so its cost does not grow with the capture's resolution.
+
+Where training had depth images and masks, what they measured takes precedence
+(``ExtractConfig.use_captured_depth``): an expected-depth point nearer than its own pixel's
+measured depth by more than half a voxel is left out, the grid nodes are left out, and
+:func:`captured_surface_points` gives the surface points they measured, which the
+extraction adds to the cleaned cloud.
 """
 
 from __future__ import annotations
