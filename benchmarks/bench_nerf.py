@@ -161,6 +161,8 @@ def _capture(case: str, scratch: Path) -> Path:
 
 
 def _report(result: dict, load_before: str, load_after: str) -> None:
+    from nerfreach.nerf.config import ExtractConfig
+
     target = CASES[result["case"]]["targets"]
     spec = CASES[result["case"]]
     width, height = spec["size"]
@@ -207,7 +209,7 @@ def _report(result: dict, load_before: str, load_after: str) -> None:
             "-"
             if result["photo_region_nodes"] is None
             else f"{result['photo_region_nodes']} nodes",
-            "< 64 nodes (flag)",
+            f"< {ExtractConfig().photo_check_min_nodes} nodes (flag)",
         ),
         ("crop", f"{result['crop'].split(' (')[0]}, {result['crop_planes']} planes", ""),
         ("facets", f"{result['facets']}", ""),

@@ -60,16 +60,21 @@ def test_training_writes_model_folder_and_reaches_quality(trained):
     assert np.all(np.array(metrics["scene_upper"]) >= BOX_UPPER)
 
 
+def _box_distance(points: np.ndarray) -> np.ndarray:
+    """Signed distance of points (K, 3) to the analytic box's surface (> 0 outside)."""
+    outside = np.maximum(points - BOX_UPPER, BOX_LOWER - points).max(axis=1)
+    inside = np.minimum(points - BOX_LOWER, BOX_UPPER - points).min(axis=1)
+    return np.where(outside > 0, outside, -inside)
+
+
 def test_captured_depth_points_lie_on_the_box_and_in_the_hull(trained, tmp_path):
     model_dir, _ = trained
     model = load_model(model_dir)
     assert model.depths is not None and model.depths.shape == model.masks.shape
     points = captured_surface_points(model)
     # independent reference: the analytic box; every point lies on one of its faces
-    outside = np.maximum(points - BOX_UPPER, BOX_LOWER - points).max(axis=1)
-    inside = np.minimum(points - BOX_LOWER, BOX_UPPER - points).min(axis=1)
     assert len(points) == int((model.masks & (model.depths > 0)).sum()) > 1000
-    assert np.abs(np.where(outside > 0, outside, inside)).max() < 1e-5
+    assert np.abs(_box_distance(points)).max() < 1e-5
     summary = extract_object(model, tmp_path / "object")
     assert summary["captured_depth_points"] == len(points)
     hull = load_polytope_json(tmp_path / "object" / "hull.json")
@@ -94,16 +99,8 @@ def test_measured_depth_leaves_out_the_field_points_it_saw_through(trained):
 
     # independent reference: the analytic box; a dropped point lies in front of the face its
     # ray measured, so outside the box, while the points kept straddle the faces
-    def signed(points):
-        outside = np.maximum(points - BOX_UPPER, BOX_LOWER - points).max(axis=1)
-        return np.where(
-            outside > 0,
-            outside,
-            np.minimum(points - BOX_LOWER, BOX_UPPER - points).min(axis=1) * -1,
-        )
-
-    assert signed(dropped).min() > 0
-    assert abs(float(np.median(signed(measured.points)))) < 0.5 * model.field.voxel_size
+    assert _box_distance(dropped).min() > 0
+    assert abs(float(np.median(_box_distance(measured.points)))) < 0.5 * model.field.voxel_size
 
 
 def test_the_depth_step_is_the_images_rounding():

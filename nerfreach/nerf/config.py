@@ -266,8 +266,9 @@ class ExtractConfig:
       are there for.
 
     White quadrotor, seeds 0-4: coverage 1.0 in all, margin needed 0.76-0.94 mm against the
-    rule's 1.6 mm, IoU 0.950-0.952 (the measured points alone: 0.943-0.945; without any of
-    this, coverage 0.9999 in seed 4, a skid end the free-space term eroded by 1.8 mm)."""
+    rule's 1.6 mm, IoU 0.950-0.952 (with the measured points added but no field point left
+    out: 0.943-0.945; without the measured points, coverage 0.9999 in seed 4, a skid end
+    the free-space term eroded by 1.8 mm)."""
     photo_check_min_nodes: int = 64
     """Images without alpha: a region of at least this many photo-consistent grid nodes
     outside the hull is flagged as matter the field may have left out
