@@ -1,4 +1,4 @@
-"""Camera datasets: read a nerfstudio or Blender dataset at a chosen resolution.
+"""Camera datasets: read a nerfstudio, instant-ngp, Blender, COLMAP or LLFF dataset.
 
 :func:`load_dataset` finds the format, picks the resolution (``downscale``, or a cap on the
 longest side) and returns a :class:`CameraDataset`: posed images with their cameras
@@ -9,15 +9,21 @@ pixel centres at integer + 0.5, lens models). The formats live in
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf.formats.base import CameraDataset, default_split, downscaled
+from nerfreach.nerf.formats.base import (
+    CameraDataset,
+    choose_downscale,
+    default_split,
+    downscaled,
+)
 from nerfreach.nerf.formats.blender import blender_resolution, read_blender
+from nerfreach.nerf.formats.colmap import find_colmap_model, read_colmap
+from nerfreach.nerf.formats.llff import read_llff
 from nerfreach.nerf.formats.nerfstudio import (
     DEPTH_UNIT_SCALE_FACTOR,
     NerfstudioWriter,
@@ -44,13 +50,6 @@ DEFAULT_MAX_IMAGE_SIDE = 400
 """The training resolution's default cap on the longest image side, in pixels."""
 
 
-def choose_downscale(width: int, height: int, max_image_side: int | None) -> int:
-    """The smallest integer factor that brings the longest side to at most ``max_image_side``."""
-    if max_image_side is None:
-        return 1
-    return max(1, math.ceil(max(width, height) / int(max_image_side)))
-
-
 def _check_factor(name: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
         raise NerfreachError(f"load_dataset: {name} must be a positive integer, got {value!r}")
@@ -65,29 +64,36 @@ def load_dataset(
     max_image_side: int | None = None,
     prescaled: bool | None = None,
 ) -> CameraDataset:
-    """Reads a nerfstudio dataset (``transforms.json``) or a Blender synthetic dataset.
+    """Reads a dataset in any of the formats :mod:`nerfreach.nerf.formats` holds.
+
+    The format is found from ``path``: a folder with ``transforms.json`` is nerfstudio (or
+    instant-ngp: its ``aabb_scale``, ``scale``, ``offset`` go to ``metadata``); one with
+    ``transforms_train.json`` is Blender; one with a COLMAP model (``sparse/0``,
+    ``colmap/sparse/0``, or the model files themselves) is COLMAP; one with
+    ``poses_bounds.npy`` is LLFF.
 
     Args:
-        path: a nerfstudio ``transforms.json`` or its folder, or a Blender dataset folder
-            (with ``transforms_train.json``, ``transforms_test.json``, ...) or one of its
-            ``transforms_*.json`` files.
-        downscale: an integer factor to shrink the images by (nerfstudio's ``images_N``
-            folders when present, else a box filter); intrinsics follow. None: the
-            smallest factor that satisfies ``max_image_side`` (1 without a cap).
+        path: a dataset folder, or its ``transforms.json``, a Blender ``transforms_*.json``,
+            LLFF's ``poses_bounds.npy``, a COLMAP model folder or one of its files.
+        downscale: an integer factor to shrink the images by (nerfstudio's and LLFF's
+            ``images_N`` folders when present, else a box filter); intrinsics follow. None:
+            the smallest factor that satisfies ``max_image_side`` (1 without a cap).
         include_val: Blender only: also read ``transforms_val.json`` (as held-out views).
         max_image_side: with ``downscale=None``, the cap on the longest side in pixels.
         prescaled: nerfstudio only: True requires the ``images_N`` folder (an error names it
             when missing), False always resamples, None uses it when present.
 
     Returns:
-        The dataset, poses in OpenGL camera axes, in the dataset's own world frame;
-        ``downscale``, ``full_width`` and ``full_height`` say how it relates to the files.
+        The dataset, poses in OpenGL camera axes, in the dataset's own world frame (COLMAP's
+        for COLMAP and LLFF); ``downscale``, ``full_width`` and ``full_height`` say how it
+        relates to the files; ``sparse_points`` where the dataset has them.
 
     Raises:
-        NerfreachError: one line naming the file and field, for a missing transforms file,
-            missing or unreadable images, mismatched image sizes, missing intrinsics,
-            unknown camera models, misplaced distortion coefficients, non-finite or
-            non-rigid poses, bad split keys, or a bad or impossible downscale.
+        NerfreachError: one line naming the file and field, for a missing transforms file
+            or model file, missing or unreadable images, mismatched image sizes, missing
+            intrinsics, unknown camera models, misplaced distortion coefficients, non-finite
+            or non-rigid poses, a pose count that differs from the images, bad split keys,
+            or a bad or impossible downscale.
     """
     path = Path(path)
     if downscale is not None:
@@ -95,6 +101,10 @@ def load_dataset(
     if max_image_side is not None:
         max_image_side = _check_factor("max_image_side", max_image_side)
     kind, target = _locate(path)
+    if kind == "colmap":
+        return read_colmap(target, None, downscale, max_image_side)
+    if kind == "llff":
+        return read_llff(target, downscale, max_image_side)
     if kind == "blender":
         if downscale is None:
             width, height = blender_resolution(target)
@@ -106,15 +116,27 @@ def load_dataset(
     return read_nerfstudio(target, downscale, prescaled)
 
 
+_COLMAP_FILES = tuple(
+    f"{name}.{suffix}" for name in ("cameras", "images", "points3D") for suffix in ("bin", "txt")
+)
+
+
 def _locate(path: Path) -> tuple[str, Path]:
+    """The format of the dataset at ``path`` and the file or folder its reader takes."""
     if path.is_dir():
         if (path / "transforms.json").is_file():
             return "nerfstudio", path / "transforms.json"
         if (path / "transforms_train.json").is_file():
             return "blender", path
+        model = find_colmap_model(path)
+        if model is not None:
+            return "colmap", model
+        if (path / "poses_bounds.npy").is_file():
+            return "llff", path / "poses_bounds.npy"
         raise NerfreachError(
-            f"dataset folder {path} has no transforms.json (nerfstudio) or "
-            "transforms_train.json (Blender)"
+            f"dataset folder {path} has no transforms.json (nerfstudio, instant-ngp), "
+            "transforms_train.json (Blender), sparse/0 or colmap/sparse/0 (COLMAP) or "
+            "poses_bounds.npy (LLFF)"
         )
     if path.is_file():
         if (
@@ -122,5 +144,9 @@ def _locate(path: Path) -> tuple[str, Path]:
             and (path.parent / "transforms_train.json").is_file()
         ):
             return "blender", path.parent
+        if path.name == "poses_bounds.npy":
+            return "llff", path
+        if path.name in _COLMAP_FILES:
+            return "colmap", path.parent
         return "nerfstudio", path
     raise NerfreachError(f"dataset {path} does not exist")

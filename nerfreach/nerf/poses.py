@@ -24,7 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf.cameras import DISTORTION_KEYS
+from nerfreach.nerf.formats.base import IMAGE_SUFFIXES
+from nerfreach.nerf.formats.colmap import (
+    COLMAP_CAMERA_MODELS,
+    OPENGL_FROM_OPENCV,
+    colmap_camera_to_nerfstudio,
+)
 from nerfreach.nerf.formats.nerfstudio import NerfstudioWriter
 
 __all__ = [
@@ -34,49 +39,6 @@ __all__ = [
     "estimate_poses",
     "similarity_alignment",
 ]
-
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
-"""The photo files :func:`estimate_poses` reads (case-insensitive)."""
-
-COLMAP_CAMERA_MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "SIMPLE_PINHOLE": ("PINHOLE", ("f", "cx", "cy")),
-    "PINHOLE": ("PINHOLE", ("fx", "fy", "cx", "cy")),
-    "SIMPLE_RADIAL": ("OPENCV", ("f", "cx", "cy", "k1")),
-    "RADIAL": ("OPENCV", ("f", "cx", "cy", "k1", "k2")),
-    "OPENCV": ("OPENCV", ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2")),
-    "OPENCV_FISHEYE": ("OPENCV_FISHEYE", ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")),
-    "FULL_OPENCV": (
-        "FULL_OPENCV",
-        ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"),
-    ),
-}
-"""COLMAP camera models this module estimates: the nerfstudio model written for each, and
-the order of COLMAP's parameters."""
-
-_OPENGL_FROM_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
-
-
-def colmap_camera_to_nerfstudio(model: str, params) -> dict:
-    """A COLMAP camera as nerfstudio intrinsics: ``fl_x fl_y cx cy``, ``camera_model`` and
-    the 8 distortion coefficients (``distortion``, in ``DISTORTION_KEYS`` order)."""
-    if model not in COLMAP_CAMERA_MODELS:
-        raise NerfreachError(
-            f"poses: COLMAP camera model {model} is not supported; expected one of "
-            f"{', '.join(COLMAP_CAMERA_MODELS)}"
-        )
-    nerfstudio_model, names = COLMAP_CAMERA_MODELS[model]
-    values = dict(zip(names, np.asarray(params, float).tolist(), strict=True))
-    if "f" in values:
-        values["fx"] = values["fy"] = values.pop("f")
-    distortion = np.array([values.get(key, 0.0) for key in DISTORTION_KEYS])
-    return {
-        "fl_x": values["fx"],
-        "fl_y": values["fy"],
-        "cx": values["cx"],
-        "cy": values["cy"],
-        "camera_model": nerfstudio_model,
-        "distortion": distortion,
-    }
 
 
 def similarity_alignment(source: np.ndarray, target: np.ndarray):
@@ -219,8 +181,8 @@ def estimate_poses(
             world_to_camera = np.eye(4)
             world_to_camera[:3] = image.cam_from_world().matrix()
             registered[image.name] = (
-                np.linalg.inv(world_to_camera) @ _OPENGL_FROM_OPENCV,
-                colmap_camera_to_nerfstudio(camera.model.name, camera.params),
+                np.linalg.inv(world_to_camera) @ OPENGL_FROM_OPENCV,
+                colmap_camera_to_nerfstudio(camera.model.name, camera.params, "poses"),
             )
         camera = next(iter(reconstruction.cameras.values()))
         with NerfstudioWriter(out_dir, int(camera.width), int(camera.height)) as writer:

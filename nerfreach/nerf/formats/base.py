@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,9 @@ _ROTATION_TOLERANCE = 1e-3
 
 DEFAULT_TEST_EVERY = 8
 """Without split keys, every 8th view (0, 8, 16, ...) is held out, as in LLFF/Blender practice."""
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+"""The image files a folder of photos holds (case-insensitive)."""
 
 
 @dataclass(kw_only=True)
@@ -45,7 +49,8 @@ class CameraDataset(Cameras):
     ground_truth_mesh: Path | None = None
     """A mesh of the object in the same frame, when the dataset names one."""
     source: Path = Path(".")
-    """The file the dataset was read from (transforms.json or the Blender folder)."""
+    """The file the dataset was read from (transforms.json, the Blender folder, the COLMAP
+    model folder or LLFF's poses_bounds.npy)."""
     downscale: int = 1
     """The factor by which these images are smaller than the dataset's full-resolution files."""
     full_width: int | None = None
@@ -54,6 +59,17 @@ class CameraDataset(Cameras):
     """The height of the full-resolution files (None: ``height``)."""
     has_alpha: bool = True
     """Whether any view carries a real alpha channel or mask (not just opaque pixels)."""
+    sparse_points: np.ndarray | None = None
+    """(M, 3) float64 points of the structure from motion (COLMAP's ``points3D``, or
+    nerfstudio's ``ply_file_path``), in the same world frame as the poses; None when the
+    dataset has none. Free geometry: a depth prior along the views, and the scene's bounds."""
+    sparse_errors: np.ndarray | None = None
+    """(M,) float64 mean reprojection error of each sparse point in pixels (COLMAP's
+    ``error``), when known."""
+    metadata: dict = field(default_factory=dict)
+    """Keys of the dataset file that are recorded, not applied: instant-ngp's
+    ``aabb_scale``, ``scale`` and ``offset``; LLFF's per-view ``near_far`` bounds ((N, 2)
+    depths along the view axis)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -88,6 +104,22 @@ def default_split(count: int) -> tuple[np.ndarray, np.ndarray]:
         return indices, np.zeros(0, np.int64)
     test = indices[indices % DEFAULT_TEST_EVERY == 0]
     return np.setdiff1d(indices, test), test
+
+
+def choose_downscale(width: int, height: int, max_image_side: int | None) -> int:
+    """The smallest integer factor that brings the longest side to at most ``max_image_side``."""
+    if max_image_side is None:
+        return 1
+    return max(1, math.ceil(max(width, height) / int(max_image_side)))
+
+
+def image_files(folder: Path) -> list[Path]:
+    """The images (:data:`IMAGE_SUFFIXES`) directly in ``folder``, sorted by file name."""
+    return sorted(
+        path
+        for path in folder.iterdir()
+        if path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES
+    )
 
 
 # -------------------------------------------------------------------------- field checks
