@@ -4,8 +4,10 @@ Reading follows nerfstudio's ``nerfstudio-data`` parser: intrinsics and the lens
 (``camera_model``, ``k1 k2 k3 k4 p1 p2``; ``k5 k6`` for ``FULL_OPENCV``) at the top level or
 per frame; ``depth_file_path`` and ``mask_path`` per frame; the split from
 ``train_filenames`` / ``val_filenames`` / ``test_filenames``; downscaled copies of the
-images in ``images_N`` (and ``masks_N``, ``depths_N``) folders beside ``images``. Writing
-produces the same layout (16-bit depth in mm with 0 for unknown).
+images in ``images_N`` (and ``masks_N``, ``depths_N``) folders beside ``images``; sparse
+points and instant-ngp's ``aabb_scale``, ``scale``, ``offset`` (recorded, not applied: the
+poses stay in the file's frame) as :mod:`.extras` reads them. Writing produces the same
+layout (16-bit depth in mm with 0 for unknown).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from nerfreach.nerf.formats.base import (
     shrink_image,
     shrink_mask,
 )
+from nerfreach.nerf.formats.extras import nerfstudio_extras
 
 __all__ = [
     "DEPTH_UNIT_SCALE_FACTOR",
@@ -314,6 +317,7 @@ def read_nerfstudio(
         full_width=full_width,
         full_height=full_height,
         has_alpha=any_alpha,
+        **nerfstudio_extras(data, base, source),
     )
 
 
