@@ -333,10 +333,16 @@ def build_parser() -> argparse.ArgumentParser:
     train = subcommands.add_parser(
         "train",
         help="train a radiance field on a dataset (CPU by default)",
-        description="Train a dense-grid radiance field on DATASET (nerfstudio transforms.json "
-        "or a Blender synthetic folder); writes a resumable checkpoint and pictures.",
+        description="Train a dense-grid radiance field on DATASET (nerfstudio or instant-ngp "
+        "transforms.json, a Blender synthetic folder, a COLMAP model (sparse/0, "
+        "colmap/sparse/0 or the model folder, photos in images/), or LLFF poses_bounds.npy); "
+        "writes a resumable checkpoint and pictures.",
     )
-    train.add_argument("dataset", type=Path, help="dataset folder or transforms.json")
+    train.add_argument(
+        "dataset",
+        type=Path,
+        help="dataset folder, transforms.json, poses_bounds.npy or COLMAP model folder",
+    )
     train.add_argument("--out", type=Path, required=True, help="model folder to write")
     train.add_argument("--preset", choices=["fast", "quality"], default="fast")
     train.add_argument("--no-depth", action="store_true", help="ignore depth images (RGB only)")
