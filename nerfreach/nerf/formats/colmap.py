@@ -169,6 +169,17 @@ def read_colmap_points(reconstruction) -> tuple[np.ndarray, np.ndarray]:
     return xyz, errors
 
 
+def _image_size(images, cameras, source: Path) -> tuple[int, int]:
+    """The one image size of the images' cameras."""
+    sizes = {(int(cameras[im.camera_id].width), int(cameras[im.camera_id].height)) for im in images}
+    if len(sizes) > 1:
+        listed = ", ".join(f"{w}x{h}" for w, h in sorted(sizes))
+        raise NerfreachError(
+            f"{source}: the cameras have different image sizes ({listed}); expected one size"
+        )
+    return sizes.pop()
+
+
 def read_colmap(
     model: Path,
     images_dir: Path | None = None,
@@ -202,13 +213,7 @@ def read_colmap(
     if not images:
         raise NerfreachError(f"{source}: the model has no registered images")
     cameras = reconstruction.cameras
-    sizes = {(int(cameras[im.camera_id].width), int(cameras[im.camera_id].height)) for im in images}
-    if len(sizes) > 1:
-        listed = ", ".join(f"{w}x{h}" for w, h in sorted(sizes))
-        raise NerfreachError(
-            f"{source}: the cameras have different image sizes ({listed}); expected one size"
-        )
-    full_width, full_height = sizes.pop()
+    full_width, full_height = _image_size(images, cameras, source)
     if downscale is None:
         downscale = choose_downscale(full_width, full_height, max_image_side)
     check_downscale(full_width, full_height, downscale, source)

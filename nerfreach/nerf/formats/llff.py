@@ -81,6 +81,33 @@ def _prescaled(folder: Path, factor: int, count: int) -> list[Path] | None:
     return files if len(files) == count else None
 
 
+def _hwf(matrix: np.ndarray, size: tuple[int, int], source: Path, index: int, path: Path):
+    """A row's stated width and focal length, checked against the image's ``size``."""
+    stated_height, stated_width, focal = matrix[:, 4]
+    if min(stated_width, stated_height, focal) <= 0:
+        raise NerfreachError(
+            f"{source}: row {index}: hwf {[stated_height, stated_width, focal]} must be "
+            "positive (height, width, focal length in pixels)"
+        )
+    width, height = size
+    if abs(width * stated_height / stated_width - height) > _ASPECT_TOLERANCE_PX:
+        raise NerfreachError(
+            f"{source}: row {index}: hwf says {stated_width:g}x{stated_height:g} pixels but "
+            f"image {path.name} is {width}x{height} (another aspect ratio)"
+        )
+    return stated_width, focal
+
+
+def _camera_to_world(matrix: np.ndarray) -> np.ndarray:
+    """A row's 3x5 ``[down, right, back | centre | hwf]`` as a 4x4 OpenGL camera-to-world
+    (columns right, up = -down, back), as the LLFF loaders reorder it."""
+    down, right, back, centre = (matrix[:, column] for column in range(4))
+    camera_to_world = np.eye(4)
+    camera_to_world[:3, :3] = np.stack([right, -down, back], axis=-1)
+    camera_to_world[:3, 3] = centre
+    return camera_to_world
+
+
 def read_llff(
     source: Path, downscale: int | None = 1, max_image_side: int | None = None
 ) -> CameraDataset:
@@ -120,17 +147,7 @@ def read_llff(
                 f"{source}: image {path} is {width}x{height} pixels, expected "
                 f"{full_width}x{full_height} (mismatched image sizes)"
             )
-        stated_height, stated_width, focal = matrices[index, :, 4]
-        if min(stated_width, stated_height, focal) <= 0:
-            raise NerfreachError(
-                f"{source}: row {index}: hwf {[stated_height, stated_width, focal]} must be "
-                "positive (height, width, focal length in pixels)"
-            )
-        if abs(width * stated_height / stated_width - height) > _ASPECT_TOLERANCE_PX:
-            raise NerfreachError(
-                f"{source}: row {index}: hwf says {stated_width:g}x{stated_height:g} pixels but "
-                f"image {path.name} is {width}x{height} (another aspect ratio)"
-            )
+        stated_width, focal = _hwf(matrices[index], (width, height), source, index, path)
         if copies is None:
             rgba, has_alpha = read_image(path, source, f"images[{index}]")
             rgba = shrink_image(rgba, downscale)
@@ -144,11 +161,7 @@ def read_llff(
         rgbas.append(rgba)
         any_alpha = any_alpha or has_alpha
         intrinsics.append((focal * scaled_width / stated_width, scaled_width, scaled_height))
-        down, right, back, centre = (matrices[index, :, column] for column in range(4))
-        matrix = np.eye(4)
-        matrix[:3, :3] = np.stack([right, -down, back], axis=-1)
-        matrix[:3, 3] = centre
-        poses.append(pose(matrix, source, f"row {index}"))
+        poses.append(pose(_camera_to_world(matrices[index]), source, f"row {index}"))
     focal, scaled_width, scaled_height = np.asarray(intrinsics, dtype=np.float64).T
     height, width = rgbas[0].shape[:2]
     train_indices, test_indices = default_split(count)
