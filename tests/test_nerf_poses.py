@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from nerfreach.errors import NerfreachError
+from nerfreach.nerf.dataset import load_dataset
 from nerfreach.nerf.poses import colmap_camera_to_nerfstudio, estimate_poses, similarity_alignment
 
 
@@ -129,6 +130,14 @@ def test_structure_from_motion_recovers_the_rig_poses(room_photos, tmp_path):
     assert max(angles) <= 1.0, max(angles)
     # The focal length is recovered too (the rig's is known); OPENCV's k1 trades against it.
     assert meta["fl_x"] == pytest.approx(truth["fl_x"], rel=0.03)
+    # The COLMAP model written beside it reads as the same cameras, with its points.
+    written = load_dataset(tmp_path / "posed")
+    model = load_dataset(tmp_path / "posed" / "colmap" / "sparse" / "0")
+    np.testing.assert_allclose(model.camera_to_world, written.camera_to_world, atol=1e-9)
+    np.testing.assert_allclose(model.distortion, written.distortion, atol=1e-12)
+    np.testing.assert_allclose(model.fx, written.fx, atol=1e-9)
+    assert len(model.sparse_points) == summary["points"]
+    np.testing.assert_array_equal(written.sparse_points, model.sparse_points)
     print(
         f"SfM vs rig: position error max {100 * position_error.max():.2f} % of the radius, "
         f"rotation error max {max(angles):.3f} deg, focal {meta['fl_x']:.1f} vs {truth['fl_x']:.1f}"
