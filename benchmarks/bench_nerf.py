@@ -10,7 +10,13 @@ Cases (48 views each, every case in its own process so peak memory is its own):
   coverage 1, PSNR >= 24 dB, <= 5 min);
 - ``mug``: the mug in the room, RGB only, 256x256 (same targets);
 - ``hd``: the quadrotor in the room at 1080x1920 (portrait), trained and extracted with the
-  default caps (train + extract <= 10 min).
+  default caps (train + extract <= 10 min);
+- ``real``: a real capture (``--real-data``, default ``../shared/data/fox`` beside the
+  repository: instant-ngp's ``data/nerf/fox``, 50 phone photos of a fox head on a wall) with
+  the defaults: held-out PSNR >= 22 dB, train + extract <= 10 min, and the hull is the
+  object's, not the room's: at most 0.6 camera radii across, its centre within 0.3 camera
+  radii of the look-at point, nothing flagged missing. Skipped, saying where to get the data,
+  when the folder is absent.
 
 For each case it prints the wall time of train + extract, held-out PSNR, hull IoU, Chamfer
 distance, coverage, the margin and its parts, the crop, facets and peak memory beside the
@@ -72,7 +78,17 @@ CASES = {
         "depth": False,
         "targets": {"iou": 0.85, "psnr": 24.0, "seconds": 600.0},
     },
+    "real": {
+        "object": None,
+        "size": None,
+        "capture": None,
+        "depth": False,
+        "targets": {"psnr": 22.0, "seconds": 600.0, "across_r": 0.6, "offset_r": 0.3},
+    },
 }
+
+REAL_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "fox"
+"""Where the ``real`` case looks for its capture by default."""
 
 
 def _load() -> str:
@@ -105,9 +121,11 @@ def _run_case(
         extracted = extract_object(Path(folder) / "model", Path(folder) / "object")
         total = time.perf_counter() - started
         metrics = json.loads((Path(folder) / "object" / "metrics.json").read_text())
+        hull = json.loads((Path(folder) / "object" / "hull.json").read_text())
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     crop = extracted.get("crop", {})
     return {
+        **_hull_placement(loaded, hull),
         "case": case,
         "seconds": total,
         "train_seconds": train_seconds,
@@ -115,10 +133,10 @@ def _run_case(
         "evaluation_seconds": trained.get("evaluation_seconds", 0.0),
         "resolution": trained.get("held_out_resolution"),
         "psnr": trained["held_out_psnr"],
-        "iou": metrics["iou"],
+        "iou": metrics.get("iou"),
         "exact_hull_iou": metrics.get("exact_hull_iou"),
-        "chamfer_m": metrics["chamfer_m"],
-        "coverage": metrics["coverage"],
+        "chamfer_m": metrics.get("chamfer_m"),
+        "coverage": metrics.get("coverage"),
         "margin_m": extracted["margin_m"],
         "voxel_m": extracted["voxel_m"],
         "depth_spread_m": extracted.get("depth_spread_m", 0.0),
@@ -135,8 +153,27 @@ def _run_case(
         "flags": extracted.get("flags", []),
         "peak_memory_gib": peak_kib / 2**20,
         "iterations": trained["step"],
+        "dataset": str(dataset),
         "downscale": int(loaded.downscale),
         "full_size": [int(loaded.full_width), int(loaded.full_height)],
+    }
+
+
+def _hull_placement(dataset, hull: dict) -> dict:
+    """The hull's size and place in camera radii: its widest extent, and its centre's distance
+    from where the cameras look."""
+    import numpy as np
+
+    from nerfreach.nerf.sampling import look_at_center
+
+    centre = look_at_center(dataset)
+    radius = float(np.median(np.linalg.norm(dataset.camera_to_world[:, :3, 3] - centre, axis=1)))
+    vertices = np.asarray(hull["vertices"], float) / float(hull.get("metres_per_unit") or 1.0)
+    across = float(np.max(np.linalg.norm(vertices[:, None] - vertices[None], axis=-1)))
+    middle = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
+    return {
+        "across_r": across / radius,
+        "offset_r": float(np.linalg.norm(middle - centre)) / radius,
     }
 
 
@@ -165,13 +202,21 @@ def _report(result: dict, load_before: str, load_after: str) -> None:
 
     target = CASES[result["case"]]["targets"]
     spec = CASES[result["case"]]
-    width, height = spec["size"]
+    if spec["size"] is None:
+        what = f"real capture {result['dataset']}"
+    else:
+        width, height = spec["size"]
+        what = (
+            f"{spec['object']}, {width}x{height}, {'RGB-D' if spec['depth'] else 'RGB only'}, "
+            f"{spec['capture'] or 'white'}"
+        )
     print(
-        f"== {result['case']}: {spec['object']}, {width}x{height}, "
-        f"{'RGB-D' if spec['depth'] else 'RGB only'}, {spec['capture'] or 'white'} "
+        f"== {result['case']}: {what} "
         f"({result['iterations']} iterations; load average {load_before} -> {load_after})"
     )
     needed = result["margin_needed_m"]
+    scored = result["iou"] is not None
+    number = lambda value, form: "-" if value is None else format(value, form)  # noqa: E731
     rows = [
         (
             "wall time train + extract",
@@ -187,10 +232,24 @@ def _report(result: dict, load_before: str, load_after: str) -> None:
             "",
         ),
         ("held-out PSNR", f"{result['psnr']:.2f} dB", f">= {target['psnr']:.0f} dB"),
-        ("hull IoU (inflated)", f"{result['iou']:.4f}", f">= {target['iou']:.2f}"),
-        ("hull IoU (before margin)", f"{result['exact_hull_iou']:.4f}", ""),
-        ("Chamfer (symmetric mean)", f"{result['chamfer_m'] * 1000:.2f} mm", ""),
-        ("coverage", f"{result['coverage']:.4f}", "= 1.0"),
+        ("hull IoU (inflated)", number(result["iou"], ".4f"), f">= {target.get('iou', '-')}"),
+        ("hull IoU (before margin)", number(result["exact_hull_iou"], ".4f"), ""),
+        (
+            "Chamfer (symmetric mean)",
+            f"{result['chamfer_m'] * 1000:.2f} mm" if scored else "-",
+            "",
+        ),
+        ("coverage", number(result["coverage"], ".4f"), "= 1.0" if scored else ""),
+        (
+            "hull across / camera radius",
+            f"{result['across_r']:.3f}",
+            f"<= {target['across_r']}" if "across_r" in target else "",
+        ),
+        (
+            "hull centre to look-at / radius",
+            f"{result['offset_r']:.3f}",
+            f"<= {target['offset_r']}" if "offset_r" in target else "",
+        ),
         ("margin (default rule)", f"{result['margin_m'] * 1000:.2f} mm", ""),
         ("  half a voxel", f"{result['voxel_m'] * 500:.2f} mm", ""),
         ("  depth spread", f"{result['depth_spread_m'] * 1000:.2f} mm", ""),
@@ -234,6 +293,12 @@ def main() -> int:
     parser.add_argument(
         "--keep", type=Path, default=None, help="keep each case's model and object in DIR/CASE"
     )
+    parser.add_argument(
+        "--real-data",
+        type=Path,
+        default=REAL_DATA,
+        help=f"the real capture of the `real` case (default {REAL_DATA})",
+    )
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -251,6 +316,14 @@ def main() -> int:
         for case in cases:
             if args.dataset is not None:
                 dataset = args.dataset
+            elif case == "real":
+                dataset = args.real_data
+                if not (dataset / "transforms.json").is_file() and not dataset.is_file():
+                    print(
+                        f"== real: skipped: no capture at {dataset} (get instant-ngp's "
+                        "data/nerf/fox, or give --real-data DIR)"
+                    )
+                    continue
             else:
                 key = json.dumps([CASES[case][k] for k in ("object", "size", "capture")])
                 if key not in captured:

@@ -51,10 +51,14 @@ class BackgroundField(nn.Module):
         resolution: int = 64,
         samples: int = 32,
         far_factor: float = 200.0,
+        start_at_box: bool = False,
     ):
         super().__init__()
         lower = torch.as_tensor(lower, dtype=torch.float32)
         upper = torch.as_tensor(upper, dtype=torch.float32)
+        self.register_buffer("lower", lower)
+        self.register_buffer("upper", upper)
+        self.register_buffer("start_at_box", torch.tensor(bool(start_at_box)))
         self.register_buffer("center", (lower + upper) / 2)
         self.register_buffer("radius", ((upper - lower) / 2).norm().reshape(()))
         self.samples = int(samples)
@@ -88,11 +92,17 @@ class BackgroundField(nn.Module):
         """
         rays = origins.shape[0]
         u_origin = (origins - self.center) / self.radius
-        # leave the unit ball around the box (contracted space is linear inside it)
-        along = -(u_origin * directions).sum(-1)
-        closest = (u_origin + along[:, None] * directions).square().sum(-1)
-        exit_distance = along + (1.0 - closest).clamp_min(0).sqrt()
-        start = exit_distance.clamp_min(along.clamp_min(0)).clamp_min(1e-3)
+        if bool(self.start_at_box):
+            # the scene model: the field's box holds the cameras and everything near; this
+            # grid holds what lies beyond, from where each ray leaves the box
+            _, exit_box = intersect_box(origins, directions, self.lower, self.upper)
+            start = (exit_box / self.radius).clamp_min(1e-3)
+        else:
+            # leave the unit ball around the box (contracted space is linear inside it)
+            along = -(u_origin * directions).sum(-1)
+            closest = (u_origin + along[:, None] * directions).square().sum(-1)
+            exit_distance = along + (1.0 - closest).clamp_min(0).sqrt()
+            start = exit_distance.clamp_min(along.clamp_min(0)).clamp_min(1e-3)
         end = start + self.far_factor
         steps = torch.arange(self.samples + 1, dtype=origins.dtype, device=origins.device)
         fraction = steps / self.samples  # interval edges, uniform in disparity

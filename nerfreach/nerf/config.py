@@ -85,6 +85,10 @@ class LossConfig:
     as in free space."""
     depth_clamp: float = 25.0
     """Clamp of the per-sample squared normalised depth error."""
+    distortion: float = 1e-3
+    """Images without alpha: weight of the distortion of the field's sample weights along
+    each ray (:func:`nerfreach.nerf.losses.distortion`, distances in voxels), which pulls a
+    ray's light onto one surface."""
     total_variation: float = 1e-5
     """Total variation of the density grid (applied every few iterations)."""
     total_variation_every: int = 4
@@ -144,6 +148,12 @@ class TrainerConfig:
     alpha or masks, ``shells`` otherwise (on the room capture with seed 0 and a background
     rate of 0.1: IoU 0.88 and coverage 1.0 against 0.46 and 0.61 with ``grid``; neither is
     reliable across seeds yet)."""
+    scene_box_factor: float = 1.05
+    """``scene``: the field's cube about the look-at point has this many times the largest
+    camera distance as its half side (the cameras and the near scene lie inside it)."""
+    scene_min_views: int = 3
+    """``scene``: a cell of the field may hold matter when at least this many training views
+    see it (fewer views do not constrain it)."""
     background_resolution: int = 96
     """``grid``: nodes per axis of the contracted background grid."""
     background_samples: int = 40

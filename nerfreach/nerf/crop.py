@@ -70,6 +70,11 @@ class CropBox:
     """How the crop was chosen."""
     details: dict = field(default_factory=dict)
     """Figures of the automatic search (matter nodes, plane inliers, component size)."""
+    near: np.ndarray | None = None
+    """(M, 3) points of the object's surface (the scene crop's); with them, only points within
+    ``near_distance`` of one are inside (the rest of a scene's box is its room)."""
+    near_distance: float = 0.0
+    """See ``near``."""
 
     def __post_init__(self) -> None:
         for name in ("center", "rotation", "scale"):
@@ -98,6 +103,13 @@ class CropBox:
         keep = self.in_box(points)
         for *normal, offset in self.planes:
             keep &= np.asarray(points, float) @ np.asarray(normal) >= offset
+        if self.near is not None and keep.any():
+            from scipy.spatial import cKDTree
+
+            distances, _ = cKDTree(self.near).query(
+                np.asarray(points, float)[keep], distance_upper_bound=self.near_distance
+            )
+            keep[np.flatnonzero(keep)[~np.isfinite(distances)]] = False
         return keep
 
     def corners(self) -> np.ndarray:

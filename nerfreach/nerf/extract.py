@@ -327,7 +327,8 @@ def extract_object(
     Returns:
         A summary (paths, point and facet counts, margin, crop, flags, metrics when scored).
     """
-    from nerfreach.nerf.trainer import TrainedModel, load_model
+    from nerfreach.nerf.scene_crop import scene_crop
+    from nerfreach.nerf.trainer import TrainedModel, is_scene_model, load_model
 
     config = config or ExtractConfig()
     metres_per_unit = _check_positive("metres_per_unit", metres_per_unit)
@@ -345,10 +346,17 @@ def extract_object(
     if isinstance(crop, str):
         if crop not in ("auto", "none"):
             raise NerfreachError(f"crop: expected 'auto', 'none' or a CropBox, got {crop!r}")
-        crop = automatic_crop(model, config) if crop == "auto" else None
+        scene = is_scene_model(model)
+        if crop == "none":
+            crop = None
+        elif scene:
+            crop = scene_crop(model, raw.points[raw.surface], raw.views[raw.surface], config)
+        else:
+            crop = automatic_crop(model, config)
     cloud = raw
     if crop is not None:
         cloud = raw.select(crop.contains(raw.points))
+        cloud = dataclasses.replace(cloud, depth_spread_m=cloud.median_spread())
         if len(cloud) < 4:
             raise NerfreachError(
                 f"crop: only {len(cloud)} of {len(raw)} points of {model.model_dir} lie inside "
@@ -392,6 +400,10 @@ def extract_object(
     elif model.images is not None and config.photo_check_min_nodes > 0:
         field = model.field
         lower, upper = field.lower.cpu().numpy(), field.upper.cpu().numpy()
+        if crop is not None and is_scene_model(model):  # the room is matter: search near
+            corners = crop.corners()
+            middle, half = corners.mean(axis=0), np.ptp(corners, axis=0)
+            lower, upper = np.maximum(lower, middle - half), np.minimum(upper, middle + half)
         spacing = config.photo_check_spacing_voxels * voxel
         photos = (model.cameras, model.images, lower, upper, spacing, config, field_matter(field))
     return _hull_and_outputs(

@@ -82,6 +82,36 @@ def free_space(
     return (per_ray * has_target).sum() / has_target.sum().clamp_min(1)
 
 
+def _exclusive_segment_cumsum(values: torch.Tensor, ray_index: torch.Tensor) -> torch.Tensor:
+    """Per sample, the sum of ``values`` over the earlier samples of its own ray (packed
+    samples sorted by ray)."""
+    inclusive = torch.cumsum(values, dim=0)
+    exclusive = inclusive - values
+    first = torch.ones_like(ray_index, dtype=torch.bool)
+    first[1:] = ray_index[1:] != ray_index[:-1]
+    starts = torch.cummax(torch.where(first, torch.arange(len(values)), 0), dim=0).values
+    return exclusive - exclusive[starts]
+
+
+def distortion(output: RenderOutput, samples, voxel_size: float) -> torch.Tensor:
+    """Mean over rays of mip-NeRF 360's distortion of the field's sample weights, with
+    distances in voxels: ``sum_ij w_i w_j |s_i - s_j| + 1/3 sum_i w_i^2 delta_i`` (Barron et
+    al., CVPR 2022, eq. 15). It is small when a ray's light stops at one depth (a surface)
+    and large when it is spread through space: without a silhouette, nothing else keeps a
+    scene's density from filling the space in front of its surfaces. The pairwise sum, for
+    samples in order along each ray, is ``2 sum_i w_i (s_i W_i - S_i)`` with ``W_i`` and
+    ``S_i`` the sums of ``w_j`` and ``w_j s_j`` over the earlier samples ``j``."""
+    if samples.ray_index.numel() == 0:
+        return output.opacity.new_zeros(())
+    weights = output.weights
+    position = samples.distances / voxel_size
+    before = _exclusive_segment_cumsum(weights, samples.ray_index)
+    weighted_before = _exclusive_segment_cumsum(weights * position, samples.ray_index)
+    pairwise = 2.0 * weights * (position * before - weighted_before)
+    uniform = weights.square() * (samples.step / voxel_size) / 3.0
+    return (pairwise + uniform).sum() / output.opacity.shape[0]
+
+
 def total_variation(density: torch.Tensor) -> torch.Tensor:
     """Mean squared difference of neighbouring cells of a (1, 1, X, Y, Z) grid."""
     grid = density[0, 0]
@@ -117,6 +147,9 @@ def training_loss(
             output, samples, batch, field.voxel_size, config.free_space_margin
         )
         total = total + config.free_space * parts["free_space"]
+    if config.distortion > 0 and batch.alpha is None:
+        parts["distortion"] = distortion(output, samples, field.voxel_size)
+        total = total + config.distortion * parts["distortion"]
     if config.total_variation > 0 and step % config.total_variation_every == 0:
         parts["tv"] = total_variation(field.density)
         total = total + config.total_variation * parts["tv"]

@@ -48,19 +48,47 @@ class PointCloud:
     measured_free_space_points: int = 0
     """Expected-depth points left out because the captured depth of their own pixel lies
     more than half a voxel beyond them (they sit in space the sensor saw through)."""
+    spreads: np.ndarray | None = None
+    """(K,) per point: the standard deviation of its ray's termination distance (0 for
+    grid nodes), so that the spread can be taken over the points a crop keeps."""
+    views: np.ndarray | None = None
+    """(K,) per point: the training view whose ray it lies on (-1 for grid nodes)."""
+
+    @property
+    def surface(self) -> np.ndarray | None:
+        """(K,) bool per point: an expected-depth point (a surface a view sees), not a
+        density-grid node."""
+        return None if self.views is None else self.views >= 0
 
     def __len__(self) -> int:
         return int(len(self.points))
 
     def select(self, keep: np.ndarray) -> PointCloud:
         """The points where ``keep`` (a (K,) bool mask) is set."""
-        colours = None if self.colours is None else self.colours[keep]
-        return replace(self, points=self.points[keep], colours=colours)
+        pick = lambda values: None if values is None else values[keep]  # noqa: E731
+        return replace(
+            self,
+            points=self.points[keep],
+            colours=pick(self.colours),
+            spreads=pick(self.spreads),
+            views=pick(self.views),
+        )
+
+    def median_spread(self) -> float:
+        """The median termination spread of the expected-depth points among these (the
+        recorded ``depth_spread_m`` when the points carry no spreads)."""
+        if self.spreads is None or self.surface is None or not self.surface.any():
+            return self.depth_spread_m
+        return float(np.median(self.spreads[self.surface]))
 
     def scaled(self, factor: float) -> PointCloud:
         """Positions multiplied by ``factor`` (a change of units)."""
+        spreads = None if self.spreads is None else self.spreads * factor
         return replace(
-            self, points=self.points * factor, depth_spread_m=self.depth_spread_m * factor
+            self,
+            points=self.points * factor,
+            depth_spread_m=self.depth_spread_m * factor,
+            spreads=spreads,
         )
 
 
@@ -115,7 +143,7 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
     field, trainer_config = model.field, model.config
     device = field.lower.device
     background = torch.tensor(trainer_config.background, dtype=torch.float32, device=device)
-    points, colours, spreads = [], [], []
+    points, colours, spreads, view_of_point = [], [], [], []
     cameras = model.cameras
     views = depth_views(len(cameras.fx), config)
     pixels = cameras.width * cameras.height
@@ -154,9 +182,12 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
                         output.weights * offset.square(), samples.ray_index, keep.numel()
                     ) / output.opacity.clamp_min(1e-6)
                     spreads.append(variance[keep].clamp_min(0).sqrt().cpu().numpy())
+                else:
+                    spreads.append(np.zeros(int(keep.sum()), np.float32))
                 distance = output.distance
                 hit = origins[chunk][keep] + directions[chunk][keep] * distance[keep, None]
                 points.append(hit.cpu().numpy())
+                view_of_point.append(np.full(len(points[-1]), int(index)))
                 colours.append(output.rgb[keep].clamp(0, 1).cpu().numpy())
     if config.use_grid_points and not measured:
         nodes, opacity = field.density_nodes()
@@ -166,6 +197,8 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
             points.append(dense.numpy())
             colours.append(field_colours(field, dense.numpy()))
     spread = float(np.median(np.concatenate(spreads))) if spreads else 0.0
+    per_point = [*spreads, np.zeros(grid_points, np.float32)]
+    view_of_point.append(np.full(grid_points, -1))
     rendered = len(views) if config.use_depth_points else 0
     counts = {"grid_points": grid_points, "measured_free_space_points": free_space}
     if not points:
@@ -178,6 +211,8 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
         raw_points=len(cloud),
         rendered_views=rendered,
         pixel_stride=stride,
+        spreads=np.concatenate(per_point).astype(np.float64),
+        views=np.concatenate(view_of_point).astype(np.int64),
         **counts,
     )
 
@@ -281,6 +316,9 @@ def clean_point_cloud(
         points=np.asarray(o3d_cloud.points),
         colours=colours,
         raw_points=cloud.raw_points or len(cloud),
+        depth_spread_m=cloud.median_spread(),
+        spreads=None,
+        views=None,
     )
 
 

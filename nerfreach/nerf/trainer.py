@@ -55,7 +55,7 @@ from nerfreach.nerf.sampling import (
 )
 
 CHECKPOINT_NAME = "checkpoint.pt"
-CHECKPOINT_FORMAT = "nerfreach-checkpoint-3"
+CHECKPOINT_FORMAT = "nerfreach-checkpoint-4"
 """Checkpoints hold tensors and one JSON string (``meta``) and load with ``weights_only``."""
 
 
@@ -99,6 +99,13 @@ class TrainedModel:
     """The scale of the dataset's units, when training was told it."""
     held_out_psnr: float | None = None
     """The held-out PSNR measured after training (None before the evaluation)."""
+
+
+def is_scene_model(model: TrainedModel) -> bool:
+    """Whether ``model`` is a scene model: its field holds the room near the object too (a
+    wall, a table), the contracted grid only what lies beyond its box."""
+    background = model.background
+    return isinstance(background, BackgroundField) and bool(background.start_at_box)
 
 
 def read_checkpoint(path: Path) -> tuple[dict, dict]:
@@ -148,7 +155,16 @@ def _make_background(
     camera_radius: float = 1.0,
 ) -> BackgroundField | ShellBackground:
     """The background model ``kind`` (``grid`` or ``shells``) around the field's box."""
-    if kind == "shells":
+    if kind == "scene":
+        background: nn.Module = BackgroundField(
+            field.lower.cpu(),
+            field.upper.cpu(),
+            resolution=config.background_resolution,
+            samples=config.background_samples,
+            far_factor=config.background_far,
+            start_at_box=True,
+        )
+    elif kind == "shells":
         background: nn.Module = ShellBackground(
             field.lower.cpu(),
             field.upper.cpu(),
@@ -279,6 +295,23 @@ def _visible_region(dataset, views: np.ndarray, config: TrainerConfig):
     mask_shape = grid_shape_for(lower, upper, config.field.num_voxels_final // 8)
     centres = cell_centres(lower, upper, mask_shape)
     occupancy = in_enough_frusta(dataset, centres, fraction, views).reshape(mask_shape)
+    return lower, upper, occupancy
+
+
+def _scene_region(dataset, views: np.ndarray, config: TrainerConfig):
+    """Scene box and occupancy for the scene model: a cube about the look-at point that holds
+    every camera (so the near scene, a wall or a table the object stands on, lies inside the
+    field), its cells occupied where at least ``config.scene_min_views`` views see them."""
+    centre = look_at_center(dataset)
+    reach = np.linalg.norm(dataset.camera_to_world[views, :3, 3] - centre, axis=1).max()
+    half = float(config.scene_box_factor * reach)
+    lower, upper = centre - half, centre + half
+    mask_shape = grid_shape_for(lower, upper, config.field.num_voxels_final // 8)
+    centres = cell_centres(lower, upper, mask_shape)
+    fraction = min(1.0, config.scene_min_views / max(1, len(views)))
+    occupancy = in_enough_frusta(dataset, centres, fraction, views).reshape(mask_shape)
+    if not occupancy.any():
+        raise NerfreachError(f"dataset {dataset.source}: the views share no common region")
     return lower, upper, occupancy
 
 
@@ -426,9 +459,9 @@ def train_model(
         raise NerfreachError(
             f"edge_ray_fraction: expected a fraction in [0, 1], got {config.edge_ray_fraction}"
         )
-    if config.background_model not in ("auto", "colour", "grid", "shells"):
+    if config.background_model not in ("auto", "colour", "scene", "grid", "shells"):
         raise NerfreachError(
-            "background_model: expected 'auto', 'colour', 'grid' or 'shells',"
+            "background_model: expected 'auto', 'colour', 'scene', 'grid' or 'shells',"
             f" got {config.background_model!r}"
         )
     dataset = _load_dataset_argument(dataset)
@@ -440,7 +473,7 @@ def train_model(
     alpha = has_alpha(dataset.images[train_views])
     model_kind = config.background_model
     if model_kind == "auto":
-        model_kind = "colour" if alpha else "shells"
+        model_kind = "colour" if alpha else "scene"
     if preset_schedule and not alpha and config.unbounded_iteration_factor != 1.0:
         config = config.scaled_schedule(config.unbounded_iteration_factor)
         print(
@@ -476,6 +509,8 @@ def train_model(
             lower, upper = bounds.lower, bounds.upper
             mask_shape = grid_shape_for(lower, upper, config.field.num_voxels_final // 8)
             carved = carve_occupancy(dataset, train_views, lower, upper, mask_shape)
+        elif model_kind == "scene":
+            lower, upper, carved = _scene_region(dataset, train_views, config)
         else:
             lower, upper, carved = _visible_region(dataset, train_views, config)
         field = VoxelRadianceField(lower, upper, config.field)
@@ -667,9 +702,7 @@ def train_model(
         "preset": preset,
         "use_depth": has_depth,
         "has_alpha": alpha,
-        "background_model": {BackgroundField: "grid", ShellBackground: "shells"}.get(
-            type(background), "colour"
-        ),
+        "background_model": model_kind,
         "device": str(torch_device),
         "seed": seed,
         "held_out_psnr": held_out_psnr,
