@@ -16,6 +16,10 @@ from nerfreach.errors import NerfreachError
 
 DEFAULT_MAX_IMAGE_SIDE = 400
 """``train``'s default cap on the longest image side (``nerfreach.nerf.dataset`` has the same)."""
+DEFAULT_K_SIGMA = 3.0
+"""``hull``'s default k of a splat's k-sigma ellipsoids (``SplatSettings`` has the same)."""
+DEFAULT_MIN_OPACITY = 0.05
+"""``hull``'s default opacity threshold for splats (``SplatSettings`` has the same)."""
 
 
 def _positive_int(text: str) -> int:
@@ -181,19 +185,39 @@ def _run_extract(args: argparse.Namespace) -> int:
 
 
 def _run_hull(args: argparse.Namespace) -> int:
-    from nerfreach.nerf.extract import hull_from_point_cloud
+    from nerfreach.nerf.extract import hull_from_point_cloud, hull_from_splats
+    from nerfreach.nerf.splats import SplatSettings, is_splat_ply
 
     crop = _crop_argument(args.crop)
-    summary = hull_from_point_cloud(
-        args.points,
-        args.out,
-        margin=args.margin if args.margin is not None else 0.0,
-        max_facets=args.max_facets,
-        ground_truth=args.ground_truth,
-        crop=None if isinstance(crop, str) else crop,
-        metres_per_unit=args.metres_per_unit,
-        known_size=args.known_size,
-    )
+    common = {
+        "margin": args.margin if args.margin is not None else 0.0,
+        "max_facets": args.max_facets,
+        "ground_truth": args.ground_truth,
+        "metres_per_unit": args.metres_per_unit,
+        "known_size": args.known_size,
+        "dataparser_transforms": args.dataparser_transforms,
+    }
+    if is_splat_ply(args.points):
+        settings = SplatSettings(
+            k_sigma=DEFAULT_K_SIGMA if args.k_sigma is None else args.k_sigma,
+            min_opacity=DEFAULT_MIN_OPACITY if args.min_opacity is None else args.min_opacity,
+        )
+        summary = hull_from_splats(args.points, args.out, settings=settings, crop=crop, **common)
+        counts = summary["splats"]
+        print(
+            f"{counts['gaussians']} Gaussians: {counts['not_finite']} not finite, "
+            f"{counts['dropped_opacity']} below opacity {settings.min_opacity:g}, "
+            f"{counts['dropped_crop']} outside the crop, {counts['kept']} kept"
+        )
+    else:
+        for option, value in (("--k-sigma", args.k_sigma), ("--min-opacity", args.min_opacity)):
+            if value is not None:
+                raise NerfreachError(
+                    f"{option}: {args.points} is a point cloud (its vertices have no opacity, "
+                    "scale_* or rot_*); the option applies to Gaussian-splat PLYs"
+                )
+        crop = None if isinstance(crop, str) else crop
+        summary = hull_from_point_cloud(args.points, args.out, crop=crop, **common)
     _print_summary(summary)
     return _strict_status(args, summary)
 
@@ -243,6 +267,37 @@ def _print_summary(summary: object) -> None:
             if isinstance(value, float):
                 value = f"{value:.4g}"
             print(f"{key}: {value}")
+
+
+def _add_splat_arguments(hull: argparse.ArgumentParser) -> None:
+    """``hull``'s options for Gaussian-splat PLYs (3DGS, splatfacto, gsplat exports)."""
+    hull.add_argument(
+        "--k-sigma",
+        type=float,
+        default=None,
+        metavar="K",
+        help="splat PLY: cover each Gaussian out to its K-sigma ellipsoid "
+        f"(default {DEFAULT_K_SIGMA:g}, what 3DGS renderers draw)",
+    )
+    hull.add_argument(
+        "--min-opacity",
+        type=float,
+        default=None,
+        metavar="P",
+        help="splat PLY: drop Gaussians whose opacity (sigmoid of the PLY's logit) is below P "
+        f"as floaters (default {DEFAULT_MIN_OPACITY:g}; lower is more conservative). "
+        "--crop drops those whose mean is outside the box; --crop auto keeps the largest "
+        "connected cluster of the means",
+    )
+    hull.add_argument(
+        "--dataparser-transforms",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="nerfstudio's dataparser_transforms.json: the PLY is in its normalised frame "
+        "(splatfacto's, ns-export's); map it back to the dataset's frame and units "
+        "(x = T^-1 (x' / scale)) before the crop",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -389,8 +444,9 @@ def build_parser() -> argparse.ArgumentParser:
         (
             "hull",
             "points",
-            "point cloud PLY",
-            "convex hull of a point cloud PLY (e.g. from ns-export pointcloud)",
+            "point cloud or Gaussian-splat PLY",
+            "convex hull of a point cloud PLY (e.g. from ns-export pointcloud) or of a "
+            "Gaussian-splat PLY (3DGS, ns-export gaussian-splat), detected from its properties",
         ),
     ):
         sub = subcommands.add_parser(name, help=help_text, description=help_text + ".")
@@ -433,6 +489,8 @@ def build_parser() -> argparse.ArgumentParser:
             help="exit 1 when the result is flagged (failed model, crop cuts the object, "
             "matter the views agree on lay outside the field's hull, coverage below 1)",
         )
+        if name == "hull":
+            _add_splat_arguments(sub)
         sub.set_defaults(run=_run_extract if name == "extract" else _run_hull)
 
     simulate = subcommands.add_parser(

@@ -1,9 +1,10 @@
-"""From a trained field (or a point-cloud PLY) to a safe, inflated convex hull of the object.
+"""From a trained field (or a point-cloud or splat PLY) to a safe convex hull of the object.
 
 The cloud (:mod:`nerfreach.nerf.point_cloud`) is cropped to the object
 (:mod:`nerfreach.nerf.crop`), cleaned with open3d, put in metres (``metres_per_unit``, or
 ``known_size`` of the object), hulled (:class:`nerfreach.geometry.Polytope`), optionally
 reduced to a facet budget (:func:`nerfreach.geometry.simplify`) and inflated by a margin.
+A splat's hull holds its Gaussians' ellipsoids instead (:mod:`nerfreach.nerf.splats`).
 
 The object folder (its reader is :mod:`nerfreach.nerf.object_folder`):
 ``point_cloud.ply``, ``hull.obj``, ``hull.json`` (``A``, ``b``, ``vertices``, ``margin``,
@@ -52,6 +53,14 @@ from nerfreach.nerf.point_cloud import (
 )
 from nerfreach.nerf.quality import hull_metrics, load_ground_truth
 from nerfreach.nerf.silhouette import silhouette_margin
+from nerfreach.nerf.splats import (
+    SplatSettings,
+    largest_cluster,
+    read_dataparser_transforms,
+    read_splat_ply,
+    splat_polytope,
+    to_dataset_frame,
+)
 
 __all__ = [
     "CLOUD_NAME",
@@ -59,6 +68,7 @@ __all__ = [
     "ObjectFolder",
     "extract_object",
     "hull_from_point_cloud",
+    "hull_from_splats",
     "load_object_folder",
     "load_object_polytope",
     "read_ply",
@@ -97,10 +107,12 @@ def _hull_and_outputs(
     metres_per_unit: float = 1.0,
     flags: list[str] | None = None,
     photos: tuple | None = None,
+    polytope: Polytope | None = None,
 ) -> dict:
     """Hull, margin, files and checks of a cloud already in metres (the crop in model units;
     ``photos``: the photo-consistency check's cameras, images, box corners, node spacing
-    (model units) and :class:`ExtractConfig`)."""
+    (model units) and :class:`ExtractConfig`; ``polytope``: the hull before the margin, when
+    it is not the cloud's)."""
     import trimesh
 
     from nerfreach.nerf import figures
@@ -112,7 +124,7 @@ def _hull_and_outputs(
     if margin is not None and (not np.isfinite(margin) or margin < 0):
         raise NerfreachError(f"margin: expected a finite value >= 0, got {margin}")
     out.mkdir(parents=True, exist_ok=True)
-    polytope = _polytope(points, max_facets)
+    polytope = _polytope(points, max_facets) if polytope is None else polytope
     check = silhouette_margin(polytope, *silhouettes) if silhouettes is not None else None
     if margin is None:  # the default rule, grown until the silhouettes are covered
         margin = max(minimum_margin, check["margin_m"] if check else 0.0)
@@ -200,7 +212,7 @@ def _hull_and_outputs(
     }
     metrics: dict = {
         key: summary[key]
-        for key in ("metres_per_unit", "crop", "margin_m", "facets")
+        for key in ("metres_per_unit", "crop", "margin_m", "facets", "splats")
         if key in summary
     }
     if ground_truth is not None:
@@ -436,6 +448,7 @@ def hull_from_point_cloud(
     crop: CropBox | None = None,
     metres_per_unit: float | None = None,
     known_size: float | None = None,
+    dataparser_transforms=None,
 ) -> dict:
     """The same outputs as :func:`extract_object` from a point-cloud PLY (e.g. ``ns-export``).
 
@@ -450,6 +463,8 @@ def hull_from_point_cloud(
         crop: keep only the points inside this box (the cloud's units).
         metres_per_unit: scale of the cloud's units.
         known_size: the object's longest side in metres (sets the scale instead).
+        dataparser_transforms: nerfstudio's ``dataparser_transforms.json``: the points are in
+            its normalised frame and are mapped back to the dataset's (before the crop).
     """
     config = config or ExtractConfig()
     metres_per_unit = _check_positive("metres_per_unit", metres_per_unit)
@@ -464,6 +479,9 @@ def hull_from_point_cloud(
     if len(cloud) < 4:
         raise NerfreachError(f"point cloud {source}: needs at least 4 points, got {len(cloud)}")
     raw = len(cloud)
+    if dataparser_transforms is not None:
+        rotation, translation, factor = read_dataparser_transforms(dataparser_transforms)
+        cloud = dataclasses.replace(cloud, points=(cloud.points / factor - translation) @ rotation)
     if crop is not None:
         cloud = cloud.select(crop.contains(cloud.points))
     if clean:
@@ -479,4 +497,96 @@ def hull_from_point_cloud(
         extra={"raw_points": raw, "scale_source": scale_source},
         crop=crop,
         metres_per_unit=scale,
+    )
+
+
+def hull_from_splats(
+    path,
+    out,
+    margin: float = 0.0,
+    max_facets: int | None = None,
+    ground_truth=None,
+    settings: SplatSettings | None = None,
+    crop: CropBox | str | None = None,
+    dataparser_transforms=None,
+    metres_per_unit: float | None = None,
+    known_size: float | None = None,
+) -> dict:
+    """The object folder of a Gaussian-splat PLY: a hull holding every kept Gaussian's
+    k-sigma ellipsoid (:func:`nerfreach.nerf.splats.splat_polytope`).
+
+    Gaussians are dropped, in this order, when not finite, when their opacity is below
+    ``settings.min_opacity``, and when their mean lies outside the crop (taken in the
+    dataset's frame, after ``dataparser_transforms``); the counts are ``splats`` in the
+    summary and ``metrics.json``. ``point_cloud.ply`` holds the kept means.
+
+    Args:
+        path: the splat PLY.
+        out: the object folder.
+        margin: inflation in metres beyond the ellipsoids (default 0).
+        max_facets: facet budget K (None: one facet per useful direction).
+        ground_truth: a mesh to score against.
+        settings: ``k_sigma``, ``min_opacity`` and the direction sets.
+        crop: a :class:`CropBox`, ``"auto"`` (the largest connected cluster of the means,
+            :func:`nerfreach.nerf.splats.largest_cluster`), ``"none"`` or None.
+        dataparser_transforms: nerfstudio's ``dataparser_transforms.json``: the PLY is in its
+            normalised frame (splatfacto's) and is mapped back to the dataset's frame and units.
+        metres_per_unit: scale of the dataset's units.
+        known_size: the object's longest side in metres (sets the scale instead).
+    """
+    settings = settings or SplatSettings()
+    metres_per_unit = _check_positive("metres_per_unit", metres_per_unit)
+    known_size = _check_positive("known_size", known_size)
+    _check_positive("k_sigma", settings.k_sigma)
+    if not 0.0 <= settings.min_opacity <= 1.0:
+        raise NerfreachError(f"min_opacity: expected a value in [0, 1], got {settings.min_opacity}")
+    gaussians, not_finite = read_splat_ply(path)
+    total = len(gaussians) + not_finite
+    if dataparser_transforms is not None:
+        gaussians = to_dataset_frame(gaussians, *read_dataparser_transforms(dataparser_transforms))
+    opaque = gaussians.select(gaussians.opacities >= settings.min_opacity)
+    extra: dict = {"raw_points": total}
+    if isinstance(crop, CropBox):
+        kept = opaque.select(crop.contains(opaque.means))
+    elif crop == "auto":
+        keep, cell = largest_cluster(opaque.means, settings.cluster_spacing)
+        kept = opaque.select(keep)
+        extra["crop"] = {
+            "method": f"auto: the largest connected cluster of the means (cell {cell:.4g})"
+        }
+        crop = None
+    elif crop in (None, "none"):
+        kept, crop = opaque, None
+    else:
+        raise NerfreachError(f"crop: expected 'auto', 'none' or a CropBox, got {crop!r}")
+    extra["splats"] = {
+        "gaussians": total,
+        "not_finite": not_finite,
+        "dropped_opacity": len(gaussians) - len(opaque),
+        "dropped_crop": len(opaque) - len(kept),
+        "kept": len(kept),
+        "k_sigma": float(settings.k_sigma),
+        "min_opacity": float(settings.min_opacity),
+        "dataparser_transforms": None
+        if dataparser_transforms is None
+        else str(dataparser_transforms),
+    }
+    if len(kept) < 4:
+        raise NerfreachError(
+            f"splat PLY {path}: {len(kept)} of {total} Gaussians kept (opacity >= "
+            f"{settings.min_opacity}, mean inside the crop); expected at least 4"
+        )
+    cloud = PointCloud(points=kept.means, colours=kept.colours, raw_points=total)
+    scale, extra["scale_source"] = _units(cloud, metres_per_unit, known_size, None)
+    return _hull_and_outputs(
+        cloud.scaled(scale),
+        Path(out),
+        float(margin),
+        max_facets,
+        ground_truth,
+        str(path),
+        extra=extra,
+        crop=crop,
+        metres_per_unit=scale,
+        polytope=splat_polytope(kept.scaled(scale), settings, max_facets),
     )
