@@ -169,10 +169,10 @@ def read_splat_ply(path) -> tuple[Gaussians, int]:
     try:
         with open(path, "rb") as stream:
             loaded = trimesh.exchange.ply.load_ply(stream, prefer_color="vertex")
-        vertices = loaded["metadata"]["_ply_raw"]["vertex"]["data"]
-    except Exception as error:
+        element = loaded["metadata"]["_ply_raw"]["vertex"]
+        vertices, names = element["data"], tuple(element["properties"])  # binary: a record
+    except Exception as error:  # array; ASCII: a dict of columns
         raise NerfreachError(f"splat PLY {path}: unreadable ({error})") from None
-    names = vertices.dtype.names or ()
     missing = [name for name in ("x", "y", "z", *SPLAT_PROPERTIES) if name not in names]
     if missing:
         raise NerfreachError(
@@ -181,10 +181,10 @@ def read_splat_ply(path) -> tuple[Gaussians, int]:
         )
 
     def columns(*keys: str) -> np.ndarray:
-        return np.stack([np.asarray(vertices[key], np.float64) for key in keys], axis=1)
+        return np.stack([np.asarray(vertices[key], np.float64).reshape(-1) for key in keys], 1)
 
     means = columns("x", "y", "z")
-    logit = np.asarray(vertices["opacity"], np.float64)
+    logit = columns("opacity")[:, 0]
     log_scales = columns("scale_0", "scale_1", "scale_2")
     quaternions = columns("rot_0", "rot_1", "rot_2", "rot_3")
     finite = np.isfinite(np.hstack([means, logit[:, None], log_scales, quaternions])).all(axis=1)
