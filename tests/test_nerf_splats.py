@@ -129,6 +129,18 @@ def test_supports_match_brute_force_over_the_ellipsoids():
     assert np.allclose(brute, supports, rtol=0, atol=2e-3)  # sampled maxima, 0.6 m needles
 
 
+def test_pruned_supports_equal_every_gaussians_supports(quadrotor):
+    """The pruning (inner polytope, bounding balls) leaves out no Gaussian that sets one."""
+    _, _, gaussians = quadrotor
+    directions = Rotation.random(300, random_state=2).apply([0.0, 0.0, 1.0])
+    local = np.einsum("nji,mj->nmi", gaussians.rotations, directions)  # R^T a, every pair
+    every = gaussians.means @ directions.T + 3.0 * np.linalg.norm(
+        local * gaussians.scales[:, None, :], axis=2
+    )
+    assert np.allclose(ellipsoid_supports(gaussians, directions, 3.0), every.max(axis=0),
+                       rtol=0, atol=1e-15)  # fmt: skip
+
+
 def test_the_hull_holds_needles_and_a_transposed_rotation_would_not():
     """Fails if the support used diag(s) R a instead of diag(s) R^T a: the same Gaussians
     with transposed rotations give a hull that misses points of the true ellipsoids."""

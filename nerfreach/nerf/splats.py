@@ -287,32 +287,58 @@ def to_normalised_frame(gaussians: Gaussians, rotation, translation, scale: floa
 # ------------------------------------------------------------------------------ the hull
 
 
+def _deep_inside(means: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(N,) bool: the ball of ``radii`` around each mean lies inside the hull ``I`` of the
+    extreme means along 26 directions (Akl-Toussaint's inner polytope).
+
+    Such a Gaussian never sets a support: along any ``a``, ``a . mu + k max s <= h_I(a) +
+    k min_j min s_j <= max_j (a . mu_j + k min s_j)``, which another Gaussian reaches.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    from nerfreach.geometry.hull import extreme_point_indices
+
+    if len(means) < 64:
+        return np.zeros(len(means), bool)
+    try:
+        inner = ConvexHull(means[extreme_point_indices(means)])
+    except (QhullError, ValueError):  # flat or too few extremes: keep them all
+        return np.zeros(len(means), bool)
+    normals, offsets = inner.equations[:, :3], inner.equations[:, 3]  # unit normals
+    scale = float(np.ptp(means, axis=0).max())
+    return (means @ normals.T + offsets).max(axis=1) + radii < -1e-12 * scale
+
+
 def ellipsoid_supports(
     gaussians: Gaussians, directions: np.ndarray, k_sigma: float, chunk: int = 4096
 ) -> np.ndarray:
     """``max_i a . mu_i + k |diag(s_i) R_i^T a|`` for each row ``a`` of ``directions``.
 
-    Exact: a Gaussian is evaluated only where its bounding ball (radius ``k max s``) reaches
-    the largest inscribed-ball support (radius ``k min s``) of any Gaussian, since elsewhere
-    its own support is below that of another.
+    Exact: a Gaussian is evaluated along a direction only where its bounding ball (radius
+    ``k max s``) reaches the largest inscribed-ball support (radius ``k min s``) of any
+    Gaussian there, since elsewhere its own support is below another's. Before that, the
+    Gaussians whose ball shrunk by the smallest inscribed radius lies inside an inner polytope
+    of the means (:func:`_deep_inside`) are left out: along every direction their support is
+    at most another's.
     """
     directions = np.asarray(directions, np.float64)
-    means, scales = gaussians.means, gaussians.scales
+    outer = k_sigma * gaussians.scales.max(axis=1)
+    inner = k_sigma * gaussians.scales.min(axis=1)
+    gaussians = gaussians.select(~_deep_inside(gaussians.means, outer - inner.min()))
+    means, scales, rotations = gaussians.means, gaussians.scales, gaussians.rotations
     outer, inner = k_sigma * scales.max(axis=1), k_sigma * scales.min(axis=1)
     spans = [slice(start, start + chunk) for start in range(0, len(means), chunk)]
     lower = np.full(len(directions), -np.inf)
     for span in spans:
         lower = np.maximum(lower, (means[span] @ directions.T + inner[span, None]).max(axis=0))
-    reach = np.concatenate(
-        [(means[span] @ directions.T + outer[span, None] >= lower).any(axis=1) for span in spans]
-    )
-    candidates = np.flatnonzero(reach)
     supports = np.full(len(directions), -np.inf)
-    for start in range(0, len(candidates), max(1, chunk // 8)):
-        index = candidates[start : start + max(1, chunk // 8)]
-        local = np.einsum("nji,mj->nmi", gaussians.rotations[index], directions)  # R^T a
-        extent = k_sigma * np.linalg.norm(local * scales[index, None, :], axis=2)
-        supports = np.maximum(supports, (means[index] @ directions.T + extent).max(axis=0))
+    for span in spans:
+        centre = means[span] @ directions.T
+        rows, cols = np.nonzero(centre + outer[span, None] >= lower)
+        rows_global = rows + span.start
+        local = np.einsum("pji,pj->pi", rotations[rows_global], directions[cols])  # R^T a
+        extent = k_sigma * np.linalg.norm(local * scales[rows_global], axis=1)
+        np.maximum.at(supports, cols, centre[rows, cols] + extent)
     return supports
 
 
