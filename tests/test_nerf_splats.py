@@ -246,6 +246,21 @@ def test_the_dataparser_transform_round_trips(quadrotor, tmp_path):
     assert intersection_over_union(hull, reference) > 0.999
 
 
+def test_a_point_cloud_in_the_normalised_frame_is_mapped_back_too(tmp_path):
+    from nerfreach.nerf.point_cloud import write_ply
+
+    corners = np.array(np.meshgrid([0, 1], [0, 2], [0, 3], indexing="ij")).reshape(3, -1).T
+    rotation, translation, scale = Rotation.from_rotvec([0.4, -1.0, 0.2]), np.ones(3), 0.25
+    write_ply(tmp_path / "cloud.ply", scale * (rotation.apply(corners) + translation))
+    transform = np.hstack([rotation.as_matrix(), translation[:, None]]).tolist()
+    path = tmp_path / "dataparser_transforms.json"
+    path.write_text(json.dumps({"transform": transform, "scale": scale}))
+    args = ["hull", str(tmp_path / "cloud.ply"), "--out", str(tmp_path / "object")]
+    assert main([*args, "--dataparser-transforms", str(path)]) == 0
+    hull = load_object_polytope(tmp_path / "object")
+    assert hull.volume() == pytest.approx(6.0, rel=1e-5) and hull.contains(corners, tol=1e-5).all()
+
+
 def test_bad_inputs_are_one_line_errors_naming_the_file(tmp_path, capsys):
     gaussians = splats_on_mesh(quadrotor_mesh(), 50, seed=2)
     write_splat_ply(tmp_path / "good.ply", gaussians)
