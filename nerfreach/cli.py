@@ -277,7 +277,8 @@ def _add_splat_arguments(hull: argparse.ArgumentParser) -> None:
         default=None,
         metavar="K",
         help="splat PLY: cover each Gaussian out to its K-sigma ellipsoid "
-        f"(default {DEFAULT_K_SIGMA:g}, what 3DGS renderers draw)",
+        f"(default {DEFAULT_K_SIGMA:g}, the 3DGS rasterisers' footprint; 3.33 also holds the "
+        "faint rim they may draw at alpha 1/255)",
     )
     hull.add_argument(
         "--min-opacity",

@@ -9,9 +9,11 @@ length: renderers normalise it, so does :func:`quaternion_matrices`), and colour
 splats when its vertices carry any of ``opacity``, ``scale_*``, ``rot_*`` (:func:`is_splat_ply`).
 
 The k-sigma ellipsoid of a Gaussian with mean ``mu``, rotation ``R`` and scales ``s`` is
-``E = {mu + R diag(k s) z : |z| <= 1}``. Beyond ``k = 3`` a Gaussian's density is below
-``exp(-4.5)`` (1.1 %) of its peak, and the 3DGS rasterisers clip every footprint at 3 sigma,
-so nothing of a Gaussian is drawn outside its 3-sigma ellipsoid.
+``E = {mu + R diag(k s) z : |z| <= 1}``. A 3DGS rasteriser draws a Gaussian where its alpha,
+``opacity exp(-d^2 / 2)`` at Mahalanobis distance ``d``, reaches 1/255, so within
+``d <= sqrt(2 ln(255 opacity)) <= 3.33``, and the Inria one only inside a square of 3 sigma of
+the longest projected axis. ``k = 3`` (where the density is 1.1 % of its peak) holds all but
+that faint rim; ``k = 3.33`` holds all of it.
 
 Soundness of :func:`splat_polytope`, a short proof. The support of ``E`` along a direction
 ``a`` is ``h_E(a) = max_{|z| <= 1} a . (mu + R diag(k s) z) = a . mu + k |diag(s) R^T a|``,
@@ -63,7 +65,8 @@ class SplatSettings:
     """How splats become a hull (the CLI sets the first two)."""
 
     k_sigma: float = 3.0
-    """Each Gaussian is covered out to its k-sigma ellipsoid (3: what 3DGS renderers draw)."""
+    """Each Gaussian is covered out to its k-sigma ellipsoid (3: the 3DGS rasterisers'
+    footprint; 3.33 also holds the rim a renderer may draw at alpha 1/255)."""
     min_opacity: float = 0.05
     """Gaussians whose opacity (the sigmoid of the PLY's logit) is below this are dropped as
     floaters or haze; lower is more conservative, higher drops more floaters."""
