@@ -172,7 +172,7 @@ class TrainerConfig:
     background_far: float = 50.0
     """The background's last sample (``grid``: in radii of the scene box beyond it) or last
     shell (``shells``: in camera radii)."""
-    unbounded_iteration_factor: float = 4.0
+    unbounded_iteration_factor: float = 2.0
     """Images without alpha train this many times longer (the steps of the schedule scale
     with it): no silhouette constrains the geometry, only colour across the views. Applied
     when the preset's own count is used (not with ``max_iterations`` or an explicit config)."""

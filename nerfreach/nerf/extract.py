@@ -412,10 +412,10 @@ def extract_object(
     elif model.images is not None and config.photo_check_min_nodes > 0:
         field = model.field
         lower, upper = field.lower.cpu().numpy(), field.upper.cpu().numpy()
-        if crop is not None and is_scene_model(model):  # the room is matter: search near
+        if crop is not None and is_scene_model(model):  # the room is matter: search the crop
             corners = crop.corners()
-            middle, half = corners.mean(axis=0), np.ptp(corners, axis=0)
-            lower, upper = np.maximum(lower, middle - half), np.minimum(upper, middle + half)
+            lower = np.maximum(lower, corners.min(axis=0))
+            upper = np.minimum(upper, corners.max(axis=0))
         spacing = config.photo_check_spacing_voxels * voxel
         photos = (model.cameras, model.images, lower, upper, spacing, config, field_matter(field))
     return _hull_and_outputs(

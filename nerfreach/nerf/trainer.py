@@ -474,6 +474,14 @@ def train_model(
     model_kind = config.background_model
     if model_kind == "auto":
         model_kind = "colour" if alpha else "scene"
+        if progress:
+            chosen = (
+                "the images carry alpha or masks: the object alone, before the known colour"
+                if alpha
+                else "no alpha: the scene model (the field holds the room near the object, a "
+                "contracted grid what lies beyond)"
+            )
+            print(f"train: {chosen}", file=sys.stderr)
     if preset_schedule and not alpha and config.unbounded_iteration_factor != 1.0:
         config = config.scaled_schedule(config.unbounded_iteration_factor)
         print(
