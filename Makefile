@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= outputs
 
-.PHONY: setup demo test test-fast lint format bench clean
+.PHONY: setup demo test test-fast lint format bench docs clean
 
 setup: $(STAMP)
 
@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	@# A CPU build of torch first: a bare `torch` requirement would pull a multi-GB CUDA build.
 	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[test,dev]"
+	$(PY) -m pip install -q -e ".[test,dev,docs]"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -54,8 +54,16 @@ format: $(STAMP)
 	$(VENV)/bin/ruff format nerfreach tests benchmarks examples
 	$(VENV)/bin/ruff check --fix nerfreach tests benchmarks examples
 
+# Every benchmark writes outputs/bench/NAME.json and exits 1 on a missed target; all of them
+# run, then docs/benchmarks.md is generated from the files, then the exit status says whether
+# any missed.
 bench: $(STAMP)
-	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@status=0; for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || status=1; done; \
+	  $(PY) benchmarks/report.py && exit $$status
+
+# The documentation under docs/ as a site in site/; any warning fails the build.
+docs: $(STAMP)
+	$(VENV)/bin/mkdocs build --strict --site-dir site
 
 clean:
-	rm -rf $(OUT) .pytest_cache .ruff_cache
+	rm -rf $(OUT) site .pytest_cache .ruff_cache

@@ -8,12 +8,14 @@ the speed-up, and whether the two ``results.csv`` agree row for row on every col
 does not measure wall-clock time. The machine's load average is printed beside the timings:
 other processes on the cores slow the parallel run more than the serial one.
 
-Targets: speed-up >= 1.7 with 2 workers on a 2-core machine; identical rows.
+Targets: speed-up >= 1.7 with 2 workers on a 2-core machine; identical rows (a correctness
+target, counted in ``--quick`` runs too). Writes ``outputs/bench/campaign.json``.
 
 Usage::
 
     .venv/bin/python benchmarks/bench_campaign.py                 # 40 runs, 1 and 2 workers
     .venv/bin/python benchmarks/bench_campaign.py --seeds 4 --duration 2   # a quick look
+    .venv/bin/python benchmarks/bench_campaign.py --quick         # 2 runs of 1 s
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ import os
 import tempfile
 import time
 from pathlib import Path
+
+from _report import Target, write_results
 
 from nerfreach.campaigns import evaluate
 from nerfreach.campaigns.results import is_timing_column
@@ -56,12 +60,17 @@ def _rows_span(out: Path) -> float:
     return max(ends) - min(starts) if ends else 0.0
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20, help="seeds of S2 (2 runs each)")
     parser.add_argument("--duration", type=float, default=6.0, help="simulated s per run")
     parser.add_argument("--workers", default="1,2", help="worker counts to compare")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--quick", action="store_true", help="1 seed (2 runs) of 1 s on 2 workers, one Ray start"
+    )
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.seeds, args.duration, args.workers = 1, 1.0, "2"
     counts = [int(part) for part in args.workers.split(",")]
 
     with tempfile.TemporaryDirectory(prefix="bench_campaign_") as work:
@@ -73,6 +82,7 @@ def main() -> None:
             f"variants: [default, no_tube]\nduration_s: {args.duration}\n"
         )
         results = {}
+        failures = 0
         print(
             f"cores: {os.cpu_count()}, campaign: {2 * args.seeds} runs of S2, "
             f"{args.duration:g} s each"
@@ -85,16 +95,31 @@ def main() -> None:
             wall = time.perf_counter() - began
             span = _rows_span(out)
             results[count] = (wall, span, _table(out / "results.csv"))
+            failures += report.errors + report.crashed
             print(
                 f"{count} worker(s): {wall:6.1f} s total, {span:6.1f} s first to last row, "
                 f"{report.errors} errors, {report.crashed} crashed; load average before "
                 f"{before}, after {_load_average()}"
             )
         base = counts[0]
+        figures: dict = {
+            "runs": 2 * args.seeds,
+            "duration_s": args.duration,
+            "wall_s": {str(count): results[count][0] for count in counts},
+            "first_to_last_row_s": {str(count): results[count][1] for count in counts},
+        }
+        targets = [Target("runs with an error or a crash", failures, "==", 0, "", True)]
         for count in counts[1:]:
             speedup = results[base][0] / results[count][0]
             span_speedup = results[base][1] / results[count][1]
             same = results[base][2] == results[count][2]
+            figures[f"speedup_{base}_to_{count}"] = speedup
+            targets.append(
+                Target(f"speed-up {base} -> {count} workers", speedup, ">=", SPEEDUP_TARGET)
+            )
+            targets.append(
+                Target(f"rows identical, {base} and {count} workers", same, "==", True, "", True)
+            )
             verdict = "meets" if speedup >= SPEEDUP_TARGET else "misses"
             print(
                 f"speed-up {base} -> {count} workers: {speedup:.2f}x total, "
@@ -107,7 +132,8 @@ def main() -> None:
                         diff = {k: (left[k], right.get(k)) for k in left if left[k] != right.get(k)}
                         print(f"  first differing row {left['run_id']}: {diff}")
                         break
+    return write_results("campaign", figures, targets, quick=args.quick)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -18,12 +18,14 @@ facets mode (target: within 10 %).
 
 Targets (issue 7): success 100 % where a route exists; 0 collisions everywhere; route +
 corridor build ≤ 0.3 s at 100 obstacles and ≤ 2 s at 1000; corridor tick at 1000 obstacles
-median ≤ 2 ms and p99 ≤ 10 ms; S1/S2 time to goal corridor vs facets within 10 %.
+median ≤ 2 ms and p99 ≤ 10 ms; S1/S2 time to goal corridor vs facets within 10 %. No
+collision is a correctness target, counted in ``--quick`` runs too (seed 0 of forest and
+noroute in corridor mode, no tick-count figure). Writes ``outputs/bench/clutter.json``.
 
 Usage (runs take long on a shared machine; it prints progress as it goes)::
 
     nice .venv/bin/python benchmarks/bench_clutter.py                     # 5 seeds
-    nice .venv/bin/python benchmarks/bench_clutter.py --quick             # 2 seeds, short runs
+    nice .venv/bin/python benchmarks/bench_clutter.py --quick             # seconds
     nice .venv/bin/python benchmarks/bench_clutter.py --scenes forest window --modes corridor
     nice .venv/bin/python benchmarks/bench_clutter.py --out outputs/bench_clutter.png
     nice .venv/bin/python benchmarks/bench_clutter.py --compare HEAD~1   # S1/S2 only, both trees
@@ -41,6 +43,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _report import Target, write_results
 from bench_navigation import _format, parse_seeds
 from git_tree import ROOT, exported_tree
 
@@ -51,6 +54,7 @@ SCENES = ("forest", "window", "slalom", "bugtrap", "maze", "clutter100", "clutte
 MODES = ("facets", "guide", "corridor")
 """``guide`` is ``facets`` with ``mpc.global_guide``."""
 NO_ROUTE_SCENES = ("noroute",)
+QUICK_SCENES = ("forest", "noroute")
 COUNTS = (10, 100, 1000)
 TARGET_BUILD_S = {100: 0.3, 1000: 2.0}
 TARGET_TICK_MS = {"median": 2.0, "p99": 10.0}
@@ -165,36 +169,29 @@ def print_table(summaries: list[dict]) -> None:
         )
 
 
-def check_targets(summaries: list[dict], count_rows: dict) -> list[str]:
-    """The issue's targets, each as a line that says met or missed."""
-    lines = []
+def check_targets(summaries: list[dict]) -> list[Target]:
+    """The issue's targets of the scene table."""
+    targets = []
     for s in summaries:
         if s["scene"] not in NO_ROUTE_SCENES and s["mode"] == "corridor":
-            met = s["success"] == s["runs"]
-            lines.append(
-                f"{'met   ' if met else 'MISSED'} success {s['scene']} corridor "
-                f"{s['success']}/{s['runs']} (target all)"
-            )
+            targets.append(Target(f"success {s['scene']} corridor", s["success"], "==", s["runs"]))
     collisions = sum(s["collisions"] for s in summaries)
-    lines.append(f"{'met   ' if collisions == 0 else 'MISSED'} collisions {collisions} (target 0)")
+    targets.append(Target("collisions, all runs", collisions, "==", 0, correctness=True))
     for s in summaries:
         if s["mode"] == "corridor" and s["scene"] in ("clutter100", "clutter1000"):
             target = TARGET_BUILD_S[100 if s["scene"] == "clutter100" else 1000]
-            value = s["build_max_s"]
-            met = value is not None and value <= target
-            lines.append(
-                f"{'met   ' if met else 'MISSED'} route+corridor build {s['scene']} "
-                f"max {_format(value, 3)} s (target <= {target} s)"
+            targets.append(
+                Target(
+                    f"route+corridor build {s['scene']} max", s["build_max_s"], "<=", target, "s"
+                )
             )
         if s["mode"] == "corridor" and s["scene"] == "clutter1000":
             for key, target in TARGET_TICK_MS.items():
                 value = s[f"tick_{key}"]
-                met = value is not None and value <= target
-                lines.append(
-                    f"{'met   ' if met else 'MISSED'} corridor tick {key} at 1000 obstacles "
-                    f"{_format(value)} ms (target <= {target} ms)"
+                targets.append(
+                    Target(f"corridor tick {key} at 1000 obstacles", value, "<=", target, "ms")
                 )
-    return lines
+    return targets
 
 
 def tick_against_count(
@@ -252,9 +249,9 @@ def draw_counts(path: Path, results: dict) -> Path:
     return atomic_save(path, lambda temporary: figure.savefig(temporary, dpi=120))
 
 
-def time_to_goal_comparison(seeds, duration_s: float | None) -> list[str]:
+def time_to_goal_comparison(seeds, duration_s: float | None) -> list[Target]:
     """S1 and S2: mean time to goal in corridor mode against facets mode."""
-    lines = []
+    targets = []
     for name in ("s1", "s2"):
         times = {}
         for mode in ("facets", "corridor"):
@@ -271,18 +268,15 @@ def time_to_goal_comparison(seeds, duration_s: float | None) -> list[str]:
             for seed in seeds
             if times["facets"].get(seed) is not None and times["corridor"].get(seed) is not None
         ]
+        label = f"{name} time to goal, corridor / facets"
         if not both:
-            lines.append(f"MISSED {name}: no seed reached the goal in both modes")
+            targets.append(Target(label, None, "<=", 1.10))
             continue
         facets = float(np.mean([times["facets"][seed] for seed in both]))
         corridor = float(np.mean([times["corridor"][seed] for seed in both]))
-        ratio = corridor / facets
-        met = abs(ratio - 1.0) <= 0.10 or ratio < 1.0
-        lines.append(
-            f"{'met   ' if met else 'MISSED'} {name} time to goal corridor {corridor:.2f} s vs "
-            f"facets {facets:.2f} s (ratio {ratio:.3f}, seeds {both}; target within 10 %)"
-        )
-    return lines
+        print(f"  {name}: corridor {corridor:.2f} s, facets {facets:.2f} s (seeds {both})")
+        targets.append(Target(label, corridor / facets, "<=", 1.10))
+    return targets
 
 
 def _goal_times_in(tree: Path, seeds) -> list[list]:
@@ -342,9 +336,11 @@ def compare_goal_times(ref: str, seeds) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=parse_seeds, default=None, help="default 0-4")
-    parser.add_argument("--quick", action="store_true", help="seeds 0-1 and shorter runs")
-    parser.add_argument("--scenes", nargs="+", default=list(SCENES), choices=SCENES)
-    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
+    parser.add_argument(
+        "--quick", action="store_true", help="seed 0 of forest and noroute, corridor mode"
+    )
+    parser.add_argument("--scenes", nargs="+", default=None, choices=SCENES)
+    parser.add_argument("--modes", nargs="+", default=None, choices=MODES)
     parser.add_argument(
         "--duration", type=float, default=None, help="cap each run (s); default the scene's"
     )
@@ -367,16 +363,19 @@ def main(argv: list[str] | None = None) -> int:
         help="only the S1/S2 time-to-goal comparison, for this tree and a git commit",
     )
     args = parser.parse_args(argv)
-    seeds = args.seeds or (list(range(2)) if args.quick else list(range(5)))
+    seeds = args.seeds or ([0] if args.quick else list(range(5)))
     if args.compare:
         compare_goal_times(args.compare, seeds)
         return 0
-    duration = args.duration if args.duration is not None else (15.0 if args.quick else None)
+    scenes = args.scenes or list(QUICK_SCENES if args.quick else SCENES)
+    modes = args.modes or (["corridor"] if args.quick else list(MODES))
+    skip_counts = args.skip_counts or args.quick
+    duration = args.duration
     print(f"load average at start: {open('/proc/loadavg').read().strip()}", flush=True)
 
     summaries = []
-    for name in args.scenes:
-        for mode in args.modes:
+    for name in scenes:
+        for mode in modes:
             rows = []
             for seed in seeds:
                 row = run_one(name, mode, seed, duration, cap_s=args.cap_1000)
@@ -392,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
     print_table(summaries)
 
     count_rows: dict = {}
-    if not args.skip_counts:
+    if not skip_counts:
         count_rows = tick_against_count(
             seeds[:2], args.count_duration, facets_1000_s=min(args.count_duration, args.cap_1000)
         )
@@ -402,14 +401,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {mode:<9} {cells}")
         print(f"figure: {draw_counts(args.out, count_rows)}")
 
-    lines = check_targets(summaries, count_rows)
+    targets = check_targets(summaries)
     if not args.skip_s1s2:
-        lines += time_to_goal_comparison(seeds, None)
-    print("\ntargets:")
-    for line in lines:
-        print("  " + line)
+        targets += time_to_goal_comparison(seeds, None)
     print(f"load average at end: {open('/proc/loadavg').read().strip()}")
-    return 0
+    figures = {
+        "scenes": summaries,
+        "tick_against_count": {
+            mode: {str(count): {"median_ms": m, "p99_ms": p} for count, (m, p) in rows.items()}
+            for mode, rows in count_rows.items()
+        },
+    }
+    return write_results("clutter", figures, targets, quick=args.quick)
 
 
 if __name__ == "__main__":

@@ -7,12 +7,15 @@ median and worst of route, corridor and their sum over the seeds (wall time, and
 process's CPU time for the sum, which a loaded machine inflates less), the number of regions,
 the route's length, and the statuses. The targets of issue 7 (route + corridor) are
 <= 0.3 s at 100 obstacles (clutter100) and <= 2 s at 1000 (clutter1000). The machine's load
-average is printed beside the figures: timings on a shared machine are noisy.
+average is printed beside the figures: timings on a shared machine are noisy. A
+correctness target: every scene but ``noroute`` gets a route and a corridor that covers it
+("found", "ok"), and ``noroute`` gets "no route". Writes ``outputs/bench/corridor_build.json``.
 
 Usage::
 
     .venv/bin/python benchmarks/bench_corridor_build.py                 # all scenes, seeds 0-2
     .venv/bin/python benchmarks/bench_corridor_build.py --seeds 0-4 --scenes clutter100
+    .venv/bin/python benchmarks/bench_corridor_build.py --quick     # seed 0 of three scenes
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import os
 import time
 
 import numpy as np
+from _report import Target, write_results
 from bench_navigation import parse_seeds
 
 from nerfreach.planning.corridor import build_corridor
@@ -41,6 +45,8 @@ SCENES = (
     "s2",
 )
 TARGETS_S = {"clutter100": 0.3, "clutter1000": 2.0}
+QUICK_SCENES = ("clutter100", "noroute", "s2")
+NO_ROUTE_SCENES = ("noroute",)
 
 
 def build_once(name: str, seed: int) -> dict:
@@ -76,11 +82,16 @@ def build_once(name: str, seed: int) -> dict:
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=parse_seeds, default=parse_seeds("0-2"))
-    parser.add_argument("--scenes", nargs="*", default=list(SCENES), choices=SCENES)
-    args = parser.parse_args()
+    parser.add_argument("--seeds", type=parse_seeds, default=None, help="default 0-2")
+    parser.add_argument("--scenes", nargs="*", default=None, choices=SCENES)
+    parser.add_argument("--quick", action="store_true", help=f"seed 0 of {', '.join(QUICK_SCENES)}")
+    args = parser.parse_args(argv)
+    seeds = args.seeds or ([0] if args.quick else parse_seeds("0-2"))
+    scenes = args.scenes or list(QUICK_SCENES if args.quick else SCENES)
+    figures: dict[str, dict] = {}
+    targets: list[Target] = []
     print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     header = (
         f"{'scene':<12} {'obst':>5} {'seeds':>5} {'cspace_s':>8} {'route_s':>14} "
@@ -89,8 +100,8 @@ def main() -> None:
     )
     print(header)
     print("-" * len(header))
-    for name in args.scenes:
-        rows = [build_once(name, seed) for seed in args.seeds]
+    for name in scenes:
+        rows = [build_once(name, seed) for seed in seeds]
 
         def cell(key: str, rows=rows) -> str:
             values = np.array([row[key] for row in rows])
@@ -106,12 +117,31 @@ def main() -> None:
             f"{np.median([r['regions'] for r in rows]):>7.0f} "
             f"{np.median([r['length'] for r in rows]):>7.2f}  {', '.join(statuses)}"
         )
+        figures[name] = {
+            "obstacles": rows[0]["obstacles"],
+            "seeds": list(seeds),
+            **{
+                f"{key}_{stat}": float(fn([row[key] for row in rows]))
+                for key in ("route_s", "corridor_s", "total_s", "total_cpu_s")
+                for stat, fn in (("median", np.median), ("max", np.max))
+            },
+            "regions_median": float(np.median([row["regions"] for row in rows])),
+            "statuses": statuses,
+        }
+        if target is not None:
+            worst = figures[name]["total_s_max"]
+            targets.append(Target(f"{name} route + corridor, worst", worst, "<=", target, "s"))
+        expected = "no route|no route" if name in NO_ROUTE_SCENES else "found|ok"
+        targets.append(
+            Target(f"{name} statuses", ", ".join(statuses), "==", expected, correctness=True)
+        )
     print(
         "cells: median/worst over the seeds; total = route + corridor (C-space apart), wall "
         "time and this process's CPU time (close to the wall time on an idle machine)"
     )
     print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    return write_results("corridor_build", figures, targets, quick=args.quick)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

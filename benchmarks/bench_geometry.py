@@ -3,6 +3,10 @@
 Run: ``.venv/bin/python benchmarks/bench_geometry.py``. Each figure is the best of several
 repeats (wall clock, one BLAS thread), which is the least disturbed by other load.
 
+Targets: the hull of 1e5 points <= 50 ms; the exact Minkowski sum of a 900-facet hull and a
+cuboid <= 10 ms; coal and the hand-written GJK agree on every distance (a correctness
+target). Writes ``outputs/bench/geometry.json``; ``--quick`` times 1e4 points, few repeats.
+
 Distances are timed twice on the same pairs: coal (what ``geometry.distance`` and the
 clearance check use in 3-D) and the hand-written GJK (kept for other dimensions and common
 points of overlapping sets), with the Drake QPs as the exact reference.
@@ -14,9 +18,11 @@ import os
 # a shared machine; the figures are single-threaded.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import argparse
 import time
 
 import numpy as np
+from _report import Target, write_results
 from scipy.spatial import ConvexHull
 
 from nerfreach.geometry import (
@@ -32,9 +38,16 @@ from nerfreach.geometry import (
 )
 from nerfreach.geometry.distance import coal_shape, gjk
 
+FIGURES: dict[str, float] = {}
+"""Each reported figure (ms), by name."""
+QUICK = False
+"""``--quick``: every timing is the best of at most two repeats."""
+
 
 def best_time_ms(function, repeats: int = 10) -> float:
     """The best of ``repeats`` wall-clock timings of ``function()``, in milliseconds."""
+    if QUICK:
+        repeats = min(repeats, 2)
     function()
     timings = []
     for _ in range(repeats):
@@ -45,6 +58,7 @@ def best_time_ms(function, repeats: int = 10) -> float:
 
 
 def report(name: str, value_ms: float, target_ms: float | None = None, extra: str = "") -> None:
+    FIGURES[name.strip()] = value_ms
     target = ""
     if target_ms is not None:
         verdict = "met" if value_ms <= target_ms else "MISSED"
@@ -58,14 +72,22 @@ def ellipsoid_surface(count: int, rng: np.random.Generator) -> np.ndarray:
     return points * [0.3, 0.2, 0.1]
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
+    global QUICK
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="1e4 points, at most 2 repeats")
+    args = parser.parse_args(argv)
+    QUICK = args.quick
     rng = np.random.default_rng(0)
     print("nerfreach geometry benchmark (best of repeats, wall clock)")
+    cloud_size = 10_000 if QUICK else 100_000
+    hull_label = f"hull of {cloud_size:.0e} uniform points in a cube".replace("e+0", "e")
+    distance_gaps = []
 
-    cube_cloud = rng.uniform(-1.0, 1.0, size=(100_000, 3))
+    cube_cloud = rng.uniform(-1.0, 1.0, size=(cloud_size, 3))
     hull = convex_hull(cube_cloud)
     report(
-        "hull of 1e5 uniform points in a cube",
+        hull_label,
         best_time_ms(lambda: convex_hull(cube_cloud)),
         50.0,
         f"{hull.num_facets} facets, {hull.num_vertices} vertices",
@@ -73,12 +95,12 @@ def main() -> None:
     report(
         "  (scipy ConvexHull alone, for reference)", best_time_ms(lambda: ConvexHull(cube_cloud))
     )
-    ball_cloud = rng.normal(size=(100_000, 3))
-    ball_cloud *= (rng.uniform(size=(100_000, 1)) ** (1 / 3)) / np.linalg.norm(
+    ball_cloud = rng.normal(size=(cloud_size, 3))
+    ball_cloud *= (rng.uniform(size=(cloud_size, 1)) ** (1 / 3)) / np.linalg.norm(
         ball_cloud, axis=1, keepdims=True
     )
     report("hull of 1e5 uniform points in a ball", best_time_ms(lambda: convex_hull(ball_cloud)))
-    sphere_cloud = ellipsoid_surface(100_000, rng) / [0.3, 0.2, 0.1]
+    sphere_cloud = ellipsoid_surface(cloud_size, rng) / [0.3, 0.2, 0.1]
     sphere_hull = convex_hull(sphere_cloud)
     report(
         "hull of 1e5 points on a sphere surface (all on the hull)",
@@ -132,6 +154,7 @@ def main() -> None:
         ("cuboid to cuboid", cuboid, small),
     ):
         by_coal, by_gjk = distance(first, second), max(0.0, gjk(first.vertices, second.vertices)[0])
+        distance_gaps.append(abs(by_coal - by_gjk))
         report(
             f"distance (coal): {name}",
             best_time_ms(lambda a=first, b=second: distance(a, b), repeats=200),
@@ -150,7 +173,7 @@ def main() -> None:
         best_time_ms(lambda: coal_shape(convex_hull(fresh.vertices)), repeats=20)
         - best_time_ms(lambda: convex_hull(fresh.vertices), repeats=20),
     )
-    positions = rng.uniform(-2.0, 2.0, size=(1000, 3))
+    positions = rng.uniform(-2.0, 2.0, size=(100 if QUICK else 1000, 3))
 
     def sweep_coal() -> list[float]:
         return [
@@ -163,15 +186,16 @@ def main() -> None:
         return [max(0.0, gjk(vertices + position, cuboid.vertices)[0]) for position in positions]
 
     gap = float(np.max(np.abs(np.array(sweep_coal()) - np.array(sweep_gjk()))))
+    distance_gaps.append(gap)
     report(
-        "clearance sweep (coal): 1000 x translated_distance(body, cuboid, p)",
+        f"clearance sweep (coal): {len(positions)} x translated_distance(body, cuboid, p)",
         best_time_ms(sweep_coal, repeats=3),
     )
     report(
-        "clearance sweep (hand-written GJK): 1000 x gjk(body + p, cuboid)",
+        f"clearance sweep (hand-written GJK): {len(positions)} x gjk(body + p, cuboid)",
         best_time_ms(sweep_gjk, repeats=3),
         None,
-        f"max |coal - GJK| over the 1000 poses = {gap:.1e} m",
+        f"max |coal - GJK| over the {len(positions)} poses = {gap:.1e} m",
     )
     report(
         "signed_distance(point, 900-facet hull), outside",
@@ -223,7 +247,16 @@ def main() -> None:
         "Polytope.from_halfspaces of the 900-facet hull (one LP)",
         best_time_ms(lambda: Polytope.from_halfspaces(body.A, body.b), repeats=10),
     )
+    minkowski_label = f"exact Minkowski sum: {body.num_facets}-facet hull ⊕ cuboid"
+    targets = [
+        Target(hull_label, FIGURES[hull_label], "<=", 50.0, "ms"),
+        Target(minkowski_label, FIGURES[minkowski_label], "<=", 10.0, "ms"),
+        Target(
+            "largest |coal - GJK| distance", max(distance_gaps), "<=", 1e-6, "m", correctness=True
+        ),
+    ]
+    return write_results("geometry", FIGURES, targets, quick=QUICK)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -7,10 +7,14 @@ carrot on the path), and prints per run: goal reached, time to goal, the length 
 executed path, the independent check's collision count and minimum clearance, fallbacks,
 and for the guided run the number of regions, the guide's path length and its build time.
 
+Targets (correctness: counted in ``--quick`` runs too): the guided run gets through the wall
+to the goal; no run collides. Writes ``outputs/bench/guide.json``.
+
 Usage::
 
     .venv/bin/python benchmarks/bench_guide.py              # wall, S1 seeds 0-4
     .venv/bin/python benchmarks/bench_guide.py --s1-seeds 0-1
+    .venv/bin/python benchmarks/bench_guide.py --quick      # the wall alone
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from _report import Target, write_results
 from bench_navigation import _format, parse_seeds
 
 from nerfreach.runs import simulate
@@ -47,11 +52,13 @@ def run_one(name: str, seed: int, guided: bool, work_dir: Path) -> dict:
     return metrics
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--s1-seeds", type=parse_seeds, default=parse_seeds("0-4"))
-    args = parser.parse_args()
-    runs = [("wall", 0)] + [("s1", seed) for seed in args.s1_seeds]
+    parser.add_argument("--s1-seeds", type=parse_seeds, default=None, help="default 0-4")
+    parser.add_argument("--quick", action="store_true", help="the wall alone, no S1 run")
+    args = parser.parse_args(argv)
+    s1_seeds = args.s1_seeds or ([] if args.quick else parse_seeds("0-4"))
+    runs = [("wall", 0)] + [("s1", seed) for seed in s1_seeds]
     header = (
         f"{'scenario':<8} {'seed':>4} {'guide':<5} {'goal':<4} {'t_goal_s':>8} {'path_m':>7} "
         f"{'coll':>4} {'min_clr_m':>9} {'fallb':>5} {'regions':>7} {'guide_m':>7} "
@@ -83,7 +90,23 @@ def main() -> None:
         collisions = sum(m["collisions"] for m in chosen)
         label = "guided" if guided else "plain"
         print(f"{label:<6}: goal reached {reached}/{len(chosen)}, collisions {collisions}")
+    keys = ("goal_reached", "time_to_goal_s", "path_length_m", "collisions", "min_clearance_m")
+    keys += ("fallbacks", "guide_regions", "guide_path_length_m", "guide_build_s")
+    figures = {
+        f"{name} seed {seed} {'guided' if guided else 'plain'}": {k: m.get(k) for k in keys}
+        for name, seed, guided, m in results
+    }
+    wall_guided = next(m for name, _, guided, m in results if name == "wall" and guided)
+    targets = [
+        Target(
+            "wall, guided: goal reached", bool(wall_guided["goal_reached"]), "==", True, "", True
+        ),
+        Target(
+            "collisions, all runs", sum(m["collisions"] for *_, m in results), "==", 0, "", True
+        ),
+    ]
+    return write_results("guide", figures, targets, quick=args.quick)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

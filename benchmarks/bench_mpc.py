@@ -25,6 +25,8 @@ the wall time. Target: at least 10x faster than real time. `bench_navigation.py`
 S2 for seeds 0-19 with the full table.
 
 Wall times depend on the machine's load; the CPU time of the process is printed beside them.
+A correctness target: every applied input lies in U ⊖ W. Writes ``outputs/bench/mpc.json``;
+``--quick`` runs one seed of 30 ticks, the osqp backend, S2 and one S1 diagram run.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from _report import Target, write_results
 from git_tree import ROOT, exported_tree
 
 from nerfreach.geometry import Polytope
@@ -48,6 +51,8 @@ ARENA = Polytope.box([0, 0, 0], [8, 8, 8])
 BODY = Polytope.box([-0.3, -0.3, -0.3], [0.3, 0.3, 0.3])
 GOAL = Polytope.box([7.1, 7.1, 7.1], [7.9, 7.9, 7.9])
 START = np.array([0.5, 0.5, 0.5, 0.0, 0.0, 0.0])
+FIGURES: dict[str, dict] = {}
+"""Each printed block's tick figures (``print_figures``), by its label."""
 
 
 def random_cuboids(seed: int, count: int = 10) -> list[Polytope]:
@@ -81,6 +86,7 @@ def closed_loop(
     state = state.copy()
     wall, cpu, solver, iterations = [], [], [], []
     refined = 0
+    input_excess = -np.inf  # the largest |u_i| beyond U ⊖ W over the applied inputs
     reached = None
     for tick in range(ticks):
         cpu_start = time.process_time()
@@ -90,6 +96,9 @@ def closed_loop(
         solver.append(plan.solver_ms)
         iterations.append(plan.iterations)
         refined += "refine" in plan.status
+        input_excess = max(
+            input_excess, float(np.max(np.abs(plan.inputs[0]))) - settings.nominal_acceleration
+        )
         w = rng.uniform(-settings.actuation_error, settings.actuation_error, 3)
         state = rollout(state, (plan.inputs[0] + w)[None], settings.time_step)[-1]
         if reached is None and in_goal(state[:3]):
@@ -104,6 +113,7 @@ def closed_loop(
         "fallbacks": problem.fallback_count,
         "refined": refined,
         "reached": reached,
+        "input_excess": input_excess,
     }
 
 
@@ -150,6 +160,20 @@ def print_figures(label: str, merged: dict) -> None:
     print(f"  OSQP iters     {summary(merged['iterations'])}")
     print(f"  refined ticks  {merged['refined']} of {ticks}")
     print(f"  fallbacks      {merged['fallbacks']} of {ticks} ticks")
+    FIGURES[label] = {
+        "ticks": ticks,
+        **{
+            f"{key}_{stat}": float(fn(np.asarray(merged[key])))
+            for key in ("wall", "cpu", "iterations")
+            for stat, fn in (
+                ("median", np.median),
+                ("p99", lambda v: np.percentile(v, 99)),
+                ("max", np.max),
+            )
+        },
+        "refined": merged["refined"],
+        "fallbacks": merged["fallbacks"],
+    }
 
 
 def summary(values: list[float]) -> str:
@@ -160,7 +184,7 @@ def summary(values: list[float]) -> str:
     )
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--ticks", type=int, default=120)
@@ -188,10 +212,17 @@ def main() -> None:
         "temporary folder), interleaved seed by seed with this tree's runs, each run in a "
         "fresh process, so that both see the same load; figures side by side",
     )
+    parser.add_argument(
+        "--quick", action="store_true", help="1 seed x 30 ticks, osqp, S2, one S1 run"
+    )
     args = parser.parse_args()
     if args.compare:
         compare_scenes(args.compare, args.scenes, args.scene_ticks, args.scene_seeds)
-        return
+        return 0
+    if args.quick:
+        args.seeds, args.ticks, args.backends, args.no_competing = 1, 30, ["osqp"], True
+        args.scenes, args.scene_ticks, args.scene_seeds, args.s1_seeds = ["s2"], 30, 1, 1
+    input_excess = -np.inf
     base = MpcSettings(horizon=20, time_step=0.1)
     print(f"MPC tick, horizon {base.horizon}, 10 cuboids, {args.seeds} seeds x {args.ticks}")
     print(f"default backend: {base.solver_backend}")
@@ -210,6 +241,7 @@ def main() -> None:
         merged["fallbacks"] = sum(r["fallbacks"] for r in runs)
         merged["refined"] = sum(r["refined"] for r in runs)
         merged["reached"] = [r["reached"] for r in runs]
+        input_excess = max([input_excess, *(r["input_excess"] for r in runs)])
         results[label] = merged
     if not args.no_competing:
         label, backend, rebuild = variants[0]
@@ -236,16 +268,36 @@ def main() -> None:
         print_figures(label, merged)
         reached = ", ".join("-" if r is None else f"{r:.1f}" for r in merged["reached"])
         print(f"  goal reached at (s, per seed): {reached}")
+    scene_labels = {}
     for name in args.scenes:
         runs = [scene_run(name, args.scene_ticks, seed) for seed in range(args.scene_seeds)]
-        print_scene(name, runs, os.getloadavg()[0])
-    if args.s1_seeds > 0:
-        s1_speed(args.s1_seeds)
+        input_excess = max([input_excess, *(r["input_excess"] for r in runs)])
+        scene_labels[name] = print_scene(name, runs, os.getloadavg()[0])
+    realtime = s1_speed(args.s1_seeds) if args.s1_seeds > 0 else None
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
+    base_label = variants[0][0]
+    targets = [
+        Target(f"{base_label}: tick median", FIGURES[base_label]["wall_median"], "<=", 2.0, "ms"),
+        Target(f"{base_label}: tick p99", FIGURES[base_label]["wall_p99"], "<=", 10.0, "ms"),
+    ]
+    if "clutter1000" in scene_labels:
+        label = scene_labels["clutter1000"]
+        targets.append(
+            Target("clutter1000 tick median", FIGURES[label]["wall_median"], "<=", 2.0, "ms")
+        )
+        targets.append(Target("clutter1000 tick p99", FIGURES[label]["wall_p99"], "<=", 10.0, "ms"))
+    if realtime is not None:
+        FIGURES["s1_realtime_factor"] = {"value": realtime}
+        targets.append(Target("S1 diagram, times real time", realtime, ">=", 10.0))
+    targets.append(
+        Target("largest applied |u_i| beyond U ⊖ W", input_excess, "<=", 1e-9, "m/s²", True)
+    )
+    return write_results("mpc", FIGURES, targets, quick=args.quick)
 
 
-def print_scene(title: str, runs: list[dict], load: float) -> None:
-    """Prints the pooled tick figures of one scene's ``scene_run`` results (one per seed)."""
+def print_scene(title: str, runs: list[dict], load: float) -> str:
+    """Prints the pooled tick figures of one scene's ``scene_run`` results (one per seed);
+    returns the label it printed them under."""
     result: dict = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "iterations")}
     for key in ("refined", "fallbacks"):
         result[key] = sum(r[key] for r in runs)
@@ -258,6 +310,7 @@ def print_scene(title: str, runs: list[dict], load: float) -> None:
     print_figures(title, result)
     reached = ", ".join("-" if r["reached"] is None else f"{r['reached']:.1f}" for r in runs)
     print(f"  goal reached at (s, per seed): {reached}  (load average {load:.2f})")
+    return title
 
 
 def _scene_run_in(tree: Path, name: str, ticks: int, seed: int) -> dict:
@@ -294,8 +347,8 @@ def compare_scenes(ref: str, scenes: list[str], ticks: int, seeds: int) -> None:
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
 
 
-def s1_speed(num_seeds: int) -> None:
-    """Prints how much faster than real time the S1 diagram simulates."""
+def s1_speed(num_seeds: int) -> float:
+    """Prints and returns how much faster than real time the S1 diagram simulates."""
     import tempfile
 
     from nerfreach.runs import simulate
@@ -312,7 +365,8 @@ def s1_speed(num_seeds: int) -> None:
         f"\n[S1 diagram, seeds 0-{num_seeds - 1}] {simulated:.0f} s simulated in {wall:.2f} s "
         f"wall: {simulated / wall:.1f}x real time   (target >= 10x, NeRF steps excluded)"
     )
+    return simulated / wall
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

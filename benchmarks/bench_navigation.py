@@ -9,12 +9,13 @@ target. It also prints S1's simulated speed against real time (NeRF steps exclud
 scenarios use hulls already on disk or built in).
 
 Targets: zero collisions in every run; the goal reached in every run where a path exists;
-S1 simulated at least 10x faster than real time.
+S1 simulated at least 10x faster than real time. The first two are correctness targets
+(counted in ``--quick`` runs too). Writes ``outputs/bench/navigation.json``.
 
 Usage::
 
     .venv/bin/python benchmarks/bench_navigation.py            # S1 and S2, seeds 0-19
-    .venv/bin/python benchmarks/bench_navigation.py --quick    # seeds 0-2
+    .venv/bin/python benchmarks/bench_navigation.py --quick    # seed 0
     .venv/bin/python benchmarks/bench_navigation.py --seeds 0-4,7 --scenarios s1
 """
 
@@ -26,6 +27,8 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+
+from _report import Target, write_results
 
 from nerfreach.runs import simulate
 from nerfreach.scenarios import load_scenario, path_exists, resolve_scenario, scenario_path
@@ -73,8 +76,8 @@ def _format(value, digits: int = 2) -> str:
     return str(value)
 
 
-def print_table(name: str, rows: list[dict]) -> None:
-    """Prints one scenario's per-seed table and its totals."""
+def print_table(name: str, rows: list[dict]) -> dict:
+    """Prints one scenario's per-seed table and its totals; returns the totals."""
     header = (
         f"{'seed':>4} {'path':>4} {'goal':>4} {'t_goal[s]':>9} {'min_clr[m]':>10} "
         f"{'collis':>6} {'fallbk':>6} {'med_ms':>7} {'p95_ms':>7} {'sim/real':>8}"
@@ -108,17 +111,30 @@ def print_table(name: str, rows: list[dict]) -> None:
     missed = [row["seed"] for row in with_path if not row["goal_reached"]]
     if missed:
         print(f"  goal missed (path exists) for seeds {missed}")
+    return {
+        "runs": len(rows),
+        "seeds": [row["seed"] for row in rows],
+        "no_path_found": len(rows) - len(with_path),
+        "goal_reached": reached,
+        "with_path": len(with_path),
+        "collisions": collisions,
+        "fallbacks": fallbacks,
+        "ticks": ticks,
+        "min_clearance_m": min(clearances) if clearances else None,
+        "time_to_goal_s": [row["time_to_goal_s"] for row in rows],
+        "tick_median_ms": [row["mpc_solve_ms"]["median"] for row in rows],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=parse_seeds, default=None, help="e.g. 0-19 or 0,3,5")
-    parser.add_argument("--quick", action="store_true", help="seeds 0-2 only")
+    parser.add_argument("--quick", action="store_true", help="seed 0 only")
     parser.add_argument(
         "--scenarios", nargs="+", default=["s1", "s2"], help="packaged scenario names"
     )
     args = parser.parse_args(argv)
-    seeds = args.seeds or (list(range(3)) if args.quick else list(range(20)))
+    seeds = args.seeds or ([0] if args.quick else list(range(20)))
 
     all_rows: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory(prefix="bench_navigation_") as work:
@@ -133,8 +149,20 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
             all_rows[name] = rows
+    figures: dict[str, dict] = {}
+    targets: list[Target] = []
     for name, rows in all_rows.items():
-        print_table(name, rows)
+        totals = figures[name] = print_table(name, rows)
+        targets.append(Target(f"{name} collisions", totals["collisions"], "==", 0, "", True))
+        targets.append(
+            Target(
+                f"{name} goal reached where a path exists",
+                totals["goal_reached"],
+                "==",
+                totals["with_path"],
+                correctness=True,
+            )
+        )
 
     if "s1" in all_rows:
         rows = all_rows["s1"]
@@ -148,7 +176,9 @@ def main(argv: list[str] | None = None) -> int:
             f"(target >= {REALTIME_TARGET:.0f}x; MPC, reachable sets, plant and Meshcat "
             f"recording included, NeRF steps excluded)"
         )
-    return 0
+        figures["s1_realtime_factor"] = {"value": sim_time / wall}
+        targets.append(Target("S1 simulated, times real time", sim_time / wall, ">=", 10.0))
+    return write_results("navigation", figures, targets, quick=args.quick)
 
 
 if __name__ == "__main__":

@@ -11,11 +11,15 @@ Cases (48 views each, every case in its own process so peak memory is its own):
 - ``mug``: the mug in the room, RGB only, 256x256 (same targets);
 - ``hd``: the quadrotor in the room at 1080x1920 (portrait), trained and extracted with the
   default caps (train + extract <= 10 min).
+- ``quick`` (``--quick``): the quadrotor, 8 views of 32x32, 10 iterations, a check that the
+  pipeline runs; its targets are reported, and only the correctness one counts (a hull was
+  written).
 
 For each case it prints the wall time of train + extract, held-out PSNR, hull IoU, Chamfer
 distance, coverage, the margin and its parts, the crop, facets and peak memory beside the
 targets, and the load average (``/proc/loadavg``) before and after (the machine may be
-shared; compare timings only from the same run).
+shared; compare timings only from the same run). Writes ``outputs/bench/nerf.json``
+(``_report``) and exits 1 when a case misses a target.
 
     .venv/bin/python benchmarks/bench_nerf.py [--cases rgbd,rgb,room,mug,hd] [--threads 2]
         [--iterations N] [--dataset DIR (one case)] [--keep DIR (models and objects)]
@@ -71,6 +75,15 @@ CASES = {
         "capture": {"background": "room", "jpeg_quality": 90},
         "depth": False,
         "targets": {"iou": 0.85, "psnr": 24.0, "seconds": 600.0},
+    },
+    "quick": {
+        "object": "quadrotor",
+        "size": (32, 32),
+        "views": 8,
+        "iterations": 10,
+        "capture": {},
+        "depth": True,
+        "targets": {"iou": 0.95, "psnr": 28.0, "seconds": 60.0},
     },
 }
 
@@ -151,7 +164,7 @@ def _capture(case: str, scratch: Path) -> Path:
         capture_dataset(
             mesh,
             scratch / f"dataset_{case}",
-            views=48,
+            views=spec.get("views", 48),
             width=width,
             height=height,
             progress=False,
@@ -234,13 +247,15 @@ def main() -> int:
     parser.add_argument(
         "--keep", type=Path, default=None, help="keep each case's model and object in DIR/CASE"
     )
+    parser.add_argument("--quick", action="store_true", help="the tiny case 'quick' alone")
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         result = _run_case(args.dataset, args.child, args.threads, args.iterations, args.keep)
         print(json.dumps(result))
         return 0
-    cases = args.cases.split(",")
+    cases = ["quick"] if args.quick else args.cases.split(",")
+    results = []
     unknown = [case for case in cases if case not in CASES]
     if unknown:
         parser.error(f"unknown cases {unknown}; expected some of {list(CASES)}")
@@ -258,8 +273,9 @@ def main() -> int:
                 dataset = captured[key]
             command = [sys.executable, __file__, "--child", case, "--dataset", str(dataset)]
             command += ["--threads", str(args.threads)]
-            if args.iterations is not None:
-                command += ["--iterations", str(args.iterations)]
+            iterations = args.iterations or CASES[case].get("iterations")
+            if iterations is not None:
+                command += ["--iterations", str(iterations)]
             if args.keep is not None:
                 command += ["--keep", str(args.keep.resolve())]
             before = _load()
@@ -267,8 +283,28 @@ def main() -> int:
             if completed.returncode != 0:
                 print(completed.stderr[-3000:], file=sys.stderr)
                 return 1
-            _report(json.loads(completed.stdout.strip().splitlines()[-1]), before, _load())
-    return 0
+            results.append(json.loads(completed.stdout.strip().splitlines()[-1]))
+            _report(results[-1], before, _load())
+    return _write_results(results, quick=args.quick)
+
+
+def _write_results(results: list[dict], quick: bool) -> int:
+    """``outputs/bench/nerf.json``: every case's figures and its targets; the exit code."""
+    from _report import Target, write_results
+
+    targets = []
+    for result in results:
+        goal, case = CASES[result["case"]]["targets"], result["case"]
+        targets += [
+            Target(f"{case}: train + extract", result["seconds"], "<=", goal["seconds"], "s"),
+            Target(f"{case}: held-out PSNR", result["psnr"], ">=", goal["psnr"], "dB"),
+            Target(f"{case}: hull IoU", result["iou"], ">=", goal["iou"]),
+            Target(f"{case}: coverage", result["coverage"], ">=", 1.0),
+            Target(f"{case}: peak memory", result["peak_memory_gib"], "<=", 4.0, "GiB"),
+            Target(f"{case}: hull facets", result["facets"], ">=", 4, correctness=True),
+        ]
+    figures = {result["case"]: result for result in results}
+    return write_results("nerf", figures, targets, quick=quick)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,10 @@
 """Timings of the reachable-set core (nerfreach.reach); prints each figure beside its target.
 
-Run: .venv/bin/python benchmarks/bench_reach.py
+Targets: the error sets of 20 steps in 26 directions (build, support and tube) in <= 1 ms at
+the median; the time-varying support function of a fast rotation is rounded outward (never
+below the exact value: a correctness target). Writes ``outputs/bench/reach.json``.
+
+Run: .venv/bin/python benchmarks/bench_reach.py [--quick]
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ import itertools
 import time
 
 import numpy as np
+from _report import Target, write_results
 
 from nerfreach.geometry import fibonacci_directions
 from nerfreach.reach import (
@@ -40,16 +45,22 @@ def timed(function, repeats: int) -> tuple[float, float]:
     return float(np.median(samples)), float(np.min(samples))
 
 
+FIGURES: dict[str, dict[str, float]] = {}
+"""Each reported figure's median and best time (ms), by label."""
+
+
 def report(label: str, timing: tuple[float, float], target: str = "reported") -> None:
     median, best = timing
+    FIGURES[label.strip()] = {"median_ms": median, "best_ms": best}
     print(f"{label:<58s} median {median:9.3f} ms   best {best:9.3f} ms   target {target}")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=200, help="timed runs per figure")
+    parser.add_argument("--quick", action="store_true", help="5 repeats (a check that it runs)")
     args = parser.parse_args(argv)
-    repeats = max(args.repeats, 5)
+    repeats = 5 if args.quick else max(args.repeats, 5)
 
     system = LinearSystem.double_integrator(3)
     estimation_error = Box.symmetric([0.05, 0.05, 0.05, 0.1, 0.1, 0.1])
@@ -133,24 +144,30 @@ def main(argv: list[str] | None = None) -> int:
         "support_function 26 dirs, t=1 s (LTV code path, ODE, rounded out)",
         timed(lambda: support_function(varying, initial, inputs, 1.0, lifted_26), 5),
     )
+    # A fast rotation: its support function has a kink at every half period. The quick run
+    # turns 10 times slower (31 kinks instead of 318).
+    omega = 50.0 if args.quick else 500.0
+    kinks = int(2.0 * omega // np.pi)
+    slow = 1 if args.quick else 3
     rotation = TimeVaryingSystem.from_lti(
-        LinearSystem(np.array([[0.0, 500.0], [-500.0, 0.0]]), np.array([[0.0], [1.0]]))
+        LinearSystem(np.array([[0.0, omega], [-omega, 0.0]]), np.array([[0.0], [1.0]]))
     )
     unit = Box.symmetric([1.0])
     direction = np.array([1.0, 0.0])
     value = support_function(rotation, np.zeros(2), unit, 2.0, direction)
-    # int_0^2 |sin(500 r)| dr = (2 N + 1 - cos(1000 - N pi)) / 500, N = 318 half periods.
-    exact = (2 * 318 + 1.0 - np.cos(1000.0 - 318 * np.pi)) / 500.0
+    # int_0^2 |sin(w r)| dr = (2 N + 1 - cos(2 w - N pi)) / w, N half periods.
+    exact = (2 * kinks + 1.0 - np.cos(2.0 * omega - kinks * np.pi)) / omega
     report(
-        "support_function, 500 rad/s rotation, t=2 s (LTV, 318 kinks)",
-        timed(lambda: support_function(rotation, np.zeros(2), unit, 2.0, direction), 3),
+        f"support_function, {omega:g} rad/s rotation, t=2 s (LTV, {kinks} kinks)",
+        timed(lambda: support_function(rotation, np.zeros(2), unit, 2.0, direction), slow),
         f"value - exact = {value - exact:.2e} (>= 0)",
     )
     contact = lemma1_contact(rotation, np.zeros(2), unit, 2.0, direction)
+    switches = int(contact.switching_times[0].size)
     report(
-        "lemma1_contact, 500 rad/s rotation, t=2 s (LTV)",
-        timed(lambda: lemma1_contact(rotation, np.zeros(2), unit, 2.0, direction), 3),
-        f"{contact.switching_times[0].size} of 318 switches",
+        f"lemma1_contact, {omega:g} rad/s rotation, t=2 s (LTV)",
+        timed(lambda: lemma1_contact(rotation, np.zeros(2), unit, 2.0, direction), slow),
+        f"{switches} of {kinks} switches",
     )
     templates = translated_templates(
         system, estimation_error, inputs, [0.1 * k for k in range(1, 6)], directions_26
@@ -160,7 +177,24 @@ def main(argv: list[str] | None = None) -> int:
         "estimator tick: 5 translated templates (superposition)",
         timed(lambda: templates.all(state), repeats),
     )
-    return 0
+    targets = [
+        Target(
+            "error sets N=20 x 26 dirs, median",
+            FIGURES["error sets N=20 x 26 dirs (build + support + tube)"]["median_ms"],
+            "<=",
+            1.0,
+            "ms",
+        ),
+        Target(
+            "LTV support of a fast rotation minus the exact value",
+            float(value - exact),
+            ">=",
+            0.0,
+            correctness=True,
+        ),
+        Target("Lemma-1 switches of a fast rotation", switches, "==", kinks, correctness=True),
+    ]
+    return write_results("reach", FIGURES, targets, quick=args.quick)
 
 
 if __name__ == "__main__":
