@@ -63,7 +63,7 @@ bench: $(STAMP)
 
 # The documentation under docs/ as a site in site/; any warning fails the build.
 docs: $(STAMP)
-	$(VENV)/bin/mkdocs build --strict --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
 
 clean:
 	rm -rf $(OUT) site .pytest_cache .ruff_cache
