@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+from nerfreach.geometry.polytope import Polytope
 from nerfreach.nerf.background import BackgroundField, contract
 from nerfreach.nerf.cameras import Cameras
-from nerfreach.geometry.polytope import Polytope
 from nerfreach.nerf.config import FieldConfig, TrainerConfig
 from nerfreach.nerf.crop import complete_to_supports
 from nerfreach.nerf.field import VoxelRadianceField
