@@ -61,8 +61,10 @@ def _worst_outside(hull: Polytope, gaussians: Gaussians, per: int = 8, seed: int
     return worst
 
 
-def run_case(samples: int, folder: Path) -> bool:
-    """Writes, hulls and scores one splat; prints one line; True when every target is met."""
+def run_case(samples: int, folder: Path) -> list:
+    """Writes, hulls and scores one splat; prints one line; returns its targets."""
+    from _report import Target
+
     mesh = quadrotor_mesh()
     mesh.export(folder / "quadrotor.obj")
     gaussians = splats_on_mesh(mesh, samples, seed=0)
@@ -75,7 +77,7 @@ def run_case(samples: int, folder: Path) -> bool:
     seconds = time.perf_counter() - start
     if status != 0:
         print(f"samples {samples}: nerfreach hull exited {status} (MISSED)")
-        return False
+        return [Target(f"{samples} samples: hull command exits 0", False, "==", True, "", True)]
     metrics = json.loads((out / "metrics.json").read_text())
     hull_json = json.loads((out / "hull.json").read_text())
     hull = Polytope.from_halfspaces(hull_json["A"], hull_json["b"])
@@ -95,7 +97,14 @@ def run_case(samples: int, folder: Path) -> bool:
         f"{worst * 1000:.3g} mm (<= 0), {metrics['facets']} facets, {seconds:.1f} s "
         f"(whole hull command) -> {'met' if all(met.values()) else 'MISSED'}"
     )
-    return all(met.values())
+    name = f"{samples} samples"
+    return [
+        Target(f"{name}: IoU against the mesh's hull", metrics["iou"], ">=", TARGETS["iou"]),
+        Target(f"{name}: coverage", metrics["coverage"], ">=", 1.0, correctness=True),
+        Target(f"{name}: ellipsoid points outside (m)", worst, "<=", 1e-9, correctness=True),
+        Target(f"{name}: Gaussians kept", counts["kept"], "==", len(gaussians), correctness=True),
+        Target(f"{name}: hull command", seconds, "<=", 60.0, "s"),
+    ]
 
 
 def main() -> int:
@@ -103,12 +112,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", default="4000,200000", help="surface samples per case")
     parser.add_argument("--keep", type=Path, default=None, help="keep the files in DIR")
+    parser.add_argument("--quick", action="store_true", help="one small case (1000 samples)")
     args = parser.parse_args()
+    from _report import write_results
+
+    samples = [1000] if args.quick else [int(n) for n in args.samples.split(",")]
     with tempfile.TemporaryDirectory() as temporary:
         folder = args.keep or Path(temporary)
         folder.mkdir(parents=True, exist_ok=True)
-        results = [run_case(int(n), folder) for n in args.samples.split(",")]
-    return 0 if all(results) else 1
+        targets = [target for n in samples for target in run_case(n, folder)]
+    return write_results("splats", {"samples": samples}, targets, quick=args.quick)
 
 
 if __name__ == "__main__":
