@@ -141,10 +141,9 @@ class ShellBackground(nn.Module):
       says only how far away that surface is.
     - With a colour texture per shell, each ray's weight spread over about two shells (the
       quadrotor's room capture), each with its own copy of the room to learn from the few
-      rays that reach it; the model fit its training views worse (25.1 against 27.2 dB).
+      rays that reach it, and the model fit its training views worse.
     - One panorama holds four times the resolution for fewer values: 512 x 1024 x 3, against
-      32 shells x 128 x 256 x 3. Held-out PSNR of the room capture: 23.4 -> 24.1 dB (seed 0,
-      background rate 0.05).
+      32 shells x 128 x 256 x 3.
     - What it gives up: parts of a room hidden from the object's centre (behind a chair) take
       the colour of what hides them.
 

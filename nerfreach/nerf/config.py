@@ -64,22 +64,18 @@ class LossConfig:
     rgb: float = 1.0
     """Photometric mean squared error on the composited colour."""
     opacity: float = 1.0
-    """Squared error between accumulated opacity and the image alpha (with 0.1 the quadrotor's
-    held-out PSNR was 0.2 dB lower: the silhouettes' pixels are where the error lies)."""
+    """Squared error between accumulated opacity and the image alpha (the silhouettes'
+    pixels are where most of a held-out view's error lies)."""
     depth: float = 0.01
     """Depth term: mean over rays with depth of sum_i w_i ((z_i - z) / voxel)^2 (clamped),
     plus the clamp times the transmittance left past the last sample."""
     free_space: float = 0.3
     """Images with depth: weight of the free-space term, the rendering weight a ray spends
     more than ``free_space_margin`` voxels before its depth target (depth-supervised NeRF's
-    line-of-sight prior). The squared depth error barely charges a thin skin of density
-    just in front of a surface, which a frontal ray crosses in one step, but a novel view
-    grazing that surface crosses it for many: at the silhouettes the skin rendered a halo.
-    White quadrotor, 0 -> 0.3: held-out PSNR 27.09/27.15/27.07 -> 28.21/28.19/28.17 dB
-    (seeds 0-2; seeds 3-4: 28.12, 28.24). Hulls of the field's points alone: IoU
-    0.940-0.942 -> 0.948-0.951, but in seed 4 the field eroded a landing skid's thin end by
-    1.8 mm (coverage 0.9999; hence ``ExtractConfig.use_captured_depth``). Weights 0.1-3 and
-    margins 0.25-0.5 gave 27.8-28.2 dB, the skid eroded in most of those runs."""
+    line-of-sight prior). The squared depth error barely charges a thin skin of density just
+    in front of a surface, which a frontal ray crosses in one step but a grazing novel view
+    crosses for many: at the silhouettes the skin renders a halo. The term can erode a thin
+    part, which ``ExtractConfig.use_captured_depth`` makes up for."""
     free_space_margin: float = 0.25
     """Samples more than this many voxels (of the current grid) before the depth target count
     as in free space."""
@@ -97,20 +93,13 @@ class LossConfig:
     """Binary entropy of the accumulated opacity (pushes it to 0 or 1)."""
     background_distortion: float = 0.01
     """Distortion of the background shells' weights along each ray (mip-NeRF 360): pulls
-    each ray's background onto one depth, a surface, rather than a blend of shells (room
-    capture: held-out PSNR 18.0 -> 19.5 dB)."""
+    each ray's background onto one depth, a surface, rather than a blend of shells."""
     background_opacity_total_variation: float = 0.1
     """Total variation of the background shells' opacity textures (applied with the density
-    grid's, every ``total_variation_every`` iterations): Plenoxels' prior on its
-    multi-sphere background. Measured when each shell had a colour texture of its own, under
-    one weight for both: room capture, background rate 0.03: none -> 1e-2 raised the
-    held-out PSNR 20.3 -> 21.6 dB (seed 0) and 20.6 -> 22.2 dB (seed 1), the shells no
-    longer fitting each training view's room texel by texel; at rate 0.05, 1e-2 -> 0.1
-    raised it 22.5 -> 23.4 dB (quadrotor, seed 0), 21.6 -> 22.7 dB (mug)."""
+    grid's, every ``total_variation_every`` iterations): Plenoxels' prior on its multi-sphere
+    background, which keeps the shells from fitting each training view texel by texel."""
     background_colour_total_variation: float = 0.025
-    """Total variation of the shells' colour panorama (with the opacity's). Quadrotor room
-    capture, seed 0, held-out PSNR: 0.005 -> 23.7 dB, 0.025 -> 24.1 dB, 0.1 -> 23.7 dB,
-    0.4 -> 22.6 dB."""
+    """Total variation of the shells' colour panorama (with the opacity's)."""
 
 
 @dataclass(frozen=True)
@@ -130,8 +119,8 @@ class TrainerConfig:
     occupancy_update_iterations: tuple[int, ...] = (100, 150, 250, 350, 450)
     """Steps at which the empty-space mask is refreshed from the density."""
     learning_rate_density: float = 1.0
-    """Adam learning rate of the density grid (high: with 0.1 the short run left surfaces
-    soft, ray-termination spread about one voxel, which the default margin pays for)."""
+    """Adam learning rate of the density grid (high: a low rate leaves surfaces soft, their
+    ray termination spread over about a voxel, which the default margin then pays for)."""
     learning_rate_features: float = 0.1
     """Adam learning rate of the feature grid."""
     learning_rate_decoder: float = 2e-3
@@ -142,12 +131,13 @@ class TrainerConfig:
     """Known background colour composited behind the object where the images carry alpha
     (or masks); ignored for images without alpha."""
     background_model: str = "auto"
-    """What lies behind the object (:mod:`nerfreach.nerf.background`): ``colour`` (the known
-    ``background``), ``shells`` (textured spherical shells around the object's box), ``grid``
-    (a coarse grid over contracted far space), or ``auto``: ``colour`` when the images carry
-    alpha or masks, ``shells`` otherwise (on the room capture with seed 0 and a background
-    rate of 0.1: IoU 0.88 and coverage 1.0 against 0.46 and 0.61 with ``grid``; neither is
-    reliable across seeds yet)."""
+    """What lies beyond the field (:mod:`nerfreach.nerf.background`): ``colour`` (the known
+    ``background``), ``scene`` (the field's box holds the cameras and the room near the object,
+    a coarse grid over contracted space what lies beyond), ``shells`` (textured spherical
+    shells around an object's box), ``grid`` (a coarse contracted grid around an object's
+    box), or ``auto``: ``colour`` when the images carry alpha or masks, ``scene`` otherwise.
+    ``shells`` and ``grid`` suit an object floating far from everything else; a real object
+    touches a floor, a table or a wall, which lie inside any box around it."""
     scene_box_factor: float = 1.05
     """``scene``: the field's cube about the look-at point has this many times the largest
     camera distance as its half side (the cameras and the near scene lie inside it)."""
@@ -162,13 +152,9 @@ class TrainerConfig:
     """``shells``: number of shells, uniform in disparity."""
     background_texture_height: int = 128
     """``shells``: rows of each shell's opacity texture (equirectangular: columns twice as
-    many). When each shell had a colour texture of this size, 128, 256 and 384 rows gave
-    19.6, 19.5 and 18.5 dB held-out on the room capture (the finer textures fit the training
-    views better and the held-out ones worse)."""
+    many); finer textures fit the training views better and held-out views worse."""
     background_colour_height: int = 512
-    """``shells``: rows of the shells' one colour panorama (columns twice as many). Quadrotor
-    room capture, seed 0, held-out PSNR: 512 rows 23.70 dB, 1024 rows 23.69 dB (colour total
-    variation 0.1)."""
+    """``shells``: rows of the shells' one colour panorama (columns twice as many)."""
     background_far: float = 50.0
     """The background's last sample (``grid``: in radii of the scene box beyond it) or last
     shell (``shells``: in camera radii)."""
@@ -178,16 +164,9 @@ class TrainerConfig:
     when the preset's own count is used (not with ``max_iterations`` or an explicit config)."""
     learning_rate_background: float = 0.1
     """Adam learning rate of the background model (the grid's nodes, or the shells' opacity
-    textures and colour panorama). A texel is seen by few rays, and Adam moves it by about
-    this much at each sighting. Room capture of the quadrotor, held-out PSNR (coverage):
-    - with a colour texture per shell, before the field and the shells started at the
-      images' mean colour: at 0.1 the shells painted the body view by view in the first 100
-      steps (seed 1: coverage 0.67); at 0.05 it formed (22.6 dB, 1.0); at 0.03 the 1080x1920
-      capture became a blob (IoU 0.21);
-    - with the mean-colour start and one colour panorama, 0.05 -> 0.1: seed 0 24.1 -> 24.9
-      dB, seed 3 23.1 -> 23.8 dB (both 1.0 and 0.94, seed 3 missing a rotor ring either way),
-      mug 23.2 -> 24.1 dB (1.0); 0.2 gave seed 0 no more (24.9 dB).
-    The grid's figures in ``background_model`` were measured at 0.1."""
+    textures and colour panorama). A texel is seen by few rays and Adam moves it by about this
+    much at each sighting: too high and the background paints the object view by view, too
+    low and it forms too slowly to explain the room."""
     checkpoint_every: int = 200
     """Write a checkpoint every this many steps (and at the end)."""
     eval_chunk_rays: int = 8192
@@ -273,22 +252,14 @@ class ExtractConfig:
       own pixel is left out (the sensor saw through that space);
     - the density-grid nodes are left out: their one-voxel opacity rule keeps the skin of
       density in front of the surfaces, and the measured points cover the thin parts they
-      are there for.
-
-    White quadrotor, seeds 0-4: coverage 1.0 in all, margin needed 0.76-0.94 mm against the
-    rule's 1.6 mm, IoU 0.950-0.952 (with the measured points added but no field point left
-    out: 0.943-0.945; without the measured points, coverage 0.9999 in seed 4, a skid end
-    the free-space term eroded by 1.8 mm)."""
+      are there for."""
     photo_check_min_nodes: int = 64
     """Images without alpha: a region of at least this many photo-consistent grid nodes
     outside the hull is flagged as matter the field may have left out
-    (:mod:`nerfreach.nerf.photo_check`; 0 disables the check). Largest region, quadrotor
-    room capture: seeds 0-2 1 node, seed 3 (a rotor ring missing, coverage 0.94) 311; mug 2;
-    1080x1920 capture 33 (at agreement 0.5: 24, 481, 31 and 165)."""
+    (:mod:`nerfreach.nerf.photo_check`; 0 disables the check)."""
     photo_check_grow: bool = True
     """The flagged regions join the hull (each node as its cell of the check's grid), so
-    that a hull which may miss a part errs on the safe side. Quadrotor room capture seed 3:
-    coverage 0.938 -> 1.0, IoU 0.872 -> 0.880."""
+    that a hull which may miss a part errs on the safe side."""
     photo_check_spacing_voxels: float = 1.5
     """Spacing of the check's grid nodes, in final density voxels; only nodes more than three
     spacings outside the hull, and as far from the field's matter, are tested, each by the

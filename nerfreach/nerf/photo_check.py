@@ -2,8 +2,8 @@
 out (needs only cameras and images, never ground truth).
 
 Images without alpha carry no silhouette to check a hull against, and the background model
-can paint a thin part of the object instead of the field forming it (the quadrotor's room
-capture, seed 3: a purple rotor ring over a purple floor, coverage 0.94 with no other sign).
+can paint a thin part of the object instead of the field forming it (a purple rotor ring
+over a purple floor, with no other sign).
 A point on a surface looks the same colour from the views that see it; a point of free space
 is a window onto the background, a different part of the room from each view. So grid nodes
 well outside the hull on whose colour most of the views agree are matter the field left out

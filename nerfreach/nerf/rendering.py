@@ -8,8 +8,7 @@ Each sample stands for the interval of one step centred on it, of constant densi
 distance it contributes to a ray's expected depth is where the light that stops in that
 interval stops on average (:func:`termination_fraction`), not its centre. In an opaque
 interval light stops at its start, half a step before the centre, so surfaces rendered up to
-half a step too deep, and depth supervision pulled the field's surfaces that far out (white
-quadrotor, seeds 0-2: held-out PSNR 26.9 -> 27.1 dB, IoU 0.937-0.939 -> 0.940-0.942).
+half a step too deep, and depth supervision pulled the field's surfaces that far out.
 """
 
 from __future__ import annotations

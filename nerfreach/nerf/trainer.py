@@ -534,8 +534,8 @@ def train_model(
             # The field and the background start at the images' mean colour. Otherwise the
             # first steps' density gradient has the sign of which of the two untrained colours
             # is nearer the room's, everywhere at once, and Adam moves every voxel by the full
-            # rate: on seeds 2 and 3 of the room capture the field was opaque over the whole
-            # visible region by step 25 (a blob painted with the room; held-out 14.5 dB).
+            # rate: the field can turn opaque over the whole visible region within a few
+            # dozen steps (a blob painted with the room).
             start = dataset.images[train_views, :, :, :3].reshape(-1, 3).mean(axis=0)
             field.start_colour(start)
             background.start_colour(start)
