@@ -309,7 +309,17 @@ def _scene_region(dataset, views: np.ndarray, config: TrainerConfig):
     mask_shape = grid_shape_for(lower, upper, config.field.num_voxels_final // 8)
     centres = cell_centres(lower, upper, mask_shape)
     fraction = min(1.0, config.scene_min_views / max(1, len(views)))
-    occupancy = in_enough_frusta(dataset, centres, fraction, views).reshape(mask_shape)
+    occupancy = in_enough_frusta(dataset, centres, fraction, views)
+    # nothing stands right in front of a camera: matter there would be a floater that only
+    # the views beside it constrain, and it hides much of every view that passes near it
+    eyes = dataset.camera_to_world[views, :3, 3]
+    clearance = config.scene_camera_clearance * np.linalg.norm(eyes - centre, axis=1)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(centres)
+    for eye, radius in zip(eyes, clearance, strict=True):
+        occupancy[tree.query_ball_point(eye, radius)] = False
+    occupancy = occupancy.reshape(mask_shape)
     if not occupancy.any():
         raise NerfreachError(f"dataset {dataset.source}: the views share no common region")
     return lower, upper, occupancy
