@@ -77,6 +77,7 @@ def _run_capture(args: argparse.Namespace) -> int:
         height=args.height,
         seed=args.seed,
         background=args.background,
+        placement=args.placement,
         camera_model=args.camera_model,
         distortion=_distortion_argument(args.distort, args.camera_model),
         jpeg_quality=args.jpeg,
@@ -275,6 +276,16 @@ def build_parser() -> argparse.ArgumentParser:
         default="white",
         help="white: RGBA images with alpha and depth; room: the object inside a textured "
         "room, RGB only (no alpha, no depth), as a real capture",
+    )
+    from nerfreach.nerf.placements import PLACEMENTS
+
+    capture.add_argument(
+        "--placement",
+        choices=PLACEMENTS,
+        default=PLACEMENTS[0],
+        help="with --background room, where the object rests: floating (cameras all round), "
+        "floor, table, wall (its -y side against it) or cushion (cameras on the free side); "
+        "the dataset gets placement.json (the support's planes)",
     )
     capture.add_argument(
         "--distort",

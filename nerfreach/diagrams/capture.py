@@ -54,18 +54,20 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from tqdm import tqdm
 
 from nerfreach.errors import NerfreachError
-from nerfreach.io_utils import atomic_write_text
+from nerfreach.io_utils import atomic_write_json, atomic_write_text
 from nerfreach.nerf.cameras import CAMERA_MODELS, DISTORTION_KEYS, distortion_warp
 from nerfreach.nerf.capture import (
     DEFAULT_FIELD_OF_VIEW_DEG,
     bounding_sphere,
     camera_distance,
     focal_length_for,
+    look_at,
     opengl_to_drake,
     sphere_poses,
 )
 from nerfreach.nerf.formats.nerfstudio import NerfstudioWriter
 from nerfreach.nerf.objects import load_mesh, write_obj
+from nerfreach.nerf.placements import PLACEMENTS, Placement, plan_placement, write_support
 from nerfreach.nerf.room import ROOM_SIZE_FACTOR, write_room
 
 RENDERER_NAME = "nerfreach_vtk"
@@ -344,6 +346,7 @@ def capture_dataset(
     distortion=None,
     jpeg_quality: int | None = None,
     progress: bool = True,
+    placement: str = "floating",
 ) -> Path:
     """Renders ``views`` views of a mesh from a sphere around it into a nerfstudio dataset.
 
@@ -369,13 +372,17 @@ def capture_dataset(
             warped with OpenCV to match. None: no distortion.
         jpeg_quality: save JPEGs of this quality (1..100; images then hold no alpha).
         progress: show a tqdm progress bar over the views.
+        placement: with the room, one of :data:`~nerfreach.nerf.placements.PLACEMENTS`:
+            the object floating (cameras on the sphere), or on the floor, a table, a
+            cushion or against a wall (cameras on the free side's zone); the dataset then
+            holds ``placement.json`` (the support's planes in the dataset's frame).
 
     Returns:
         The path of the written ``transforms.json``.
 
     Raises:
         NerfreachError: a missing or unreadable mesh, bad sizes, a radius that puts the
-            cameras inside the object, or nothing rendered.
+            cameras inside the object, a placement without the room, or nothing rendered.
     """
     for name, value in (("views", views), ("width", width), ("height", height)):
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
@@ -383,6 +390,12 @@ def capture_dataset(
     if not 1.0 <= field_of_view_deg <= 170.0:
         raise NerfreachError(
             f"capture: field_of_view_deg must be in [1, 170], got {field_of_view_deg}"
+        )
+    in_room = isinstance(background, str) and background == "room"
+    if placement not in PLACEMENTS or (placement != "floating" and not in_room):
+        raise NerfreachError(
+            f"capture: placement {placement!r} needs one of {', '.join(PLACEMENTS)}, and "
+            "any but floating needs the room background"
         )
     mesh = load_mesh(mesh_path)
     centre, object_radius = bounding_sphere(mesh.vertices)
@@ -401,11 +414,19 @@ def capture_dataset(
     focal = focal_length_for(int(width), int(height), field_of_view_deg)
     near = max(1e-3, 0.5 * (distance - object_radius))
     far = 2.0 * (distance + object_radius)
-    room = None
-    if isinstance(background, str) and background == "room":
+    room = plan = None
+    if in_room:
         half = np.asarray(ROOM_SIZE_FACTOR) * distance
-        room = (centre, half)
-        far = 1.1 * (distance + float(np.linalg.norm(half)))
+        plan = plan_placement(placement, mesh.vertices, distance, half, int(views), seed)
+        eyes = centre + distance * plan.directions
+        poses = np.stack([look_at(eye, centre) for eye in eyes])
+        room = (plan.room_centre, half)
+        corners = plan.room_centre + half * np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T
+        reach = np.linalg.norm(eyes[:, None] - corners[None], axis=-1).max()
+        far = 1.1 * max(distance + float(np.linalg.norm(half)), float(reach))
+        for plane in plan.planes:  # nothing the support holds up is clipped
+            if plane.touches_object:
+                near = min(near, 0.25 * float(plane.signed_distance(eyes).min()))
     return capture_dataset_at_poses(
         mesh_path,
         out_dir,
@@ -419,6 +440,7 @@ def capture_dataset(
         background=background,
         room=room,
         room_seed=seed,
+        placement=plan,
         camera_model=camera_model,
         distortion=distortion,
         jpeg_quality=jpeg_quality,
@@ -451,6 +473,7 @@ def capture_dataset_at_poses(
     background: str | tuple[float, float, float] = (1.0, 1.0, 1.0),
     room: tuple[np.ndarray, np.ndarray] | None = None,
     room_seed: int = 0,
+    placement: Placement | None = None,
     camera_model: str = "OPENCV",
     distortion=None,
     jpeg_quality: int | None = None,
@@ -472,6 +495,8 @@ def capture_dataset_at_poses(
         room: (centre, half extents) of a textured room around the object; with it the
             images are RGB without alpha, and no depth is written.
         room_seed: seeds the room's texture.
+        placement: the object's supports (rendered as background, beside the room) and
+            the record written as ``placement.json``; None: none.
         camera_model, distortion: the lens (see :func:`capture_dataset`).
         jpeg_quality: save JPEGs of this quality (no alpha).
         test_every: every ``test_every``-th view (0, k, 2k, ...) is held out.
@@ -533,6 +558,12 @@ def capture_dataset_at_poses(
             background_meshes.append(
                 write_room(Path(scratch) / "room.obj", room[0], room[1], seed=room_seed)
             )
+        if placement is not None:
+            for support in placement.supports:
+                background_meshes.append(
+                    write_support(support, Path(scratch) / f"{support.name}.obj")
+                )
+            atomic_write_json(writer.temporary_dir / "placement.json", placement.to_json())
         rig = CaptureRig(
             render_path,
             [opengl_to_drake(pose) for pose in poses],
@@ -600,6 +631,7 @@ def capture_dataset_at_poses(
             "near_m": float(near),
             "far_m": float(far),
             "background": "room" if in_room else [float(c) for c in colour],
+            **({"placement": placement.name} if placement is not None else {}),
             "mesh_source": str(mesh_path),
             "ground_truth_frame": "mesh (no normalisation)",
             "alpha": not in_room and jpeg_quality is None,
