@@ -11,6 +11,9 @@ Cases (48 views each, every case in its own process so peak memory is its own):
 - ``mug``: the mug in the room, RGB only, 256x256 (same targets);
 - ``hd``: the quadrotor in the room at 1080x1920 (portrait), trained and extracted with the
   default caps (train + extract <= 10 min).
+- ``floor``, ``table``, ``wall``, ``cushion``: the object on a support in the room
+  (``capture_dataset``'s ``placement``): the quadrotor on the floor and against the wall,
+  the mug on a table and sunk into a cushion, RGB only, 256x256 (targets as ``room``).
 
 For each case it prints the wall time of train + extract, held-out PSNR, hull IoU, Chamfer
 distance, coverage, the margin and its parts, the crop, facets and peak memory beside the
@@ -71,6 +74,21 @@ CASES = {
         "capture": {"background": "room", "jpeg_quality": 90},
         "depth": False,
         "targets": {"iou": 0.85, "psnr": 24.0, "seconds": 600.0},
+    },
+    **{
+        placement: {
+            "object": thing,
+            "size": (256, 256),
+            "capture": {"background": "room", "placement": placement},
+            "depth": False,
+            "targets": {"iou": 0.85, "psnr": 24.0, "seconds": 300.0},
+        }
+        for placement, thing in (
+            ("floor", "quadrotor"),
+            ("table", "mug"),
+            ("wall", "quadrotor"),
+            ("cushion", "mug"),
+        )  # fmt: skip
     },
 }
 
