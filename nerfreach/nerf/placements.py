@@ -345,30 +345,33 @@ def _cushion(vertices, centre, radius: float, seed: int) -> tuple[SupportMesh, f
     """The cushion under the object: (mesh, sink, floor height).
 
     Its top is a heightfield over a superellipse footprint centred under the object: a
-    flat-bottomed dent (a super-Gaussian of the object's contact footprint) whose bottom is
-    ``sink`` above the object's lowest point, smooth bumps away from it, and edges rounded
-    down to the floor. A polar grid puts one vertex under the object's centre.
+    flat-bottomed dent (a super-Gaussian wider than the object's contact footprint) whose
+    bottom is ``sink`` above the object's lowest point, a raised rim around it, smooth bumps
+    away from it (never below the dent's bottom), and edges rounded down to the floor. A
+    polar grid puts one vertex under the object's centre.
     """
     generator = np.random.default_rng([seed, 2])
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     sink = CUSHION_SINK * float(np.max(high - low))
     dent_bottom = low[2] + sink
-    dent = min(CUSHION_DENT * radius, 0.25 * (centre[2] - low[2]))
+    relief = min(CUSHION_DENT * radius, 0.25 * (centre[2] - low[2]))
     contact = vertices[vertices[:, 2] <= low[2] + 0.1 * (high[2] - low[2])]
     footprint = max(float(np.max(np.hypot(*(contact[:, :2] - centre[:2]).T))), 0.3 * radius)
-    width = 1.4 * footprint
-    floor = dent_bottom + dent - CUSHION_THICKNESS * radius
+    width = 1.8 * footprint
+    floor = dent_bottom + relief - CUSHION_THICKNESS * radius
     waves = generator.normal(size=(6, 2))
-    waves *= (2.0 * math.pi / (radius * generator.uniform(1.2, 3.0, 6)))[:, None] / np.linalg.norm(
+    waves *= (2.0 * math.pi / (radius * generator.uniform(1.0, 2.5, 6)))[:, None] / np.linalg.norm(
         waves, axis=1, keepdims=True
     )
     phases = generator.uniform(0.0, 2.0 * math.pi, 6)
 
     def surface(x: np.ndarray, y: np.ndarray, s: np.ndarray) -> np.ndarray:
-        r = np.hypot(x - centre[0], y - centre[1])
-        away = 1.0 - np.exp(-((r / width) ** 4))
-        bumps = np.cos(np.column_stack([x, y]) @ waves.T + phases).sum(axis=1) / 6.0
-        level = dent_bottom + (dent + 0.4 * dent * bumps) * away
+        """The top's height: the dent's floor, its raised rim, bumps in [0, relief] away."""
+        squeeze = (np.hypot(x - centre[0], y - centre[1]) / width) ** 4
+        away = 1.0 - np.exp(-squeeze)
+        rim = 0.5 * relief * math.e * squeeze * np.exp(-squeeze)  # peaks at the dent's edge
+        bumps = 0.5 + 0.5 * np.cos(np.column_stack([x, y]) @ waves.T + phases).mean(axis=1)
+        level = dent_bottom + relief * (1.0 + bumps) * away + rim
         return floor + (level - floor) * (1.0 - s**6) ** (1.0 / 6.0)
 
     half = np.asarray(CUSHION_HALF_SIZE) * radius

@@ -80,7 +80,7 @@ def wood_texture(generator: np.random.Generator, top_share: float = 0.75) -> np.
         )
         shade = np.where(d < 1, 0.45, 1.0 - 0.25 * np.exp(-(d - 1)) * (0.5 + 0.5 * np.cos(6 * d)))
         image[r0:r1, c0:c1] *= shade[..., None]
-    _stamp(image, generator, 40, (0.004, 0.02), lambda g: g.uniform(0.1, 0.5, 3), 0.35)
+    _stamp(image, generator, 40, (0.004, 0.015), lambda g: g.uniform(0.15, 0.5, 3), 0.25)
     _stamp(image, generator, 120, (0.001, 0.004), lambda g: g.uniform(0.0, 1.0, 3), 0.8)
     _stamp(image, generator, 60, (0.0008, 0.0015), lambda g: 0.85, 0.5, aspect=(8.0, 30.0))
     image = image + generator.normal(0.0, 0.02, image.shape)
