@@ -392,10 +392,13 @@ def capture_dataset(
             f"capture: field_of_view_deg must be in [1, 170], got {field_of_view_deg}"
         )
     in_room = isinstance(background, str) and background == "room"
-    if placement not in PLACEMENTS or (placement != "floating" and not in_room):
+    if placement not in PLACEMENTS:
         raise NerfreachError(
-            f"capture: placement {placement!r} needs one of {', '.join(PLACEMENTS)}, and "
-            "any but floating needs the room background"
+            f"capture: placement must be one of {', '.join(PLACEMENTS)}, got {placement!r}"
+        )
+    if placement != "floating" and not in_room:
+        raise NerfreachError(
+            f"capture: placement {placement!r} needs the room background (--background room)"
         )
     mesh = load_mesh(mesh_path)
     centre, object_radius = bounding_sphere(mesh.vertices)
@@ -421,12 +424,7 @@ def capture_dataset(
         eyes = centre + distance * plan.directions
         poses = np.stack([look_at(eye, centre) for eye in eyes])
         room = (plan.room_centre, half)
-        corners = plan.room_centre + half * np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T
-        reach = np.linalg.norm(eyes[:, None] - corners[None], axis=-1).max()
-        far = 1.1 * max(distance + float(np.linalg.norm(half)), float(reach))
-        for plane in plan.planes:  # nothing the support holds up is clipped
-            if plane.touches_object:
-                near = min(near, 0.25 * float(plane.signed_distance(eyes).min()))
+        near, far = plan.clipping_range(eyes, near, 1.1 * (distance + float(np.linalg.norm(half))))
     return capture_dataset_at_poses(
         mesh_path,
         out_dir,

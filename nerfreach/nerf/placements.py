@@ -137,6 +137,18 @@ class Placement:
     camera_angles_deg: tuple[float, float]
     """The cameras' lowest and highest angle over the support's plane."""
 
+    def clipping_range(self, eyes: np.ndarray, near: float, far: float) -> tuple[float, float]:
+        """(near, far) widened so that cameras at ``eyes`` (N, 3) clip nothing of the room
+        (its farthest corner) or of the support the object touches (a quarter of the
+        cameras' least height over its plane)."""
+        signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T
+        corners = self.room_centre + signs * self.room_half_extents
+        reach = float(np.linalg.norm(eyes[:, None] - corners[None], axis=-1).max())
+        for plane in self.planes:
+            if plane.touches_object:
+                near = min(near, 0.25 * float(plane.signed_distance(eyes).min()))
+        return near, max(far, 1.1 * reach)
+
     def to_json(self) -> dict:
         """The ``placement.json`` record (dataset frame)."""
         return {
