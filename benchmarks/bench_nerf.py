@@ -19,7 +19,10 @@ Cases (48 views each, every case in its own process so peak memory is its own):
   when the folder is absent;
 - ``quick`` (``--quick``): the quadrotor, 8 views of 32x32, 10 iterations, a check that the
   pipeline runs; its targets are reported, and only the correctness one counts (a hull was
-  written).
+  written);
+- ``floor``, ``table``, ``wall``, ``cushion``: the object on a support in the room
+  (``capture_dataset``'s ``placement``): the quadrotor on the floor and against the wall,
+  the mug on a table and sunk into a cushion, RGB only, 256x256 (targets as ``room``).
 
 For each case it prints the wall time of train + extract, held-out PSNR, hull IoU, Chamfer
 distance, coverage, the margin and its parts, the crop, facets and peak memory beside the
@@ -97,6 +100,21 @@ CASES = {
         "capture": {},
         "depth": True,
         "targets": {"iou": 0.95, "psnr": 28.0, "seconds": 60.0},
+    },
+    **{
+        placement: {
+            "object": thing,
+            "size": (256, 256),
+            "capture": {"background": "room", "placement": placement},
+            "depth": False,
+            "targets": {"iou": 0.85, "psnr": 24.0, "seconds": 300.0},
+        }
+        for placement, thing in (
+            ("floor", "quadrotor"),
+            ("table", "mug"),
+            ("wall", "quadrotor"),
+            ("cushion", "mug"),
+        )  # fmt: skip
     },
 }
 
