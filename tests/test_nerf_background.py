@@ -231,6 +231,7 @@ def test_a_model_trained_on_shells_loads_with_its_shells_and_textures(tmp_path):
         rays_per_batch=256,
         growth_iterations=(),
         occupancy_update_iterations=(),
+        background_model="shells",
         background_shells=6,
         background_texture_height=8,
         background_colour_height=12,
