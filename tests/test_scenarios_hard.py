@@ -9,6 +9,7 @@ around the start, the sealing wall), and the planner finds a route in every scen
 from __future__ import annotations
 
 import itertools
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +19,8 @@ from nerfreach.errors import NerfreachError
 from nerfreach.planning.route import plan_route
 from nerfreach.planning.settings import MPC_MODES
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
-from nerfreach.scenarios.loading import MPC_MODES as LOADING_MODES
 from nerfreach.scenarios.resolve import wall_boxes
-from nerfreach.scenarios.schema import OpeningSpec, WallSpec
+from nerfreach.scenarios.schema import MpcSpec, OpeningSpec, WallSpec
 
 HARD = ("forest", "window", "slalom", "bugtrap", "maze", "clutter100", "clutter1000", "noroute")
 
@@ -47,8 +47,8 @@ def error_of(path: Path) -> str:
     return message
 
 
-def test_loading_knows_the_planner_modes():
-    assert tuple(LOADING_MODES) == tuple(MPC_MODES)
+def test_the_scenario_mode_is_the_planner_mode_type():
+    assert typing.get_args(typing.get_type_hints(MpcSpec)["mode"]) == MPC_MODES
 
 
 @pytest.mark.parametrize("name", HARD)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,13 @@ import pytest
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle, distance, save_polytope_json
+from nerfreach.planning import MpcSettings
+from nerfreach.planning.corridor import CorridorSettings
+from nerfreach.planning.route import RouteSettings
 from nerfreach.scenarios import (
+    PACKAGED_SCENARIOS,
+    DynamicsSpec,
+    MpcSpec,
     ObjectSpec,
     RandomObstacles,
     Scenario,
@@ -18,6 +25,13 @@ from nerfreach.scenarios import (
     path_exists,
     resolve_scenario,
     scenario_path,
+)
+from nerfreach.scenarios.schema import (
+    CORRIDOR_SETTINGS_KEYS,
+    MPC_SETTINGS_KEYS,
+    NAVIGATION_SETTINGS,
+    ROUTE_SETTINGS_KEYS,
+    field_names,
 )
 
 
@@ -278,8 +292,8 @@ def test_dynamics_outside_the_guarantee_are_refused_in_yaml_terms(tmp_path):
         BASE + "dynamics: {max_acceleration: 1.0, actuation_error: 0.3, "
         "estimation_error_position: 0.05, estimation_error_velocity: 0.05}\n",
     )
-    assert "hold can saturate" in message
-    assert "dynamics.actuation_error=0.3" in message and "MpcSettings" not in message
+    assert "mpc.hold_stiffness: the fallback's position hold can saturate" in message
+    assert "actuation_error=0.3" in message and "MpcSettings" not in message
 
 
 def test_a_softer_hold_admits_larger_error_boxes(tmp_path):
@@ -293,3 +307,51 @@ def test_a_softer_hold_admits_larger_error_boxes(tmp_path):
     assert resolved.mpc_settings().hold_stiffness == 1.0
     message = resolve_error(tmp_path, BASE + "mpc: {hold_stiffness: 0}\n")
     assert "mpc.hold_stiffness" in message
+
+
+RECORDED = json.loads(
+    (Path(__file__).parent / "data" / "packaged_scenario_settings.json").read_text()
+)
+
+
+@pytest.mark.parametrize("name", PACKAGED_SCENARIOS)
+def test_packaged_scenarios_resolve_to_the_recorded_settings(name):
+    """Every packaged scenario's planner, route and corridor settings are the ones it resolved
+    to before the scenario schema read its defaults from the planner's settings (recorded in
+    tests/data at that commit), field by field."""
+    recorded = RECORDED["scenarios"][name]
+    resolved = packaged(name, seed=0)
+    for attribute in ("mpc_settings", "route_settings", "corridor_settings"):
+        settings = getattr(resolved, attribute)
+        settings = settings() if callable(settings) else settings
+        values = json.loads(json.dumps(dataclasses.asdict(settings)))  # tuples as lists
+        assert values == recorded[attribute], (name, attribute)
+    assert resolved.mpc.global_guide == recorded["global_guide"]
+    assert resolved.mpc.control_period_s == recorded["control_period_s"]
+
+
+def test_a_scenario_without_settings_runs_the_navigation_settings(tmp_path):
+    settings = resolve_scenario(load_scenario(write(tmp_path, BASE))).mpc_settings()
+    assert settings == NAVIGATION_SETTINGS
+    assert settings.mode == "corridor"
+    assert dataclasses.replace(settings, mode="facets", goal_weight=1.0, running_goal_weight=0.05,
+                               input_weight=0.1) == MpcSettings()  # fmt: skip
+
+
+def test_every_mpc_key_sets_one_settings_field():
+    """No scenario key is dropped on the way to the settings: each ``mpc`` and ``dynamics``
+    key maps to a field of MpcSettings, RouteSettings or CorridorSettings (the global guide
+    is the controller's option), and each field named exists."""
+    tables = (
+        (MPC_SETTINGS_KEYS, MpcSettings),
+        (ROUTE_SETTINGS_KEYS, RouteSettings),
+        (CORRIDOR_SETTINGS_KEYS, CorridorSettings),
+    )
+    keys = []
+    for table, settings_type in tables:
+        assert set(table) <= {item.name for item in dataclasses.fields(settings_type)}
+        keys += table.values()
+    assert len(keys) == len(set(keys))
+    expected = {f"mpc.{name}" for name in field_names(MpcSpec)} - {"mpc.global_guide"}
+    expected |= {f"dynamics.{name}" for name in field_names(DynamicsSpec)}
+    assert set(keys) == expected

@@ -30,6 +30,7 @@ from nerfreach.scenarios.resolve import (
     resolve_scenario,
 )
 from nerfreach.scenarios.schema import (
+    NAVIGATION_SETTINGS,
     OBJECT_KINDS,
     ArenaSpec,
     DynamicsSpec,
@@ -44,6 +45,7 @@ from nerfreach.scenarios.schema import (
 )
 
 __all__ = [
+    "NAVIGATION_SETTINGS",
     "OBJECT_KINDS",
     "PACKAGED_SCENARIOS",
     "ArenaSpec",

@@ -7,10 +7,11 @@ Usage::
     scenario = load_scenario(scenario_path("s1"), seed=3)   # packaged S1, seed overridden
     scenario = load_scenario("my_run.yaml")
 
-Files are parsed with ``pydrake.common.yaml.yaml_load_typed``. Before that, the raw YAML is
-walked against the schema so that unknown keys and wrong types are reported as one-line
-``NerfreachError`` messages that name the file and the full field path (Drake's own messages
-name only the leaf key). Relative object paths are made absolute against the YAML's folder.
+Files are parsed with ``pydrake.common.yaml.yaml_load`` and the raw YAML is walked against the
+schema's type hints into the dataclasses (merged onto their defaults, as Drake's
+``yaml_load_typed`` does, which reads no ``Literal`` types), so that unknown keys, wrong types
+and choices outside a ``Literal`` are one-line ``NerfreachError`` messages that name the file
+and the full field path. Relative object paths are made absolute against the YAML's folder.
 """
 
 from __future__ import annotations
@@ -18,13 +19,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import types
 import typing
 from pathlib import Path
 
-from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.common.yaml import yaml_load
 
 from nerfreach.errors import NerfreachError
+from nerfreach.planning.settings import MPC_MODES
 from nerfreach.scenarios.schema import (
     OBJECT_KINDS,
     RESERVED_KEYS,
@@ -33,10 +34,6 @@ from nerfreach.scenarios.schema import (
     Scenario,
     field_names,
 )
-
-MPC_MODES = ("facets", "corridor")
-"""The values of ``mpc.mode`` (the same as ``nerfreach.planning.MPC_MODES``; a test keeps
-them equal, so loading a scenario does not import the planner)."""
 
 __all__ = ["PACKAGED_SCENARIOS", "load_scenario", "scenario_path", "validate_scenario"]
 
@@ -95,11 +92,8 @@ def load_scenario(path: str | os.PathLike, seed: int | None = None) -> Scenario:
         raise NerfreachError(
             f"{path}: expected a mapping of scenario fields, got {type(raw).__name__}"
         )
-    _check_raw(raw, Scenario, "", path)
-    try:
-        scenario = yaml_load_typed(schema=Scenario, filename=str(path), defaults=Scenario())
-    except Exception as error:  # Drake raises RuntimeError/ValueError/...
-        raise NerfreachError(f"{path}: {_first_line(error)}") from None
+    scenario = _typed(raw, Scenario, Scenario(), "", path)
+    assert isinstance(scenario, Scenario)
     folder = path.resolve().parent
     scenario = dataclasses.replace(
         scenario,
@@ -155,8 +149,15 @@ def _is_number(value: object) -> bool:
     return False
 
 
-def _check_raw(value: object, schema: object, where: str, path: Path) -> None:
-    """Raises NerfreachError at the first key or type in ``value`` that ``schema`` rejects."""
+def _typed(value: object, schema: object, default: object, where: str, path: Path) -> object:
+    """``value`` (raw YAML) as ``schema``, merged onto ``default``: a mapping sets the fields
+    it names and keeps the others of ``default`` (as ``yaml_load_typed`` does), a list is
+    read element by element from the element type's defaults.
+
+    Raises:
+        NerfreachError: at the first key, type or ``Literal`` choice that ``schema``
+            rejects, naming the file and the full field path.
+    """
     origin = typing.get_origin(schema)
     if dataclasses.is_dataclass(schema):
         if not isinstance(value, dict):
@@ -166,42 +167,52 @@ def _check_raw(value: object, schema: object, where: str, path: Path) -> None:
         names = field_names(schema)  # type: ignore[arg-type]
         allowed = [name for name in names if not (schema is Scenario and name in RESERVED_KEYS)]
         hints = typing.get_type_hints(schema)
+        changes = {}
         for key, item in value.items():
             if key not in allowed:
                 raise NerfreachError(
                     f"{path}: {_join(where, str(key))}: unknown key (expected one of: "
                     f"{', '.join(allowed)})"
                 )
-            _check_raw(item, hints[key], _join(where, key), path)
-        return
+            changes[key] = _typed(item, hints[key], getattr(default, key), _join(where, key), path)
+        return dataclasses.replace(default, **changes)  # type: ignore[type-var]
     if origin in (list, typing.List):  # noqa: UP006
         if not isinstance(value, list):
             raise NerfreachError(f"{path}: {where}: expected a list, got {_describe(value)}")
         (element,) = typing.get_args(schema)
-        for index, item in enumerate(value):
-            _check_raw(item, element, f"{where}[{index}]", path)
-        return
-    if origin in (typing.Union, types.UnionType):
-        return  # not used by the schema; left to Drake
+        return [
+            _typed(item, element, element() if dataclasses.is_dataclass(element) else None,
+                   f"{where}[{index}]", path)
+            for index, item in enumerate(value)
+        ]  # fmt: skip
+    if origin is typing.Literal:
+        choices = typing.get_args(schema)
+        if value not in choices:
+            expected = ", ".join(str(choice) for choice in choices)
+            raise NerfreachError(
+                f"{path}: {where}: expected one of {expected}, got {_describe(value)}"
+            )
+        return value
     if schema is float:
         if not _is_number(value):
             raise NerfreachError(f"{path}: {where}: expected a number, got {_describe(value)}")
-        return
+        return float(value)  # type: ignore[arg-type]
     if schema is int:
         integral = isinstance(value, int) and not isinstance(value, bool)
         if isinstance(value, float) and value.is_integer():
             integral = True
         if not integral:
             raise NerfreachError(f"{path}: {where}: expected an integer, got {_describe(value)}")
-        return
+        return int(value)  # type: ignore[arg-type]
     if schema is bool:
         if not isinstance(value, bool):
             raise NerfreachError(f"{path}: {where}: expected true or false, got {_describe(value)}")
-        return
+        return value
     if schema is str:
         if not isinstance(value, str):
             raise NerfreachError(f"{path}: {where}: expected a string, got {_describe(value)}")
-        return
+        return value
+    raise TypeError(f"scenario schema type {schema!r} is not supported")  # a schema bug
 
 
 # ----------------------------------------------------------------------------- value checks
@@ -386,7 +397,7 @@ def validate_scenario(scenario: Scenario) -> None:
     for name in ("goal_weight", "running_goal_weight", "input_weight"):
         _check_scalar(scenario, f"mpc.{name}", getattr(mpc, name), 0.0, strict=False)
     _check_scalar(scenario, "mpc.hold_stiffness", mpc.hold_stiffness, 0.0, strict=True)
-    if mpc.mode not in MPC_MODES:
+    if mpc.mode not in MPC_MODES:  # a programmatic change (the YAML's is checked on loading)
         _fail(scenario, "mpc.mode", f"expected one of {', '.join(MPC_MODES)}, got {mpc.mode!r}")
     _check_scalar(scenario, "mpc.route_resolution", mpc.route_resolution, 0.0, strict=True)
     _check_scalar(scenario, "mpc.route_clearance", mpc.route_clearance, 0.0, strict=False)

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +40,10 @@ from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle, load_polytope_json
 from nerfreach.scenarios.loading import validate_scenario
 from nerfreach.scenarios.schema import (
+    CORRIDOR_SETTINGS_KEYS,
+    MPC_SETTINGS_KEYS,
+    NAVIGATION_SETTINGS,
+    ROUTE_SETTINGS_KEYS,
     WALL_AXES,
     DynamicsSpec,
     MpcSpec,
@@ -155,21 +158,14 @@ class ResolvedScenario:
         """The route search's ``nerfreach.planning.route.RouteSettings`` (corridor mode)."""
         from nerfreach.planning.route import RouteSettings
 
-        return RouteSettings(
-            resolution=float(self.mpc.route_resolution),
-            clearance=float(self.mpc.route_clearance),
-            preferred_clearance=float(self.mpc.route_preferred_clearance),
-        )
+        return _settings(RouteSettings(), ROUTE_SETTINGS_KEYS, self)
 
     @property
     def corridor_settings(self):
         """The corridor's ``nerfreach.planning.corridor.CorridorSettings`` (corridor mode)."""
         from nerfreach.planning.corridor import CorridorSettings
 
-        return CorridorSettings(
-            max_regions=int(self.mpc.corridor_max_regions),
-            region_radius=float(self.mpc.corridor_region_radius),
-        )
+        return _settings(CorridorSettings(), CORRIDOR_SETTINGS_KEYS, self)
 
     def goal_distance(self, position: np.ndarray) -> float:
         """Euclidean distance from ``position`` to the goal set (0 inside)."""
@@ -182,30 +178,14 @@ class ResolvedScenario:
         return self.goal_distance(position) <= self.goal_tolerance_m
 
     def mpc_settings(self):
-        """The planner's ``nerfreach.planning.MpcSettings`` for this scenario."""
-        from nerfreach.planning import MpcSettings
+        """The planner's ``nerfreach.planning.MpcSettings`` for this scenario:
+        :data:`~nerfreach.scenarios.schema.NAVIGATION_SETTINGS` with the fields of
+        :data:`~nerfreach.scenarios.schema.MPC_SETTINGS_KEYS` read from the scenario.
 
-        values = {
-            "horizon": self.mpc.horizon,
-            "time_step": self.mpc.control_period_s,
-            "max_acceleration": self.dynamics.max_acceleration,
-            "max_speed": self.dynamics.max_speed,
-            "actuation_error": self.dynamics.actuation_error,
-            "estimation_error_position": self.dynamics.estimation_error_position,
-            "estimation_error_velocity": self.dynamics.estimation_error_velocity,
-            "goal_weight": self.mpc.goal_weight,
-            "running_goal_weight": self.mpc.running_goal_weight,
-            "input_weight": self.mpc.input_weight,
-            "hold_stiffness": self.mpc.hold_stiffness,
-            "mode": self.mpc.mode,
-        }
-        accepted = {item.name for item in dataclasses.fields(MpcSettings)}
-        try:
-            return MpcSettings(**{key: value for key, value in values.items() if key in accepted})
-        except NerfreachError as error:
-            scenario = getattr(self, "scenario", None)  # campaigns pass a lighter stand-in
-            where = _origin(scenario) if scenario is not None else "scenario"
-            raise NerfreachError(f"{where}: {_yaml_names(str(error))}") from None
+        Raises:
+            NerfreachError: the planner refuses the values, naming the file and the key.
+        """
+        return _settings(NAVIGATION_SETTINGS, MPC_SETTINGS_KEYS, self)
 
     def scene_dict(self) -> dict:
         """JSON-ready scene: arena, body, goal and obstacles as {A, b, vertices}, plus labels."""
@@ -221,27 +201,28 @@ class ResolvedScenario:
         }
 
 
-_SETTINGS_TO_YAML = {
-    "max_acceleration": "dynamics.max_acceleration",
-    "max_speed": "dynamics.max_speed",
-    "actuation_error": "dynamics.actuation_error",
-    "estimation_error_position": "dynamics.estimation_error_position",
-    "estimation_error_velocity": "dynamics.estimation_error_velocity",
-    "horizon": "mpc.horizon",
-    "time_step": "mpc.control_period_s",
-    "hold_stiffness": "mpc.hold_stiffness",
-}
-"""MpcSettings field names and the scenario keys they are read from."""
+def _settings(base, keys: dict[str, str], resolved: ResolvedScenario):
+    """``base`` with each field of ``keys`` set from the scenario key it maps to.
 
-
-def _yaml_names(message: str) -> str:
-    """``message`` with MpcSettings field names replaced by the scenario's YAML keys."""
-    message = message.removeprefix("MpcSettings: ").replace("MpcSettings.", "")
-    return re.sub(
-        r"\b(" + "|".join(_SETTINGS_TO_YAML) + r")\b",
-        lambda match: _SETTINGS_TO_YAML[match.group(1)],
-        message,
-    )
+    ``resolved`` needs only ``mpc`` and ``dynamics`` (campaigns pass a lighter stand-in).
+    A refusal by the settings' own checks, whose message starts with ``Type.field:`` (or
+    ``Type:`` for a check of several fields: the position hold's, which a scenario tunes with
+    ``mpc.hold_stiffness``), is reported under the scenario key of that field.
+    """
+    sections = {"mpc": resolved.mpc, "dynamics": resolved.dynamics}
+    values = {}
+    for name, key in keys.items():
+        section, leaf = key.split(".")
+        values[name] = getattr(sections[section], leaf)
+    try:
+        return dataclasses.replace(base, **values)
+    except NerfreachError as error:
+        head, _, rest = str(error).partition(": ")
+        field_name = head.partition(".")[2] or "hold_stiffness"
+        key = keys.get(field_name, MPC_SETTINGS_KEYS.get(field_name, field_name))
+        scenario = getattr(resolved, "scenario", None)
+        where = _origin(scenario) if scenario is not None else "scenario"
+        raise NerfreachError(f"{where}: {key}: {rest}") from None
 
 
 def _origin(scenario: Scenario) -> str:

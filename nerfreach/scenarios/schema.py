@@ -17,7 +17,7 @@ A scenario file looks like::
     pillars: {count: 0}        # seeded full-height pillars with a minimum spacing
     walls: []                  # walls across the arena with rectangular openings
     dynamics: {max_acceleration: 2.0, max_speed: 2.0, actuation_error: 0.05}
-    mpc: {horizon: 20, control_period_s: 0.1, mode: facets}
+    mpc: {horizon: 20, control_period_s: 0.1, mode: corridor}
     duration_s: 30
 
 Programmatic changes use :func:`dataclasses.replace`, e.g. the demo's NeRF body::
@@ -28,8 +28,16 @@ Programmatic changes use :func:`dataclasses.replace`, e.g. the demo's NeRF body:
 import dataclasses
 from dataclasses import dataclass, field
 
+from nerfreach.planning.corridor import CorridorSettings
+from nerfreach.planning.route import RouteSettings
+from nerfreach.planning.settings import MpcMode, MpcSettings
+
 __all__ = [
+    "CORRIDOR_SETTINGS_KEYS",
+    "MPC_SETTINGS_KEYS",
+    "NAVIGATION_SETTINGS",
     "OBJECT_KINDS",
+    "ROUTE_SETTINGS_KEYS",
     "WALL_AXES",
     "ArenaSpec",
     "DynamicsSpec",
@@ -219,79 +227,95 @@ class WallSpec:
     """The openings (may be empty)."""
 
 
+NAVIGATION_SETTINGS = MpcSettings(
+    mode="corridor", goal_weight=10.0, running_goal_weight=0.1, input_weight=0.05
+)
+"""The planner settings a scenario runs with when its file names none: ``MpcSettings``'s own
+defaults, but corridor mode (a scenario runs in the navigation diagram, which builds the
+route and corridor regions that mode needs; a bare ``MpcProblem`` has none, hence the
+planner's "facets") and goal weights tuned for the arena's scale (a stronger terminal pull,
+less effort penalty). The defaults of :class:`MpcSpec` and :class:`DynamicsSpec` are read
+from it, so each is stated once."""
+
+_ROUTE = RouteSettings()
+_CORRIDOR = CorridorSettings()
+
+
 @dataclass
 class DynamicsSpec:
-    """Double-integrator limits and the uncertainty model (boxes, per axis)."""
+    """Double-integrator limits and the uncertainty model (boxes, per axis); the defaults
+    are :data:`NAVIGATION_SETTINGS`'."""
 
-    max_acceleration: float = 2.0
+    max_acceleration: float = NAVIGATION_SETTINGS.max_acceleration
     """u_max: the input box U = [-u_max, u_max]^3, m/s^2 (> actuation_error)."""
 
-    max_speed: float = 2.0
+    max_speed: float = NAVIGATION_SETTINGS.max_speed
     """v_max: the speed bound per axis |v_i| <= v_max, m/s (> 0)."""
 
-    actuation_error: float = 0.05
+    actuation_error: float = NAVIGATION_SETTINGS.actuation_error
     """w: the actuation error box W = [-w, w]^3 added to the input, m/s^2 (>= 0). The
     planner uses U ⊖ W; the simulation draws the error inside W."""
 
-    estimation_error_position: float = 0.01
+    estimation_error_position: float = NAVIGATION_SETTINGS.estimation_error_position
     """Half-width of the position estimation error box, metres (>= 0)."""
 
-    estimation_error_velocity: float = 0.01
+    estimation_error_velocity: float = NAVIGATION_SETTINGS.estimation_error_velocity
     """Half-width of the velocity estimation error box, m/s (>= 0)."""
 
 
 @dataclass
 class MpcSpec:
-    """Model-predictive controller settings (the defaults are ``nerfreach.planning``'s).
-
-    The planner's other settings (velocity and regularization weights, separation margin,
-    constraint tightening) keep their ``MpcSettings`` defaults.
+    """Model-predictive controller settings: a subset of ``MpcSettings`` (the defaults are
+    :data:`NAVIGATION_SETTINGS`'), of ``RouteSettings`` and ``CorridorSettings`` (their own
+    defaults), and the global guide. :data:`MPC_SETTINGS_KEYS`, :data:`ROUTE_SETTINGS_KEYS`
+    and :data:`CORRIDOR_SETTINGS_KEYS` say which field each key sets; the planner's other
+    settings keep their defaults.
     """
 
-    horizon: int = 20
+    horizon: int = NAVIGATION_SETTINGS.horizon
     """Number of steps N of the plan (>= 1)."""
 
-    control_period_s: float = 0.1
+    control_period_s: float = NAVIGATION_SETTINGS.time_step
     """Control period h (the ZOH step and the MPC tick), seconds (> 0)."""
 
-    goal_weight: float = 10.0
+    goal_weight: float = NAVIGATION_SETTINGS.goal_weight
     """Weight of the terminal distance ||p_N + e - y||^2 to the goal set (>= 0)."""
 
-    running_goal_weight: float = 0.1
+    running_goal_weight: float = NAVIGATION_SETTINGS.running_goal_weight
     """Weight of the same distance on the intermediate steps (>= 0)."""
 
-    input_weight: float = 0.05
+    input_weight: float = NAVIGATION_SETTINGS.input_weight
     """Weight of the input effort sum ||u_k||^2 (>= 0)."""
 
-    hold_stiffness: float = 6.0
+    hold_stiffness: float = NAVIGATION_SETTINGS.hold_stiffness
     """Stiffness k_p of the fallback's position hold, 1/s^2 (> 0; damping 2 sqrt(k_p)). A
     softer hold saturates later, so it admits larger error boxes (the scenario is refused
     when the hold could saturate), at the price of a wider hold envelope on the last step."""
 
-    mode: str = "corridor"
-    """The MPC's obstacle constraints (``nerfreach.planning.MPC_MODES``): "corridor" (the
-    default; DESIGN §6b: a route through the free C-space, convex Iris regions along it, and
-    per step the rows of one region shrunk by the error tube; the rows do not grow with the
-    obstacle count) or "facets" (the paper's form, one separating facet per obstacle and
-    step; a local method that stalls in front of pillars and windows, see the README)."""
+    mode: MpcMode = NAVIGATION_SETTINGS.mode
+    """The MPC's obstacle constraints: "corridor" (the default; DESIGN §6b: a route through
+    the free C-space, convex Iris regions along it, and per step the rows of one region
+    shrunk by the error tube; the rows do not grow with the obstacle count) or "facets"
+    (the paper's form, one separating facet per obstacle and step; a local method that
+    stalls in front of pillars and windows)."""
 
-    route_resolution: float = 0.1
+    route_resolution: float = _ROUTE.resolution
     """Corridor mode: grid spacing of the route search, metres (> 0). A C-space passage of
     width w is found when w/2 exceeds about route_clearance + route_resolution; the search
     halves the spacing once when it finds no route."""
 
-    route_clearance: float = 0.02
+    route_clearance: float = _ROUTE.clearance
     """Corridor mode: the least clearance of the route from the C-space obstacles, metres
     (>= 0). Use the error tube a few steps ahead (the route carries no safety)."""
 
-    route_preferred_clearance: float = 0.25
+    route_preferred_clearance: float = _ROUTE.preferred_clearance
     """Corridor mode: the clearance the route prefers, so that it runs through the middle
     of passages, metres (>= route_clearance)."""
 
-    corridor_max_regions: int = 64
+    corridor_max_regions: int = _CORRIDOR.max_regions
     """Corridor mode: region budget of the corridor (>= 1)."""
 
-    corridor_region_radius: float = 1.0
+    corridor_region_radius: float = _CORRIDOR.region_radius
     """Corridor mode: each region lies in a box of this half-side around its seed, metres
     (> 0); only the obstacles that meet the box are passed to Iris."""
 
@@ -303,6 +327,36 @@ class MpcSpec:
     until the rest of the path is within that distance. The constraints, the check of every
     plan and the fallback are the same as without a guide. Off by default; when no path is
     found the MPC runs unguided (``guide_status`` in metrics.json says why)."""
+
+
+MPC_SETTINGS_KEYS = {
+    "horizon": "mpc.horizon",
+    "time_step": "mpc.control_period_s",
+    "goal_weight": "mpc.goal_weight",
+    "running_goal_weight": "mpc.running_goal_weight",
+    "input_weight": "mpc.input_weight",
+    "hold_stiffness": "mpc.hold_stiffness",
+    "mode": "mpc.mode",
+    "max_acceleration": "dynamics.max_acceleration",
+    "max_speed": "dynamics.max_speed",
+    "actuation_error": "dynamics.actuation_error",
+    "estimation_error_position": "dynamics.estimation_error_position",
+    "estimation_error_velocity": "dynamics.estimation_error_velocity",
+}
+"""The ``MpcSettings`` fields a scenario sets, and the scenario key each is read from."""
+
+ROUTE_SETTINGS_KEYS = {
+    "resolution": "mpc.route_resolution",
+    "clearance": "mpc.route_clearance",
+    "preferred_clearance": "mpc.route_preferred_clearance",
+}
+"""The ``RouteSettings`` fields a scenario sets, and their scenario keys."""
+
+CORRIDOR_SETTINGS_KEYS = {
+    "max_regions": "mpc.corridor_max_regions",
+    "region_radius": "mpc.corridor_region_radius",
+}
+"""The ``CorridorSettings`` fields a scenario sets, and their scenario keys."""
 
 
 @dataclass
