@@ -29,6 +29,7 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from nerfreach.errors import NerfreachError
+from nerfreach.package_data import packaged_names
 from nerfreach.planning.settings import MPC_MODES
 from nerfreach.scenarios import (
     PACKAGED_SCENARIOS,
@@ -53,8 +54,8 @@ and no chord margin, simulated with the real W and E0 (the ablation); "cvxpy" th
 written in CVXPY and solved with OSQP each tick; "gcs_open_loop" a GCS path through Iris
 regions, tracked open loop."""
 
-PACKAGED_CAMPAIGNS = ("ablation", "paper", "quick", "readme")
-"""Names of the campaign files shipped in this package."""
+PACKAGED_CAMPAIGNS = packaged_names("campaigns")
+"""Names of the campaign files shipped in this package (``nerfreach/campaigns/*.yaml``)."""
 
 
 @dataclass
@@ -151,7 +152,7 @@ class RunSpec:
 
 
 def campaign_path(name: str) -> Path:
-    """The path of a packaged campaign file (``paper`` or ``quick``)."""
+    """The path of a packaged campaign file (one of :data:`PACKAGED_CAMPAIGNS`)."""
     stem = name[:-5] if name.endswith(".yaml") else name
     path = Path(__file__).resolve().parent / f"{stem}.yaml"
     if stem not in PACKAGED_CAMPAIGNS or not path.is_file():

@@ -57,7 +57,11 @@ from nerfreach.errors import NerfreachError
 from nerfreach.io_utils import atomic_write_text
 from nerfreach.nerf.cameras import CAMERA_MODELS, DISTORTION_KEYS, distortion_warp
 from nerfreach.nerf.capture import (
+    BACKGROUNDS,
     DEFAULT_FIELD_OF_VIEW_DEG,
+    DEFAULT_HEIGHT,
+    DEFAULT_VIEWS,
+    DEFAULT_WIDTH,
     bounding_sphere,
     camera_distance,
     focal_length_for,
@@ -264,10 +268,6 @@ def _rigid_transform(matrix: np.ndarray) -> RigidTransform:
 
 # ------------------------------------------------------------------------------ capture
 
-BACKGROUNDS = ("white", "room")
-"""Named backgrounds: a plain white one (RGBA images with alpha and depth), or a textured
-room around the object (RGB only: no alpha, no depth, as a real capture)."""
-
 
 def _render_source(mesh_path: Path, dataset_dir: Path) -> tuple[Path, Path]:
     """Loads and validates the mesh; writes ``ground_truth.obj`` (+ ``.mtl``) into the dataset.
@@ -333,9 +333,9 @@ def _lens(camera_model: str, distortion) -> tuple[str, np.ndarray]:
 def capture_dataset(
     mesh_path: str | os.PathLike,
     out_dir: str | os.PathLike,
-    views: int = 48,
-    width: int = 128,
-    height: int = 128,
+    views: int = DEFAULT_VIEWS,
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
     seed: int = 0,
     radius: float | None = None,
     field_of_view_deg: float = DEFAULT_FIELD_OF_VIEW_DEG,

@@ -28,7 +28,11 @@ import numpy as np
 from nerfreach.errors import NerfreachError
 
 __all__ = [
+    "BACKGROUNDS",
     "DEFAULT_FIELD_OF_VIEW_DEG",
+    "DEFAULT_HEIGHT",
+    "DEFAULT_VIEWS",
+    "DEFAULT_WIDTH",
     "OPENGL_FROM_DRAKE_CAMERA",
     "bounding_sphere",
     "camera_distance",
@@ -39,6 +43,19 @@ __all__ = [
     "sphere_directions",
     "sphere_poses",
 ]
+
+BACKGROUNDS = ("white", "room")
+"""Named backgrounds: a plain white one (RGBA images with alpha and depth), or a textured
+room around the object (RGB only: no alpha, no depth, as a real capture)."""
+
+DEFAULT_VIEWS = 48
+"""Number of views a capture renders unless told otherwise."""
+
+DEFAULT_WIDTH = 128
+"""Image width of a capture, pixels."""
+
+DEFAULT_HEIGHT = 128
+"""Image height of a capture, pixels."""
 
 DEFAULT_FIELD_OF_VIEW_DEG = 40.0
 """Field of view across the smaller image dimension."""

@@ -12,6 +12,9 @@ from dataclasses import field as dataclass_field
 
 from nerfreach.errors import NerfreachError
 
+TRAINER_PRESETS = ("fast", "quality")
+"""The names :meth:`TrainerConfig.preset` knows; the first is the default."""
+
 
 @dataclass(frozen=True)
 class FieldConfig:
@@ -208,7 +211,8 @@ class TrainerConfig:
                 occupancy_update_iterations=(1000, 2000, 3000, 4000),
                 field=FieldConfig(num_voxels_initial=64**3, num_voxels_final=200**3),
             )
-        raise NerfreachError(f"preset: expected 'fast' or 'quality', got {name!r}")
+        expected = " or ".join(repr(known) for known in TRAINER_PRESETS)
+        raise NerfreachError(f"preset: expected {expected}, got {name!r}")
 
     def scaled_schedule(self, factor: float) -> TrainerConfig:
         """The same run ``factor`` times longer (iterations and every scheduled step)."""

@@ -41,7 +41,7 @@ from nerfreach.errors import NerfreachError
 from nerfreach.io_utils import atomic_save, atomic_write_json
 from nerfreach.nerf.background import BackgroundField, ShellBackground
 from nerfreach.nerf.cameras import Cameras, cameras_of, in_enough_frusta
-from nerfreach.nerf.config import TrainerConfig
+from nerfreach.nerf.config import TRAINER_PRESETS, TrainerConfig
 from nerfreach.nerf.field import VoxelRadianceField, grid_shape_for
 from nerfreach.nerf.losses import RayBatch, shell_loss, training_loss
 from nerfreach.nerf.rendering import render_rays
@@ -382,7 +382,7 @@ def _check_scale(metres_per_unit: float | None) -> float | None:
 def train_model(
     dataset,
     out,
-    preset: str = "fast",
+    preset: str = TRAINER_PRESETS[0],
     use_depth: bool = True,
     device: str = "cpu",
     seed: int = 0,

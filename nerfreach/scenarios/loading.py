@@ -25,6 +25,7 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_load
 
 from nerfreach.errors import NerfreachError
+from nerfreach.package_data import packaged_names
 from nerfreach.planning.settings import MPC_MODES
 from nerfreach.scenarios.schema import (
     OBJECT_KINDS,
@@ -37,21 +38,8 @@ from nerfreach.scenarios.schema import (
 
 __all__ = ["PACKAGED_SCENARIOS", "load_scenario", "scenario_path", "validate_scenario"]
 
-PACKAGED_SCENARIOS = (
-    "s1",
-    "s2",
-    "s2_uncertain",
-    "wall",
-    "forest",
-    "window",
-    "slalom",
-    "bugtrap",
-    "maze",
-    "clutter100",
-    "clutter1000",
-    "noroute",
-)
-"""Names of the scenario files shipped in this package."""
+PACKAGED_SCENARIOS = packaged_names("scenarios")
+"""Names of the scenario files shipped in this package (``nerfreach/scenarios/*.yaml``)."""
 
 
 def scenario_path(name: str) -> Path:
