@@ -1,5 +1,8 @@
 """The command line: help texts, and one-line errors instead of tracebacks."""
 
+import argparse
+import importlib.resources
+import inspect
 import json
 import subprocess
 import sys
@@ -8,7 +11,7 @@ import pytest
 
 from nerfreach.cli import build_parser, main
 
-SUBCOMMANDS = ["capture", "train", "extract", "hull", "simulate", "demo"]
+SUBCOMMANDS = ["capture", "poses", "train", "extract", "hull", "simulate", "evaluate", "demo"]
 
 
 def test_top_level_help_lists_every_subcommand(capsys):
@@ -96,3 +99,71 @@ def test_simulate_help_names_every_packaged_scenario(capsys):
     text = " ".join(capsys.readouterr().out.split())
     for name in PACKAGED_SCENARIOS:
         assert name in text, name
+
+
+def subparsers() -> dict:
+    parser = build_parser()
+    (action,) = [item for item in parser._actions if isinstance(item, argparse._SubParsersAction)]
+    return dict(action.choices)
+
+
+def test_every_option_has_help_text():
+    missing = [
+        f"{name} {'/'.join(action.option_strings) or action.dest}"
+        for name, sub in subparsers().items()
+        for action in sub._actions
+        if not isinstance(action, argparse._HelpAction) and not action.help
+    ]
+    assert not missing, missing
+
+
+def test_the_packaged_names_are_the_packaged_files():
+    from nerfreach.campaigns.schema import PACKAGED_CAMPAIGNS
+    from nerfreach.scenarios import PACKAGED_SCENARIOS
+
+    for package, names in (
+        ("nerfreach.scenarios", PACKAGED_SCENARIOS),
+        ("nerfreach.campaigns", PACKAGED_CAMPAIGNS),
+    ):
+        files = [item.name for item in importlib.resources.files(package).iterdir()]
+        assert sorted(names) == sorted(name[:-5] for name in files if name.endswith(".yaml"))
+    assert "s1" in PACKAGED_SCENARIOS and "quick" in PACKAGED_CAMPAIGNS
+
+
+def test_evaluate_help_names_every_packaged_campaign(capsys):
+    from nerfreach.campaigns.schema import PACKAGED_CAMPAIGNS
+
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for name in PACKAGED_CAMPAIGNS:
+        assert name in text, name
+
+
+def defaults_of(sub) -> dict:
+    return {action.dest: action.default for action in sub._actions}
+
+
+def test_defaults_and_choices_are_the_package_s_own():
+    from nerfreach.demo import run_demo
+    from nerfreach.diagrams.capture import capture_dataset
+    from nerfreach.nerf.dataset import DEFAULT_MAX_IMAGE_SIDE
+    from nerfreach.nerf.poses import COLMAP_CAMERA_MODELS, estimate_poses
+    from nerfreach.nerf.trainer import train_model
+
+    subs = subparsers()
+    capture = inspect.signature(capture_dataset).parameters
+    for name in ("views", "width", "height", "seed", "camera_model"):
+        assert defaults_of(subs["capture"])[name] == capture[name].default, name
+    poses = inspect.signature(estimate_poses).parameters
+    for name in ("camera_model", "max_image_size", "max_error", "seed"):
+        assert defaults_of(subs["poses"])[name] == poses[name].default, name
+    choices = {action.dest: action.choices for action in subs["poses"]._actions}
+    assert list(choices["camera_model"]) == list(COLMAP_CAMERA_MODELS)
+    train = inspect.signature(train_model).parameters
+    for name in ("preset", "device", "seed"):
+        assert defaults_of(subs["train"])[name] == train[name].default, name
+    assert defaults_of(subs["train"])["max_image_side"] == DEFAULT_MAX_IMAGE_SIDE
+    assert str(defaults_of(subs["demo"])["out"]) == str(
+        inspect.signature(run_demo).parameters["out"].default
+    )
