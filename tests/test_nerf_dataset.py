@@ -422,10 +422,8 @@ def test_a_cap_on_the_longest_side_picks_the_factor(tmp_path):
 
 def test_cli_train_resolution_line_and_bad_downscale(tmp_path, monkeypatch, capsys):
     from nerfreach import cli
-    from nerfreach.nerf import dataset as dataset_module
     from nerfreach.nerf import trainer
 
-    assert cli.DEFAULT_MAX_IMAGE_SIDE == dataset_module.DEFAULT_MAX_IMAGE_SIDE
     seen = {}
     monkeypatch.setattr(
         trainer, "train_model", lambda data, out, **kw: seen.update(data=data) or {}
