@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from nerfreach.cli import objects as cli
 from nerfreach.cli import main
+from nerfreach.cli import objects as cli
 from nerfreach.geometry import Polytope
 from nerfreach.nerf.extract import hull_from_splats, load_object_polytope
 from nerfreach.nerf.objects import quadrotor_mesh
