@@ -10,15 +10,16 @@ import torch
 from nerfreach.geometry.polytope import Polytope
 from nerfreach.nerf.background import BackgroundField, contract
 from nerfreach.nerf.cameras import Cameras
+from nerfreach.nerf.checkpoint import TrainedModel
 from nerfreach.nerf.config import FieldConfig, TrainerConfig
 from nerfreach.nerf.crop import complete_to_supports
 from nerfreach.nerf.field import VoxelRadianceField
 from nerfreach.nerf.losses import distortion
 from nerfreach.nerf.point_cloud import field_point_cloud
+from nerfreach.nerf.regions import scene_region
 from nerfreach.nerf.rendering import RenderOutput
 from nerfreach.nerf.sampling import RaySamples
 from nerfreach.nerf.scene_crop import scene_crop
-from nerfreach.nerf.trainer import TrainedModel, _scene_region
 
 
 def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -165,7 +166,7 @@ def test_scene_region_holds_every_camera():
         setattr(dataset, name, getattr(cameras, name))
     dataset.distortion, dataset.source = cameras.distortion, "<analytic>"
     config = TrainerConfig(field=FieldConfig(num_voxels_final=24**3))
-    lower, upper, occupancy = _scene_region(dataset, np.arange(12), config)
+    lower, upper, occupancy = scene_region(dataset, np.arange(12), config)
     eyes = cameras.camera_to_world[:, :3, 3]
     assert np.all(eyes > lower) and np.all(eyes < upper)
     assert occupancy.any() and not occupancy.all()  # behind the cameras no view looks

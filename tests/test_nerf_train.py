@@ -17,6 +17,7 @@ from nerfreach.nerf.config import ExtractConfig, FieldConfig, TrainerConfig
 from nerfreach.nerf.extract import extract_object
 from nerfreach.nerf.point_cloud import captured_surface_points, depth_step, field_point_cloud
 from nerfreach.nerf.quality import intersection_over_union
+from nerfreach.nerf.regions import edge_pixels
 from nerfreach.nerf.trainer import load_model, read_checkpoint, train_model
 
 torch.set_num_threads(1)
@@ -335,7 +336,7 @@ def test_edge_pixels_are_both_sides_of_each_outline_within_one_view():
     masks = rng.random((3, 9, 11)) < 0.3
     masks[2] = True  # a view filled by the object has no outline (the border is not one)
     band = np.zeros(masks.shape, bool)
-    band.reshape(-1)[trainer_module._edge_pixels(masks)] = True
+    band.reshape(-1)[edge_pixels(masks)] = True
     # brute force: a pixel is on the band when an 8-neighbour in its own view differs from it
     expected = np.zeros(masks.shape, bool)
     for view, row, col in np.ndindex(*masks.shape):

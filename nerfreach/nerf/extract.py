@@ -339,8 +339,8 @@ def extract_object(
     Returns:
         A summary (paths, point and facet counts, margin, crop, flags, metrics when scored).
     """
+    from nerfreach.nerf.checkpoint import TrainedModel, is_scene_model, load_model
     from nerfreach.nerf.scene_crop import scene_crop
-    from nerfreach.nerf.trainer import TrainedModel, is_scene_model, load_model
 
     config = config or ExtractConfig()
     metres_per_unit = _check_positive("metres_per_unit", metres_per_unit)
