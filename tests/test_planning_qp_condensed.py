@@ -60,7 +60,8 @@ def test_prediction_matches_expm_simulation() -> None:
 
 
 def random_instance(seed: int, N: int = 12, h: float = 0.1, rows: int = 30):
-    """A feasible instance: rows satisfied (with random slack) by a braking trajectory."""
+    """A feasible instance: rows satisfied (with random slack) by a braking trajectory (its
+    positions are returned last)."""
     rng = np.random.default_rng(seed)
     v0 = rng.uniform(-0.8, 0.8, 3)
     x0 = np.concatenate([rng.uniform(-1, 1, 3), v0])
@@ -78,7 +79,7 @@ def random_instance(seed: int, N: int = 12, h: float = 0.1, rows: int = 30):
     goal = rng.uniform(-3, 3, 3)
     goal_upper = np.concatenate([goal + 0.4, -(goal - 0.4)])
     error = (BOX, np.full(6, 0.05))
-    return x0, PositionRows(step, normal, lower, upper), goal_upper, goal, error
+    return x0, PositionRows(step, normal, lower, upper), goal_upper, goal, error, p
 
 
 def uncondensed(N, h, cost, x0, rows, goal_upper, error, goal_center, target):
@@ -122,7 +123,7 @@ def uncondensed(N, h, cost, x0, rows, goal_upper, error, goal_center, target):
 )
 def test_condensed_optimum_equals_uncondensed(seed: int, tracking: bool, cost) -> None:
     N, h = 12, 0.1
-    x0, rows, goal_upper, goal, error = random_instance(seed, N, h)
+    x0, rows, goal_upper, goal, error, _ = random_instance(seed, N, h)
     target = goal + 0.5 if tracking else None
     qp_model = CondensedMpcQp(N, h, cost, U_MAX, V_MAX, BOX, error)
     qp = qp_model.qp(x0, rows, goal_upper, goal_center=goal, target=target)
@@ -153,7 +154,7 @@ def test_backends_agree(name: str) -> None:
     reference = make_backend("daqp", primal_tol=1e-10)
     backend = make_backend(name, **ACCURATE_OPTIONS.get(name, {}))
     for seed in range(3):
-        x0, rows, goal_upper, goal, error = random_instance(10 + seed, N, h, rows=20)
+        x0, rows, goal_upper, goal, error, _ = random_instance(10 + seed, N, h, rows=20)
         qp = CondensedMpcQp(N, h, CondensedCost(), U_MAX, V_MAX, BOX, error).qp(
             x0, rows, goal_upper
         )
@@ -169,7 +170,7 @@ def test_backends_agree(name: str) -> None:
 @pytest.mark.parametrize("name", BACKEND_NAMES)
 def test_backends_report_infeasible(name: str) -> None:
     N, h = 10, 0.1
-    x0, rows, goal_upper, goal, error = random_instance(20, N, h, rows=5)
+    x0, rows, goal_upper, goal, error, _ = random_instance(20, N, h, rows=5)
     far = PositionRows(
         np.concatenate([rows.step, [N]]),
         np.vstack([rows.normal, [[1.0, 0.0, 0.0]]]),
@@ -185,11 +186,48 @@ def test_backends_report_infeasible(name: str) -> None:
     assert result.x is None
 
 
+def test_redundant_rows_are_met_by_every_admissible_input() -> None:
+    N, h = 8, 0.1
+    rng = np.random.default_rng(5)
+    x0, rows, goal_upper, goal, error, feasible = random_instance(30, N, h, rows=10)
+    # far rows: some hold over the whole reachable box, some do not
+    step = rng.integers(1, N + 1, 200)
+    normal = rng.normal(size=(200, 3))
+    # met by the feasible trajectory, by 0-8 m
+    lower = np.einsum("md,md->m", normal, feasible[step]) - rng.uniform(0.0, 8.0, 200)
+    far = PositionRows(
+        np.concatenate([rows.step, step]),
+        np.vstack([rows.normal, normal]),
+        np.concatenate([rows.lower, lower]),
+        np.concatenate([rows.upper, np.full(200, np.inf)]),
+    )
+    model = CondensedMpcQp(N, h, CondensedCost(), U_MAX, V_MAX, BOX, error)
+    kept = model.qp(x0, far, goal_upper)
+    full = model.qp(x0, far, goal_upper, drop_redundant=False)
+    dropped = np.setdiff1d(full.position_rows, kept.position_rows)
+    assert 20 < len(dropped) < 190
+    # Monte Carlo over the input box (corners included): every dropped row holds
+    pred = prediction_matrices(N, h)
+    U = rng.uniform(-U_MAX, U_MAX, (2000, 3 * N))
+    U[:500] = U_MAX * np.sign(U[:500])
+    p = np.einsum("jdc,sc->sjd", pred.position_input, U) + pred.position_state @ x0
+    values = np.einsum("md,smd->sm", far.normal[dropped], p[:, far.step[dropped]])
+    assert np.all(values >= far.lower[dropped])
+    # the optimum is the same with and without them
+    daqp = make_backend("daqp", primal_tol=1e-10)
+    answers = [
+        daqp.solve(qp.H, qp.f, qp.A, qp.lower, qp.upper, (qp.variable_lower, qp.variable_upper))
+        for qp in (kept, full)
+    ]
+    assert all(answer.status == QpStatus.OPTIMAL for answer in answers)
+    np.testing.assert_allclose(answers[0].x, answers[1].x, atol=1e-8)
+
+
 def test_rows_on_the_initial_position_are_checked_not_solved() -> None:
     x0 = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     rows = PositionRows(np.array([0, 0, 3]), np.eye(3), np.array([0.5, -1, -1]), np.full(3, 2.0))
     model = CondensedMpcQp(5, 0.1, CondensedCost(), U_MAX, V_MAX, BOX, (BOX, np.ones(6)))
-    qp = model.qp(x0, rows, np.ones(6))
+    qp = model.qp(x0, rows, np.ones(6), drop_redundant=False)
     assert qp.fixed_violation == 0.0 and list(qp.position_rows) == [2]
     violated = PositionRows(rows.step, rows.normal, np.array([1.25, -1, -1]), rows.upper)
     assert model.qp(x0, violated, np.ones(6)).fixed_violation == pytest.approx(0.25)

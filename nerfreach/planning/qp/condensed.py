@@ -30,8 +30,16 @@ references (g, r), so H is fixed per cost mode and only f and the constant chang
 
 Per tick only the right-hand sides (through x_0), the goal rows' bounds and the position rows
 change; a position row on step j becomes the row ``a^T Pu[j]`` of U (zero on the inputs from
-step j on). Rows on step 0 do not depend on U: they are left out of the QP and their largest
-violation is reported (``CondensedQp.fixed_violation``; > 0 means the QP is infeasible).
+step j on); a row without a finite bound (an inactive one) is left out. Rows on step 0 do
+not depend on U: they are left out of the QP and their largest violation is reported
+(``CondensedQp.fixed_violation``; > 0 means the QP is infeasible).
+
+Redundant rows are left out too (``drop_redundant``): over the input box the position p_j
+ranges over the box ``Px[j] x_0 ± u_max |Pu[j]| 1`` (exactly its bounding box), so a row
+that holds on all of that box holds for every admissible U; leaving it out keeps the
+feasible set, and the optimum, as they are. Most obstacle facets of a tick are such rows
+(they bound positions the horizon cannot reach), and an active-set solver's work grows
+with the number of rows.
 
 Coordinates are the caller's: the MPC centres positions on the measured one (``x_0 = [0;
 v_0]``) and passes rows, goal bounds and references in that frame.
@@ -256,6 +264,8 @@ class CondensedMpcQp:
         self._error_support = support.copy()
         self.num_fixed_rows = len(self._fixed_A)
         self._objectives = {False: self._objective(False), True: self._objective(True)}
+        # Half-widths of the positions' ranges over the input box, per step and axis.
+        self._reach = float(input_bound) * np.abs(pred.position_input).sum(axis=2)
 
     # ----------------------------------------------------------------- cost
 
@@ -330,6 +340,8 @@ class CondensedMpcQp:
         goal_upper: np.ndarray,
         goal_center: np.ndarray | None = None,
         target: np.ndarray | None = None,
+        *,
+        drop_redundant: bool = True,
     ) -> CondensedQp:
         """The tick's QP.
 
@@ -339,6 +351,8 @@ class CondensedMpcQp:
             goal_upper: b_G.
             goal_center: g, pulled toward by the regularization (None: the origin).
             target: r, tracked instead of the goal (None: the goal cost).
+            drop_redundant: leave out the rows that every admissible U meets (see the module
+                docstring).
         """
         pred, N = self.prediction, self.horizon
         x0 = np.asarray(initial_state, dtype=float).reshape(6)
@@ -356,9 +370,13 @@ class CondensedMpcQp:
         step = np.asarray(rows.step, dtype=int)
         if np.any((step < 0) | (step > N)):
             raise NerfreachError(f"PositionRows.step: expected steps in 0..{N}")
-        moving = np.flatnonzero(step > 0)
         positions = pred.position_state @ x0  # (N+1, 3): the positions with U = 0
         free = np.einsum("md,md->m", rows.normal, positions[step])
+        needed = (step > 0) & (np.isfinite(rows.lower) | np.isfinite(rows.upper))
+        if drop_redundant:
+            spread = np.einsum("md,md->m", np.abs(rows.normal), self._reach[step])
+            needed &= (free - spread < rows.lower) | (free + spread > rows.upper)
+        moving = np.flatnonzero(needed)
         still = step == 0
         fixed_violation = 0.0
         if np.any(still):
