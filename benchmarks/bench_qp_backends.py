@@ -374,18 +374,33 @@ def main() -> int:
         default=["daqp", "piqp", "osqp", "drake-clarabel", "cvxpy-osqp", "cvxpy-daqp"],
     )
     parser.add_argument("--default", default="daqp", help="the backend gated against today's")
+    parser.add_argument(
+        "--quick", action="store_true", help="S2 only, 20 ticks, one pass, daqp and osqp"
+    )
     args = parser.parse_args()
+    if args.quick:
+        args.scenes, args.ticks, args.repeats = ["s2"], 20, 1
+        args.backends = ["daqp", "osqp"]
     if args.default not in args.backends:
         parser.error(f"--default {args.default!r} must be one of --backends")
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    slower = []
+    from _report import Target, write_results
+
+    slower, targets, results = [], [], {}
     for scene in args.scenes:
         records = record_scene(scene, args.ticks, args.seed)
         figures = replay(records, args.backends, args.repeats)
         report(scene, figures, os.getloadavg()[0])
-        today = np.median(figures["today"]["with_condense"])
-        if np.median(figures[args.default]["with_condense"]) > today:
+        today = float(np.median(figures["today"]["with_condense"]))
+        default = float(np.median(figures[args.default]["with_condense"]))
+        if default > today:
             slower.append(scene)
+        violation = float(np.nanmax(figures[args.default]["violation"]))
+        results[scene] = {"today_ms": 1e3 * today, f"{args.default}_ms": 1e3 * default}
+        targets += [
+            Target(f"{scene}: {args.default} median / today's OSQP", default / today, "<=", 1.0),
+            Target(f"{scene}: {args.default} largest violation", violation, "<=", 1e-6, "", True),
+        ]
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
     print(
         "times in ms, fastest of the passes per QP; cpu: the thread's CPU time; +cond: CPU "
@@ -395,8 +410,7 @@ def main() -> int:
     )
     if slower:
         print(f"default {args.default} slower than today's OSQP at the median on {slower}")
-        return 1
-    return 0
+    return write_results("qp_backends", results, targets, quick=args.quick)
 
 
 if __name__ == "__main__":
