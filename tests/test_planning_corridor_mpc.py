@@ -464,3 +464,51 @@ def test_regions_beyond_the_arena_never_give_a_plan_outside_it(corridor_scene):
         u = plan.inputs[0] + rng.uniform(-s.actuation_error, s.actuation_error, 3)
         state = corridor_scene.exact_step(state, u, s.time_step)
     assert verified > 0 and refused > 0
+
+
+def test_a_new_corridor_never_inherits_the_old_corridors_region_indices(corridor_scene):
+    """A re-plan to a one-region corridor while the plan is in the old corridor's second
+    region; the first tick after it fails (injected), the next one's answers all fail the
+    check (so every assignment is built, the shifted previous σ too). The fallback's σ
+    refers to the old corridor: it must not be reused as σ of the new one (index 1 of a
+    one-region corridor), and once the solves work again the plans keep to the new region."""
+    from nerfreach.planning.corridor import Corridor
+    from nerfreach.planning.route import Route
+
+    failing: set[int] = set()
+    corrupt = {"on": False}
+
+    def hook(answer):
+        if corrupt["on"]:
+            answer.solved, answer.iteration_limit = False, False
+        return answer
+
+    problem = corridor_scene.problem(
+        failure_injector=lambda tick: tick in failing, answer_hook=hook
+    )
+    s = problem.settings
+    state = corridor_scene.start.copy()
+    tick = 0
+    while tick < 80:
+        plan = problem.solve(state, tick * s.time_step)
+        state = corridor_scene.exact_step(state, plan.inputs[0], s.time_step)
+        tick += 1
+        if not plan.fallback and plan.region_indices[0] == 1:
+            break
+    assert plan.region_indices[0] == 1, "the run never reached the second region"
+    region = corridor_scene.regions[1]
+    route = Route("found", np.array([state[:3], [5.0, 5.0, 1.0]]), 0.0)
+    arcs = np.array([[0.0, route.length()]])
+    problem.set_corridor(
+        Corridor((region,), route, "ok", 0.0, seeds=route.waypoints[:1], arcs=arcs)
+    )
+    failing.add(tick)
+    for step in range(12):
+        corrupt["on"] = step == 1
+        plan = problem.solve(state, tick * s.time_step)
+        assert plan.fallback == (step < 2)
+        if not plan.fallback:
+            np.testing.assert_array_equal(plan.region_indices, 0)
+        state = corridor_scene.exact_step(state, plan.inputs[0], s.time_step)
+        tick += 1
+    assert problem.fallback_count >= 2

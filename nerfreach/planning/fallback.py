@@ -130,12 +130,14 @@ class Fallback:
             offsets = pad(verified.separating_offsets)
             active = verified.active_obstacles.copy()
             regions = pad(verified.region_indices)
+            corridor_id = verified.corridor_id
         else:
             facets = np.full((N, M), -1)
             normals = np.zeros((N, M, 3))
             offsets = np.full((N, M), -np.inf)
             active = np.zeros(M, dtype=bool)
             regions = np.full(N, -1)
+            corridor_id = -1
         return Plan(
             success=False,
             positions=states[:, :3],
@@ -154,4 +156,5 @@ class Fallback:
             iterations=iterations,
             hold_point=hold_point,
             region_indices=regions,
+            corridor_id=corridor_id,
         )

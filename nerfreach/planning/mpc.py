@@ -227,7 +227,7 @@ class MpcProblem:
         self._num_obstacles = M
         self._region_rows: RegionRows | None = None
         self._corridor: Corridor | None = None
-        self._corridor_changed = False
+        self._corridor_id = 0  # counts set_corridor calls (``Plan.corridor_id``)
         self._corridor_status = "no corridor set"
         self._route_progress = 0.0
         self._lookahead = _corridor_lookahead(settings)
@@ -317,7 +317,7 @@ class MpcProblem:
                 f'set_corridor: needs MpcSettings.mode "corridor", got "{self._settings.mode}"'
             )
         self._corridor = corridor
-        self._corridor_changed = True
+        self._corridor_id += 1
         self._previous_duals = None
         self._route_progress = 0.0
         regions = () if corridor is None else tuple(corridor.regions)
@@ -572,7 +572,6 @@ class MpcProblem:
             active = np.zeros(0, dtype=bool)
             facets = np.zeros((N, 0), dtype=int)
             normals, offsets = np.zeros((N, 0, 3)), np.zeros((N, 0))
-            self._corridor_changed = False
         else:
             active = self.active_obstacles(state[:3], state[3:])
             rows, selection = self._obstacle_rows.tick_rows(reference, active)
@@ -622,6 +621,7 @@ class MpcProblem:
                 solver_ms=solver_ms,
                 iterations=iterations,
                 region_indices=sigma,
+                corridor_id=self._corridor_id if self._corridor_mode else -1,
             )
             assert answer.solution is not None  # checked answers have one
             self._previous_solution = self._program.absolute(answer.solution)
@@ -725,28 +725,32 @@ class MpcProblem:
         positions[1:] += fade[:, None] * offset
         return positions
 
+    def _previous_sigma(self, time: float) -> tuple[np.ndarray, int] | None:
+        """The previous plan's σ and its shift to ``time``; None without a previous plan, or
+        when its σ indexes another corridor (``Plan.corridor_id``: e.g. a fallback after a
+        new corridor keeps the old corridor's σ) or regions this corridor lacks."""
+        previous, rows = self._previous, self._region_rows
+        if previous is None or rows is None or previous.corridor_id != self._corridor_id:
+            return None
+        sigma = np.asarray(previous.region_indices, dtype=int)
+        shift = self._shift_of(time)
+        if shift < 0 or sigma.min() < 0 or sigma.max() >= rows.num_regions:
+            return None
+        return sigma, shift
+
     def _shifted_sigma(self, time: float) -> np.ndarray | None:
         """The previous plan's assignment σ moved to ``time`` (its last region repeated), as
-        its shifted plan keeps to it; None without a previous plan or after a new corridor."""
-        previous = self._previous
-        if previous is None or self._corridor_changed:
+        its shifted plan keeps to it; None as for ``_previous_sigma`` or past its horizon."""
+        found = self._previous_sigma(time)
+        if found is None or found[1] >= self._horizon:
             return None
-        shift = self._shift_of(time)
-        sigma = np.asarray(previous.region_indices, dtype=int)
-        if shift < 0 or shift >= self._horizon or sigma[0] < 0:
-            return None
+        sigma, shift = found
         return np.concatenate([sigma[shift:], np.repeat(sigma[-1:], shift)])
 
     def _first_region(self, time: float) -> int | None:
-        """The previous plan's region at the current step (None: none, or a new corridor)."""
-        previous = self._previous
-        if previous is None or self._corridor_changed:
-            return None
-        shift = self._shift_of(time)
-        if shift < 0:
-            return None
-        region = int(previous.region_indices[min(shift, self._horizon - 1)])
-        return region if region >= 0 else None
+        """The previous plan's region at the current step (None as for ``_previous_sigma``)."""
+        found = self._previous_sigma(time)
+        return None if found is None else int(found[0][min(found[1], self._horizon - 1)])
 
     def _carrot(self, position: np.ndarray) -> np.ndarray | None:
         """The corridor's target: the route point ``lookahead`` beyond the progress along the

@@ -439,6 +439,9 @@ class Plan:
             out, or there was none), the point held; None otherwise.
         region_indices: ``(N,)`` int, mode "corridor": the corridor region σ(k) that segment
             k keeps to (non-decreasing); −1 in mode "facets" (and where no region applies).
+        corridor_id: mode "corridor": which corridor ``region_indices`` index (the number
+            of ``MpcProblem.set_corridor`` calls when σ was chosen; a fallback keeps its
+            verified plan's); −1: none. σ of another corridor is never reused.
     """
 
     success: bool
@@ -458,6 +461,7 @@ class Plan:
     iterations: int = -1
     hold_point: np.ndarray | None = None
     region_indices: np.ndarray = None  # type: ignore[assignment]  # None: all −1
+    corridor_id: int = -1
     _field_names: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
