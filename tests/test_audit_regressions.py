@@ -1,8 +1,9 @@
-"""Regression tests for bugs found by an independent audit of the route/corridor planner."""
+"""Regression tests for bugs found by independent audits of the planner."""
 
 import numpy as np
 import pytest
 
+from nerfreach.campaigns.variants import no_tube_problem
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
 from nerfreach.planning.route import RouteSettings, plan_route
@@ -32,3 +33,49 @@ def test_grid_over_max_nodes_is_not_reported_as_no_route():
     settings = RouteSettings(resolution=0.01)  # 19.3 M nodes > max_nodes = 3 M
     with pytest.raises(NerfreachError, match="^route_resolution: .* exceeds"):
         plan_route(free_arena, wall, np.array([0.5, 0, 0]), goal, settings)
+
+
+def test_no_tube_rows_are_the_bare_cspace_obstacles_and_regions(mpc_scene, corridor_scene):
+    """The no-tube ablation keeps no margin of its own: every obstacle row of segments
+    0..N-2 is a bare C-space facet (no tube, no chord margin), every region row a bare region
+    facet, the arena rows Ω ⊖ S, and the QP's tightening is a numerical tolerance only. (The
+    last segment keeps the position hold's envelope, which the fallback needs.)"""
+    scene = mpc_scene
+    problem = no_tube_problem(scene.settings, scene.arena, scene.body, scene.goal, scene.obstacles)
+    assert problem.settings.constraint_tightening <= 1e-5
+    N = problem.settings.horizon
+    plan = problem.solve(scene.start, 0.0)
+    assert plan.success
+    checked = 0
+    for i, cspace in enumerate(problem.cspace_obstacles):
+        norms = np.linalg.norm(cspace.A, axis=1)
+        for k in range(N - 1):
+            j = plan.separating_facets[k, i]
+            if j >= 0:
+                assert plan.separating_offsets[k, i] == pytest.approx(
+                    cspace.b[j] / norms[j], abs=1e-12
+                )
+                checked += 1
+    assert checked > 0
+    A, limits = problem.arena_limits
+    body_support = (A @ scene.body.vertices.T).max(axis=1)
+    arena_b = np.array([scene.arena_upper] * 3 + [0.0] * 3)
+    order = [
+        np.flatnonzero(np.all(np.isclose(A, row), axis=1))[0]
+        for row in np.vstack([np.eye(3), -np.eye(3)])
+    ]
+    np.testing.assert_allclose(
+        limits[: N - 1][:, order], np.tile(arena_b - body_support[order], (N - 1, 1)), atol=1e-12
+    )
+
+    s = corridor_scene.settings
+    problem = no_tube_problem(s, corridor_scene.arena, corridor_scene.body, corridor_scene.goal, [])
+    problem.set_corridor(corridor_scene.corridor)
+    rows = problem.region_rows
+    for g, region in enumerate(corridor_scene.regions):
+        norms = np.linalg.norm(region.A, axis=1)
+        np.testing.assert_allclose(
+            rows.limits[: N - 1, g, : len(region.b)],
+            np.tile(region.b / norms, (N - 1, 1)),
+            atol=1e-12,
+        )

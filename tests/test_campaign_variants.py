@@ -28,10 +28,12 @@ def _zoh(start, inputs, h):
     return np.array(states)
 
 
-def test_no_tube_settings_drop_only_the_chord_margin():
+def test_no_tube_settings_drop_the_chord_margin_and_the_tightening():
     settings = MpcSettings(horizon=12, actuation_error=0.1)
     ablated = no_tube_settings(settings)
     assert settings.chord_deviation > 0 and ablated.chord_deviation == 0.0
+    assert ablated.constraint_tightening == 1e-5 < settings.constraint_tightening
+    assert ablated.solver_tolerance == ablated.refinement_tolerance == 1e-7
     assert ablated.horizon == 12 and ablated.actuation_error == 0.1
     assert ablated.nominal_acceleration == settings.nominal_acceleration
     zero = zero_error_sets(settings)

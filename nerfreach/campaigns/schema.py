@@ -48,10 +48,10 @@ __all__ = [
 ]
 
 VARIANTS = ("default", "no_tube", "cvxpy", "gcs_open_loop")
-"""Planner variants: "default" the reachable-set MPC; "no_tube" the same MPC with E(t) ≡ {0}
-and no chord margin, simulated with the real W and E0 (the ablation); "cvxpy" the same QP
-written in CVXPY and solved with OSQP each tick; "gcs_open_loop" a GCS path through Iris
-regions, tracked open loop."""
+"""Planner variants: "default" the reachable-set MPC; "no_tube" the same MPC with E(t) ≡ {0},
+no chord margin and no tightening beyond 10 µm, simulated with the real W and E0 (the
+ablation); "cvxpy" the same QP written in CVXPY and solved with OSQP each tick;
+"gcs_open_loop" a GCS path through Iris regions, tracked open loop."""
 
 PACKAGED_CAMPAIGNS = ("ablation", "paper", "quick", "readme")
 """Names of the campaign files shipped in this package."""

@@ -164,9 +164,9 @@ def _baselines(stats: dict[tuple, GroupStats]) -> list[str]:
         lines += [
             "## Ablation: no reachable-set tube (`no_tube`)",
             "",
-            "The same MPC with E(t) ≡ {0} and no chord margin, simulated with the real W and "
-            "E0. Collisions are counted by the independent clearance check of the executed "
-            "trajectory.",
+            "The same MPC with E(t) ≡ {0}, no chord margin and no tightening beyond 10 µm, "
+            "simulated with the real W and E0. Collisions are counted by the independent "
+            "clearance check of the executed trajectory.",
             "",
             "| scene | mode | default: collided runs / runs | no_tube: collided runs / runs "
             "| no_tube collisions | no_tube clearance min (m) | success default / no_tube |",

@@ -1,11 +1,13 @@
 """Planner variants of a campaign, as MPC problem factories for the navigation diagram.
 
 * ``default``: :class:`~nerfreach.planning.MpcProblem` as the scenario configures it.
-* ``no_tube`` (the ablation): the same MPC with E(t) ≡ {0} (no reachable-set tube) and no
-  chord margin (ε = 0). Only the planner is changed: the diagram still simulates the
-  scenario's W and E0, and the independent clearance check counts what happens. (The
-  fallback's position-hold margin on the last segment stays, as ``MpcSettings`` requires;
-  with E(t) ≡ {0} it bounds the hold's own transient only.)
+* ``no_tube`` (the ablation): the same MPC with E(t) ≡ {0} (no reachable-set tube), no
+  chord margin (ε = 0) and its rows tightened by a numerical tolerance only
+  (``NO_TUBE_TIGHTENING``, solved to ``NO_TUBE_SOLVER_TOLERANCE``). Only the planner is
+  changed: the diagram still simulates the scenario's W and E0, and the independent
+  clearance check counts what happens. (The fallback's position-hold margin on the last
+  segment stays, as ``MpcSettings`` requires; with E(t) ≡ {0} it bounds the hold's own
+  transient only.)
 * ``cvxpy``: the same QP, stated in CVXPY and solved with OSQP on every tick
   (``MpcSettings.solver_backend = "cvxpy"``, :mod:`nerfreach.planning.cvxpy_backend`).
 * ``gcs_open_loop``: no MPC; see :func:`nerfreach.runs.run_open_loop`.
@@ -24,7 +26,22 @@ import numpy as np
 from nerfreach.planning import MpcProblem, MpcSettings
 from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
 
-__all__ = ["NoTubeSettings", "cvxpy_problem", "no_tube_problem", "no_tube_settings"]
+__all__ = [
+    "NO_TUBE_SOLVER_TOLERANCE",
+    "NO_TUBE_TIGHTENING",
+    "NoTubeSettings",
+    "cvxpy_problem",
+    "no_tube_problem",
+    "no_tube_settings",
+]
+
+NO_TUBE_TIGHTENING = 1e-5
+"""``constraint_tightening`` of the ablation (m): a numerical tolerance, not a margin (the
+default's tightening is a clearance of its own, which the ablation must not keep)."""
+
+NO_TUBE_SOLVER_TOLERANCE = 1e-7
+"""The ablation's ``solver_tolerance`` and ``refinement_tolerance``: well below
+``NO_TUBE_TIGHTENING``, so that converged answers pass the untightened exact check."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,8 +56,12 @@ class NoTubeSettings(MpcSettings):
 
 
 def no_tube_settings(settings: MpcSettings) -> NoTubeSettings:
-    """``settings`` as :class:`NoTubeSettings` (every field kept)."""
+    """``settings`` as :class:`NoTubeSettings`: every field kept but the tightening and the
+    solver tolerances, lowered to ``NO_TUBE_TIGHTENING`` and ``NO_TUBE_SOLVER_TOLERANCE``."""
     values = {item.name: getattr(settings, item.name) for item in dataclasses.fields(settings)}
+    values["constraint_tightening"] = min(settings.constraint_tightening, NO_TUBE_TIGHTENING)
+    for name in ("solver_tolerance", "refinement_tolerance"):
+        values[name] = min(values[name], NO_TUBE_SOLVER_TOLERANCE)
     return NoTubeSettings(**values)
 
 

@@ -41,7 +41,6 @@ from nerfreach.geometry import (
 from nerfreach.planning.separation import (
     InflatedObstacles,
     SeparatingFacets,
-    chord_margins,
     inflate_obstacles,
     select_separating_facets,
 )
@@ -75,15 +74,10 @@ def unit_halfspaces(polytope: Polytope, name: str) -> tuple[np.ndarray, np.ndarr
 
 
 def row_margins(settings: MpcSettings) -> Callable[[np.ndarray], np.ndarray]:
-    """``normals (..., 3) -> ε = ||a||_1 · chord_deviation`` (``separation.chord_margins`` at
-    the settings' chord deviation: the exact bound, or ``separation_margin``)."""
-    if settings.separation_margin is None:
-
-        def margins(normals: np.ndarray) -> np.ndarray:
-            return chord_margins(normals, settings.nominal_acceleration, settings.time_step)
-
-        return margins
-    deviation = float(settings.separation_margin)
+    """``normals (..., 3) -> ε = ||a||_1 · chord_deviation`` at the settings'
+    ``chord_deviation`` (the exact bound of ``separation.chord_margins``, or
+    ``separation_margin``; a settings subclass may change it, as the no-tube ablation does)."""
+    deviation = float(settings.chord_deviation)
     return lambda normals: np.abs(np.asarray(normals, dtype=float)).sum(axis=-1) * deviation
 
 
