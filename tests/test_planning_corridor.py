@@ -347,3 +347,59 @@ def test_route_reference_starts_at_the_robot_and_joins_the_route():
         assert np.linalg.norm(route.point_at(route.project(point)) - point) < 1e-9
     # Progress along the route never goes backwards.
     assert np.all(np.diff(reference[1:, 0]) >= -1e-12)
+
+
+def _gap_to_near_obstacles(region: Polytope, obstacles: list[Polytope]) -> float:
+    """The smallest distance (exact GJK on the vertices) from ``region`` to the obstacles
+    whose bounding boxes come within 1 cm of its own (the others are farther)."""
+    from nerfreach.geometry.distance import gjk
+
+    low, high = region.vertices.min(axis=0) - 0.01, region.vertices.max(axis=0) + 0.01
+    gaps = [
+        gjk(region.vertices, obstacle.vertices)[0]
+        for obstacle in obstacles
+        if np.all(obstacle.vertices.min(axis=0) <= high)
+        and np.all(obstacle.vertices.max(axis=0) >= low)
+    ]
+    return min(gaps, default=np.inf)
+
+
+def test_forest_regions_are_certified_clear_of_every_obstacle():
+    """Forest seed 4 (quadrotor C-space pillars, 118 slanted facets each): Iris's tangent
+    planes left regions overlapping pillars by up to 1.7e-7 m; every region now keeps a
+    positive gap to every pillar (exact polytope distance, not the corridor's own test)."""
+    from nerfreach.planning.region_certificate import REGION_GAP
+    from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
+
+    scene = resolve_scenario(load_scenario(scenario_path("forest"), seed=4))
+    obstacles = scene.cspace_obstacles()
+    corridor = plan_corridor(
+        scene.free_arena,
+        obstacles,
+        scene.start_position,
+        scene.goal,
+        scene.route_settings,
+        scene.corridor_settings,
+    )
+    assert corridor.ok, corridor.detail
+    gaps = [_gap_to_near_obstacles(region, obstacles) for region in corridor.regions]
+    assert min(gaps) >= 0.5 * REGION_GAP, min(gaps)
+    assert min(gaps) < 1e-3  # not vacuous: some region presses against a pillar
+
+
+def test_certify_region_moves_only_the_facet_that_cuts_an_obstacle():
+    """A box region whose face x <= 1 cuts 1e-7 m into an obstacle: that face moves in by
+    1e-7 + gap, the other faces stay, and the exact distance becomes the gap."""
+    from nerfreach.geometry.distance import gjk
+    from nerfreach.planning.region_certificate import certify_region
+
+    region = Polytope.box([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
+    cutting = Polytope.box([1.0 - 1e-7, 0.2, 0.2], [2.0, 0.8, 0.8])
+    clear = Polytope.box([0.2, 0.2, 1.5], [0.8, 0.8, 2.0])  # 0.5 m beyond z <= 1
+    A, b = certify_region(region.A, region.b, [cutting.vertices, clear.vertices], gap=1e-6)
+    moved = np.flatnonzero(~np.isclose(b, region.b, rtol=0.0, atol=1e-15))
+    assert len(moved) == 1 and np.allclose(A[moved[0]], [1.0, 0.0, 0.0])
+    assert b[moved[0]] == pytest.approx(1.0 - 1e-7 - 1e-6, abs=1e-15)
+    certified = Polytope.from_halfspaces(A, b)
+    assert gjk(certified.vertices, cutting.vertices)[0] == pytest.approx(1e-6, rel=1e-6)
+    assert gjk(region.vertices, cutting.vertices)[0] == 0.0

@@ -18,8 +18,8 @@ to ``Corridor.covered_arc``. Once the route is covered, one more region is seede
 ``min_overlap``: the last region, grown around a seed up to a back-off earlier, may hold
 only a sliver of the goal set once the MPC shrinks it, and a plan must come to rest there.
 
-The regions are not shrunk by any tube: the corridor MPC shrinks each region's rows by the
-tube support and the chord margin (``nerfreach.planning`` corridor mode).
+Each region is certified clear of the obstacles, with a gap (``region_certificate``), and not
+shrunk by any tube: the corridor MPC shrinks its rows by the tube and the chord margin.
 
 Example::
 
@@ -43,6 +43,7 @@ from scipy.optimize import linprog
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, normalized_halfspaces
 from nerfreach.geometry.hull import UnboundedError, halfspace_vertices
+from nerfreach.planning.region_certificate import certify_region
 from nerfreach.planning.route import ObstacleSet, Route, RouteSettings, plan_route
 
 __all__ = [
@@ -343,17 +344,16 @@ def build_corridor(
     arcs: list[tuple[float, float]] = []
 
     def grow(arc: float) -> tuple[Polytope, np.ndarray, float, float]:
-        """The Iris region seeded at the route point at ``arc`` and its route interval."""
+        """The certified Iris region seeded at the route point at ``arc``, its route interval."""
         seed = route.point_at(arc)
         A, b, lower, upper = _domain_rows(free_arena, seed, settings.region_radius)
-        sets = []
-        for index in obstacles.near_box(lower, upper):
-            index = int(index)
+        near = [int(index) for index in obstacles.near_box(lower, upper)]
+        for index in near:
             if index not in hpolyhedra:
                 hpolyhedra[index] = HPolyhedron(*obstacles.rows(index))
-            sets.append(hpolyhedra[index])
-        found = Iris(sets, seed, HPolyhedron(A, b), options)
-        region = _region_polytope(found.A(), found.b(), seed)
+        found = Iris([hpolyhedra[i] for i in near], seed, HPolyhedron(A, b), options)
+        vertices = [cspace_obstacles[i].vertices for i in near]
+        region = _region_polytope(*certify_region(found.A(), found.b(), vertices), seed)
         entry, exit_arc = _contained_interval(region, route, arc)
         return region, seed, entry, exit_arc
 
