@@ -1,7 +1,7 @@
 """The navigation diagram: short AdvanceTos in facets and corridor mode, one full run each of
 S1 and S2 (slow), short runs with injected failures, corridor mode in the hard scenes
-(forest, window, bugtrap, slalom and maze reach the goal; noroute holds with its status),
-and corridor mode's time to goal on S1 and S2 against facets mode."""
+(forest, window, bugtrap, slalom and maze reach the goal; noroute stops at its wall, with its
+status), and corridor mode's time to goal on S1 and S2 against facets mode."""
 
 import csv
 import functools
@@ -260,7 +260,9 @@ def test_corridor_mode_reaches_the_goal_about_as_fast_as_facets(name):
     assert times["corridor"] <= 1.1 * times["facets"], times
 
 
-def test_no_route_scene_ends_with_its_status_holding_without_collision():
+def test_no_route_scene_ends_with_its_status_stopped_without_collision():
+    """Without a route the corridor MPC imposes the facets strategy's rows: it approaches
+    the sealing wall and stops in front of it, every plan verified."""
     resolved, metrics = _corridor_run("noroute", 4.0)
     assert metrics.corridor.route_status == "no route"
     assert metrics.corridor.corridor_status == "no route"
@@ -268,8 +270,9 @@ def test_no_route_scene_ends_with_its_status_holding_without_collision():
     assert metrics.corridor.corridor_regions == 0
     assert metrics.collisions == 0 and metrics.arena_violations == 0
     assert not metrics.goal_reached
-    # Held where it started, at rest: every tick was the safe hold.
-    assert metrics.fallbacks == metrics.mpc_ticks
+    # Stopped at the wall, at rest, on verified plans (not an unverified hold at the start).
+    assert metrics.fallbacks == 0 and metrics.guarantee_from_tick == 0
     assert metrics.final_speed_mps <= 0.05
+    assert metrics.min_clearance_m is not None and 0.0 < metrics.min_clearance_m < 0.2
     start_distance = resolved.goal_distance(resolved.start_position)
-    assert abs(metrics.final_goal_distance_m - start_distance) <= 0.05
+    assert metrics.final_goal_distance_m < start_distance - 1.0

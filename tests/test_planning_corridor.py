@@ -259,7 +259,8 @@ def test_full_speed_reach_matches_an_lp_of_the_exact_discrete_dynamics():
     from full speed to rest (exact zero-order-hold steps, |u| <= u_max - w_max, |v| <= v_max),
     by an LP; along a diagonal every axis does the same, so the reach is √3 times it."""
     from nerfreach.planning import MpcSettings
-    from nerfreach.planning.mpc import _corridor_full_speed_reach, _corridor_lookahead
+    from nerfreach.planning.carrot import corridor_full_speed_reach as _corridor_full_speed_reach
+    from nerfreach.planning.carrot import corridor_lookahead as _corridor_lookahead
 
     for max_speed in (2.0, 1.0):
         s = MpcSettings(mode="corridor", max_speed=max_speed)
@@ -296,11 +297,9 @@ def test_full_speed_reach_matches_an_lp_of_the_exact_discrete_dynamics():
 
 
 def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight():
-    from nerfreach.planning.mpc import (
-        STRAIGHT_ROUTE_TOLERANCE,
-        _corridor_full_speed_reach,
-        _corridor_lookahead,
-    )
+    from nerfreach.planning.carrot import STRAIGHT_ROUTE_TOLERANCE
+    from nerfreach.planning.carrot import corridor_full_speed_reach as _corridor_full_speed_reach
+    from nerfreach.planning.carrot import corridor_lookahead as _corridor_lookahead
 
     start = np.array([0.5, 0.5, 0.5])
     # A straight diagonal route of 17 m (waypoints on the line, as a grid route has).

@@ -151,24 +151,32 @@ def test_corridor_mode_reaches_the_goal_around_the_corner_without_collision(
     assert worst > 0.0
 
 
-def test_no_corridor_gives_the_safe_hold_with_its_status(corridor_scene):
-    s = corridor_scene.settings
-    problem = MpcProblem(
-        s, corridor_scene.arena, corridor_scene.body, corridor_scene.goal, [], None
-    )
-    moving = np.array([1.0, 1.0, 1.0, 0.3, 0.0, 0.0])
-    plan = problem.solve(moving, 0.0)
-    assert plan.fallback and "no corridor set" in plan.status and "position hold" in plan.status
-    np.testing.assert_array_equal(plan.hold_point, moving[:3])
-    assert plan.inputs[0, 0] < 0  # the hold brakes
+def test_without_regions_corridor_mode_verifies_the_facets_strategys_plans(mpc_scene):
+    """No corridor yet, or one without regions (no route): corridor mode imposes the facets
+    strategy's rows, so its plans are verified (a stop before the obstacles, not an
+    unverified hold), they are the facets mode's plans (the same QP, to the solver's
+    tolerance), every plan passes the facets mode's re-derived constraints, and the status
+    names the missing corridor."""
+    facets = mpc_scene.problem()
+    problem = mpc_scene.problem(replace(mpc_scene.settings, mode="corridor"))
     none = Corridor((), Route("no route", np.zeros((0, 3)), 0.0), "no route", 0.0)
-    problem.set_corridor(none)
-    plan = problem.solve(moving, 0.1)
-    assert plan.fallback and "no corridor (no route)" in plan.status
-    assert problem.initial_state_violations(moving) == ["no corridor (no route)"]
-    assert problem.fallback_count == 2
+    s = problem.settings
+    state = mpc_scene.start.copy()
+    for tick in range(30):
+        if tick == 10:
+            problem.set_corridor(none)
+        plan = problem.solve(state, tick * s.time_step)
+        expected = facets.solve(state, tick * s.time_step)
+        assert plan.success and not plan.fallback, plan.status
+        reason = "no corridor set" if tick < 10 else "no corridor (no route)"
+        assert reason in plan.status
+        np.testing.assert_allclose(plan.positions, expected.positions, atol=0.01)
+        mpc_scene.check_plan_constraints(facets, plan, state)
+        state = mpc_scene.exact_step(state, plan.inputs[0], s.time_step)
+    assert problem.initial_state_violations(state) == []
+    assert problem.fallback_count == 0
     with pytest.raises(NerfreachError, match="set_corridor"):
-        corridor_scene.problem(replace(s, mode="facets"))
+        facets.set_corridor(none)
 
 
 def test_rows_per_step_do_not_grow_with_the_obstacles(corridor_scene):

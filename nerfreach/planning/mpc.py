@@ -56,6 +56,7 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
@@ -65,6 +66,11 @@ from pydrake.solvers import MathematicalProgram
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, axis_directions
+from nerfreach.planning.carrot import (
+    corridor_full_speed_reach,
+    corridor_lookahead,
+    straight_lookahead,
+)
 from nerfreach.planning.constraints import (
     ObstacleRows,
     TickRows,
@@ -86,7 +92,6 @@ from nerfreach.reach import ErrorSets
 
 if TYPE_CHECKING:
     from nerfreach.planning.corridor import Corridor
-    from nerfreach.planning.route import Route
 
 __all__ = [
     "MpcProblem",
@@ -99,30 +104,6 @@ def default_error_sets(settings: MpcSettings) -> ErrorSets:
     """The error sets of the settings' boxes (``MpcSettings.default_error_sets``)."""
     return settings.default_error_sets()
 
-
-def _corridor_lookahead(settings: MpcSettings) -> float:
-    """Carrot distance along the route in mode "corridor": the farthest a plan can end from
-    its start (rest to rest, per-axis bounds, along a diagonal),
-    ``√3 min(v_max T, (u_max − w_max) T²/4)`` with ``T = N h``, so that the carrot stays at
-    the edge of the plan's reach and the robot keeps its speed along the route."""
-    T = settings.duration
-    reach = min(settings.max_speed * T, settings.nominal_acceleration * T * T / 4.0)
-    return float(np.sqrt(3.0)) * reach
-
-
-def _corridor_full_speed_reach(settings: MpcSettings) -> float:
-    """The farthest a plan can end from its start along a diagonal when it starts at full
-    speed: cruise, then brake to rest, ``√3 (v T − v²/(2a))`` with ``v = min(v_max, a T)``,
-    ``a = u_max − w_max`` and ``T = N h`` (at least ``_corridor_lookahead``)."""
-    T, a = settings.duration, settings.nominal_acceleration
-    speed = min(settings.max_speed, a * T)
-    reach = float(np.sqrt(3.0)) * (speed * T - speed * speed / (2.0 * a))
-    return max(reach, _corridor_lookahead(settings))
-
-
-STRAIGHT_ROUTE_TOLERANCE = 0.3
-"""How far (m) the route between the progress point and the carrot may stray from their chord
-for the carrot to move beyond the base lookahead (``MpcProblem._straight_lookahead``)."""
 
 ASSIGNMENT_ROOM = 2.0
 """The region assignment σ keeps the reference inside each region shrunk by this many
@@ -230,8 +211,8 @@ class MpcProblem:
         self._corridor_id = 0  # counts set_corridor calls (``Plan.corridor_id``)
         self._corridor_status = "no corridor set"
         self._route_progress = 0.0
-        self._lookahead = _corridor_lookahead(settings)
-        self._longest_lookahead = _corridor_full_speed_reach(settings)
+        self._lookahead = corridor_lookahead(settings)
+        self._longest_lookahead = corridor_full_speed_reach(settings)
         self._assignment_rows: RegionRows | None = None
         self._arena_A, self._arena_limits = arena_rows(
             arena, body, self._tube_support, self._margins
@@ -247,6 +228,7 @@ class MpcProblem:
         if self._corridor_mode:
             self._target_tracking = True  # the corridor's carrot is a target
         self._program = self._make_program(M)
+        self._facet_program: MpcProgram | None = None  # corridor mode without regions
         self._previous_duals: tuple[float, np.ndarray, np.ndarray] | None = None
         self._previous: Plan | None = None
         self._previous_solution: np.ndarray | None = None
@@ -256,9 +238,11 @@ class MpcProblem:
         if not self._corridor_mode:
             self._obstacle_rows  # noqa: B018 - C_i and their tubes now, not in the first tick
 
-    def _make_program(self, separation_rows: int) -> MpcProgram:
+    def _make_program(
+        self, separation_rows: int, settings: MpcSettings | None = None
+    ) -> MpcProgram:
         return MpcProgram(
-            self._settings,
+            settings or self._settings,
             arena_rows=(self._arena_A, self._arena_limits),
             goal_rows=self._goal_rows,
             goal_center=self._goal_center,
@@ -267,6 +251,13 @@ class MpcProblem:
             target_tracking=self._target_tracking,
             answer_hook=self._answer_hook,
         )
+
+    def _facets_program(self) -> MpcProgram:
+        """The facets strategy's program (mode "corridor" without regions; built once)."""
+        if self._facet_program is None:
+            facets = dataclasses.replace(self._settings, mode="facets")
+            self._facet_program = self._make_program(len(self._obstacles), facets)
+        return self._facet_program
 
     # ----------------------------------------------------------------- properties
 
@@ -307,8 +298,9 @@ class MpcProblem:
     def set_corridor(self, corridor: Corridor | None) -> None:
         """Mode "corridor": the regions that the plans keep to from the next tick on.
 
-        A corridor without regions (no route) or None makes every tick return the safe
-        fallback with a status naming the reason. A new corridor keeps the last verified plan
+        Without regions (no route, or None) the ticks impose the facets strategy's rows (a
+        verified stop rather than an unverified hold), with a status naming the reason. A
+        new corridor keeps the last verified plan
         (for the fallback) and the previous plan (as the reference); the assignment σ starts
         afresh from the latest region that holds the start.
         """
@@ -346,7 +338,10 @@ class MpcProblem:
             num_rows=rows.num_rows,
         )
         self._corridor_status = f"corridor {corridor.status}" if corridor is not None else ""
-        if rows.num_rows != self._program.num_separation_rows:
+        if (
+            self._program is self._facet_program
+            or rows.num_rows != self._program.num_separation_rows
+        ):
             self._program = self._make_program(rows.num_rows)
 
     @property
@@ -449,8 +444,8 @@ class MpcProblem:
     ) -> np.ndarray:
         """``(M,)`` bool: False for obstacles that the horizon cannot reach from ``position``
         (with the measured ``velocity``, whose per-axis speed may exceed ``max_speed``). All
-        False in mode "corridor" (no obstacle rows)."""
-        if self._corridor_mode:
+        False while corridor regions are in use (no obstacle rows)."""
+        if self._region_rows is not None:
             return np.zeros(len(self._obstacles), dtype=bool)
         speed = None if velocity is None else float(np.max(np.abs(velocity)))
         return self._obstacle_rows.active(np.asarray(position, dtype=float), speed)
@@ -464,10 +459,8 @@ class MpcProblem:
         arena_slack = self._arena_limits[0] - self._arena_A @ position
         if np.any(arena_slack < 0):
             problems.append(f"arena (by {-arena_slack.min():.4g} m)")
-        if not self._corridor_mode:
+        if self._region_rows is None:
             problems += self._obstacle_rows.start_violations(position)
-        elif self._region_rows is None:
-            problems.append(self._corridor_status)
         else:
             problems += self._region_rows.start_violations(position)
         return problems
@@ -544,13 +537,13 @@ class MpcProblem:
         tick = self._tick
         self._tick += 1
 
+        note = ""  # mode "corridor" without regions: the facets strategy's rows
+        if self._corridor_mode and self._region_rows is None:
+            note = f"corridor mode: {self._corridor_status}, facet rows; "
+            if self._program is not self._facet_program:
+                self._program, self._previous_duals = self._facets_program(), None
         reference, guess = self._reference(state, time)
-        if self._corridor_mode:
-            if self._region_rows is None:
-                status = f"corridor mode: {self._corridor_status}"
-                held = self._fallback.plan(state, time, start, status, 0.0, -1)
-                self._previous = held
-                return held
+        if self._region_rows is not None:
             if target is None:
                 target = self._carrot(state[:3])
             first = self._first_region(time)
@@ -617,7 +610,7 @@ class MpcProblem:
                 separating_normals=normals,
                 separating_offsets=offsets,
                 active_obstacles=active,
-                status=status,
+                status=note + status,
                 solver_ms=solver_ms,
                 iterations=iterations,
                 region_indices=sigma,
@@ -634,7 +627,7 @@ class MpcProblem:
         if candidates:
             solver_ms = 1e3 * (_time.perf_counter() - solve_start)
         if plan is None:
-            plan = self._fallback.plan(state, time, start, status, solver_ms, iterations)
+            plan = self._fallback.plan(state, time, start, note + status, solver_ms, iterations)
         self._previous = plan
         return plan
 
@@ -656,7 +649,7 @@ class MpcProblem:
         live = None
         if program.num_separation_rows:
             lower = rows.lower_bounds(s.constraint_tightening)
-            if self._corridor_mode:
+            if self._region_rows is not None:
                 speed = max(float(np.max(np.abs(state[3:]))), s.max_speed)
                 live = reachable_rows(rows, state[:3], speed, s.time_step, s.constraint_tightening)
                 lower[~np.repeat(live.T, 2, axis=1).ravel()] = -np.inf
@@ -763,45 +756,12 @@ class MpcProblem:
         self._route_progress = max(self._route_progress, float(route.project(position)))
         length = float(route.length())
         covered = length if corridor.ok else min(float(corridor.covered_arc), length)
-        lookahead = self._straight_lookahead(route, covered)
+        lookahead = straight_lookahead(
+            route, self._route_progress, covered, self._lookahead, self._longest_lookahead
+        )
         if corridor.ok and length - self._route_progress <= lookahead:
             return None
         return np.asarray(route.point_at(min(self._route_progress + lookahead, covered)))
-
-    def _straight_lookahead(self, route: Route, covered: float) -> float:
-        """The carrot distance: the base ``_corridor_lookahead``, extended toward the reach
-        at full speed (``_corridor_full_speed_reach``) for as long as the route ahead stays
-        within ``STRAIGHT_ROUTE_TOLERANCE`` of the chord from the progress point to the
-        carrot. With the base distance a rest-to-rest plan to the carrot cruises below
-        ``max_speed`` along a diagonal; on a straight stretch the longer one lets it keep full
-        speed, and before a corner the base one keeps the carrot from cutting it. Five longer
-        distances up to the full-speed reach are tried at once; the longest one whose
-        shorter ones all pass is kept."""
-        base, longest = self._lookahead, self._longest_lookahead
-        start_arc = self._route_progress
-        knots, waypoints = route.arc_lengths, route.waypoints
-        if longest <= base or len(waypoints) < 2 or start_arc >= covered:
-            return base
-        lookaheads = np.linspace(base, longest, 6)[1:]  # (L,)
-        end_arcs = np.minimum(start_arc + lookaheads, covered)
-        anchors = np.concatenate([[start_arc], end_arcs])
-        points = route.point_at(anchors)
-        start, chords = points[0], points[1:] - points[0]  # (3,), (L, 3)
-        # Waypoints strictly inside each stretch: distance to that stretch's chord.
-        ahead = (knots > start_arc) & (knots < end_arcs[-1])
-        inner, inner_arcs = waypoints[ahead] - start, knots[ahead]  # (K, 3), (K,)
-        squared = np.maximum(np.einsum("ld,ld->l", chords, chords), 1e-12)
-        along = np.clip(inner @ chords.T / squared, 0.0, 1.0)  # (K, L)
-        gaps = inner[:, None, :] - along[:, :, None] * chords[None, :, :]  # (K, L, 3)
-        deviation = np.linalg.norm(gaps, axis=2)
-        deviation[inner_arcs[:, None] >= end_arcs[None, :]] = 0.0  # beyond that stretch
-        passing = deviation.max(axis=0, initial=0.0) <= STRAIGHT_ROUTE_TOLERANCE  # (L,)
-        # Stop at the first failure, and at the first stretch that reaches the covered end.
-        count = int(np.argmin(passing)) if not passing.all() else len(lookaheads)
-        reaching = np.flatnonzero(end_arcs[:count] >= covered)
-        if len(reaching):
-            count = int(reaching[0]) + 1
-        return float(lookaheads[count - 1]) if count else base
 
     def _shifted_duals(
         self, time: float, rows: TickRows, live: np.ndarray | None = None

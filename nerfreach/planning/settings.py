@@ -179,7 +179,7 @@ class MpcSettings:
     """How obstacles enter the QP. "facets": per obstacle and segment, the facet of the
     inflated C-space obstacle that best separates the previous plan (the paper's form,
     DESIGN §6). "corridor": the rows of convex free regions along a route (DESIGN §6b),
-    independent of the obstacle count."""
+    independent of the obstacle count; without regions (no route), those of "facets"."""
 
     def __post_init__(self) -> None:
         def check(condition: bool, name: str, expected: str) -> None:
