@@ -79,3 +79,25 @@ def test_no_tube_rows_are_the_bare_cspace_obstacles_and_regions(mpc_scene, corri
             np.tile(region.b / norms, (N - 1, 1)),
             atol=1e-12,
         )
+
+
+def test_the_global_guide_with_corridor_mode_is_refused_naming_the_field(tmp_path):
+    """The guide's carrot and the corridor's pull apart (a three-wall slalom stalled with 14
+    re-plans): the combination is refused in one line, in a scenario file and in code."""
+    from nerfreach.planning import MpcSettings
+    from nerfreach.scenarios import load_scenario
+    from nerfreach.systems.mpc_controller import MpcController
+
+    path = tmp_path / "guided.yaml"
+    path.write_text(
+        "name: t\narena: {lower: [0, 0, 0], upper: [4, 4, 4]}\nstart: {position: [1, 1, 1]}\n"
+        "goal: {kind: point, position: [3, 3, 3]}\nmpc: {mode: corridor, global_guide: true}\n",
+        encoding="utf-8",
+    )
+    with pytest.raises(NerfreachError, match=r": mpc\.global_guide: expected false") as caught:
+        load_scenario(path)
+    assert "\n" not in str(caught.value)
+    arena = Polytope.box([0, 0, 0], [4, 4, 4])
+    with pytest.raises(NerfreachError, match="^global_guide: expected False"):
+        MpcController(MpcSettings(mode="corridor"), arena, global_guide=True)
+    MpcController(MpcSettings(mode="facets"), arena, global_guide=True)  # the guide's mode

@@ -388,6 +388,10 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_scalar(scenario, "mpc.hold_stiffness", mpc.hold_stiffness, 0.0, strict=True)
     if mpc.mode not in MPC_MODES:
         _fail(scenario, "mpc.mode", f"expected one of {', '.join(MPC_MODES)}, got {mpc.mode!r}")
+    if mpc.global_guide and mpc.mode == "corridor":
+        # The corridor's carrot and the guide's would pull apart (the robot stalled).
+        reason = "the corridor's route guides it; the global guide is for mpc.mode facets"
+        _fail(scenario, "mpc.global_guide", f"expected false with mpc.mode corridor ({reason})")
     _check_scalar(scenario, "mpc.route_resolution", mpc.route_resolution, 0.0, strict=True)
     _check_scalar(scenario, "mpc.route_clearance", mpc.route_clearance, 0.0, strict=False)
     _check_scalar(

@@ -302,7 +302,8 @@ class MpcSpec:
     terms pull toward a point a lookahead distance ahead on that path instead of the goal set,
     until the rest of the path is within that distance. The constraints, the check of every
     plan and the fallback are the same as without a guide. Off by default; when no path is
-    found the MPC runs unguided (``guide_status`` in metrics.json says why)."""
+    found the MPC runs unguided (``guide_status`` in metrics.json says why). Mode "facets"
+    only: with ``mode: corridor`` it is refused (the corridor's route guides the MPC)."""
 
 
 @dataclass

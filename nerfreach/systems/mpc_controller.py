@@ -35,6 +35,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
+from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, pontryagin_difference
 from nerfreach.planning import MpcProblem, MpcSettings
 from nerfreach.planning.guide import GlobalGuide, GuideSettings
@@ -144,7 +145,8 @@ class MpcController(LeafSystem):
             error_sets)`` (and ``target_tracking=True`` with a global guide); default
             :class:`~nerfreach.planning.MpcProblem`. Tests pass a wrapper to inject solver
             failures.
-        global_guide: build a global guide at initialization and track its carrot.
+        global_guide: build a global guide at initialization and track its carrot (mode
+            "facets" only: in mode "corridor" the corridor's route guides the MPC).
         guide_settings: the guide's settings (default ``GuideSettings(max_speed=v_max)``).
         guide_lookahead: carrot distance along the path (m); default
             :meth:`~nerfreach.planning.guide_tracker.GuideTracker.default_lookahead`.
@@ -171,6 +173,11 @@ class MpcController(LeafSystem):
             GuideTracker.default_lookahead(settings) if guide_lookahead is None else guide_lookahead
         )
         self._corridor_mode = settings.mode == "corridor"
+        if self._global_guide and self._corridor_mode:
+            raise NerfreachError(
+                'global_guide: expected False with MpcSettings.mode "corridor" (the corridor\'s '
+                'route guides it; the global guide is for mode "facets")'
+            )
         self._arena = arena
         self._problem_factory = problem_factory
         # The solver's workspace, rebuilt at each initialization (see the module docstring).
