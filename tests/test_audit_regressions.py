@@ -101,3 +101,42 @@ def test_the_global_guide_with_corridor_mode_is_refused_naming_the_field(tmp_pat
     with pytest.raises(NerfreachError, match="^global_guide: expected False"):
         MpcController(MpcSettings(mode="corridor"), arena, global_guide=True)
     MpcController(MpcSettings(mode="facets"), arena, global_guide=True)  # the guide's mode
+
+
+def test_the_goal_is_held_under_a_constant_push_within_w():
+    """S2 with the actuation error at a constant corner of W, (+1, +1, +1) w_max, for 20 s.
+    The terminal term over p_N + e with e free in E(t_N) was zero anywhere within the
+    terminal tube of G: the robot stopped 3.6-4.8 cm outside G and stayed there. Now, from 10 s
+    on, it stays inside G, at rest, within G's inscribed ball around the Chebyshev centre
+    (an LP here) that the terminal term pulls the nominal plan's end to."""
+    from scipy.optimize import linprog
+
+    from nerfreach.planning import MpcProblem
+    from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
+
+    scene = resolve_scenario(load_scenario(scenario_path("s2"), seed=0))
+    s = scene.mpc_settings()
+    goal = scene.goal
+    norms = np.linalg.norm(goal.A, axis=1)
+    ball = linprog(
+        [0, 0, 0, -1],
+        A_ub=np.hstack([goal.A, norms[:, None]]),
+        b_ub=goal.b,
+        bounds=[(None, None)] * 4,
+        method="highs",
+    )
+    centre, radius = ball.x[:3], ball.x[3]
+    problem = MpcProblem(s, scene.arena, scene.body, goal, scene.obstacles)
+    push = np.full(3, s.actuation_error)
+    h = s.time_step
+    state = scene.start_state.copy()
+    distances = []
+    for tick in range(200):
+        plan = problem.solve(state, tick * h)
+        p, v, a = state[:3], state[3:], plan.inputs[0] + push  # exact step under the push
+        state = np.concatenate([p + h * v + 0.5 * h * h * a, v + h * a])
+        distances.append(scene.goal_distance(state[:3]))
+    assert max(distances[100:]) == 0.0, max(distances[100:])
+    assert np.abs(state[3:]).max() < 1e-3
+    assert np.linalg.norm(state[:3] - centre) < radius
+    assert problem.fallback_count == 0

@@ -61,7 +61,7 @@ def test_every_tick_satisfies_the_constraints_it_was_given(mpc_scene, closed_loo
 def test_closed_loop_reaches_goal_without_collision(mpc_scene, closed_loop_run):
     problem, states, plans, applied = closed_loop_run
     assert mpc_scene.goal.contains(states[-1][:3])
-    assert np.linalg.norm(states[-1][3:]) < 0.05
+    assert np.linalg.norm(states[-1][3:]) < 0.1  # inside G, still settling toward its centre
     assert _min_clearance(mpc_scene, states, applied, 0.1) > 0.0
     # the body never leaves the arena
     for state in states:

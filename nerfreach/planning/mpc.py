@@ -80,6 +80,7 @@ from nerfreach.planning.constraints import (
     unit_halfspaces,
 )
 from nerfreach.planning.fallback import Fallback
+from nerfreach.planning.goal_point import goal_centre
 from nerfreach.planning.hold import HoldEnvelope, check_hold_saturation, hold_envelope_of
 from nerfreach.planning.osqp_workspace import QpAnswer
 from nerfreach.planning.plan_check import check_answer
@@ -165,7 +166,7 @@ class MpcProblem:
         obstacles = list(obstacles)
         self._arena, self._body, self._goal = arena, body, goal
         self._obstacles = obstacles
-        self._goal_center = np.asarray(goal.vertices, dtype=float).mean(axis=0)
+        self._goal_center = goal_centre(goal_A, goal_b)  # the terminal cost's point
         depth = float(np.min(goal_b - goal_A @ self._goal_center))
         goal_b = goal_b - min(settings.goal_margin, 0.5 * max(depth, 0.0))
 

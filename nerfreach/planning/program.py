@@ -14,12 +14,12 @@
 
 Per tick, with ``x_0 = [p_0; v_0]`` the current state::
 
-    minimize    goal_weight ||p_N + e − y||²  + running_goal_weight Σ_{k=1..N} ||p_k − y||²
+    minimize    goal_weight ||p_N − c_G||²    + running_goal_weight Σ_{k=1..N} ||p_k − y||²
               + input_weight Σ_k ||u_k||²     + velocity_weight Σ_k ||v_k||²
     subject to  p_{k+1} = p_k + h v_k + h²/2 u_k,  v_{k+1} = v_k + h u_k   (exact ZOH)
                 |u_k,i| <= u_max − w_max            (u ∈ U ⊖ W, room for actuation error)
                 |v_k,i| <= v_max (k = 1..N−1),  v_N = 0   (terminal rest)
-                y ∈ G,  e ∈ Π E(t_N)               (paper's min d(G, R(t_N)))
+                y ∈ G,  e ∈ Π E(t_N)               (c_G: G's Chebyshev centre)
                 a^T p_k <= arena limit_k(a)        for each arena facet a
                 a_rk^T p_k >= l_rk,  a_rk^T p_{k+1} >= l_rk   (the tick's separation rows)
 
@@ -170,7 +170,8 @@ class MpcProgram:
         settings: the MPC settings (horizon, weights, bounds, tightening, backend).
         arena_rows: ``(A, limits)``: ``A p_k <= limits[k]`` for k = 0..N (untightened).
         goal_rows: ``(A, b)``: the goal point y keeps to ``A y <= b``.
-        goal_center: the point the regularization pulls y toward.
+        goal_center: c_G, G's Chebyshev centre: the terminal goal term's point (the
+            regularization pulls y toward it too).
         error_template: ``(D, ρ)``: the terminal error point e keeps to ``D e <= ρ``.
         separation_rows: ``R``, rows per segment of the separation block (0: none).
         target_tracking: also build the target cost terms.
@@ -347,11 +348,14 @@ class MpcProgram:
         # Costs.
         eye = np.eye(3)
         goal_costs = []  # (binding, Q): the goal terms, zeroed while a target is tracked
+        self._terminal_binding = None
         if s.goal_weight > 0:
-            # ||p_N + e − y||² over [p_N, e, y]
-            G = np.hstack([eye, eye, -eye])
-            Q = 2 * s.goal_weight * G.T @ G
-            binding = prog.AddQuadraticCost(Q, np.zeros(9), np.concatenate([p[N], e, y]), True)
+            # ||p_N − c_G||² over p_N (``MpcSettings.goal_weight``); its linear term follows
+            # the tick's centring (``_terminal_linear``).
+            Q = 2 * s.goal_weight * eye
+            constant = s.goal_weight * float(self._goal_center @ self._goal_center)
+            binding = prog.AddQuadraticCost(Q, -Q @ self._goal_center, constant, p[N], True)
+            self._terminal_binding = binding
             goal_costs.append((binding, Q))
         if s.running_goal_weight > 0:
             Rm = np.hstack([eye, -eye])
@@ -736,13 +740,27 @@ class MpcProgram:
         target = None if self._target is None else self._target - center
         if self._target_tracking and not _same_target(self._program_target, target):
             self._set_program_target(target)
+        elif self._program_target is None and self._terminal_binding is not None:
+            Q = 2 * self._settings.goal_weight * np.eye(3)
+            self._terminal_binding.evaluator().UpdateCoefficients(Q, *self._terminal_terms(), True)
+
+    def _terminal_terms(self) -> tuple[np.ndarray, float]:
+        """The linear coefficients and the constant of ``goal_weight ||p̃_N − (c_G − c)||²``
+        at the program's centre c."""
+        offset = self._goal_center - self._program_center
+        weight = self._settings.goal_weight
+        return -2 * weight * offset, weight * float(offset @ offset)
 
     def _set_program_target(self, target: np.ndarray | None) -> None:
         """Sets the goal and target terms' coefficients in the program (``target=None``: the
         goal terms as built, the target terms zero)."""
         scale = 1.0 if target is None else 0.0
         for binding, Q in self._goal_costs:
-            binding.evaluator().UpdateCoefficients(scale * Q, np.zeros(len(Q)), 0.0, True)
+            terminal = binding is self._terminal_binding
+            linear, constant = self._terminal_terms() if terminal else (np.zeros(len(Q)), 0.0)
+            binding.evaluator().UpdateCoefficients(
+                scale * Q, scale * linear, scale * constant, True
+            )
         if self._target_binding is not None:
             N = self._horizon
             if target is None:
@@ -767,6 +785,11 @@ class MpcProgram:
         q = q.copy()
         if self._settings.regularization_weight > 0:
             q[self._slices["y"]] += 2 * self._settings.regularization_weight * center
+        if not tracking:  # the terminal term's linear part and constant at c (built at c = 0)
+            weight = self._settings.goal_weight
+            q[self._slices["p"][3 * self._horizon :]] += 2 * weight * center
+            offset = self._goal_center - center
+            constant += weight * float(offset @ offset - self._goal_center @ self._goal_center)
         if tracking:
             assert self._target is not None
             target = self._target - center

@@ -99,7 +99,9 @@ class MpcSettings:
     estimation_error_velocity: float = 0.01
     """Half width of the velocity part of E0 (m/s)."""
     goal_weight: float = 1.0
-    """Weight of ||p_N + e − y||²: distance between the terminal reachable set and G."""
+    """Weight of ||p_N − c_G||²: the nominal plan's end to G's Chebyshev centre c_G
+    (``nerfreach.planning.goal_point``; the distance from the terminal reachable set to G
+    left a dead zone as wide as the terminal tube, where nothing held the robot in G)."""
     running_goal_weight: float = 0.05
     """Weight of Σ_k ||p_k − y||² (k = 1..N): draws the whole plan toward the goal, so the
     robot does not dawdle while the terminal term is already small."""
@@ -112,9 +114,9 @@ class MpcSettings:
     depth of G's vertex centroid), so the robot settles inside G rather than on its edge,
     where actuation error would push it in and out."""
     regularization_weight: float = 0.0
-    """Weight of ||e||² + ||y − center(G)||². The goal term only sees p_N + e − y, so
-    without it (e, y) are not unique; the small pull makes the QP strictly convex in them
-    (OSQP converges much faster) and prefers the goal's center among equally good plans."""
+    """Weight of ||e||² + ||y − c_G||². e enters no other cost and y only the running goal
+    terms, so without it (e, y) are not unique; the small pull makes the QP strictly convex
+    in them and prefers the goal's centre among equally good plans."""
     separation_margin: float | None = None
     """Per-axis chord-deviation bound used in ε = ||a||_1 · margin. None: the exact bound
     (u_max − w_max) h²/8. A larger value adds clearance; a smaller one is rejected."""

@@ -255,7 +255,7 @@ class MpcSpec:
     """Control period h (the ZOH step and the MPC tick), seconds (> 0)."""
 
     goal_weight: float = 10.0
-    """Weight of the terminal distance ||p_N + e - y||^2 to the goal set (>= 0)."""
+    """Weight of the terminal term ||p_N - c_G||^2, to the goal's Chebyshev centre (>= 0)."""
 
     running_goal_weight: float = 0.1
     """Weight of the same distance on the intermediate steps (>= 0)."""
