@@ -301,10 +301,9 @@ class MpcProblem:
 
         Without regions (no route, or None) the ticks impose the facets strategy's rows (a
         verified stop rather than an unverified hold), with a status naming the reason. A
-        new corridor keeps the last verified plan
-        (for the fallback) and the previous plan (as the reference); the assignment σ starts
-        afresh from the latest region that holds the start.
-        """
+        new corridor keeps the last verified plan (for the fallback) and the previous plan
+        (as the reference); the assignment σ starts afresh from the latest region that holds
+        the start (``Plan.corridor_id``: σ of another corridor is never reused)."""
         if not self._corridor_mode:
             raise NerfreachError(
                 f'set_corridor: needs MpcSettings.mode "corridor", got "{self._settings.mode}"'
