@@ -14,12 +14,12 @@
 
 Per tick, with ``x_0 = [p_0; v_0]`` the current state::
 
-    minimize    goal_weight ||p_N + e − y||²  + running_goal_weight Σ_{k=1..N} ||p_k − y||²
+    minimize    goal_weight ||p_N − c_G||²    + running_goal_weight Σ_{k=1..N} ||p_k − y||²
               + input_weight Σ_k ||u_k||²     + velocity_weight Σ_k ||v_k||²
     subject to  p_{k+1} = p_k + h v_k + h²/2 u_k,  v_{k+1} = v_k + h u_k   (exact ZOH)
                 |u_k,i| <= u_max − w_max            (u ∈ U ⊖ W, room for actuation error)
                 |v_k,i| <= v_max (k = 1..N−1),  v_N = 0   (terminal rest)
-                y ∈ G,  e ∈ Π E(t_N)               (paper's min d(G, R(t_N)))
+                y ∈ G,  e ∈ Π E(t_N)               (c_G: G's Chebyshev centre)
                 a^T p_k <= arena limit_k(a)        for each arena facet a
                 a_rk^T p_k >= l_rk,  a_rk^T p_{k+1} >= l_rk   (the tick's separation rows)
 
@@ -77,6 +77,11 @@ from nerfreach.planning.osqp_workspace import (
     program_costs,
     refinement_overrides,
 )
+from nerfreach.planning.separation_block import (
+    INACTIVE_ROW_BOUND,
+    drop_repeated_rows,
+    separation_pattern,
+)
 from nerfreach.planning.settings import MpcSettings
 
 __all__ = [
@@ -93,61 +98,6 @@ NON_FINAL_ITERATION_FRACTION = 0.5
 row set follows it this tick). On clutter1000 (seeds 0-2) 98 % of the route-reference solves
 that give a verified plan take at most half of the 400 iterations, and those that reach 400
 are almost all infeasible assignments that fail the check."""
-
-
-def separation_pattern(num_rows: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(rows, cols)`` of the separation block's fixed sparsity pattern: row ``2(rN + k) + s``
-    holds ``a_rk^T p_{k+s}`` (columns of ``p_{k+s}`` in the raveled ``p`` block), entries in
-    ``(r, k, s, d)`` order."""
-    r, k, s, d = np.meshgrid(
-        np.arange(num_rows), np.arange(horizon), np.arange(2), np.arange(3), indexing="ij"
-    )
-    rows = (2 * (r * horizon + k) + s).ravel()
-    cols = (3 * (k + s) + d).ravel()
-    return rows.astype(int), cols.astype(int)
-
-
-INACTIVE_ROW_BOUND = 1.0e3
-"""Mode "corridor", persistent workspace: an inactive separation row (``−inf`` lower bound:
-dropped as repeated or unreachable, or padding) goes to OSQP as the zero row ``0 >= −1000``
-instead of ``a^T p̃ >= −inf``. The QP is the same (both rows hold everywhere), but every
-row stays an inequality from tick to tick: OSQP refactors its KKT matrix whenever a row
-switches between free and inequality (its step size changes), which the dropped rows would
-do nearly every tick, on top of the refactorization for the new region rows' values. The
-MathematicalProgram keeps the rows as given."""
-
-
-def drop_repeated_rows(
-    coefficients: np.ndarray, lower: np.ndarray, num_rows: int, horizon: int
-) -> np.ndarray:
-    """``lower`` with the weaker of each pair of repeated separation rows made inactive
-    (``−inf``).
-
-    Segments k−1 and k both constrain ``p_k``: row ``(r, k−1, s=1)`` is ``a^T p_k >= l`` and
-    row ``(r, k, s=0)`` is ``a'^T p_k >= l'``. Where ``a = a'`` (the same facet or region row
-    on consecutive segments, the usual case) the larger bound implies the smaller one, so the
-    weaker row is dropped from the QP (a tie drops ``(r, k−1, 1)``). The feasible set is
-    unchanged and the exact plan check still tests every row; ADMM converges faster without
-    the duplicates.
-
-    Args:
-        coefficients: the separation coefficients in the pattern's ``(r, k, s, d)`` order.
-        lower: ``(2 N R,)`` lower bounds in ``2(rN + k) + s`` order (``−inf``: inactive).
-        num_rows: R.
-        horizon: N.
-    """
-    R, N = int(num_rows), int(horizon)
-    if N < 2 or R == 0:
-        return lower
-    normals = coefficients.reshape(R, N, 2, 3)
-    bounds = np.array(lower, dtype=float).reshape(R, N, 2)
-    same = np.all(normals[:, :-1, 1] == normals[:, 1:, 0], axis=2)  # (R, N−1)
-    end, start = bounds[:, :-1, 1], bounds[:, 1:, 0]  # views on p_1..p_{N−1}
-    drop_end = same & (end <= start)
-    drop_start = same & ~drop_end
-    end[drop_end] = -np.inf
-    start[drop_start] = -np.inf
-    return bounds.ravel()
 
 
 @dataclass(frozen=True)
@@ -170,7 +120,8 @@ class MpcProgram:
         settings: the MPC settings (horizon, weights, bounds, tightening, backend).
         arena_rows: ``(A, limits)``: ``A p_k <= limits[k]`` for k = 0..N (untightened).
         goal_rows: ``(A, b)``: the goal point y keeps to ``A y <= b``.
-        goal_center: the point the regularization pulls y toward.
+        goal_center: c_G, G's Chebyshev centre: the terminal goal term's point (the
+            regularization pulls y toward it too).
         error_template: ``(D, ρ)``: the terminal error point e keeps to ``D e <= ρ``.
         separation_rows: ``R``, rows per segment of the separation block (0: none).
         target_tracking: also build the target cost terms.
@@ -347,11 +298,14 @@ class MpcProgram:
         # Costs.
         eye = np.eye(3)
         goal_costs = []  # (binding, Q): the goal terms, zeroed while a target is tracked
+        self._terminal_binding = None
         if s.goal_weight > 0:
-            # ||p_N + e − y||² over [p_N, e, y]
-            G = np.hstack([eye, eye, -eye])
-            Q = 2 * s.goal_weight * G.T @ G
-            binding = prog.AddQuadraticCost(Q, np.zeros(9), np.concatenate([p[N], e, y]), True)
+            # ||p_N − c_G||² over p_N (``MpcSettings.goal_weight``); its linear term follows
+            # the tick's centring (``_terminal_linear``).
+            Q = 2 * s.goal_weight * eye
+            constant = s.goal_weight * float(self._goal_center @ self._goal_center)
+            binding = prog.AddQuadraticCost(Q, -Q @ self._goal_center, constant, p[N], True)
+            self._terminal_binding = binding
             goal_costs.append((binding, Q))
         if s.running_goal_weight > 0:
             Rm = np.hstack([eye, -eye])
@@ -736,13 +690,27 @@ class MpcProgram:
         target = None if self._target is None else self._target - center
         if self._target_tracking and not _same_target(self._program_target, target):
             self._set_program_target(target)
+        elif self._program_target is None and self._terminal_binding is not None:
+            Q = 2 * self._settings.goal_weight * np.eye(3)
+            self._terminal_binding.evaluator().UpdateCoefficients(Q, *self._terminal_terms(), True)
+
+    def _terminal_terms(self) -> tuple[np.ndarray, float]:
+        """The linear coefficients and the constant of ``goal_weight ||p̃_N − (c_G − c)||²``
+        at the program's centre c."""
+        offset = self._goal_center - self._program_center
+        weight = self._settings.goal_weight
+        return -2 * weight * offset, weight * float(offset @ offset)
 
     def _set_program_target(self, target: np.ndarray | None) -> None:
         """Sets the goal and target terms' coefficients in the program (``target=None``: the
         goal terms as built, the target terms zero)."""
         scale = 1.0 if target is None else 0.0
         for binding, Q in self._goal_costs:
-            binding.evaluator().UpdateCoefficients(scale * Q, np.zeros(len(Q)), 0.0, True)
+            terminal = binding is self._terminal_binding
+            linear, constant = self._terminal_terms() if terminal else (np.zeros(len(Q)), 0.0)
+            binding.evaluator().UpdateCoefficients(
+                scale * Q, scale * linear, scale * constant, True
+            )
         if self._target_binding is not None:
             N = self._horizon
             if target is None:
@@ -767,6 +735,11 @@ class MpcProgram:
         q = q.copy()
         if self._settings.regularization_weight > 0:
             q[self._slices["y"]] += 2 * self._settings.regularization_weight * center
+        if not tracking:  # the terminal term's linear part and constant at c (built at c = 0)
+            weight = self._settings.goal_weight
+            q[self._slices["p"][3 * self._horizon :]] += 2 * weight * center
+            offset = self._goal_center - center
+            constant += weight * float(offset @ offset - self._goal_center @ self._goal_center)
         if tracking:
             assert self._target is not None
             target = self._target - center

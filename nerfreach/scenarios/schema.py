@@ -279,7 +279,7 @@ class MpcSpec:
     """Control period h (the ZOH step and the MPC tick), seconds (> 0)."""
 
     goal_weight: float = NAVIGATION_SETTINGS.goal_weight
-    """Weight of the terminal distance ||p_N + e - y||^2 to the goal set (>= 0)."""
+    """Weight of the terminal term ||p_N - c_G||^2, to the goal's Chebyshev centre (>= 0)."""
 
     running_goal_weight: float = NAVIGATION_SETTINGS.running_goal_weight
     """Weight of the same distance on the intermediate steps (>= 0)."""
@@ -326,7 +326,8 @@ class MpcSpec:
     terms pull toward a point a lookahead distance ahead on that path instead of the goal set,
     until the rest of the path is within that distance. The constraints, the check of every
     plan and the fallback are the same as without a guide. Off by default; when no path is
-    found the MPC runs unguided (``guide_status`` in metrics.json says why)."""
+    found the MPC runs unguided (``guide_status`` in metrics.json says why). Mode "facets"
+    only: with ``mode: corridor`` it is refused (the corridor's route guides the MPC)."""
 
 
 MPC_SETTINGS_KEYS = {
