@@ -84,7 +84,7 @@ class LossConfig:
     as in free space."""
     depth_clamp: float = 25.0
     """Clamp of the per-sample squared normalised depth error."""
-    distortion: float = 1e-3
+    distortion: float = 1e-4
     """Images without alpha: weight of the distortion of the field's sample weights along
     each ray (:func:`nerfreach.nerf.losses.distortion`, distances in voxels), which pulls a
     ray's light onto one surface."""
