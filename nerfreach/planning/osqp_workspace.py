@@ -51,10 +51,7 @@ SEPARATION_BLOCK = "separation"
 # rows are tightened by ``constraint_tightening`` for that check). Every tick writes new
 # separation rows into A (facets or region rows), and OSQP then recomputes its Ruiz
 # equilibration before refactoring: 2 passes instead of OSQP's 10 make that update cheaper
-# (0.07 instead of 0.16 ms) and the solves shorter (seeds 0-2, median / p99 OSQP iterations
-# and refined ticks: S2 148 / 948 / 12 -> 65 / 450 / 2, s2_uncertain 120 / 1279 / 16 ->
-# 65 / 502 / 6, S1 78 / 634 / 2 -> 70 / 400 / 1, clutter1000 45 / 273 -> 40 / 258; the ten
-# random cuboids unchanged).
+# and the solves shorter (docs/notes/planning-tuning.md has the figures).
 _OSQP_BASE_OPTIONS: dict[str, float | int] = {
     "verbose": 0,
     "polishing": 0,
@@ -118,12 +115,10 @@ def osqp_options(settings: MpcSettings) -> dict[str, float | int]:
     if settings.mode == "corridor":
         # Corridor ticks take about 100 iterations (the region rows change with σ): a longer
         # interval halves the rho updates (each a refactorization) and shortens the slowest
-        # solves (clutter1000, seeds 0-2: p99 iterations 455-1008 -> 400-620).
+        # solves.
         options["adaptive_rho_interval"] = 100
         # Each corridor solve starts from this rho (``reset_rho``); 0.15 rather than OSQP's
-        # 0.1 (seeds 0-2, median / p90 iterations: clutter1000 50 / 155 -> 45 / 126,
-        # clutter100 60 / 200 -> 50 / 200, window 115 / 570 -> 85 / 575, forest and maze
-        # within 5 of the median, lower p99).
+        # 0.1 takes fewer iterations on the hard scenes.
         options["rho"] = 0.15
     options["eps_abs"] = float(settings.solver_tolerance)
     options["eps_rel"] = float(settings.solver_tolerance)

@@ -42,14 +42,12 @@ Warm start: the primal from the shifted previous plan; the duals shifted along t
 gives None; the separation rows' duals are zeroed whatever the caller passes) and each solve
 starts from the options' rho (OSQP's default 0.1) rather than the one the adaptive rule left:
 the active region rows sit at the plan's end, which moves with the horizon rather than with
-time, so shifted region-row duals are worse than none (clutter1000, seeds 0-2: median OSQP
-iterations 90 -> 50, p99 595 -> 480), and the other rows' shifted duals gain nothing over
-zero (the same median, a lower p99). Only the warm start changes; the answer is checked as
+time, so shifted region-row duals are worse than none, and the other rows' shifted duals
+gain nothing over zero. Only the warm start changes; the answer is checked as
 before. Also in mode ``"corridor"``, of two equal region rows on the
 same point (segments k−1 and k in one region, both on ``p_k``) the weaker is dropped from the
-QP (``drop_repeated_rows``; median iterations 50 -> 45, p90 150 -> 134). In mode
-``"facets"`` neither change gave a clear gain on S2, so it keeps the shifted duals and every
-row.
+QP (``drop_repeated_rows``). In mode ``"facets"`` neither change gave a clear gain, so it
+keeps the shifted duals and every row.
 
 Target tracking (``target_tracking=True``): ``set_target(r)`` makes the goal terms pull toward
 the point ``r`` instead, ``goal_weight ||p_N − r||² + running_goal_weight Σ_k ||p_k − r||²``
@@ -95,9 +93,9 @@ __all__ = [
 
 NON_FINAL_ITERATION_FRACTION = 0.5
 """Share of ``MpcSettings.max_iterations`` that a solve with ``final=False`` may use (another
-row set follows it this tick). On clutter1000 (seeds 0-2) 98 % of the route-reference solves
-that give a verified plan take at most half of the 400 iterations, and those that reach 400
-are almost all infeasible assignments that fail the check."""
+row set follows it this tick): nearly every route-reference solve that gives a verified plan
+takes at most half the iterations, and those that reach the cap are almost all infeasible
+assignments that fail the check."""
 
 
 @dataclass(frozen=True)
@@ -379,8 +377,8 @@ class MpcProgram:
         inside the free arena), and the Pontryagin difference is monotone, so a point in a
         region shrunk by a segment's tube and chord margin is in Ω ⊖ S shrunk by the same,
         i.e. meets the arena rows of that segment; ``p_k`` meets the region rows of both
-        adjacent segments, which is what the arena rows ask of it. Fewer rows for OSQP
-        (clutter1000 seeds 0-2: median iterations 55 -> 50, p99 247 -> 202); the exact check
+        adjacent segments, which is what the arena rows ask of it. Fewer rows for OSQP (fewer
+        iterations); the exact check
         still tests every arena row, so a region outside the arena costs availability (the
         fallback), never safety."""
         return not (self._corridor and self._num_separation > 0)
