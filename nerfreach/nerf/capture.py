@@ -14,7 +14,7 @@ Pixels. nerfstudio puts the centre of the top-left pixel at (0.5, 0.5): the ray 
 camera axes, and a centred camera has ``cx = w / 2``. Drake's ``CameraInfo`` documentation
 puts that pixel centre at (0, 0), which would make ``cx = center_x + 0.5``; but Drake 1.51's
 ``RenderEngineVtk`` renders pixel (r, c) along ((c + 0.5 - center_x) / fx, ...), measured
-by ray casting against the mesh (``tests/test_nerf_capture.py``: zero silhouette
+by ray casting against the mesh (``tests/nerf/test_capture.py``: zero silhouette
 mismatches with ``center_x = cx``, about a third of the silhouette off by one pixel with
 ``center_x = cx - 0.5``). So the rig is given ``center_x = cx``, ``center_y = cy``.
 """

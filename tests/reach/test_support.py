@@ -167,7 +167,7 @@ def test_monte_carlo_trajectories_end_inside(system):
         ends.append(ivp_simulation(system, start, switches, corners, t))
     projections = np.array(ends) @ directions.T
     assert np.all(projections <= bounds + 1e-8)
-    # Tightness (each bound attained by a valid trajectory) is tested in test_reach_lemma1.py.
+    # Tightness (each bound attained by a valid trajectory) is tested in tests/reach/test_lemma1.py.
 
 
 def test_polytope_and_point_initial_sets():
