@@ -213,7 +213,10 @@ def add_train(subcommands) -> None:
         description="Train a dense-grid radiance field on DATASET (nerfstudio or instant-ngp "
         "transforms.json, a Blender synthetic folder, a COLMAP model (sparse/0, "
         "colmap/sparse/0 or the model folder, photos in images/), or LLFF poses_bounds.npy); "
-        "writes a resumable checkpoint and pictures.",
+        "writes a resumable checkpoint and pictures. Images with alpha or masks train the "
+        "object alone; photos without train the scene model (the room near the object in the "
+        "field, what lies beyond on a contracted grid), and extract's default crop then finds "
+        "the object on its support. It says which it chose.",
     )
     train.add_argument(
         "dataset",
