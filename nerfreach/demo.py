@@ -237,7 +237,7 @@ def demo_scenario_files(hull_json: Path, folder: Path, seed: int = 0) -> dict[st
     S1 takes the hull as the robot body; S2 takes it as the goal set, placed at the packaged
     goal position. Paths in the files are relative, so the folder can be moved as a whole.
     """
-    from pydrake.common.yaml import yaml_dump_typed
+    import yaml
 
     from nerfreach.scenarios import ObjectSpec, load_scenario, scenario_path
 
@@ -254,11 +254,9 @@ def demo_scenario_files(hull_json: Path, folder: Path, seed: int = 0) -> dict[st
             goal = ObjectSpec(kind="hull", path=relative_hull, position=scenario.goal.position)
             scenario = dataclasses.replace(scenario, goal=goal)
         scenario = dataclasses.replace(scenario, source_file="")
-        lines = [
-            line
-            for line in yaml_dump_typed(scenario).splitlines()
-            if not line.startswith("source_file:")
-        ]
+        data = dataclasses.asdict(scenario)
+        data.pop("source_file", None)
+        lines = yaml.safe_dump(data, sort_keys=False, default_flow_style=None).splitlines()
         header = (
             f"# The paper's {name.upper()} with the NeRF-extracted hull as the "
             f"{'robot body' if name == 's1' else 'goal set'} (written by `nerfreach demo`).\n"

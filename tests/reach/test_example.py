@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "reachable_sets.py"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "reachable_sets.py"
 
 
 def load_example():
