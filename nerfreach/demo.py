@@ -297,9 +297,11 @@ def _summarise(out: Path, object_dir: Path, runs: dict[str, Path], params: dict)
     for name, run_dir in runs.items():
         metrics = json.loads((run_dir / "metrics.json").read_text())
         summary["runs"][name] = {"folder": str(run_dir), **metrics}
+        time_to_goal = metrics["time_to_goal_s"]
+        time_text = "-" if time_to_goal is None else f"{time_to_goal:.2f} s"
         lines.append(
             f"  {name}: goal reached {metrics['goal_reached']}, "
-            f"time {metrics['time_to_goal_s']}, min clearance {metrics['min_clearance_m']:.3f} m, "
+            f"time {time_text}, min clearance {metrics['min_clearance_m']:.3f} m, "
             f"collisions {metrics['collisions']}, fallbacks {metrics['fallbacks']}"
         )
         lines.append(f"      recording {run_dir / 'recording.html'}")
