@@ -31,30 +31,6 @@ from nerfreach.nerf.objects import load_mesh, quadrotor_mesh, write_object
 WIDTH, HEIGHT = 41, 32  # odd and unequal, so a half-pixel or transposition error shows
 
 
-def _first_hits(origin: np.ndarray, directions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Ray parameter t of the first hit of origin + t * direction (inf for a miss)."""
-    v0, e1, e2 = (
-        triangles[:, 0],
-        triangles[:, 1] - triangles[:, 0],
-        triangles[:, 2] - triangles[:, 0],
-    )
-    hits = np.full(len(directions), np.inf)
-    for start in range(0, len(directions), 128):
-        d = directions[start : start + 128, None, :]
-        p = np.cross(d, e2[None])
-        determinant = np.sum(p * e1[None], axis=-1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inverse = 1.0 / determinant
-            offset = origin[None, None, :] - v0[None]
-            u = np.sum(offset * p, axis=-1) * inverse
-            q = np.cross(offset, e1[None])
-            v = np.sum(d * q, axis=-1) * inverse
-            t = np.sum(e2[None] * q, axis=-1) * inverse
-        valid = (np.abs(determinant) > 1e-14) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)
-        hits[start : start + 128] = np.where(valid, t, np.inf).min(axis=1)
-    return hits
-
-
 @pytest.fixture(scope="module")
 def quadrotor_obj(tmp_path_factory) -> Path:
     return write_object("quadrotor", tmp_path_factory.mktemp("mesh") / "quadrotor.obj")
@@ -67,7 +43,7 @@ def captured(quadrotor_obj, tmp_path_factory) -> Path:
     return out
 
 
-def test_rays_through_pixel_centres_hit_where_labels_and_depth_say(captured):
+def test_rays_through_pixel_centres_hit_where_labels_and_depth_say(captured, first_hits):
     meta = json.loads((captured / "transforms.json").read_text())
     triangles = load_mesh(captured / meta["ground_truth_mesh"]).triangles
     fx, fy, cx, cy = meta["fl_x"], meta["fl_y"], meta["cx"], meta["cy"]
@@ -80,7 +56,7 @@ def test_rays_through_pixel_centres_hit_where_labels_and_depth_say(captured):
     for frame in meta["frames"][:4]:
         camera_to_world = np.array(frame["transform_matrix"])
         directions = directions_camera @ camera_to_world[:3, :3].T
-        t = _first_hits(camera_to_world[:3, 3], directions, triangles).reshape(HEIGHT, WIDTH)
+        t = first_hits(camera_to_world[:3, 3], directions, triangles).reshape(HEIGHT, WIDTH)
         hit = np.isfinite(t)
         rgba = np.asarray(Image.open(captured / frame["file_path"]))
         depth_mm = np.asarray(Image.open(captured / frame["depth_file_path"])).astype(float)
@@ -100,7 +76,7 @@ def test_rays_through_pixel_centres_hit_where_labels_and_depth_say(captured):
     assert total_object_pixels > 200
 
 
-def test_a_half_pixel_shift_would_be_caught(captured):
+def test_a_half_pixel_shift_would_be_caught(captured, first_hits):
     """The check above is sensitive: rays shifted by half a pixel disagree on many pixels."""
     meta = json.loads((captured / "transforms.json").read_text())
     triangles = load_mesh(captured / meta["ground_truth_mesh"]).triangles
@@ -116,11 +92,11 @@ def test_a_half_pixel_shift_would_be_caught(captured):
         ],
         axis=-1,
     ).reshape(-1, 3)
-    t = _first_hits(camera_to_world[:3, 3], shifted @ camera_to_world[:3, :3].T, triangles)
+    t = first_hits(camera_to_world[:3, 3], shifted @ camera_to_world[:3, :3].T, triangles)
     assert np.sum(np.isfinite(t).reshape(HEIGHT, WIDTH) != alpha) > 10
 
 
-def test_visible_surface_points_project_onto_the_object(tmp_path):
+def test_visible_surface_points_project_onto_the_object(tmp_path, first_hits):
     """Points sampled on a crate's faces, seen by a camera, project onto object pixels."""
     mesh_path = write_object("crate", tmp_path / "crate.obj")
     width, height = 96, 80
@@ -142,7 +118,7 @@ def test_visible_surface_points_project_onto_the_object(tmp_path):
         origin = camera_to_world[:3, 3]
         offsets = points - origin
         distances = np.linalg.norm(offsets, axis=1)
-        first = _first_hits(origin, offsets / distances[:, None], mesh.triangles)
+        first = first_hits(origin, offsets / distances[:, None], mesh.triangles)
         inside = (u > 1) & (u < width - 1) & (v > 1) & (v < height - 1)
         visible = inside & (first > distances - 1e-6)
         alpha = np.asarray(Image.open(transforms.parent / frame["file_path"]))[..., 3] > 0
@@ -361,15 +337,15 @@ def test_cli_capture(tmp_path, quadrotor_obj, capsys):
 DISTORTION = {"k1": -0.15, "k2": 0.03, "p1": 0.002, "p2": -0.001}
 
 
-def _silhouette_mismatch(dataset, triangles, index, cameras) -> tuple[int, int]:
+def _silhouette_mismatch(dataset, triangles, index, cameras, first_hits) -> tuple[int, int]:
     """Pixels where the ray cast through ``cameras``' pixel centres disagrees with alpha."""
     origins, directions, _ = cameras.rays(index)
-    hits = np.isfinite(_first_hits(origins[0], directions, triangles))
+    hits = np.isfinite(first_hits(origins[0], directions, triangles))
     alpha = dataset.images[index, ..., 3].reshape(-1) > 0.5
     return int(np.sum(hits != alpha)), int(alpha.sum())
 
 
-def test_distorted_capture_matches_rays_through_undistorted_pixels(tmp_path):
+def test_distorted_capture_matches_rays_through_undistorted_pixels(tmp_path, first_hits):
     """The OpenCV-warped silhouettes agree with rays undistorted per pixel; pinhole rays don't."""
     crate = write_object("crate", tmp_path / "crate.obj")
     # A wide field of view, so that the object sits where the lens moves pixels by several px.
@@ -386,8 +362,8 @@ def test_distorted_capture_matches_rays_through_undistorted_pixels(tmp_path):
     pinhole.distortion = np.zeros_like(pinhole.distortion)
     triangles = load_mesh(dataset.ground_truth_mesh).triangles
     for index in range(dataset.num_views):
-        wrong, silhouette = _silhouette_mismatch(dataset, triangles, index, dataset)
-        ignored, _ = _silhouette_mismatch(dataset, triangles, index, pinhole)
+        wrong, silhouette = _silhouette_mismatch(dataset, triangles, index, dataset, first_hits)
+        ignored, _ = _silhouette_mismatch(dataset, triangles, index, pinhole, first_hits)
         assert silhouette > 1000
         # Resampling the (twice finer) pinhole label moves an edge by up to a quarter pixel.
         assert wrong <= 0.02 * silhouette, (wrong, silhouette)

@@ -31,30 +31,6 @@ SUPPORTED = [name for name in PLACEMENTS if name != "floating"]
 VIEWS, SIZE, SEED = 8, 32, 1
 
 
-def _first_hits(origin: np.ndarray, directions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Ray parameter t of the first hit of origin + t * direction (inf for a miss)."""
-    v0, e1, e2 = (
-        triangles[:, 0],
-        triangles[:, 1] - triangles[:, 0],
-        triangles[:, 2] - triangles[:, 0],
-    )
-    hits = np.full(len(directions), np.inf)
-    for start in range(0, len(directions), 64):
-        d = directions[start : start + 64, None, :]
-        p = np.cross(d, e2[None])
-        determinant = np.sum(p * e1[None], axis=-1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inverse = 1.0 / determinant
-            offset = origin[None, None, :] - v0[None]
-            u = np.sum(offset * p, axis=-1) * inverse
-            q = np.cross(offset, e1[None])
-            v = np.sum(d * q, axis=-1) * inverse
-            t = np.sum(e2[None] * q, axis=-1) * inverse
-        valid = (np.abs(determinant) > 1e-14) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)
-        hits[start : start + 64] = np.where(valid, t, np.inf).min(axis=1)
-    return hits
-
-
 @pytest.fixture(scope="module")
 def quadrotor_obj(tmp_path_factory) -> Path:
     return write_object("quadrotor", tmp_path_factory.mktemp("mesh") / "quadrotor.obj")
@@ -101,7 +77,7 @@ def test_ground_truth_is_the_object_alone_and_unchanged(placed, quadrotor_obj):
     assert not list(out.glob("room*")) and not list(out.glob(f"{name}*"))  # no support files
 
 
-def test_the_support_plane_touches_the_object(placed, quadrotor_obj):
+def test_the_support_plane_touches_the_object(placed, quadrotor_obj, first_hits):
     name, out, record, support = placed
     vertices = load_mesh(quadrotor_obj).vertices
     plane = _touching(record)
@@ -133,7 +109,7 @@ def test_the_support_plane_touches_the_object(placed, quadrotor_obj):
         centre = bounding_sphere(vertices)[0]
         for x, y in np.vstack([low[:, :2], centre[:2]]):
             origin = np.array([x, y, 10.0])
-            t = _first_hits(origin, np.array([[0.0, 0.0, -1.0]]), triangles)[0]
+            t = first_hits(origin, np.array([[0.0, 0.0, -1.0]]), triangles)[0]
             assert 10.0 - t >= vertices[:, 2].min() + sink - 1e-6
         assert 10.0 - t == pytest.approx(vertices[:, 2].min() + sink, abs=1e-6)
 
@@ -144,7 +120,9 @@ def _cameras(out: Path):
     return meta, poses
 
 
-def test_cameras_are_on_the_free_side_in_the_room_and_see_the_object(placed, quadrotor_obj):
+def test_cameras_are_on_the_free_side_in_the_room_and_see_the_object(
+    placed, quadrotor_obj, first_hits
+):
     name, out, record, support = placed
     meta, poses = _cameras(out)
     eyes = poses[:, :3, 3]
@@ -171,11 +149,11 @@ def test_cameras_are_on_the_free_side_in_the_room_and_see_the_object(placed, qua
         triangles = support.vertices[support.triangles]
         for eye in eyes:
             direction = (centre - eye) / np.linalg.norm(centre - eye)
-            hit = _first_hits(eye, direction[None], triangles)[0]
+            hit = first_hits(eye, direction[None], triangles)[0]
             assert hit > np.linalg.norm(centre - eye)
 
 
-def test_the_support_is_what_the_views_show_beside_the_object(placed, quadrotor_obj):
+def test_the_support_is_what_the_views_show_beside_the_object(placed, quadrotor_obj, first_hits):
     """Rays through the pixels where the object is not (bottom rows for a floor, a table
     or a cushion; the middle of the image for a wall) first meet the support."""
     name, out, record, support = placed
@@ -202,11 +180,11 @@ def test_the_support_is_what_the_views_show_beside_the_object(placed, quadrotor_
         origins, directions, _ = dataset.rays(index)
         origin = origins[0]
         directions = directions[chosen]
-        free = ~np.isfinite(_first_hits(origin, directions, object_triangles))
+        free = ~np.isfinite(first_hits(origin, directions, object_triangles))
         assert free.sum() >= 8
         directions = directions[free]
         if support is not None and name == "cushion":
-            t = _first_hits(origin, directions, support.vertices[support.triangles])
+            t = first_hits(origin, directions, support.vertices[support.triangles])
             assert np.all(np.isfinite(t))
             continue
         normal = np.asarray(plane["normal"])
