@@ -147,7 +147,7 @@ class TrainerConfig:
     scene_min_views: int = 3
     """``scene``: a cell of the field may hold matter when at least this many training views
     see it (fewer views do not constrain it)."""
-    scene_camera_clearance: float = 0.2
+    scene_camera_clearance: float = 0.3
     """``scene``: the field holds no matter within this fraction of each camera's distance
     to the look-at point around that camera (where floaters would hide the views)."""
     background_resolution: int = 96
