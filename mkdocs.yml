@@ -28,3 +28,4 @@ nav:
       - Measurements from the README: notes/readme-measurements.md
       - Radiance field tuning: notes/nerf-tuning.md
       - MPC solver tuning: notes/planning-tuning.md
+      - Real captures: notes/real-captures.md
