@@ -314,6 +314,7 @@ def test_the_field_does_not_fill_the_room_captures_box_in_its_first_steps(tmp_pa
         rays_per_batch=1024,
         growth_iterations=(),
         occupancy_update_iterations=(),
+        background_model="shells",  # the scene model's field holds the room by design
         background_shells=16,
         background_texture_height=32,
         eval_max_views=1,
