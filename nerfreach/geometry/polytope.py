@@ -558,6 +558,23 @@ def _hull_of(points: Any, name: str) -> Polytope:
     )
 
 
+def chebyshev_ball_lp(A: Any, b: Any, radius_bounds: tuple[float | None, float | None]):
+    """scipy's result of the LP for the largest ball ``{c + r u : |u| <= 1}`` in
+    ``{x : A x <= b}`` (unit rows): maximise ``r`` subject to ``A c + r <= b`` and ``r`` within
+    ``radius_bounds``. ``x[:-1]`` is the centre, ``x[-1]`` the radius; status 2: infeasible."""
+    A = np.asarray(A, dtype=float)
+    count, dim = A.shape
+    objective = np.zeros(dim + 1)
+    objective[-1] = -1.0
+    return linprog(
+        objective,
+        A_ub=np.hstack([A, np.ones((count, 1))]),
+        b_ub=np.asarray(b, dtype=float),
+        bounds=[(None, None)] * dim + [radius_bounds],
+        method="highs",
+    )
+
+
 def normalized_halfspaces(A: Any, b: Any, b_name: str = "b") -> tuple[np.ndarray, np.ndarray]:
     """``(A, b)`` of ``{x : A x <= b}`` with unit rows; zero rows that hold are dropped, and a
     zero row that cannot hold (``0 <= b_i < 0``) raises, naming ``b_name``."""

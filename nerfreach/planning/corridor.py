@@ -38,11 +38,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linprog
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, normalized_halfspaces
 from nerfreach.geometry.hull import UnboundedError, halfspace_vertices
+from nerfreach.geometry.polytope import chebyshev_ball_lp
 from nerfreach.planning.region_certificate import certify_region
 from nerfreach.planning.route import ObstacleSet, Route, RouteSettings, plan_route
 
@@ -201,16 +201,7 @@ def chebyshev_radius(A: np.ndarray, b: np.ndarray) -> float:
     set with room gives a large radius (capped at 1e6).
     """
     A, b = normalized_halfspaces(np.asarray(A, dtype=float), np.asarray(b, dtype=float))
-    count, dim = A.shape
-    objective = np.zeros(dim + 1)
-    objective[-1] = -1.0
-    result = linprog(
-        objective,
-        A_ub=np.hstack([A, np.ones((count, 1))]),
-        b_ub=b,
-        bounds=[(None, None)] * dim + [(None, 1e6)],
-        method="highs",
-    )
+    result = chebyshev_ball_lp(A, b, (None, 1e6))
     if result.status == 2:
         return -math.inf
     if result.status != 0 or result.x is None:

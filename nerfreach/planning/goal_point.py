@@ -12,25 +12,16 @@ drifts out of G. The running goal terms keep ``y`` free in G; only the terminal 
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linprog
 
 from nerfreach.errors import NerfreachError
+from nerfreach.geometry.polytope import chebyshev_ball_lp
 
 __all__ = ["goal_centre"]
 
 
 def goal_centre(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The Chebyshev centre of ``{x : A x <= b}`` (unit rows, bounded), by one LP."""
-    count, dim = A.shape
-    objective = np.zeros(dim + 1)
-    objective[-1] = -1.0
-    result = linprog(
-        objective,
-        A_ub=np.hstack([A, np.ones((count, 1))]),
-        b_ub=b,
-        bounds=[(None, None)] * dim + [(0.0, None)],
-        method="highs",
-    )
+    result = chebyshev_ball_lp(A, b, (0.0, None))
     if result.status != 0 or result.x is None:
         raise NerfreachError(f"goal: could not find the goal's centre ({result.message})")
-    return np.asarray(result.x[:dim], dtype=float)
+    return np.asarray(result.x[:-1], dtype=float)
