@@ -24,6 +24,7 @@ The default crop (:func:`automatic_crop`):
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -98,15 +99,20 @@ class CropBox:
         """(K,) bool: inside the box (grown by ``tol``), planes not applied."""
         return (np.abs(self.local(points)) <= self.scale / 2 + tol).all(axis=1)
 
+    @functools.cached_property
+    def _near_tree(self):
+        """A k-d tree of ``near`` (built once: extraction asks :meth:`contains` several times)."""
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.near)
+
     def contains(self, points: np.ndarray) -> np.ndarray:
         """(K,) bool: inside the box and in front of every removed plane."""
         keep = self.in_box(points)
         for *normal, offset in self.planes:
             keep &= np.asarray(points, float) @ np.asarray(normal) >= offset
         if self.near is not None and keep.any():
-            from scipy.spatial import cKDTree
-
-            distances, _ = cKDTree(self.near).query(
+            distances, _ = self._near_tree.query(
                 np.asarray(points, float)[keep], distance_upper_bound=self.near_distance
             )
             keep[np.flatnonzero(keep)[~np.isfinite(distances)]] = False

@@ -355,10 +355,10 @@ def extract_object(
             f"model directory {model.model_dir}: the field renders fewer than 4 surface points "
             "(empty model; train longer)"
         )
+    scene = is_scene_model(model)
     if isinstance(crop, str):
         if crop not in ("auto", "none"):
             raise NerfreachError(f"crop: expected 'auto', 'none' or a CropBox, got {crop!r}")
-        scene = is_scene_model(model)
         if crop == "none":
             crop = None
         elif scene:
@@ -367,8 +367,7 @@ def extract_object(
             crop = automatic_crop(model, config)
     cloud = raw
     if crop is not None:
-        cloud = raw.select(crop.contains(raw.points))
-        cloud = dataclasses.replace(cloud, depth_spread_m=cloud.median_spread())
+        cloud = raw.select(crop.contains(raw.points))  # its depth spread: the kept points'
         if len(cloud) < 4:
             raise NerfreachError(
                 f"crop: only {len(cloud)} of {len(raw)} points of {model.model_dir} lie inside "
@@ -412,7 +411,7 @@ def extract_object(
     elif model.images is not None and config.photo_check_min_nodes > 0:
         field = model.field
         lower, upper = field.lower.cpu().numpy(), field.upper.cpu().numpy()
-        if crop is not None and is_scene_model(model):  # the room is matter: search the crop
+        if crop is not None and scene:  # the room is matter: search the crop
             corners = crop.corners()
             lower = np.maximum(lower, corners.min(axis=0))
             upper = np.minimum(upper, corners.max(axis=0))
