@@ -132,9 +132,9 @@ def _run_case(
     import torch
 
     torch.set_num_threads(threads)
-    from nerfreach.nerf.dataset import DEFAULT_MAX_IMAGE_SIDE, load_dataset
-    from nerfreach.nerf.extract import extract_object
-    from nerfreach.nerf.trainer import train_model
+    from nerfreach.nerf.data.dataset import DEFAULT_MAX_IMAGE_SIDE, load_dataset
+    from nerfreach.nerf.extraction.extract import extract_object
+    from nerfreach.nerf.training.loop import train_model
 
     with tempfile.TemporaryDirectory(prefix="bench_nerf_") as scratch:
         folder = scratch if keep is None else keep / case
@@ -195,7 +195,7 @@ def _hull_placement(dataset, hull: dict) -> dict:
     from where the cameras look."""
     import numpy as np
 
-    from nerfreach.nerf.sampling import look_at_center
+    from nerfreach.nerf.rendering.rays import look_at_center
 
     centre = look_at_center(dataset)
     radius = float(np.median(np.linalg.norm(dataset.camera_to_world[:, :3, 3] - centre, axis=1)))
@@ -210,7 +210,7 @@ def _hull_placement(dataset, hull: dict) -> dict:
 
 def _capture(case: str, scratch: Path) -> Path:
     from nerfreach.diagrams.capture import capture_dataset
-    from nerfreach.nerf.objects import write_object
+    from nerfreach.nerf.capture.objects import write_object
 
     spec = CASES[case]
     mesh = write_object(spec["object"], scratch / f"{spec['object']}.obj")

@@ -26,8 +26,8 @@ import numpy as np
 
 from nerfreach.cli import main as nerfreach
 from nerfreach.geometry import Polytope
-from nerfreach.nerf.objects import quadrotor_mesh
-from nerfreach.nerf.splats import Gaussians, splats_on_mesh, write_splat_ply
+from nerfreach.nerf.capture.objects import quadrotor_mesh
+from nerfreach.nerf.extraction.splats import Gaussians, splats_on_mesh, write_splat_ply
 
 TARGETS = {"iou": 0.9, "coverage": 1.0}
 

@@ -34,7 +34,7 @@ class DemoSettings:
     """Parameters of the default mission."""
 
     object_name: str = "quadrotor"
-    """Built-in object reconstructed by the NeRF (see ``nerfreach.nerf.objects.OBJECTS``)."""
+    """Built-in object reconstructed by the NeRF (``nerfreach.nerf.capture.objects.OBJECTS``)."""
     views: int = 48
     """Number of camera views captured around the object."""
     image_size: int = 128
@@ -96,9 +96,9 @@ def run_demo(
         A dict of the main output paths.
     """
     from nerfreach.diagrams.capture import capture_dataset
-    from nerfreach.nerf.extract import extract_object
-    from nerfreach.nerf.objects import write_object
-    from nerfreach.nerf.trainer import train_model
+    from nerfreach.nerf.capture.objects import write_object
+    from nerfreach.nerf.extraction.extract import extract_object
+    from nerfreach.nerf.training.loop import train_model
     from nerfreach.runs import simulate
 
     settings = settings or DemoSettings()
@@ -111,7 +111,7 @@ def run_demo(
     _cached_step(
         "object",
         objects_dir,
-        {"object": settings.object_name, "code": _source_hash("nerf/objects.py")},
+        {"object": settings.object_name, "code": _source_hash("nerf/capture/objects.py")},
         lambda: write_object(settings.object_name, mesh_path),
         force,
     )
@@ -126,12 +126,10 @@ def run_demo(
             "size": settings.image_size,
             "seed": settings.seed,
             "code": _source_hash(
-                "nerf/capture.py",
-                "nerf/cameras.py",
-                "nerf/dataset.py",
-                "nerf/room.py",
-                "nerf/formats/nerfstudio.py",
-                "diagrams/capture.py",
+                "nerf/capture/*.py",
+                "nerf/data/*.py",
+                "nerf/data/formats/*.py",
+                "diagrams/capture*.py",
             ),
         },
         lambda: capture_dataset(
@@ -156,16 +154,12 @@ def run_demo(
             "seed": settings.seed,
             "iterations": settings.train_iterations,
             "code": _source_hash(
-                "nerf/background.py",
-                "nerf/cameras.py",
                 "nerf/config.py",
-                "nerf/dataset.py",
-                "nerf/field.py",
-                "nerf/formats/*.py",
-                "nerf/losses.py",
-                "nerf/rendering.py",
-                "nerf/sampling.py",
-                "nerf/trainer.py",
+                "nerf/data/*.py",
+                "nerf/data/formats/*.py",
+                "nerf/fields/*.py",
+                "nerf/rendering/*.py",
+                "nerf/training/*.py",
             ),
         },
         lambda: train_model(
@@ -186,7 +180,7 @@ def run_demo(
         {
             "model": _hash_tree(model_dir),
             "mesh": _hash_files([mesh_path]),
-            "code": _source_hash("nerf/*.py", "geometry/*.py"),
+            "code": _source_hash("nerf/**/*.py", "geometry/*.py"),
         },
         lambda: extract_object(model_dir, object_dir, ground_truth=mesh_path),
         force,

@@ -147,9 +147,9 @@ def defaults_of(sub) -> dict:
 def test_defaults_and_choices_are_the_package_s_own():
     from nerfreach.demo import run_demo
     from nerfreach.diagrams.capture import capture_dataset
-    from nerfreach.nerf.dataset import DEFAULT_MAX_IMAGE_SIDE
-    from nerfreach.nerf.poses import COLMAP_CAMERA_MODELS, estimate_poses
-    from nerfreach.nerf.trainer import train_model
+    from nerfreach.nerf.data.dataset import DEFAULT_MAX_IMAGE_SIDE
+    from nerfreach.nerf.data.poses import COLMAP_CAMERA_MODELS, estimate_poses
+    from nerfreach.nerf.training.loop import train_model
 
     subs = subparsers()
     capture = inspect.signature(capture_dataset).parameters

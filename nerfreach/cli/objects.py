@@ -59,7 +59,12 @@ def _distortion_argument(text: str | None, camera_model: str) -> dict | None:
 
 def add_capture(subcommands) -> None:
     """``capture MESH --out DIR``: render a mesh into a nerfstudio dataset."""
-    from nerfreach.nerf.capture import BACKGROUNDS, DEFAULT_HEIGHT, DEFAULT_VIEWS, DEFAULT_WIDTH
+    from nerfreach.nerf.capture.views import (
+        BACKGROUNDS,
+        DEFAULT_HEIGHT,
+        DEFAULT_VIEWS,
+        DEFAULT_WIDTH,
+    )
 
     capture = subcommands.add_parser(
         "capture",
@@ -89,7 +94,7 @@ def add_capture(subcommands) -> None:
         help="white (the default): RGBA images with alpha and depth; room: the object inside "
         "a textured room, RGB only (no alpha, no depth), as a real capture",
     )
-    from nerfreach.nerf.placements import PLACEMENTS
+    from nerfreach.nerf.capture.placements import PLACEMENTS
 
     capture.add_argument(
         "--placement",
@@ -141,7 +146,7 @@ def _run_capture(args: argparse.Namespace) -> int:
 
 def add_poses(subcommands) -> None:
     """``poses PHOTOS --out DIR``: camera poses by structure from motion."""
-    from nerfreach.nerf.poses import COLMAP_CAMERA_MODELS, estimate_poses
+    from nerfreach.nerf.data.poses import COLMAP_CAMERA_MODELS, estimate_poses
 
     poses = subcommands.add_parser(
         "poses",
@@ -181,7 +186,7 @@ def add_poses(subcommands) -> None:
 
 
 def _run_poses(args: argparse.Namespace) -> int:
-    from nerfreach.nerf.poses import estimate_poses
+    from nerfreach.nerf.data.poses import estimate_poses
 
     summary = estimate_poses(
         args.photos,
@@ -205,7 +210,7 @@ def _run_poses(args: argparse.Namespace) -> int:
 def add_train(subcommands) -> None:
     """``train DATASET --out DIR``: train a radiance field."""
     from nerfreach.nerf.config import TRAINER_PRESETS
-    from nerfreach.nerf.dataset import DEFAULT_MAX_IMAGE_SIDE
+    from nerfreach.nerf.data.dataset import DEFAULT_MAX_IMAGE_SIDE
 
     train = subcommands.add_parser(
         "train",
@@ -272,7 +277,7 @@ def add_train(subcommands) -> None:
 
 def _training_dataset(args: argparse.Namespace):
     """Loads the dataset at the training resolution and prints what was chosen."""
-    from nerfreach.nerf.dataset import load_dataset
+    from nerfreach.nerf.data.dataset import load_dataset
 
     if args.downscale is not None and args.downscale < 1:
         raise NerfreachError(f"--downscale must be a positive integer, got {args.downscale}")
@@ -295,7 +300,7 @@ def _training_dataset(args: argparse.Namespace):
 
 
 def _run_train(args: argparse.Namespace) -> int:
-    from nerfreach.nerf.trainer import train_model
+    from nerfreach.nerf.training.loop import train_model
 
     summary = train_model(
         _training_dataset(args),
@@ -354,7 +359,7 @@ def _add_hull_options(sub: argparse.ArgumentParser, crop_default: str) -> None:
 
 
 def _crop_argument(text: str):
-    from nerfreach.nerf.crop import parse_crop
+    from nerfreach.nerf.extraction.crop import parse_crop
 
     return parse_crop(text)
 
@@ -369,7 +374,7 @@ def add_extract(subcommands) -> None:
 
 
 def _run_extract(args: argparse.Namespace) -> int:
-    from nerfreach.nerf.extract import extract_object
+    from nerfreach.nerf.extraction.extract import extract_object
 
     summary = extract_object(
         args.model,
@@ -432,8 +437,8 @@ def add_hull(subcommands) -> None:
 
 
 def _run_hull(args: argparse.Namespace) -> int:
-    from nerfreach.nerf.extract import hull_from_point_cloud, hull_from_splats
-    from nerfreach.nerf.splats import SplatSettings, is_splat_ply
+    from nerfreach.nerf.extraction.extract import hull_from_point_cloud, hull_from_splats
+    from nerfreach.nerf.extraction.splats import SplatSettings, is_splat_ply
 
     crop = _crop_argument(args.crop)
     common = {

@@ -86,7 +86,7 @@ class LossConfig:
     """Clamp of the per-sample squared normalised depth error."""
     distortion: float = 1e-4
     """Images without alpha: weight of the distortion of the field's sample weights along
-    each ray (:func:`nerfreach.nerf.losses.distortion`, distances in voxels), which pulls a
+    each ray (:func:`nerfreach.nerf.training.losses.distortion`, distances in voxels), which pulls a
     ray's light onto one surface."""
     total_variation: float = 1e-5
     """Total variation of the density grid (applied every few iterations)."""
@@ -134,7 +134,7 @@ class TrainerConfig:
     """Known background colour composited behind the object where the images carry alpha
     (or masks); ignored for images without alpha."""
     background_model: str = "auto"
-    """What lies beyond the field (:mod:`nerfreach.nerf.background`): ``colour`` (the known
+    """What lies beyond the field (:mod:`nerfreach.nerf.fields.background`): ``colour`` (the known
     ``background``), ``scene`` (the field's box holds the cameras and the room near the object,
     a coarse grid over contracted space what lies beyond), ``shells`` (textured spherical
     shells around an object's box), ``grid`` (a coarse contracted grid around an object's
@@ -263,7 +263,7 @@ class ExtractConfig:
     photo_check_min_nodes: int = 64
     """Images without alpha: a region of at least this many photo-consistent grid nodes
     outside the hull is flagged as matter the field may have left out
-    (:mod:`nerfreach.nerf.photo_check`; 0 disables the check)."""
+    (:mod:`nerfreach.nerf.extraction.photo_check`; 0 disables the check)."""
     photo_check_grow: bool = True
     """The flagged regions join the hull (each node as its cell of the check's grid), so
     that a hull which may miss a part errs on the safe side."""

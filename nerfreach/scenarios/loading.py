@@ -244,7 +244,7 @@ def _check_object(scenario: Scenario, where: str, spec: ObjectSpec, allowed: tup
     elif spec.kind == "point":
         _check_scalar(scenario, f"{where}.tolerance", spec.tolerance, 0.0, strict=True)
     elif spec.kind == "builtin":
-        from nerfreach.nerf.objects import OBJECTS
+        from nerfreach.nerf.capture.objects import OBJECTS
 
         if spec.name not in OBJECTS:
             _fail(

@@ -235,7 +235,7 @@ def _fail(scenario: Scenario, where: str, message: str):
 
 @functools.lru_cache(maxsize=16)
 def _builtin_hull_vertices(name: str) -> np.ndarray:
-    from nerfreach.nerf.objects import OBJECTS
+    from nerfreach.nerf.capture.objects import OBJECTS
 
     vertices = Polytope.from_points(np.asarray(OBJECTS[name]().vertices, dtype=float)).vertices
     vertices = np.array(vertices, dtype=float)
@@ -267,7 +267,7 @@ def object_polytope(spec: ObjectSpec, where: str = "object", origin: str = "scen
             half = np.full(3, float(spec.tolerance))
             return Polytope.box(position - half, position + half)
         if spec.kind == "builtin":
-            from nerfreach.nerf.objects import OBJECTS
+            from nerfreach.nerf.capture.objects import OBJECTS
 
             if spec.name not in OBJECTS:
                 raise NerfreachError(
@@ -280,7 +280,7 @@ def object_polytope(spec: ObjectSpec, where: str = "object", origin: str = "scen
                 raise NerfreachError(f"path: file {spec.path or '(empty)'} does not exist")
             points = load_polytope_json(spec.path).vertices
         elif spec.kind == "mesh":
-            from nerfreach.nerf.objects import load_mesh
+            from nerfreach.nerf.capture.objects import load_mesh
 
             if not spec.path or not Path(spec.path).is_file():
                 raise NerfreachError(f"path: file {spec.path or '(empty)'} does not exist")

@@ -78,7 +78,7 @@ class ObjectSpec:
     kind: str = "box"
     """"point" (goal only: a cube of half-width ``tolerance``), "box" (``size``, centred on
     the origin), "hull" (a ``hull.json`` from ``nerfreach extract``/``hull`` at ``path``),
-    "builtin" (the convex hull of ``nerfreach.nerf.objects.OBJECTS[name]``) or "mesh" (the
+    "builtin" (the convex hull of ``nerfreach.nerf.capture.objects.OBJECTS[name]``) or "mesh" (the
     convex hull of the vertices of the mesh file at ``path``, read with trimesh)."""
 
     name: str = ""

@@ -18,8 +18,8 @@ from pydrake.systems.framework import Context, LeafSystem
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.nerf.object_folder import load_object_folder
-from nerfreach.nerf.point_cloud import read_ply
+from nerfreach.nerf.data.object_folder import load_object_folder
+from nerfreach.nerf.extraction.point_cloud import read_ply
 
 ROLES = ("ego", "obstacle", "goal")
 """The roles an object can play. ``ego`` is the robot's own body."""

@@ -164,7 +164,7 @@ def test_flat_body_beside_a_box_face_has_the_gap_as_distance():
     The quadrotor's hull (many vertices on its two flat caps) is placed at a known gap in
     front of a large box's face, its footprint inside the face: the distance is the gap.
     """
-    from nerfreach.nerf.objects import quadrotor_mesh
+    from nerfreach.nerf.capture.objects import quadrotor_mesh
 
     body = Polytope.from_points(quadrotor_mesh().vertices)
     wall = Polytope.box([3.5, -0.5, -0.5], [4.0, 6.5, 8.5])

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from nerfreach.nerf.dataset import CameraDataset
+from nerfreach.nerf.data.dataset import CameraDataset
 
 BOX_LOWER = np.array([-0.20, -0.12, -0.08])
 BOX_UPPER = np.array([0.20, 0.12, 0.08])

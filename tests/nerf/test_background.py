@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from nerfreach.nerf.background import BackgroundField, ShellBackground, contract
+from nerfreach.nerf.fields.background import BackgroundField, ShellBackground, contract
 
 
 def test_contraction_is_identity_inside_bounded_and_radially_monotone():
@@ -224,7 +224,8 @@ def test_a_model_trained_on_shells_loads_with_its_shells_and_textures(tmp_path):
     from nerf_box import room_dataset
 
     from nerfreach.nerf.config import FieldConfig, TrainerConfig
-    from nerfreach.nerf.trainer import load_model, train_model
+    from nerfreach.nerf.training.checkpoint import load_model
+    from nerfreach.nerf.training.loop import train_model
 
     config = TrainerConfig(
         iterations=3,
@@ -306,7 +307,9 @@ def test_the_field_does_not_fill_the_room_captures_box_in_its_first_steps(tmp_pa
     from nerf_box import room_dataset
 
     from nerfreach.nerf.config import FieldConfig, TrainerConfig
-    from nerfreach.nerf.trainer import load_model, render_views, train_model
+    from nerfreach.nerf.training.checkpoint import load_model
+    from nerfreach.nerf.training.evaluation import render_views
+    from nerfreach.nerf.training.loop import train_model
 
     torch.set_num_threads(1)
     config = TrainerConfig(

@@ -5,15 +5,15 @@ import numpy as np
 import pytest
 
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf.cameras import (
+from nerfreach.nerf.capture.views import look_at
+from nerfreach.nerf.data.cameras import (
     CAMERA_MODELS,
     Cameras,
     distort,
     distortion_warp,
     undistort,
 )
-from nerfreach.nerf.capture import look_at
-from nerfreach.nerf.sampling import all_camera_rays, camera_rays, project_points
+from nerfreach.nerf.rendering.rays import all_camera_rays, camera_rays, project_points
 
 WIDTH, HEIGHT = 120, 90
 FX, FY, CX, CY = 100.0, 104.0, 61.3, 44.2

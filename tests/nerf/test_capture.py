@@ -15,8 +15,9 @@ from PIL import Image
 
 from nerfreach.diagrams.capture import capture_dataset, capture_dataset_at_poses
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf import capture as capture_module
-from nerfreach.nerf.capture import (
+from nerfreach.nerf.capture import views as capture_module
+from nerfreach.nerf.capture.objects import load_mesh, quadrotor_mesh, write_object
+from nerfreach.nerf.capture.views import (
     OPENGL_FROM_DRAKE_CAMERA,
     bounding_sphere,
     camera_distance,
@@ -25,8 +26,7 @@ from nerfreach.nerf.capture import (
     sphere_directions,
     sphere_poses,
 )
-from nerfreach.nerf.dataset import load_dataset
-from nerfreach.nerf.objects import load_mesh, quadrotor_mesh, write_object
+from nerfreach.nerf.data.dataset import load_dataset
 
 WIDTH, HEIGHT = 41, 32  # odd and unequal, so a half-pixel or transposition error shows
 
@@ -271,7 +271,7 @@ def test_empty_scene_is_an_error_and_leaves_nothing(tmp_path, quadrotor_obj):
 
 
 def test_a_crash_mid_capture_leaves_no_dataset(tmp_path, quadrotor_obj, monkeypatch):
-    from nerfreach.diagrams import capture as rig_module
+    from nerfreach.diagrams import capture_rig as rig_module
 
     calls = {"count": 0}
     original = rig_module.CaptureRig.render

@@ -14,18 +14,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nerfreach.diagrams.capture import ROOM_LABEL, CaptureRig, capture_dataset
-from nerfreach.nerf.capture import bounding_sphere, opengl_to_drake
-from nerfreach.nerf.dataset import load_dataset
-from nerfreach.nerf.objects import load_mesh, write_object
-from nerfreach.nerf.placements import (
+from nerfreach.diagrams.capture import capture_dataset
+from nerfreach.diagrams.capture_rig import ROOM_LABEL, CaptureRig
+from nerfreach.nerf.capture.objects import load_mesh, write_object
+from nerfreach.nerf.capture.placements import (
     CUSHION_SINK,
     PLACEMENTS,
     band_directions,
     plan_placement,
     write_support,
 )
-from nerfreach.nerf.room import ROOM_SIZE_FACTOR
+from nerfreach.nerf.capture.room import ROOM_SIZE_FACTOR
+from nerfreach.nerf.capture.views import bounding_sphere, opengl_to_drake
+from nerfreach.nerf.data.dataset import load_dataset
 
 SUPPORTED = [name for name in PLACEMENTS if name != "floating"]
 VIEWS, SIZE, SEED = 8, 32, 1

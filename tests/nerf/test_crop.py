@@ -12,11 +12,11 @@ from nerf_box import box_dataset
 from nerfreach.cli import main
 from nerfreach.errors import NerfreachError
 from nerfreach.nerf.config import ExtractConfig, FieldConfig
-from nerfreach.nerf.crop import CropBox, automatic_crop, parse_crop, rotation_from_rpy
-from nerfreach.nerf.extract import hull_from_point_cloud, load_object_folder
-from nerfreach.nerf.field import VoxelRadianceField
-from nerfreach.nerf.point_cloud import write_ply
-from nerfreach.nerf.trainer import TrainedModel
+from nerfreach.nerf.extraction.crop import CropBox, automatic_crop, parse_crop, rotation_from_rpy
+from nerfreach.nerf.extraction.extract import hull_from_point_cloud, load_object_folder
+from nerfreach.nerf.extraction.point_cloud import write_ply
+from nerfreach.nerf.fields.voxel import VoxelRadianceField
+from nerfreach.nerf.training.checkpoint import TrainedModel
 
 
 def test_rotation_matches_rotations_about_the_axes():
@@ -245,8 +245,8 @@ def test_room_capture_trains_and_the_default_crop_holds_the_object(tmp_path):
     from nerf_box import BOX_LOWER, BOX_UPPER, box_mesh, room_dataset
 
     from nerfreach.nerf.config import TrainerConfig
-    from nerfreach.nerf.extract import extract_object
-    from nerfreach.nerf.trainer import train_model
+    from nerfreach.nerf.extraction.extract import extract_object
+    from nerfreach.nerf.training.loop import train_model
 
     torch.set_num_threads(1)
     config = TrainerConfig(

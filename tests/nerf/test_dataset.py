@@ -9,8 +9,8 @@ import pytest
 from PIL import Image
 
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf.capture import look_at
-from nerfreach.nerf.dataset import (
+from nerfreach.nerf.capture.views import look_at
+from nerfreach.nerf.data.dataset import (
     CameraDataset,
     encode_depth_millimetres,
     load_dataset,
@@ -422,7 +422,7 @@ def test_a_cap_on_the_longest_side_picks_the_factor(tmp_path):
 
 def test_cli_train_resolution_line_and_bad_downscale(tmp_path, monkeypatch, capsys):
     from nerfreach import cli
-    from nerfreach.nerf import trainer
+    from nerfreach.nerf.training import loop as trainer
 
     seen = {}
     monkeypatch.setattr(

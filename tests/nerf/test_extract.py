@@ -10,9 +10,9 @@ from nerf_box import BOX_LOWER, BOX_UPPER, box_mesh
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.nerf.extract import hull_from_point_cloud, load_object_polytope
-from nerfreach.nerf.point_cloud import read_ply, write_ply
-from nerfreach.nerf.quality import intersection_over_union
+from nerfreach.nerf.extraction.extract import hull_from_point_cloud, load_object_polytope
+from nerfreach.nerf.extraction.point_cloud import read_ply, write_ply
+from nerfreach.nerf.extraction.quality import intersection_over_union
 
 
 def _box_cloud(count: int = 3000) -> np.ndarray:
@@ -86,7 +86,7 @@ def test_too_few_points_and_unreadable_files_are_one_line_errors(tmp_path):
 def test_silhouette_check_passes_the_true_hull_and_catches_a_shrunken_one():
     from nerf_box import box_dataset
 
-    from nerfreach.nerf.silhouette import silhouette_margin
+    from nerfreach.nerf.extraction.silhouette import silhouette_margin
 
     dataset = box_dataset(views=12, size=32)
     masks = dataset.images[..., 3] > 0.5
@@ -109,7 +109,7 @@ def test_silhouette_check_passes_the_true_hull_and_catches_a_shrunken_one():
 
 
 def test_ray_margin_matches_brute_force_over_the_ray():
-    from nerfreach.nerf.silhouette import ray_margins
+    from nerfreach.nerf.extraction.silhouette import ray_margins
 
     rng = np.random.default_rng(3)
     polytope = Polytope.from_points(rng.normal(size=(40, 3)) * [0.3, 0.2, 0.1])

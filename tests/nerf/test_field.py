@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from nerfreach.nerf.config import FieldConfig, TrainerConfig
-from nerfreach.nerf.field import VoxelRadianceField, grid_shape_for, spherical_harmonics
+from nerfreach.nerf.fields.voxel import VoxelRadianceField, grid_shape_for, spherical_harmonics
 
 torch.set_num_threads(1)
 LOWER, UPPER = np.array([-0.3, -0.2, -0.1]), np.array([0.3, 0.2, 0.1])

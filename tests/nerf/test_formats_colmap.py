@@ -9,7 +9,7 @@ from PIL import Image
 from scipy.spatial.transform import Rotation
 
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf.dataset import load_dataset
+from nerfreach.nerf.data.dataset import load_dataset
 
 WIDTH, HEIGHT = 16, 12
 rng = np.random.default_rng(3)

@@ -8,9 +8,9 @@ import pytest
 from PIL import Image
 
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf.capture import look_at
-from nerfreach.nerf.dataset import load_dataset
-from nerfreach.nerf.formats.extras import ngp_scene_box
+from nerfreach.nerf.capture.views import look_at
+from nerfreach.nerf.data.dataset import load_dataset
+from nerfreach.nerf.data.formats.extras import ngp_scene_box
 
 rng = np.random.default_rng(7)
 POINTS = rng.uniform(-1.0, 1.0, (12, 3))

@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf.dataset import load_dataset
+from nerfreach.nerf.data.dataset import load_dataset
 
 STATED_W, STATED_H, FOCAL = 40, 30, 36.0  # hwf: the resolution the poses were computed at
 WIDTH, HEIGHT = 20, 15  # the files in images/

@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf.objects import (
+from nerfreach.nerf.capture.objects import (
     OBJECTS,
     load_mesh,
     quadrotor_mesh,
@@ -126,7 +126,7 @@ def test_bad_names_and_files_give_one_line_errors(tmp_path):
 
 def test_importing_objects_does_not_load_torch_or_open3d():
     code = (
-        "import sys, nerfreach.nerf, nerfreach.nerf.objects, nerfreach.nerf.dataset;"
+        "import sys, nerfreach.nerf, nerfreach.nerf.capture.objects, nerfreach.nerf.data.dataset;"
         "bad = [m for m in ('torch', 'open3d', 'pydrake.systems') if m in sys.modules];"
         "sys.exit(1 if bad else 0)"
     )

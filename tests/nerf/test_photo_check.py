@@ -7,8 +7,8 @@ import pytest
 from nerf_box import _orbit_rays
 
 from nerfreach.geometry import Polytope
-from nerfreach.nerf.cameras import Cameras
-from nerfreach.nerf.photo_check import _sight_meets, unexplained_matter
+from nerfreach.nerf.data.cameras import Cameras
+from nerfreach.nerf.extraction.photo_check import _sight_meets, unexplained_matter
 
 CENTRE = np.array([0.16, 0.1, 0.04])
 RADIUS = 0.05
@@ -129,8 +129,8 @@ def test_the_regions_returned_are_the_flagged_nodes():
 def test_a_flagged_region_is_held_by_the_hull(tmp_path):
     from nerfreach.geometry import load_polytope_json
     from nerfreach.nerf.config import ExtractConfig
-    from nerfreach.nerf.extract import _hull_and_outputs
-    from nerfreach.nerf.point_cloud import PointCloud
+    from nerfreach.nerf.extraction.hull_outputs import write_hull_outputs
+    from nerfreach.nerf.extraction.point_cloud import PointCloud
 
     cameras, images = _scene(with_ball=True)
     box = np.array([[x, y, z] for x in (-0.06, 0.06) for y in (-0.06, 0.06) for z in (-0.06, 0.06)])
@@ -146,7 +146,7 @@ def test_a_flagged_region_is_held_by_the_hull(tmp_path):
             ExtractConfig(photo_check_grow=grow),
             None,
         )
-        summary = _hull_and_outputs(
+        summary = write_hull_outputs(
             PointCloud(box), tmp_path / str(grow), 0.0, None, None, "test", {}, photos=photos
         )
         assert summary["flags"][0].startswith("POSSIBLY MISSING PART")

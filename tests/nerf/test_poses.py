@@ -7,8 +7,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from nerfreach.errors import NerfreachError
-from nerfreach.nerf.dataset import load_dataset
-from nerfreach.nerf.poses import colmap_camera_to_nerfstudio, estimate_poses, similarity_alignment
+from nerfreach.nerf.data.dataset import load_dataset
+from nerfreach.nerf.data.poses import (
+    colmap_camera_to_nerfstudio,
+    estimate_poses,
+    similarity_alignment,
+)
 
 
 def test_similarity_alignment_recovers_a_known_similarity():
@@ -73,14 +77,14 @@ seeds put one 1.2 % out)."""
 def room_photos(tmp_path_factory):
     """Photos the rig renders of the quadrotor in the textured room, walking around it."""
     from nerfreach.diagrams.capture import capture_dataset_at_poses
-    from nerfreach.nerf.capture import (
+    from nerfreach.nerf.capture.objects import load_mesh, write_object
+    from nerfreach.nerf.capture.room import ROOM_SIZE_FACTOR
+    from nerfreach.nerf.capture.views import (
         bounding_sphere,
         camera_distance,
         focal_length_for,
         orbit_poses,
     )
-    from nerfreach.nerf.objects import load_mesh, write_object
-    from nerfreach.nerf.room import ROOM_SIZE_FACTOR
 
     folder = tmp_path_factory.mktemp("photos")
     mesh = write_object("quadrotor", folder / "quadrotor.obj")

@@ -9,15 +9,16 @@ import pytest
 import torch
 
 from nerfreach.nerf.config import FieldConfig, SamplingConfig
-from nerfreach.nerf.field import VoxelRadianceField
-from nerfreach.nerf.losses import RayBatch, free_space
-from nerfreach.nerf.rendering import (
+from nerfreach.nerf.fields.voxel import VoxelRadianceField
+from nerfreach.nerf.rendering.compositing import (
     composite,
     compositing_weights,
     render_rays,
     termination_fraction,
 )
-from nerfreach.nerf.sampling import camera_rays, intersect_box, march_rays, project_points
+from nerfreach.nerf.rendering.rays import camera_rays, intersect_box, project_points
+from nerfreach.nerf.rendering.samplers import march_rays
+from nerfreach.nerf.training.losses import RayBatch, free_space
 
 torch.set_num_threads(1)
 

@@ -8,18 +8,18 @@ import pytest
 import torch
 
 from nerfreach.geometry.polytope import Polytope
-from nerfreach.nerf.background import BackgroundField, contract
-from nerfreach.nerf.cameras import Cameras
-from nerfreach.nerf.checkpoint import TrainedModel
 from nerfreach.nerf.config import FieldConfig, TrainerConfig
-from nerfreach.nerf.crop import complete_to_supports
-from nerfreach.nerf.field import VoxelRadianceField
-from nerfreach.nerf.losses import distortion
-from nerfreach.nerf.point_cloud import field_point_cloud
-from nerfreach.nerf.regions import scene_region
-from nerfreach.nerf.rendering import RenderOutput
-from nerfreach.nerf.sampling import RaySamples
-from nerfreach.nerf.scene_crop import scene_crop
+from nerfreach.nerf.data.cameras import Cameras
+from nerfreach.nerf.extraction.crop import complete_to_supports
+from nerfreach.nerf.extraction.point_cloud import field_point_cloud
+from nerfreach.nerf.extraction.scene_crop import scene_crop
+from nerfreach.nerf.fields.background import BackgroundField, contract
+from nerfreach.nerf.fields.regions import scene_region
+from nerfreach.nerf.fields.voxel import VoxelRadianceField
+from nerfreach.nerf.rendering.compositing import RenderOutput
+from nerfreach.nerf.rendering.samplers import RaySamples
+from nerfreach.nerf.training.checkpoint import TrainedModel
+from nerfreach.nerf.training.losses import distortion
 
 
 def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:

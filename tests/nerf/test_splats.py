@@ -16,10 +16,10 @@ from scipy.spatial.transform import Rotation
 from nerfreach.cli import main
 from nerfreach.cli import objects as cli
 from nerfreach.geometry import Polytope
-from nerfreach.nerf.extract import hull_from_splats, load_object_polytope
-from nerfreach.nerf.objects import quadrotor_mesh
-from nerfreach.nerf.quality import intersection_over_union
-from nerfreach.nerf.splats import (
+from nerfreach.nerf.capture.objects import quadrotor_mesh
+from nerfreach.nerf.extraction.extract import hull_from_splats, load_object_polytope
+from nerfreach.nerf.extraction.quality import intersection_over_union
+from nerfreach.nerf.extraction.splats import (
     Gaussians,
     SplatSettings,
     ellipsoid_supports,
@@ -247,7 +247,7 @@ def test_the_dataparser_transform_round_trips(quadrotor, tmp_path):
 
 
 def test_a_point_cloud_in_the_normalised_frame_is_mapped_back_too(tmp_path):
-    from nerfreach.nerf.point_cloud import write_ply
+    from nerfreach.nerf.extraction.point_cloud import write_ply
 
     corners = np.array(np.meshgrid([0, 1], [0, 2], [0, 3], indexing="ij")).reshape(3, -1).T
     rotation, translation, scale = Rotation.from_rotvec([0.4, -1.0, 0.2]), np.ones(3), 0.25

@@ -12,13 +12,18 @@ from nerf_box import BOX_LOWER, BOX_UPPER, box_dataset, box_mesh
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, load_polytope_json
-from nerfreach.nerf import trainer as trainer_module
 from nerfreach.nerf.config import ExtractConfig, FieldConfig, TrainerConfig
-from nerfreach.nerf.extract import extract_object
-from nerfreach.nerf.point_cloud import captured_surface_points, depth_step, field_point_cloud
-from nerfreach.nerf.quality import intersection_over_union
-from nerfreach.nerf.regions import edge_pixels
-from nerfreach.nerf.trainer import load_model, read_checkpoint, train_model
+from nerfreach.nerf.extraction.extract import extract_object
+from nerfreach.nerf.extraction.point_cloud import (
+    captured_surface_points,
+    depth_step,
+    field_point_cloud,
+)
+from nerfreach.nerf.extraction.quality import intersection_over_union
+from nerfreach.nerf.fields.regions import edge_pixels
+from nerfreach.nerf.training import run as trainer_module
+from nerfreach.nerf.training.checkpoint import load_model, read_checkpoint
+from nerfreach.nerf.training.loop import train_model
 
 torch.set_num_threads(1)
 
@@ -183,7 +188,7 @@ def test_facet_budget_is_respected(trained, tmp_path):
 
 
 def trimesh_points(path):
-    from nerfreach.nerf.point_cloud import read_ply
+    from nerfreach.nerf.extraction.point_cloud import read_ply
 
     return read_ply(path).points
 

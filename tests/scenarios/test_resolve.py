@@ -140,7 +140,7 @@ def test_path_exists_is_false_behind_a_closed_wall(tmp_path):
 
 
 def test_hull_mesh_and_builtin_objects(tmp_path):
-    from nerfreach.nerf.objects import write_object
+    from nerfreach.nerf.capture.objects import write_object
 
     hull = Polytope.box([-0.3, -0.2, -0.1], [0.3, 0.2, 0.1])
     save_polytope_json(tmp_path / "hull.json", hull, margin=0.0)

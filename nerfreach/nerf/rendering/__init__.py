@@ -1,0 +1,1 @@
+"""Rendering: camera rays, ray marching with empty-space skipping, and volume compositing."""
