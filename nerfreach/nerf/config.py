@@ -115,7 +115,7 @@ class TrainerConfig:
     """Rays per step, drawn uniformly from the training pixels that meet the scene box."""
     edge_ray_fraction: float = 0.25
     """Images with alpha: this fraction of each batch is drawn from the pixels within one
-    pixel of a silhouette's outline instead (where 80-90 % of a held-out view's error lies:
+    pixel of a silhouette's outline instead (where most of a held-out view's error lies:
     which pixels the object covers); 0 draws every ray uniformly."""
     growth_iterations: tuple[int, ...] = (150, 350)
     """Steps at which the density grid grows toward ``num_voxels_final`` (coarse to fine)."""

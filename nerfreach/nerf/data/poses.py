@@ -107,13 +107,13 @@ def estimate_poses(
         max_image_size: features are found on photos shrunk to this longest side (None:
             full size).
         seed: COLMAP's random seed (the matches' two-view RANSAC, the mapper): with it, runs
-            repeat to 0.001 % of the camera radius.
+            repeat.
         num_threads: CPU threads (-1: all).
         verbose: show COLMAP's log.
         max_error: pixels: the two-view RANSAC's inlier threshold and the mapper's
             reprojection filter (a new image's pose: twice this). COLMAP's defaults are 4, 4
-            and 12 px; on the rig's 320x240 room photos, 2 of 20 seeds then put a camera 1.2 %
-            of the camera radius out, against at most 0.40 % with 2 px (median 0.29 %, 20 seeds).
+            and 12 px; tighter thresholds keep a few bad matches from pulling a camera off on
+            small photos.
 
     Returns:
         ``{"transforms", "registered", "photos", "unregistered", "camera_model",

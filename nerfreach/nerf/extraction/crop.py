@@ -252,10 +252,9 @@ def _find_support(points: np.ndarray, distance: float, config: ExtractConfig, ce
 COMPONENT_MIN_FRACTION = 0.01
 """The automatic crop keeps every connected component of the matter holding at least this
 fraction of the largest one's nodes: the separate parts of an object stay, specks go. A
-quadrotor's rotor rings do not touch its body (a gap around each motor); each holds 8 % of
-the body's nodes, and 0.1 dropped all four (coverage 0.75), while the specks of a trained
-room field are single nodes. Keeping too much only makes the hull larger; dropping a part
-makes it unsafe."""
+quadrotor's rotor rings do not touch its body (a gap around each motor) and each holds a
+few per cent of the body's nodes, while the specks of a trained room field are single
+nodes. Keeping too much only makes the hull larger; dropping a part makes it unsafe."""
 
 COMPONENT_MIN_NODES = 3
 """... and at least this many nodes: one or two isolated nodes are a speck at any

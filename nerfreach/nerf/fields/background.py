@@ -173,8 +173,8 @@ class ShellBackground(nn.Module):
     between the box and the cameras (a table, a floor), count only on rays that miss the
     box: on a ray through the box only the far shells lie behind the object, so the shells
     cannot paint the object's thin parts just behind it instead of its field forming them
-    (with near shells on every ray, the quadrotor's rotor rings were painted, not formed:
-    coverage 0.54 against 1.0). Along a ray the order is fixed: the entries from the
+    (with near shells on every ray, a quadrotor's rotor rings were painted, not formed).
+    Along a ray the order is fixed: the entries from the
     outermost shell inward, then the exits from the innermost outward.
 
     Being a surface, a room is resolved far more finely by 2-D textures than by a 3-D grid of
@@ -309,8 +309,8 @@ class ShellBackground(nn.Module):
         texture and the one colour panorama."""
         first_row = (self.crossing_shells * self.height)[None, :, None]
         index, weight = self._bilinear(unit, self.height, self.width, first_row, valid)
-        # index_select: its backward is one index_add (embedding's dense backward cost
-        # 40 ms a step on 2048 rays)
+        # index_select: its backward is one index_add (embedding's backward is dense over
+        # the whole texture)
         opacity = (weight * self.opacity.index_select(0, index.reshape(-1)).view_as(weight)).sum(-1)
         index, weight = self._bilinear(unit, self.colour_height, self.colour_width, 0, valid)
         colour = self.colour.index_select(0, index.reshape(-1)).view(*weight.shape, 3)
