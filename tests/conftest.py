@@ -144,7 +144,7 @@ class MpcScene:
             b = cspace.b / np.linalg.norm(cspace.A, axis=1)
             tube_i = with_hold(es.position_tube_support(-A), A)  # (N, m)
             for k in range(N):
-                j = plan.separating_facets[k, i]
+                j = plan.separation.facets[k, i]
                 if j < 0:
                     # culled: the whole plan must still be beyond some inflated facet of C_i
                     offsets = b + tube_i[k] + np.abs(A).sum(axis=1) * eps
@@ -152,8 +152,8 @@ class MpcScene:
                     assert (ends - offsets).max() > 0
                     continue
                 offset = b[j] + tube_i[k, j] + np.abs(A[j]).sum() * eps
-                np.testing.assert_allclose(plan.separating_offsets[k, i], offset, atol=1e-12)
-                np.testing.assert_allclose(plan.separating_normals[k, i], A[j], atol=1e-12)
+                np.testing.assert_allclose(plan.separation.offsets[k, i], offset, atol=1e-12)
+                np.testing.assert_allclose(plan.separation.normals[k, i], A[j], atol=1e-12)
                 assert A[j] @ plan.positions[k] >= offset
                 assert A[j] @ plan.positions[k + 1] >= offset
 

@@ -57,12 +57,10 @@ class Fallback:
 
     Args:
         settings: the MPC settings.
-        num_obstacles: M, for the shape of the fallback's ``separating_*`` fields.
     """
 
-    def __init__(self, settings: MpcSettings, num_obstacles: int) -> None:
+    def __init__(self, settings: MpcSettings) -> None:
         self._settings = settings
-        self._num_obstacles = int(num_obstacles)
         self.last_verified: Plan | None = None
         self._hold_point: np.ndarray | None = None
         self.count = 0
@@ -94,7 +92,7 @@ class Fallback:
         if self.last_verified is not None:
             self.safe_count += 1
         s = self._settings
-        N, M, h = s.horizon, self._num_obstacles, s.time_step
+        N, h = s.horizon, s.time_step
         verified = self.last_verified
         shift = -1
         if verified is not None:
@@ -118,26 +116,9 @@ class Fallback:
             hold_point = self._hold_point.copy()
             states, inputs = hold_rollout(s, state, hold_point)
             status = f"{status}; fallback: no verified plan, position hold"
-        if verified is not None and shift >= 0:
-            step = min(shift, N)
-
-            def pad(array: np.ndarray) -> np.ndarray:
-                rest = np.repeat(array[-1:], step, axis=0)
-                return np.concatenate([array[step:], rest], axis=0)
-
-            facets = pad(verified.separating_facets)
-            normals = pad(verified.separating_normals)
-            offsets = pad(verified.separating_offsets)
-            active = verified.active_obstacles.copy()
-            regions = pad(verified.region_indices)
-            corridor_id = verified.corridor_id
-        else:
-            facets = np.full((N, M), -1)
-            normals = np.zeros((N, M, 3))
-            offsets = np.full((N, M), -np.inf)
-            active = np.zeros(M, dtype=bool)
-            regions = np.full(N, -1)
-            corridor_id = -1
+        record = None
+        if verified is not None and shift >= 0 and verified.separation is not None:
+            record = verified.separation.shifted(min(shift, N))
         return Plan(
             success=False,
             positions=states[:, :3],
@@ -147,14 +128,9 @@ class Fallback:
             solve_ms=1e3 * (_time.perf_counter() - start),
             fallback=True,
             cost=float("nan"),
-            separating_facets=facets,
-            separating_normals=normals,
-            separating_offsets=offsets,
-            active_obstacles=active,
+            separation=record,
             status=status,
             solver_ms=solver_ms,
             iterations=iterations,
             hold_point=hold_point,
-            region_indices=regions,
-            corridor_id=corridor_id,
         )

@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Any, ClassVar, Literal, get_args
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, get_args
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from nerfreach.planning.hold import (
     hold_spectral_radius,
 )
 from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
+
+if TYPE_CHECKING:
+    from nerfreach.planning.strategy import SeparationRecord
 
 __all__ = [
     "MPC_MODES",
@@ -427,23 +430,16 @@ class Plan:
             last verified plan shifted to now, or, once that has run out (or when there was
             none), a position hold (``hold_point``; inputs: the hold law in closed loop).
         cost: the QP's optimal cost (NaN for a fallback).
-        separating_facets: ``(N, M)`` int, the facet of each C-space obstacle imposed for
-            each segment; −1 where the obstacle was culled.
-        separating_normals: ``(N, M, 3)`` unit normals a of those facets.
-        separating_offsets: ``(N, M)`` offsets: the plan satisfies
-            ``a^T p_k >= offset`` and ``a^T p_{k+1} >= offset`` (inflated, untightened).
-        active_obstacles: ``(M,)`` bool, False where culled.
+        separation: the strategy's record of the rows the plan kept to (``FacetRecord`` of
+            mode "facets", ``CorridorRecord`` of mode "corridor", ``CompositeRecord`` with
+            extra rows; ``nerfreach.planning.strategy``); a fallback carries its verified
+            plan's, shifted; None for a hold that no verified plan backs.
         status: a short human-readable outcome.
         solver_ms: time in the QP solver (ms): ``OsqpSolver.Solve`` for the "drake"
             backend; the workspace update, warm start and solve for "osqp".
         iterations: OSQP iterations (−1 when not solved; first solve plus refinement).
         hold_point: for a fallback that holds position (the last verified plan has run
             out, or there was none), the point held; None otherwise.
-        region_indices: ``(N,)`` int, mode "corridor": the corridor region σ(k) that segment
-            k keeps to (non-decreasing); −1 in mode "facets" (and where no region applies).
-        corridor_id: mode "corridor": which corridor ``region_indices`` index (the number
-            of ``MpcProblem.set_corridor`` calls when σ was chosen; a fallback keeps its
-            verified plan's); −1: none. σ of another corridor is never reused.
     """
 
     success: bool
@@ -454,21 +450,14 @@ class Plan:
     solve_ms: float
     fallback: bool
     cost: float
-    separating_facets: np.ndarray
-    separating_normals: np.ndarray
-    separating_offsets: np.ndarray
-    active_obstacles: np.ndarray
+    separation: SeparationRecord | None
     status: str = ""
     solver_ms: float = 0.0
     iterations: int = -1
     hold_point: np.ndarray | None = None
-    region_indices: np.ndarray = None  # type: ignore[assignment]  # None: all −1
-    corridor_id: int = -1
     _field_names: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
-        if self.region_indices is None:
-            object.__setattr__(self, "region_indices", np.full(len(self.inputs), -1))
         names = Plan._field_names
         if not names:
             names = Plan._field_names = tuple(field.name for field in fields(self))

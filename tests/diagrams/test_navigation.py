@@ -199,7 +199,7 @@ def test_short_corridor_advance_plans_inside_the_planners_regions():
     assert controller.problem.corridor is corridor
     plan = controller.problem.last_verified_plan
     assert plan is not None and plan.success and not plan.fallback
-    sigma = np.asarray(plan.region_indices)
+    sigma = np.asarray(plan.separation.region_indices)
     assert np.all(sigma >= 0) and np.all(np.diff(sigma) >= 0)
     for k, index in enumerate(sigma):
         region = corridor.regions[index]

@@ -50,9 +50,9 @@ def test_no_tube_rows_are_the_bare_cspace_obstacles_and_regions(mpc_scene, corri
     for i, cspace in enumerate(problem.cspace_obstacles):
         norms = np.linalg.norm(cspace.A, axis=1)
         for k in range(N - 1):
-            j = plan.separating_facets[k, i]
+            j = plan.separation.facets[k, i]
             if j >= 0:
-                assert plan.separating_offsets[k, i] == pytest.approx(
+                assert plan.separation.offsets[k, i] == pytest.approx(
                     cspace.b[j] / norms[j], abs=1e-12
                 )
                 checked += 1

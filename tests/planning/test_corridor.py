@@ -307,7 +307,7 @@ def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight(
     problem, route = _corridor_problem(straight)
     base = _corridor_lookahead(problem.settings)
     longest = _corridor_full_speed_reach(problem.settings)
-    carrot = problem._carrot(start)
+    carrot = problem.corridor_separation.carrot(start)
     assert carrot is not None
     assert route.project(carrot) == pytest.approx(longest, abs=1e-6)
     # An L-shaped route with its corner at the base lookahead minus 0.1 m: the chord to any
@@ -316,7 +316,7 @@ def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight(
     corner = start + np.array([base - 0.1, 0.0, 0.0])
     bent = np.array([start, corner, corner + np.array([0.0, 6.0, 0.0])])
     problem, route = _corridor_problem(bent)
-    carrot = problem._carrot(start)
+    carrot = problem.corridor_separation.carrot(start)
     assert carrot is not None
     assert route.project(carrot) == pytest.approx(base, abs=1e-6)
     # Independently: the first longer carrot's chord misses the corner by more than that.
@@ -325,7 +325,9 @@ def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight(
     foot = start + np.clip((corner - start) @ chord / (chord @ chord), 0, 1) * chord
     assert np.linalg.norm(corner - foot) > STRAIGHT_ROUTE_TOLERANCE
     # Near the end of a fully covered route the goal set takes over (no carrot).
-    assert problem._carrot(corner + np.array([0.0, 6.0 - 0.5 * base, 0.0])) is None
+    assert (
+        problem.corridor_separation.carrot(corner + np.array([0.0, 6.0 - 0.5 * base, 0.0])) is None
+    )
 
 
 def test_route_reference_starts_at_the_robot_and_joins_the_route():
@@ -336,8 +338,8 @@ def test_route_reference_starts_at_the_robot_and_joins_the_route():
     problem, route = _corridor_problem(waypoints)
     N = problem.settings.horizon
     state = np.concatenate([start + np.array([0.5, 0.3, 0.0]), [1.0, 0.0, 0.0]])
-    problem._carrot(state[:3])
-    reference = problem._route_reference(state)
+    problem.corridor_separation.carrot(state[:3])
+    reference = problem.corridor_separation.route_reference(state)
     assert reference.shape == (N + 1, 3)
     np.testing.assert_allclose(reference[0], state[:3])
     # The first step stays near the robot (0.3 m off the route, fading over N/2 steps).

@@ -85,7 +85,7 @@ def test_corridor_plans_keep_continuous_positions_inside_their_regions(
         if plan.fallback:
             continue
         checked += 1
-        sigma = plan.region_indices
+        sigma = plan.separation.region_indices
         assert np.all(np.diff(sigma) >= 0) and sigma.min() >= 0
         for k in range(0, N, 3 if checked % 4 else 1):
             taus = np.linspace(0.0, h, 9)
@@ -117,7 +117,7 @@ def test_corridor_rows_are_the_shrunk_regions(corridor_scene, corridor_run):
     for plan in plans:
         if plan.fallback:
             continue
-        for k, r in enumerate(plan.region_indices):
+        for k, r in enumerate(plan.separation.region_indices):
             A, b = corridor_scene.regions[r].A, corridor_scene.regions[r].b
             tube = np.asarray(es.position_tube_support(A))[k]
             if k == s.horizon - 1:
@@ -125,10 +125,10 @@ def test_corridor_rows_are_the_shrunk_regions(corridor_scene, corridor_run):
             limit = b - tube - np.abs(A).sum(axis=1) * eps
             for point in (plan.positions[k], plan.positions[k + 1]):
                 assert np.all(A @ point <= limit)
-            if k and plan.region_indices[k - 1] != r:
+            if k and plan.separation.region_indices[k - 1] != r:
                 # the switch point p_k lies in both regions
                 switches += 1
-                previous = corridor_scene.regions[plan.region_indices[k - 1]]
+                previous = corridor_scene.regions[plan.separation.region_indices[k - 1]]
                 assert previous.contains(plan.positions[k])
                 assert corridor_scene.regions[r].contains(plan.positions[k])
     assert switches >= 1
@@ -140,7 +140,7 @@ def test_corridor_mode_reaches_the_goal_around_the_corner_without_collision(
     problem, states, plans, applied = corridor_run
     assert corridor_scene.goal.contains(states[-1][:3])
     assert problem.fallback_count <= 2
-    assert plans[-1].region_indices[0] == 1  # in the second region at the end
+    assert plans[-1].separation.region_indices[0] == 1  # in the second region at the end
     worst = np.inf
     for state, u in zip(states[:-1], applied, strict=True):
         for t in np.linspace(0.0, 0.1, 5, endpoint=False):
@@ -325,7 +325,7 @@ def test_corridor_plans_satisfy_rows_dropped_from_the_qp(corridor_scene, corrido
     for plan in plans:
         if plan.fallback:
             continue
-        for k, region in enumerate(plan.region_indices):
+        for k, region in enumerate(plan.separation.region_indices):
             for p in (plan.positions[k], plan.positions[k + 1]):
                 assert rows.inside(int(region), k, p)
                 checked += 1
@@ -501,9 +501,9 @@ def test_a_new_corridor_never_inherits_the_old_corridors_region_indices(corridor
         plan = problem.solve(state, tick * s.time_step)
         state = corridor_scene.exact_step(state, plan.inputs[0], s.time_step)
         tick += 1
-        if not plan.fallback and plan.region_indices[0] == 1:
+        if not plan.fallback and plan.separation.region_indices[0] == 1:
             break
-    assert plan.region_indices[0] == 1, "the run never reached the second region"
+    assert plan.separation.region_indices[0] == 1, "the run never reached the second region"
     region = corridor_scene.regions[1]
     route = Route("found", np.array([state[:3], [5.0, 5.0, 1.0]]), 0.0)
     arcs = np.array([[0.0, route.length()]])
@@ -516,7 +516,7 @@ def test_a_new_corridor_never_inherits_the_old_corridors_region_indices(corridor
         plan = problem.solve(state, tick * s.time_step)
         assert plan.fallback == (step < 2)
         if not plan.fallback:
-            np.testing.assert_array_equal(plan.region_indices, 0)
+            np.testing.assert_array_equal(plan.separation.region_indices, 0)
         state = corridor_scene.exact_step(state, plan.inputs[0], s.time_step)
         tick += 1
     assert problem.fallback_count >= 2

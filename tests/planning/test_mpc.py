@@ -9,6 +9,7 @@ import pytest
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, distance
 from nerfreach.planning import MpcProblem, MpcSettings, rollout
+from nerfreach.planning.facet_strategy import FacetRecord
 
 
 def _closed_loop(scene, problem, steps, seed):
@@ -141,7 +142,7 @@ def test_built_once_equals_rebuilt_each_tick(mpc_scene):
     np.testing.assert_allclose(states_once, states_rebuilt, atol=1e-9)
     for a, b in zip(plans_once, plans_rebuilt, strict=True):
         np.testing.assert_allclose(a.positions, b.positions, atol=1e-9)
-        np.testing.assert_array_equal(a.separating_facets, b.separating_facets)
+        np.testing.assert_array_equal(a.separation.facets, b.separation.facets)
         assert a.fallback == b.fallback
 
 
@@ -166,9 +167,9 @@ def test_culling_disables_far_obstacles_only(mpc_scene):
     assert list(problem.active_obstacles(scene.start[:3])) == [True, False]
     plan = problem.solve(scene.start)
     assert plan.success
-    assert np.all(plan.separating_facets[:, 1] == -1)
-    assert np.all(plan.separating_facets[:, 0] >= 0)
-    np.testing.assert_array_equal(plan.region_indices, -1)  # mode "facets"
+    assert np.all(plan.separation.facets[:, 1] == -1)
+    assert np.all(plan.separation.facets[:, 0] >= 0)
+    assert isinstance(plan.separation, FacetRecord)  # mode "facets": the facets' record
 
 
 def test_plan_fields_and_start_checks(mpc_scene):
@@ -263,7 +264,7 @@ def test_osqp_backend_plans_match_drake_backend(
     same_facets = []
     for a, b in zip(drake_plans, osqp_plans, strict=True):
         assert a.success and b.success
-        same_facets.append(np.mean(a.separating_facets == b.separating_facets))
+        same_facets.append(np.mean(a.separation.facets == b.separation.facets))
         if same_facets[-1] < 1.0:
             continue  # not the same QP
         np.testing.assert_allclose(b.positions, a.positions, atol=position_tol)
@@ -279,7 +280,7 @@ def test_osqp_built_once_matches_fresh_workspace_each_tick(mpc_scene):
     plans_rebuilt = _replay(mpc_scene.problem(precise, rebuild_each_tick=True), states[:-1])
     for a, b in zip(plans_once, plans_rebuilt, strict=True):
         assert a.success and b.success
-        np.testing.assert_array_equal(a.separating_facets, b.separating_facets)
+        np.testing.assert_array_equal(a.separation.facets, b.separation.facets)
         np.testing.assert_allclose(a.positions, b.positions, atol=2e-3)
 
 
@@ -381,7 +382,7 @@ def test_culling_counts_a_measured_speed_above_the_bound(mpc_scene):
     # ... with the measured speed it is not.
     assert problem.active_obstacles(np.array([start_x, 0, 0]), np.array([v0, 0, 0]))[0]
     plan = problem.solve(np.array([start_x, 0, 0, v0, 0, 0]))
-    assert plan.separating_facets[0, 0] >= 0
+    assert plan.separation.facets[0, 0] >= 0
 
 
 def test_integer_solver_options_given_as_floats_reach_osqp_as_integers(mpc_scene):
