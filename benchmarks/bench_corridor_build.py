@@ -28,8 +28,8 @@ import numpy as np
 from _report import Target, write_results
 from bench_navigation import parse_seeds
 
-from nerfreach.planning.corridor import build_corridor
-from nerfreach.planning.route import plan_route
+from nerfreach.planning.paths.corridor import build_corridor
+from nerfreach.planning.paths.route import plan_route
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
 SCENES = (

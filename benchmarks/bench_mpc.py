@@ -120,7 +120,7 @@ def closed_loop(
 def scene_run(name: str, ticks: int, seed: int = 0) -> dict:
     """A packaged scenario's MPC alone in closed loop (exact ZOH, actuation error in W); in
     corridor mode the route and corridor are planned first (their time reported apart)."""
-    from nerfreach.planning.corridor import plan_corridor
+    from nerfreach.planning.paths.corridor import plan_corridor
     from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
     resolved = resolve_scenario(load_scenario(scenario_path(name), seed=seed))

@@ -39,8 +39,6 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from nerfreach.planning import osqp_workspace as workspace_module
-from nerfreach.planning import program as program_module
 from nerfreach.planning.qp import (
     CondensedCost,
     CondensedMpcQp,
@@ -48,6 +46,8 @@ from nerfreach.planning.qp import (
     QpStatus,
     make_backend,
 )
+from nerfreach.planning.qp import osqp_workspace as workspace_module
+from nerfreach.planning.qp import program as program_module
 
 
 @dataclass

@@ -8,7 +8,7 @@ diagram). :func:`run_open_loop` runs the open-loop GCS baseline
 (:mod:`nerfreach.campaigns`) call these per run.
 
 The safety figures of a run (``min_clearance_m``, ``collisions``) come from the independent
-:func:`nerfreach.planning.verification.check_clearance` of the executed continuous-time
+:func:`nerfreach.planning.safety.verification.check_clearance` of the executed continuous-time
 trajectory, never from the planner.
 """
 
@@ -39,7 +39,7 @@ from nerfreach.diagrams.open_loop import OpenLoopDiagram
 from nerfreach.errors import NerfreachError
 from nerfreach.io_utils import atomic_write_json, atomic_write_text
 from nerfreach.planning import MpcProblem
-from nerfreach.planning.verification import ClearanceReport, check_clearance
+from nerfreach.planning.safety.verification import ClearanceReport, check_clearance
 from nerfreach.scenarios import ResolvedScenario, Scenario, load_scenario, resolve_scenario
 
 FIGURE_REACH_PERIOD_S = 2.0
@@ -302,14 +302,15 @@ def run_open_loop(
 ) -> RunResult:
     """Simulates the ``gcs_open_loop`` baseline on a resolved scenario; writes no file.
 
-    A GCS path through Iris regions (:func:`nerfreach.planning.gcs_open_loop.plan_gcs_open_loop`,
+    A GCS path through Iris regions
+    (:func:`nerfreach.planning.paths.gcs_open_loop.plan_gcs_open_loop`,
     inputs within U ⊖ W and v_max) is played open loop by the plant under the scenario's
     seeded actuation error W; the run stops like :func:`run_navigation`'s. Its metrics have
     no MPC ticks; the plan's outcome is in ``guide_*`` (status, regions, path length, build
     time). ``record`` keeps the trajectory only (no Meshcat recording).
     """
     from nerfreach.diagrams.open_loop import build_open_loop_diagram, read_open_loop_trajectory
-    from nerfreach.planning.gcs_open_loop import plan_gcs_open_loop
+    from nerfreach.planning.paths.gcs_open_loop import plan_gcs_open_loop
     from nerfreach.systems import ControllerStatistics
 
     del record  # the trajectory is always returned; there is no viewer to record

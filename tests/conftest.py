@@ -173,8 +173,8 @@ class CorridorScene:
     error_sets = staticmethod(settings_error_sets)
 
     def __init__(self) -> None:
-        from nerfreach.planning.corridor import Corridor
-        from nerfreach.planning.route import Route
+        from nerfreach.planning.paths.corridor import Corridor
+        from nerfreach.planning.paths.route import Route
 
         self.settings = MpcSettings(mode="corridor")
         self.arena = Polytope.box([0, 0, 0], [6, 6, 3])

@@ -9,7 +9,7 @@
   segment stays, as ``MpcSettings`` requires; with E(t) ≡ {0} it bounds the hold's own
   transient only.)
 * ``cvxpy``: the same QP, stated in CVXPY and solved with OSQP on every tick
-  (``MpcSettings.solver_backend = "cvxpy"``, :mod:`nerfreach.planning.cvxpy_backend`).
+  (``MpcSettings.solver_backend = "cvxpy"``, :mod:`nerfreach.planning.qp.cvxpy_backend`).
 * ``gcs_open_loop``: no MPC; see :func:`nerfreach.runs.run_open_loop`.
 
 The factories take the arguments :class:`~nerfreach.systems.MpcController` passes

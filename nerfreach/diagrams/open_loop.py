@@ -6,7 +6,7 @@
     BoxNoiseSource ──w──────────┘
 
 No state feedback, no reachable sets: the schedule of
-:func:`nerfreach.planning.gcs_open_loop.plan_gcs_open_loop` is played as it is, and the
+:func:`nerfreach.planning.paths.gcs_open_loop.plan_gcs_open_loop` is played as it is, and the
 actuation error (seeded as in the navigation diagram, so a seed draws the same ``w``) makes
 the robot drift from the planned path.
 """
@@ -20,7 +20,7 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink
 
 from nerfreach.diagrams.navigation import Trajectory, logged_states
-from nerfreach.planning.gcs_open_loop import OpenLoopPlan
+from nerfreach.planning.paths.gcs_open_loop import OpenLoopPlan
 from nerfreach.scenarios import ResolvedScenario
 from nerfreach.systems import BoxNoiseSource, make_double_integrator_plant
 from nerfreach.systems.open_loop_controller import OpenLoopController

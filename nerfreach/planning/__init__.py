@@ -1,41 +1,52 @@
-"""nerfreach.planning: the reachable-set MPC (pure: matrices in, plan out).
+"""nerfreach.planning: the reachable-set MPC (pure: matrices in, plan out), laid out by concern.
 
-``settings`` holds ``MpcSettings`` (with presets) and ``Plan``; ``MpcProblem`` (``mpc``) is
-the MPC's facade. Its parts: ``rollout`` (exact ZOH dynamics), ``constraints`` (arena and
-obstacle rows with tubes and culling), ``separation`` (the per-tick choice of separating
-facets), ``program`` (the QP as a MathematicalProgram, built once, with its backends; the
-persistent workspace of ``osqp_workspace``), ``plan_check`` (the exact check of every
-answer), ``fallback`` and ``hold`` (the safe fallback: the last verified plan shifted, then
-the bounded position hold, ``hold_envelope``). ``guide`` is the optional global guide (Iris
-regions and a GCS path whose carrot the MPC can track, ``GlobalGuide``); ``route`` (a grid
-search in C-space, ``plan_route``) and ``corridor`` (Iris regions along it, ``plan_corridor``)
-feed mode "corridor" of the MPC (``MpcProblem.set_corridor``; its rows: ``region_rows``).
-``verification`` is the independent clearance check of an executed trajectory.
+* ``settings``: ``MpcSettings`` (pure data, with presets).
+* ``mpc``: the MPC, ``MpcProblem``, one loop over a separation strategy (``mpc.strategy``:
+  ``FacetSeparation`` of mode "facets", ``CorridorSeparation`` of mode "corridor", and the
+  extension point for further rows), its rows (``constraints``, ``separation``,
+  ``region_rows``), the dynamics (``rollout``) and the ``Plan`` it returns.
+* ``qp``: the QP and its solvers (the program and its OSQP workspace; the condensed QP and
+  the ``QpBackend`` protocol over DAQP, PIQP, OSQP, Drake and CVXPY).
+* ``safety``: the exact check of every answer (``plan_check``), the fallback and the bounded
+  hold (``fallback``, ``hold``, ``hold_guarantee``), the certificate of corridor regions
+  (``region_certificate``) and the independent clearance check of an executed trajectory
+  (``verification``).
+* ``paths``: the grid route (``grid``, ``route``), the corridor of Iris regions along it
+  (``corridor``), the optional global guide (``guide``, ``guide_tracker``) and the GCS
+  open-loop baseline (``gcs_open_loop``).
 """
 
-from nerfreach.planning.corridor import (
-    Corridor,
-    CorridorSettings,
-    build_corridor,
-    plan_corridor,
-    should_replan,
-)
-from nerfreach.planning.guide import GlobalGuide, GuideSettings
-from nerfreach.planning.hold import HoldEnvelope, hold_envelope, hold_input, hold_spectral_radius
-from nerfreach.planning.mpc import MpcProblem, default_error_sets
-from nerfreach.planning.osqp_workspace import QpAnswer
-from nerfreach.planning.program import MpcProgram, QpMatrices
-from nerfreach.planning.region_rows import RegionRows
-from nerfreach.planning.rollout import rollout
-from nerfreach.planning.route import Route, RouteSettings, plan_route
-from nerfreach.planning.separation import (
+from nerfreach.planning.mpc.plan import Plan
+from nerfreach.planning.mpc.problem import MpcProblem, default_error_sets
+from nerfreach.planning.mpc.region_rows import RegionRows
+from nerfreach.planning.mpc.rollout import rollout
+from nerfreach.planning.mpc.separation import (
     InflatedObstacles,
     SeparatingFacets,
     chord_margins,
     inflate_obstacles,
     select_separating_facets,
 )
-from nerfreach.planning.settings import MPC_MODES, MPC_PRESETS, SOLVER_BACKENDS, MpcSettings, Plan
+from nerfreach.planning.mpc.strategy import Separation, SeparationRecord
+from nerfreach.planning.paths.corridor import (
+    Corridor,
+    CorridorSettings,
+    build_corridor,
+    plan_corridor,
+    should_replan,
+)
+from nerfreach.planning.paths.guide import GlobalGuide, GuideSettings
+from nerfreach.planning.paths.route import Route, RouteSettings, plan_route
+from nerfreach.planning.qp.osqp_workspace import QpAnswer
+from nerfreach.planning.qp.program import MpcProgram
+from nerfreach.planning.qp.program_solvers import QpMatrices
+from nerfreach.planning.safety.hold import (
+    HoldEnvelope,
+    hold_envelope,
+    hold_input,
+    hold_spectral_radius,
+)
+from nerfreach.planning.settings import MPC_MODES, MPC_PRESETS, SOLVER_BACKENDS, MpcSettings
 
 __all__ = [
     "MPC_MODES",
@@ -57,6 +68,8 @@ __all__ = [
     "Route",
     "RouteSettings",
     "SeparatingFacets",
+    "Separation",
+    "SeparationRecord",
     "build_corridor",
     "chord_margins",
     "default_error_sets",

@@ -1,31 +1,24 @@
 """Settings and plans of the reachable-set MPC (DESIGN §6).
 
-``MpcSettings`` configures an ``MpcProblem`` (immutable, validated; named presets in
-``MPC_PRESETS``, ``MpcSettings.preset(name, **overrides)``); ``Plan`` is what one tick of
-``MpcProblem.solve`` returns. ``OSQP_OPTION_NAMES`` are the option names accepted in
-``MpcSettings.solver_options``.
+``MpcSettings`` configures an ``MpcProblem`` (immutable, validated field by field; named
+presets in ``MPC_PRESETS``, ``MpcSettings.preset(name, **overrides)``). The settings are pure
+data: whether the fallback's hold can saturate under their error boxes needs their reachable
+sets and is checked where those exist (``nerfreach.planning.safety.hold_guarantee``: by
+``MpcProblem`` and when a scenario is resolved). ``OSQP_OPTION_NAMES`` are the option names
+accepted in ``MpcSettings.solver_options``.
 """
 
 from __future__ import annotations
 
-import functools
 import math
-from dataclasses import dataclass, fields, replace
-from typing import TYPE_CHECKING, Any, ClassVar, Literal, get_args
+from dataclasses import dataclass, replace
+from typing import Any, Literal, get_args
 
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.planning.hold import (
-    HoldEnvelope,
-    check_hold_saturation,
-    hold_envelope_of,
-    hold_spectral_radius,
-)
+from nerfreach.planning.safety.hold import hold_spectral_radius
 from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
-
-if TYPE_CHECKING:
-    from nerfreach.planning.strategy import SeparationRecord
 
 __all__ = [
     "MPC_MODES",
@@ -35,7 +28,6 @@ __all__ = [
     "InitialGuess",
     "MpcMode",
     "MpcSettings",
-    "Plan",
     "SolverBackend",
 ]
 
@@ -103,7 +95,7 @@ class MpcSettings:
     """Half width of the velocity part of E0 (m/s)."""
     goal_weight: float = 1.0
     """Weight of ||p_N − c_G||²: the nominal plan's end to G's Chebyshev centre c_G
-    (``nerfreach.planning.goal_point``; the distance from the terminal reachable set to G
+    (``nerfreach.planning.mpc.goal_point``; the distance from the terminal reachable set to G
     left a dead zone as wide as the terminal tube, where nothing held the robot in G)."""
     running_goal_weight: float = 0.05
     """Weight of Σ_k ||p_k − y||² (k = 1..N): draws the whole plan toward the goal, so the
@@ -137,9 +129,6 @@ class MpcSettings:
     """OSQP eps_abs and eps_rel."""
     max_iterations: int = 400
     """OSQP max_iter."""
-    accept_iteration_limit: bool = True
-    """Accept an answer that stopped at ``max_iterations`` when its exact rollout passes every
-    constraint check (the check, not the solver status, is what makes a plan safe)."""
     refinement_iterations: int = 2000
     """When an answer fails the exact check (or the solver stopped without an acceptable
     answer), solve once more, warm-started from that answer, with ``refinement_tolerance``
@@ -163,18 +152,12 @@ class MpcSettings:
     point. See ``MpcProblem.hold_envelope`` for what it guarantees."""
     hold_damping: float | None = None
     """k_d (1/s) of the position hold; None: critically damped, 2 √k_p."""
-    hold_terminal_margin: bool = True
-    """Inflate the last segment of every plan by the hold's position envelope too (the
-    larger of the error tube and the envelope, facet by facet), so that the rest point of the
-    last verified plan stays clear under the hold for as long as it lasts. With the default
-    settings the envelope exceeds the tube at the horizon end by a few millimetres (the error
-    at that time may point outward at full speed). Must be True: the hold is the fallback."""
     solver_backend: SolverBackend = "osqp"
     """"osqp": the ``osqp`` package with one persistent workspace, set up once from the
     MathematicalProgram's matrices and updated in place each tick (bounds and the obstacle
     rows' coefficients), warm-started from the shifted previous primal and dual solution.
     "drake": Drake's ``OsqpSolver`` on the MathematicalProgram (Drake 1.51 sets OSQP up anew
-    on every solve and ignores the initial guess). "cvxpy": ``nerfreach.planning.cvxpy_backend``
+    on every solve and ignores the initial guess). "cvxpy": ``nerfreach.planning.qp.cvxpy_backend``
     on the same stacked matrices as the workspace. All solve the same QP."""
     warm_start: bool = True
     """Warm-start the "osqp" backend from the shifted previous solution (False: each tick
@@ -286,12 +269,6 @@ class MpcSettings:
             "is stable (try a smaller hold_stiffness)",
         )
         check(
-            self.hold_terminal_margin is True,
-            "hold_terminal_margin",
-            "True (the position hold is the fallback once a verified plan runs out; without "
-            "the margin its rest point is not verified clear under the hold)",
-        )
-        check(
             isinstance(self.refinement_iterations, int)
             and not isinstance(self.refinement_iterations, bool)
             and self.refinement_iterations >= 0,
@@ -323,9 +300,6 @@ class MpcSettings:
             "a tuple of (name, number) pairs with OSQP 1.x option names "
             '(e.g. "polishing", "warm_starting", "rho", "adaptive_rho_interval")',
         )
-
-        # Last: the hold's envelope is a bound only when its clip never acts.
-        check_hold_saturation(_settings_hold_envelope(self), self, "the settings' error boxes")
 
     def default_error_sets(self) -> ErrorSets:
         """The error sets of the settings' boxes: E0 with half widths
@@ -379,32 +353,6 @@ class MpcSettings:
         return replace(MPC_PRESETS[name], **overrides)
 
 
-@functools.lru_cache(maxsize=64)
-def _cached_hold_envelope(key: tuple[Any, ...]) -> HoldEnvelope:
-    settings = MpcSettings.__new__(MpcSettings)
-    for name, value in zip(_HOLD_FIELDS, key, strict=True):
-        object.__setattr__(settings, name, value)
-    return hold_envelope_of(settings, settings.default_error_sets())
-
-
-_HOLD_FIELDS = (
-    "horizon",
-    "time_step",
-    "max_acceleration",
-    "actuation_error",
-    "estimation_error_position",
-    "estimation_error_velocity",
-    "hold_stiffness",
-    "hold_damping",
-    "rest_tolerance",
-)
-
-
-def _settings_hold_envelope(settings: MpcSettings) -> HoldEnvelope:
-    """``hold_envelope_of`` the settings' own error boxes (cached on the fields it reads)."""
-    return _cached_hold_envelope(tuple(getattr(settings, name) for name in _HOLD_FIELDS))
-
-
 MPC_PRESETS: dict[str, MpcSettings] = {
     "default": MpcSettings(),
     "short_horizon": MpcSettings(horizon=10),
@@ -413,60 +361,3 @@ MPC_PRESETS: dict[str, MpcSettings] = {
         actuation_error=0.0, estimation_error_position=0.0, estimation_error_velocity=0.0
     ),
 }
-
-
-@dataclass(frozen=True)
-class Plan:
-    """One MPC plan (arrays are read-only).
-
-    Attributes:
-        success: the solve succeeded and its rollout passed every constraint check.
-        positions: ``(N+1, 3)`` nominal positions p_0..p_N (exact rollout of ``inputs``).
-        velocities: ``(N+1, 3)``.
-        inputs: ``(N, 3)`` nominal accelerations; apply ``inputs[0]`` for one period.
-        times: ``(N+1,)`` absolute times of the samples.
-        solve_ms: wall time of the whole tick (selection, update, solve, check), in ms.
-        fallback: the solve failed or its answer did not pass the check, so this is the
-            last verified plan shifted to now, or, once that has run out (or when there was
-            none), a position hold (``hold_point``; inputs: the hold law in closed loop).
-        cost: the QP's optimal cost (NaN for a fallback).
-        separation: the strategy's record of the rows the plan kept to (``FacetRecord`` of
-            mode "facets", ``CorridorRecord`` of mode "corridor", ``CompositeRecord`` with
-            extra rows; ``nerfreach.planning.strategy``); a fallback carries its verified
-            plan's, shifted; None for a hold that no verified plan backs.
-        status: a short human-readable outcome.
-        solver_ms: time in the QP solver (ms): ``OsqpSolver.Solve`` for the "drake"
-            backend; the workspace update, warm start and solve for "osqp".
-        iterations: OSQP iterations (−1 when not solved; first solve plus refinement).
-        hold_point: for a fallback that holds position (the last verified plan has run
-            out, or there was none), the point held; None otherwise.
-    """
-
-    success: bool
-    positions: np.ndarray
-    velocities: np.ndarray
-    inputs: np.ndarray
-    times: np.ndarray
-    solve_ms: float
-    fallback: bool
-    cost: float
-    separation: SeparationRecord | None
-    status: str = ""
-    solver_ms: float = 0.0
-    iterations: int = -1
-    hold_point: np.ndarray | None = None
-    _field_names: ClassVar[tuple[str, ...]] = ()
-
-    def __post_init__(self) -> None:
-        names = Plan._field_names
-        if not names:
-            names = Plan._field_names = tuple(field.name for field in fields(self))
-        for name in names:
-            value = getattr(self, name)
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-
-    @property
-    def state(self) -> np.ndarray:
-        """The plan's initial state [p_0; v_0]."""
-        return np.concatenate([self.positions[0], self.velocities[0]])

@@ -38,6 +38,8 @@ import numpy as np
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle, load_polytope_json
+from nerfreach.planning.safety.hold_guarantee import check_settings_hold
+from nerfreach.planning.settings import MpcSettings
 from nerfreach.scenarios.loading import validate_scenario
 from nerfreach.scenarios.schema import (
     CORRIDOR_SETTINGS_KEYS,
@@ -155,15 +157,15 @@ class ResolvedScenario:
 
     @property
     def route_settings(self):
-        """The route search's ``nerfreach.planning.route.RouteSettings`` (corridor mode)."""
-        from nerfreach.planning.route import RouteSettings
+        """The route search's ``nerfreach.planning.paths.route.RouteSettings`` (corridor mode)."""
+        from nerfreach.planning.paths.route import RouteSettings
 
         return _settings(RouteSettings(), ROUTE_SETTINGS_KEYS, self)
 
     @property
     def corridor_settings(self):
-        """The corridor's ``nerfreach.planning.corridor.CorridorSettings`` (corridor mode)."""
-        from nerfreach.planning.corridor import CorridorSettings
+        """The corridor's ``nerfreach.planning.paths.corridor.CorridorSettings`` (corridor mode)."""
+        from nerfreach.planning.paths.corridor import CorridorSettings
 
         return _settings(CorridorSettings(), CORRIDOR_SETTINGS_KEYS, self)
 
@@ -215,7 +217,10 @@ def _settings(base, keys: dict[str, str], resolved: ResolvedScenario):
         section, leaf = key.split(".")
         values[name] = getattr(sections[section], leaf)
     try:
-        return dataclasses.replace(base, **values)
+        settings = dataclasses.replace(base, **values)
+        if isinstance(settings, MpcSettings):
+            check_settings_hold(settings)  # the hold's guarantee under the scenario's boxes
+        return settings
     except NerfreachError as error:
         head, _, rest = str(error).partition(": ")
         field_name = head.partition(".")[2] or "hold_stiffness"

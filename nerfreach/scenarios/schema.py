@@ -28,8 +28,8 @@ Programmatic changes use :func:`dataclasses.replace`, e.g. the demo's NeRF body:
 import dataclasses
 from dataclasses import dataclass, field
 
-from nerfreach.planning.corridor import CorridorSettings
-from nerfreach.planning.route import RouteSettings
+from nerfreach.planning.paths.corridor import CorridorSettings
+from nerfreach.planning.paths.route import RouteSettings
 from nerfreach.planning.settings import MpcMode, MpcSettings
 
 __all__ = [
@@ -322,7 +322,7 @@ class MpcSpec:
     global_guide: bool = False
     """Track a global guide (DESIGN §6, last bullet): at initialization the controller grows
     Iris regions in the free C-space and finds a path from the start to the goal through them
-    with GcsTrajectoryOptimization (``nerfreach.planning.guide``); each tick the MPC's goal
+    with GcsTrajectoryOptimization (``nerfreach.planning.paths.guide``); each tick the MPC's goal
     terms pull toward a point a lookahead distance ahead on that path instead of the goal set,
     until the rest of the path is within that distance. The constraints, the check of every
     plan and the fallback are the same as without a guide. Off by default; when no path is

@@ -5,7 +5,7 @@
 # plain MPC's objective pulls the robot into the wall, where it stalls (the point of the
 # wall nearest the goal is a local minimum of the distance); with `mpc.global_guide: true`
 # the MPC tracks a path through the slot found by Iris regions and GcsTrajectoryOptimization
-# (nerfreach.planning.guide) and reaches the goal.
+# (nerfreach.planning.paths.guide) and reaches the goal.
 name: wall
 seed: 0
 arena:

@@ -3,9 +3,9 @@
 At initialization the planner reads the robot's (measured) state, its body, the goal and the
 obstacles, works out the free arena Ω ⊖ S and the C-space obstacles C_i = O_i ⊕ (−S) once,
 and plans a route and a corridor along it
-(:func:`nerfreach.planning.corridor.plan_corridor`). Every ``check_period`` seconds it
+(:func:`nerfreach.planning.paths.corridor.plan_corridor`). Every ``check_period`` seconds it
 records the robot's progress along the route and asks
-:func:`nerfreach.planning.corridor.should_replan` whether the robot has left the corridor or
+:func:`nerfreach.planning.paths.corridor.should_replan` whether the robot has left the corridor or
 stopped making progress; if so, it plans again from where the robot is. A re-plan whose
 corridor is not complete (status other than ``"ok"``) keeps the previous one when that has
 regions (the MPC's rows stay valid: the regions are clear of every obstacle wherever the
@@ -27,8 +27,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
 from nerfreach.geometry import Polytope, cspace_obstacle, pontryagin_difference
-from nerfreach.planning.corridor import Corridor, CorridorSettings, plan_corridor, should_replan
-from nerfreach.planning.route import RouteSettings
+from nerfreach.planning.paths.corridor import (
+    Corridor,
+    CorridorSettings,
+    plan_corridor,
+    should_replan,
+)
+from nerfreach.planning.paths.route import RouteSettings
 
 __all__ = ["CorridorPlanner", "CorridorPlannerState", "PlanningEvent"]
 
@@ -101,8 +106,8 @@ class CorridorPlanner(LeafSystem):
 
     ``state`` is the (measured) ``[p; v]``; ``body`` the robot body S in the robot frame;
     ``goal`` a polytope and ``obstacles`` a list of polytopes in W. ``route`` holds the
-    :class:`~nerfreach.planning.route.Route` and ``corridor`` the
-    :class:`~nerfreach.planning.corridor.Corridor` (both None before initialization).
+    :class:`~nerfreach.planning.paths.route.Route` and ``corridor`` the
+    :class:`~nerfreach.planning.paths.corridor.Corridor` (both None before initialization).
 
     Args:
         arena: the arena Ω.

@@ -15,14 +15,14 @@ updated in place each tick. It is the solver's workspace (warm start, previous p
 fallback); a new initialization rebuilds it, so each simulation starts afresh.
 
 With ``global_guide=True`` the initialization also builds a
-:class:`~nerfreach.planning.guide.GlobalGuide` (Iris regions and a GCS path from the state at
+:class:`~nerfreach.planning.paths.guide.GlobalGuide` (Iris regions and a GCS path from the state at
 initialization to the goal's centre, in the C-space of the problem's obstacles) and a
-:class:`~nerfreach.planning.guide_tracker.GuideTracker`; each tick passes the tracker's
+:class:`~nerfreach.planning.paths.guide_tracker.GuideTracker`; each tick passes the tracker's
 carrot as the MPC's ``target`` until the rest of the path is within the lookahead (then the
 goal set itself).
 
 In corridor mode (``settings.mode == "corridor"``) the ``corridor`` input carries the
-:class:`~nerfreach.planning.corridor.Corridor` of a
+:class:`~nerfreach.planning.paths.corridor.Corridor` of a
 :class:`~nerfreach.systems.CorridorPlanner`; each tick hands it to the problem
 (``MpcProblem.set_corridor``) when it differs from the one the problem holds.
 """
@@ -38,8 +38,8 @@ from pydrake.systems.framework import Context, LeafSystem, State
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, pontryagin_difference
 from nerfreach.planning import MpcProblem, MpcSettings
-from nerfreach.planning.guide import GlobalGuide, GuideSettings
-from nerfreach.planning.guide_tracker import GuideTracker
+from nerfreach.planning.paths.guide import GlobalGuide, GuideSettings
+from nerfreach.planning.paths.guide_tracker import GuideTracker
 
 
 @dataclass(frozen=True)
@@ -133,7 +133,7 @@ class MpcController(LeafSystem):
     polytope and ``obstacles`` a list of polytopes in W; ``error_sets`` the
     :class:`~nerfreach.reach.ErrorSets` from the
     :class:`~nerfreach.systems.ReachableSetEstimator` (may be left unconnected: no
-    uncertainty); ``corridor`` a :class:`~nerfreach.planning.corridor.Corridor` or None (read
+    uncertainty); ``corridor`` a :class:`~nerfreach.planning.paths.corridor.Corridor` or None (read
     in corridor mode only; may be left unconnected). ``control`` is the commanded
     acceleration (3); ``plan`` the latest :class:`~nerfreach.planning.Plan` (None before the
     first tick).
@@ -149,7 +149,7 @@ class MpcController(LeafSystem):
             "facets" only: in mode "corridor" the corridor's route guides the MPC).
         guide_settings: the guide's settings (default ``GuideSettings(max_speed=v_max)``).
         guide_lookahead: carrot distance along the path (m); default
-            :meth:`~nerfreach.planning.guide_tracker.GuideTracker.default_lookahead`.
+            :meth:`~nerfreach.planning.paths.guide_tracker.GuideTracker.default_lookahead`.
     """
 
     def __init__(

@@ -7,7 +7,7 @@
     - control
 
 At each tick ``k`` (period h, from t = 0) the ``control`` output becomes
-``plan.input_at(k)`` of an :class:`~nerfreach.planning.gcs_open_loop.OpenLoopPlan` and is
+``plan.input_at(k)`` of an :class:`~nerfreach.planning.paths.gcs_open_loop.OpenLoopPlan` and is
 held until the next tick (zero after the schedule ends).
 """
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from nerfreach.planning.gcs_open_loop import OpenLoopPlan
+from nerfreach.planning.paths.gcs_open_loop import OpenLoopPlan
 
 __all__ = ["OpenLoopController"]
 

@@ -78,8 +78,8 @@ class NavigationVisualizer(LeafSystem):
     :class:`~nerfreach.planning.Plan` (or None before the first tick); ``reachable_set`` the
     robot's reachable positions at the lookahead, a Polytope in W. The point-cloud ports take
     ``(N, 3)`` arrays (in R for the body, in W for the goal) and may stay unconnected.
-    ``route`` takes a :class:`~nerfreach.planning.route.Route` (anything with ``waypoints``,
-    ``(K, 3)``) and ``corridor`` a :class:`~nerfreach.planning.corridor.Corridor` (anything
+    ``route`` takes a :class:`~nerfreach.planning.paths.route.Route` (anything with ``waypoints``,
+    ``(K, 3)``) and ``corridor`` a :class:`~nerfreach.planning.paths.corridor.Corridor` (anything
     with ``regions``, polytopes in W); either may be None or unconnected.
 
     Args:

@@ -8,13 +8,13 @@ import scipy.sparse as sp
 from nerfreach.campaigns.variants import no_tube_settings, zero_error_sets
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcSettings
-from nerfreach.planning.cvxpy_backend import solve_qp_cvxpy
-from nerfreach.planning.gcs_open_loop import (
+from nerfreach.planning.paths.gcs_open_loop import (
     path_corners,
     plan_gcs_open_loop,
     rest_to_rest_inputs,
 )
-from nerfreach.planning.verification import check_clearance
+from nerfreach.planning.qp.cvxpy_backend import solve_qp_cvxpy
+from nerfreach.planning.safety.verification import check_clearance
 
 
 def _zoh(start, inputs, h):

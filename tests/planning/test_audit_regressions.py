@@ -6,7 +6,7 @@ import pytest
 from nerfreach.campaigns.variants import no_tube_problem
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.planning.route import RouteSettings, plan_route
+from nerfreach.planning.paths.route import RouteSettings, plan_route
 
 
 def _window_scene() -> tuple[Polytope, list[Polytope], Polytope]:

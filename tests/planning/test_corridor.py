@@ -14,14 +14,14 @@ from scipy.optimize import linprog
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.planning.corridor import (
+from nerfreach.planning.paths.corridor import (
     Corridor,
     CorridorSettings,
     build_corridor,
     plan_corridor,
     should_replan,
 )
-from nerfreach.planning.route import Route, RouteSettings, plan_route
+from nerfreach.planning.paths.route import Route, RouteSettings, plan_route
 
 BODY_HALF = 0.1
 
@@ -259,8 +259,10 @@ def test_full_speed_reach_matches_an_lp_of_the_exact_discrete_dynamics():
     from full speed to rest (exact zero-order-hold steps, |u| <= u_max - w_max, |v| <= v_max),
     by an LP; along a diagonal every axis does the same, so the reach is √3 times it."""
     from nerfreach.planning import MpcSettings
-    from nerfreach.planning.carrot import corridor_full_speed_reach as _corridor_full_speed_reach
-    from nerfreach.planning.carrot import corridor_lookahead as _corridor_lookahead
+    from nerfreach.planning.mpc.carrot import (
+        corridor_full_speed_reach as _corridor_full_speed_reach,
+    )
+    from nerfreach.planning.mpc.carrot import corridor_lookahead as _corridor_lookahead
 
     for max_speed in (2.0, 1.0):
         s = MpcSettings(mode="corridor", max_speed=max_speed)
@@ -297,9 +299,11 @@ def test_full_speed_reach_matches_an_lp_of_the_exact_discrete_dynamics():
 
 
 def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight():
-    from nerfreach.planning.carrot import STRAIGHT_ROUTE_TOLERANCE
-    from nerfreach.planning.carrot import corridor_full_speed_reach as _corridor_full_speed_reach
-    from nerfreach.planning.carrot import corridor_lookahead as _corridor_lookahead
+    from nerfreach.planning.mpc.carrot import STRAIGHT_ROUTE_TOLERANCE
+    from nerfreach.planning.mpc.carrot import (
+        corridor_full_speed_reach as _corridor_full_speed_reach,
+    )
+    from nerfreach.planning.mpc.carrot import corridor_lookahead as _corridor_lookahead
 
     start = np.array([0.5, 0.5, 0.5])
     # A straight diagonal route of 17 m (waypoints on the line, as a grid route has).
@@ -369,7 +373,7 @@ def test_forest_regions_are_certified_clear_of_every_obstacle():
     """Forest seed 4 (quadrotor C-space pillars, 118 slanted facets each): Iris's tangent
     planes left regions overlapping pillars by up to 1.7e-7 m; every region now keeps a
     positive gap to every pillar (exact polytope distance, not the corridor's own test)."""
-    from nerfreach.planning.region_certificate import REGION_GAP
+    from nerfreach.planning.safety.region_certificate import REGION_GAP
     from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
     scene = resolve_scenario(load_scenario(scenario_path("forest"), seed=4))
@@ -392,7 +396,7 @@ def test_certify_region_moves_only_the_facet_that_cuts_an_obstacle():
     """A box region whose face x <= 1 cuts 1e-7 m into an obstacle: that face moves in by
     1e-7 + gap, the other faces stay, and the exact distance becomes the gap."""
     from nerfreach.geometry.distance import gjk
-    from nerfreach.planning.region_certificate import certify_region
+    from nerfreach.planning.safety.region_certificate import certify_region
 
     region = Polytope.box([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
     cutting = Polytope.box([1.0 - 1e-7, 0.2, 0.2], [2.0, 0.8, 0.8])

@@ -10,8 +10,8 @@ import pytest
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, distance
 from nerfreach.planning import MpcProblem, MpcSettings
-from nerfreach.planning.corridor import Corridor
-from nerfreach.planning.route import Route
+from nerfreach.planning.paths.corridor import Corridor
+from nerfreach.planning.paths.route import Route
 
 
 def _closed_loop(scene, problem, steps, seed):
@@ -238,8 +238,8 @@ def test_dropped_region_rows_hold_on_every_reachable_path():
     it drops holds (tightened) at all 8 corners of segment k's box ``p_0 ± (k+1) h v`` (a
     linear function's minimum over a box is at a corner) and along random speed-bounded
     paths; the rows kept include every row that some corner violates."""
-    from nerfreach.planning.constraints import TickRows
-    from nerfreach.planning.region_rows import reachable_rows
+    from nerfreach.planning.mpc.constraints import TickRows
+    from nerfreach.planning.mpc.region_rows import reachable_rows
 
     rng = np.random.default_rng(3)
     N, R, h, v, tight = 6, 5, 0.1, 2.0, 0.01
@@ -272,7 +272,7 @@ def test_repeated_rows_dropped_only_where_the_other_row_implies_them():
     ``(r, k, s=0)`` constrain the same ``p_k``; where their normals are equal exactly one of
     the two (the weaker) is made inactive, every other row is untouched, and the points that
     satisfy the kept rows are exactly those that satisfy all rows."""
-    from nerfreach.planning.program import drop_repeated_rows
+    from nerfreach.planning.qp.separation_block import drop_repeated_rows
 
     rng = np.random.default_rng(5)
     R, N = 4, 6
@@ -335,7 +335,7 @@ def test_corridor_plans_satisfy_rows_dropped_from_the_qp(corridor_scene, corrido
 def test_a_non_final_solve_stops_at_its_share_of_the_iterations(corridor_scene):
     """``final=False`` caps OSQP at ``NON_FINAL_ITERATION_FRACTION`` of max_iterations, and
     an answer stopped there counts as an iteration limit (never as solved)."""
-    from nerfreach.planning.program import NON_FINAL_ITERATION_FRACTION
+    from nerfreach.planning.qp.program import NON_FINAL_ITERATION_FRACTION
 
     settings = replace(corridor_scene.settings, max_iterations=20, warm_start=False)
     problem = corridor_scene.problem(settings)
@@ -353,8 +353,8 @@ def test_reset_rho_gives_the_solve_of_a_fresh_workspace(corridor_scene):
     """A workspace whose rho the adaptive rule moved, solved again with ``reset_rho``, takes
     the same iterations to the same answer as a fresh workspace from the same warm start;
     without the reset its answer differs."""
-    from nerfreach.planning.osqp_workspace import OsqpWorkspace, osqp_options
-    from nerfreach.planning.program import separation_pattern
+    from nerfreach.planning.qp.osqp_workspace import OsqpWorkspace, osqp_options
+    from nerfreach.planning.qp.separation_block import separation_pattern
 
     problem = corridor_scene.problem()
     problem.solve(corridor_scene.start, 0.0)
@@ -395,7 +395,7 @@ def test_an_assignment_beyond_reach_is_refused_only_when_no_checked_plan_exists(
     both ends of every segment, i.e. no plan that the exact check could accept."""
     from scipy.optimize import linprog
 
-    from nerfreach.planning.rollout import _rollout_matrix
+    from nerfreach.planning.mpc.rollout import _rollout_matrix
 
     problem = corridor_scene.problem()
     s = problem.settings
@@ -445,8 +445,8 @@ def test_regions_beyond_the_arena_never_give_a_plan_outside_it(corridor_scene):
     region that reaches past the arena and a goal at the wall, the QP proposes plans that
     leave the arena, the exact check refuses them, and every plan returned still meets every
     arena row (untightened, both tubes), verified or fallback."""
-    from nerfreach.planning.corridor import Corridor
-    from nerfreach.planning.route import Route
+    from nerfreach.planning.paths.corridor import Corridor
+    from nerfreach.planning.paths.route import Route
 
     s = corridor_scene.settings
     goal = Polytope.box([5.3, 0.6, 0.6], [5.9, 1.4, 1.4])  # against the wall x = 6
@@ -480,8 +480,8 @@ def test_a_new_corridor_never_inherits_the_old_corridors_region_indices(corridor
     check (so every assignment is built, the shifted previous σ too). The fallback's σ
     refers to the old corridor: it must not be reused as σ of the new one (index 1 of a
     one-region corridor), and once the solves work again the plans keep to the new region."""
-    from nerfreach.planning.corridor import Corridor
-    from nerfreach.planning.route import Route
+    from nerfreach.planning.paths.corridor import Corridor
+    from nerfreach.planning.paths.route import Route
 
     failing: set[int] = set()
     corrupt = {"on": False}

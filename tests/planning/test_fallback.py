@@ -4,7 +4,6 @@ References: exact piecewise-constant simulation of the sampled hold (Monte Carlo
 constant worst-case adversary) for the envelope; polytope distances at dense times for
 collisions; the zero-input continuation (the old fallback) as the counterexample."""
 
-import dataclasses
 from dataclasses import replace
 
 import numpy as np
@@ -13,7 +12,8 @@ import pytest
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, distance
 from nerfreach.planning import MpcProblem, MpcSettings
-from nerfreach.planning.hold import hold_envelope, hold_envelope_of, hold_input
+from nerfreach.planning.safety.hold import hold_envelope, hold_input
+from nerfreach.planning.safety.hold_guarantee import check_settings_hold, hold_envelope_of
 from nerfreach.reach import Box, LinearSystem, error_sets
 
 
@@ -227,7 +227,7 @@ def _hold_axis_worst_drift(settings, r_p, r_v, ticks=200):
     return worst
 
 
-def test_settings_whose_hold_saturates_are_refused():
+def test_settings_whose_hold_saturates_are_refused(mpc_scene):
     """Issue example: the hold's unclipped command would reach 8.23 against a clip of 0.7, so
     its envelope is no bound: the clipped law from E(t_N)'s corner drifts well past it."""
     fields = dict(
@@ -236,12 +236,12 @@ def test_settings_whose_hold_saturates_are_refused():
         estimation_error_position=0.05,
         estimation_error_velocity=0.05,
     )
+    settings = MpcSettings(**fields)  # pure data: the settings alone accept the fields
     with pytest.raises(NerfreachError, match=r"MpcSettings: .*saturate.*max_acceleration=1.0"):
-        MpcSettings(**fields)
-    # The reason, by simulation: build the envelope the old way (without the refusal).
-    settings = MpcSettings.__new__(MpcSettings)
-    for item in dataclasses.fields(MpcSettings):
-        object.__setattr__(settings, item.name, fields.get(item.name, item.default))
+        check_settings_hold(settings)
+    with pytest.raises(NerfreachError, match="saturate with the settings' error boxes"):
+        MpcProblem(settings, mpc_scene.arena, mpc_scene.body, mpc_scene.goal, [], None)
+    # The reason, by simulation: the envelope is no bound.
     envelope = hold_envelope_of(settings, settings.default_error_sets())
     assert not envelope.saturation_free
     axes = np.vstack([np.eye(3), -np.eye(3)])
@@ -274,11 +274,6 @@ def test_error_sets_whose_hold_saturates_or_exceed_w_are_refused(mpc_scene):
     )
     with pytest.raises(NerfreachError, match="error_sets: the actuation error box W"):
         MpcProblem(s, *args, wide_w)
-
-
-def test_hold_terminal_margin_off_is_refused():
-    with pytest.raises(NerfreachError, match="MpcSettings.hold_terminal_margin"):
-        MpcSettings(hold_terminal_margin=False)
 
 
 def test_hold_envelope_takes_every_error_from_the_error_sets(mpc_scene):

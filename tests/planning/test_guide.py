@@ -7,8 +7,8 @@ import pytest
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle
-from nerfreach.planning.guide import GlobalGuide, GuideSettings
-from nerfreach.planning.guide_tracker import GuideTracker
+from nerfreach.planning.paths.guide import GlobalGuide, GuideSettings
+from nerfreach.planning.paths.guide_tracker import GuideTracker
 from nerfreach.runs import simulate
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 

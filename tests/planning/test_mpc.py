@@ -9,7 +9,7 @@ import pytest
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, distance
 from nerfreach.planning import MpcProblem, MpcSettings, rollout
-from nerfreach.planning.facet_strategy import FacetRecord
+from nerfreach.planning.mpc.facet_strategy import FacetRecord
 
 
 def _closed_loop(scene, problem, steps, seed):

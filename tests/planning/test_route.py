@@ -13,13 +13,8 @@ from scipy.optimize import linprog
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.planning.route import (
-    ObstacleSet,
-    Route,
-    RouteSettings,
-    plan_route,
-    segment_hits,
-)
+from nerfreach.planning.paths.obstacle_set import ObstacleSet, segment_hits
+from nerfreach.planning.paths.route import Route, RouteSettings, plan_route
 
 BODY_HALF = 0.1  # a 0.2 m box body: C_i = O_i grown by 0.1 m per axis
 

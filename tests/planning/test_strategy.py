@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from nerfreach.planning.constraints import TickRows
-from nerfreach.planning.facet_strategy import FacetRecord
-from nerfreach.planning.strategy import (
+from nerfreach.planning.mpc.constraints import TickRows
+from nerfreach.planning.mpc.facet_strategy import FacetRecord
+from nerfreach.planning.mpc.strategy import (
     Candidate,
     CompositeRecord,
     RowContext,

@@ -9,7 +9,7 @@ import pytest
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.planning.verification import check_clearance, dense_trajectory
+from nerfreach.planning.safety.verification import check_clearance, dense_trajectory
 
 
 def cube(centre, half) -> Polytope:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from nerfreach.errors import NerfreachError
-from nerfreach.planning.route import plan_route
+from nerfreach.planning.paths.route import plan_route
 from nerfreach.planning.settings import MPC_MODES
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 from nerfreach.scenarios.resolve import wall_boxes

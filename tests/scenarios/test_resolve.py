@@ -12,8 +12,8 @@ import pytest
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle, distance, save_polytope_json
 from nerfreach.planning import MpcSettings
-from nerfreach.planning.corridor import CorridorSettings
-from nerfreach.planning.route import RouteSettings
+from nerfreach.planning.paths.corridor import CorridorSettings
+from nerfreach.planning.paths.route import RouteSettings
 from nerfreach.scenarios import (
     PACKAGED_SCENARIOS,
     DynamicsSpec,
@@ -314,6 +314,12 @@ RECORDED = json.loads(
 )
 
 
+REMOVED_FIELDS = {"accept_iteration_limit", "hold_terminal_margin"}
+"""MpcSettings fields recorded then and gone since (options that could take one value only)."""
+ADDED_FIELDS: set[str] = set()
+"""MpcSettings fields added since the recording."""
+
+
 @pytest.mark.parametrize("name", PACKAGED_SCENARIOS)
 def test_packaged_scenarios_resolve_to_the_recorded_settings(name):
     """Every packaged scenario's planner, route and corridor settings are the ones it resolved
@@ -325,7 +331,9 @@ def test_packaged_scenarios_resolve_to_the_recorded_settings(name):
         settings = getattr(resolved, attribute)
         settings = settings() if callable(settings) else settings
         values = json.loads(json.dumps(dataclasses.asdict(settings)))  # tuples as lists
-        assert values == recorded[attribute], (name, attribute)
+        expected = {k: v for k, v in recorded[attribute].items() if k not in REMOVED_FIELDS}
+        assert {k: v for k, v in values.items() if k in expected} == expected, (name, attribute)
+        assert set(values) - set(expected) <= ADDED_FIELDS, (name, attribute)
     assert resolved.mpc.global_guide == recorded["global_guide"]
     assert resolved.mpc.control_period_s == recorded["control_period_s"]
 

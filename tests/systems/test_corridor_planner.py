@@ -6,8 +6,8 @@ from pydrake.systems.analysis import Simulator
 from scipy.optimize import linprog
 
 from nerfreach.geometry import Polytope, cspace_obstacle
-from nerfreach.planning.corridor import CorridorSettings
-from nerfreach.planning.route import RouteSettings
+from nerfreach.planning.paths.corridor import CorridorSettings
+from nerfreach.planning.paths.route import RouteSettings
 from nerfreach.systems import CorridorPlanner
 
 ARENA = Polytope.box([0.0] * 3, [8.0] * 3)

@@ -10,7 +10,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem, MpcSettings
-from nerfreach.planning.guide import GuideSettings
+from nerfreach.planning.paths.guide import GuideSettings
 from nerfreach.reach import Box, LinearSystem, error_sets
 from nerfreach.systems import MpcController
 

@@ -1,6 +1,6 @@
 """The fair CVXPY baseline: the QP stated once with parameters (DPP), re-solved per tick.
 
-``nerfreach.planning.cvxpy_backend`` builds a new ``cvxpy.Problem`` on every call, so each
+``nerfreach.planning.qp.cvxpy_backend`` builds a new ``cvxpy.Problem`` on every call, so each
 tick pays CVXPY's whole canonicalization. Here the problem is built once per shape (number
 of variables, of equality and of inequality rows) and fixed H, with ``cp.Parameter`` s for
 everything that changes per tick (f, A's rows, their bounds, the variable bounds). The

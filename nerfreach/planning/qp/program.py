@@ -1,16 +1,11 @@
 """The MPC's quadratic program: built once as a Drake MathematicalProgram, updated per tick.
 
 ``MpcProgram`` holds the single definition of the QP (DESIGN §6) and its solver backends
-(``MpcSettings.solver_backend``):
-
-* ``"osqp"`` (default): the program's matrices are read once into one persistent OSQP
-  workspace (``nerfreach.planning.osqp_workspace``), updated in place and warm-started from
-  the shifted previous primal and dual solution each tick; the MathematicalProgram itself is
-  brought up to date lazily (``MpcProgram.program``).
-* ``"drake"``: Drake's ``OsqpSolver`` on the MathematicalProgram (Drake 1.51 sets OSQP up anew
-  on every solve and ignores the initial guess).
-* ``"cvxpy"``: ``nerfreach.planning.cvxpy_backend.solve_qp_cvxpy(P, q, A, l, u)`` on the same
-  stacked matrices as the workspace (``MpcProgram.qp_matrices``).
+(``MpcSettings.solver_backend``): ``"osqp"`` (default), one persistent OSQP workspace read
+once from the program's matrices, updated in place and warm-started each tick
+(``nerfreach.planning.qp.osqp_workspace``; the MathematicalProgram is brought up to date
+lazily, ``MpcProgram.program``); ``"drake"``, Drake's ``OsqpSolver`` on the program (set up
+anew each solve); ``"cvxpy"`` on the workspace's stacked matrices (``qp_matrices``).
 
 Per tick, with ``x_0 = [p_0; v_0]`` the current state::
 
@@ -26,47 +21,28 @@ Per tick, with ``x_0 = [p_0; v_0]`` the current state::
 Positions are centred on the tick's measured position ``c = p_0``: the program's variables are
 ``p̃_k = p_k − c`` and ``ỹ = y − c`` (velocities, inputs and e as they are), so every row's
 value is a displacement of at most the horizon's reach rather than an absolute coordinate.
-OSQP's stopping rule scales with the largest row value (``eps_abs + eps_rel ·
-max(||Ax||∞, ||z||∞)``), so far from the origin uncentred answers miss the exact check by
-about the tightening and need the refinement; centred, they rarely do. Each tick writes the
+OSQP's stopping rule scales with the largest row value, so uncentred answers far from the
+origin miss the exact check by about the tightening; centred, they rarely do. Each tick writes the
 bounds that depend on c (initial state, arena, goal, separation rows) and the linear cost
 terms (regularization, target); the answer's ``p̃`` and ``ỹ`` are shifted back by c.
 
 The separation rows (``R`` rows per segment, coefficients and lower bounds set each tick) are
 the obstacle facets of mode ``"facets"`` or the region rows of mode ``"corridor"``
-(``nerfreach.planning.constraints``); a row with ``l = −inf`` is inactive. Every inequality
+(``nerfreach.planning.mpc.constraints``); a row with ``l = −inf`` is inactive. Every inequality
 row is tightened by ``constraint_tightening`` (the exact check of ``plan_check`` is not).
-
-Warm start: the primal from the shifted previous plan; the duals shifted along the horizon
-(``OsqpWorkspace.shift_duals``). In mode ``"corridor"`` the duals start at zero (``shift_duals``
-gives None; the separation rows' duals are zeroed whatever the caller passes) and each solve
-starts from the options' rho (OSQP's default 0.1) rather than the one the adaptive rule left:
-the active region rows sit at the plan's end, which moves with the horizon rather than with
-time, so shifted region-row duals are worse than none, and the other rows' shifted duals
-gain nothing over zero. Only the warm start changes; the answer is checked as
-before. Also in mode ``"corridor"``, of two equal region rows on the
-same point (segments k−1 and k in one region, both on ``p_k``) the weaker is dropped from the
-QP (``drop_repeated_rows``). In mode ``"facets"`` neither change gave a clear gain, so it
-keeps the shifted duals and every row.
-
-Target tracking (``target_tracking=True``): ``set_target(r)`` makes the goal terms pull toward
-the point ``r`` instead, ``goal_weight ||p_N − r||² + running_goal_weight Σ_k ||p_k − r||²``
-(y and e then only keep to their sets). The program holds both sets of cost terms; a switch
-sets their coefficients (``UpdateCoefficients``; for the workspace P's values at a mode
-switch, q each tracking tick).
+Warm start: ``qp.osqp_workspace``; target tracking: ``qp.program_rows``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from pydrake.solvers import MathematicalProgram, OsqpSolver, SolutionResult, SolverOptions
+from pydrake.solvers import MathematicalProgram, OsqpSolver, SolverOptions
 
 from nerfreach.errors import NerfreachError
-from nerfreach.planning.osqp_workspace import (
+from nerfreach.planning.qp.beyond_reach import unreachable_row
+from nerfreach.planning.qp.osqp_workspace import (
     SEPARATION_BLOCK,
     OsqpWorkspace,
     QpAnswer,
@@ -75,7 +51,21 @@ from nerfreach.planning.osqp_workspace import (
     program_costs,
     refinement_overrides,
 )
-from nerfreach.planning.separation_block import (
+from nerfreach.planning.qp.program_rows import (
+    ProgramInputs,
+    add_rows_and_costs,
+    set_target_terms,
+    terminal_terms,
+    workspace_objective,
+    write_program_tick,
+)
+from nerfreach.planning.qp.program_solvers import (
+    QpMatrices,
+    load_cvxpy_solve,
+    solve_drake_osqp,
+    solve_stacked_cvxpy,
+)
+from nerfreach.planning.qp.separation_block import (
     INACTIVE_ROW_BOUND,
     drop_repeated_rows,
     separation_pattern,
@@ -83,12 +73,8 @@ from nerfreach.planning.separation_block import (
 from nerfreach.planning.settings import MpcSettings
 
 __all__ = [
-    "INACTIVE_ROW_BOUND",
     "NON_FINAL_ITERATION_FRACTION",
     "MpcProgram",
-    "QpMatrices",
-    "drop_repeated_rows",
-    "separation_pattern",
 ]
 
 NON_FINAL_ITERATION_FRACTION = 0.5
@@ -96,19 +82,6 @@ NON_FINAL_ITERATION_FRACTION = 0.5
 row set follows it this tick): nearly every route-reference solve that gives a verified plan
 takes at most half the iterations, and those that reach the cap are almost all infeasible
 assignments that fail the check."""
-
-
-@dataclass(frozen=True)
-class QpMatrices:
-    """The tick's QP as OSQP takes it: minimize ``0.5 x'Px + q'x + constant`` subject to
-    ``l <= A x <= u`` (P: upper triangle, CSC)."""
-
-    P: sp.csc_matrix
-    q: np.ndarray
-    A: sp.csc_matrix
-    lower: np.ndarray
-    upper: np.ndarray
-    constant: float
 
 
 class MpcProgram:
@@ -142,6 +115,7 @@ class MpcProgram:
         self._horizon = settings.horizon
         self._arena_A, self._arena_limits = arena_rows
         self._goal_A, self._goal_b = goal_rows
+        self._goal_rows = goal_rows
         self._goal_center = np.asarray(goal_center, dtype=float)
         self._error_directions, self._error_support = error_template
         self._num_separation = int(separation_rows)
@@ -164,22 +138,12 @@ class MpcProgram:
             self._options.SetOption(solver_id, name, value)
         for name, value in {**self._osqp_options, **self._refinement_overrides}.items():
             self._refinement_options.SetOption(solver_id, name, value)
-        self._cvxpy_solve: Callable[..., QpAnswer] | None = None
-        if settings.solver_backend == "cvxpy":
-            try:
-                from nerfreach.planning.cvxpy_backend import solve_qp_cvxpy
-            except ImportError as error:
-                raise NerfreachError(
-                    'MpcSettings.solver_backend: "cvxpy" needs nerfreach.planning.cvxpy_backend '
-                    f'and the cvxpy package ({error}); use "osqp" or "drake"'
-                ) from error
-            self._cvxpy_solve = solve_qp_cvxpy
+        self._cvxpy_solve = load_cvxpy_solve() if settings.solver_backend == "cvxpy" else None
         self._target: np.ndarray | None = None
         self._program_target: np.ndarray | None = None
         self._pending: tuple[np.ndarray | None, np.ndarray | None, np.ndarray] | None = None
         self._center = np.zeros(3)
         self._beyond_reach: str | None = None
-        self._reach_terms: tuple[np.ndarray, ...] | None = None
         self.build()
 
     # ----------------------------------------------------------------- construction
@@ -187,8 +151,7 @@ class MpcProgram:
     def build(self) -> None:
         """Builds a fresh MathematicalProgram (and workspace): every row at its build value."""
         s = self._settings
-        N, h, R = self._horizon, s.time_step, self._num_separation
-        tight = s.constraint_tightening
+        N, R = self._horizon, self._num_separation
         prog = MathematicalProgram()
         p = prog.NewContinuousVariables(N + 1, 3, "p")
         v = prog.NewContinuousVariables(N + 1, 3, "v")
@@ -196,148 +159,45 @@ class MpcProgram:
         y = prog.NewContinuousVariables(3, "y")
         e = prog.NewContinuousVariables(3, "e")
         self._num_vars = prog.num_vars()
-        num_p = 3 * (N + 1)
         # Index arrays of each (row-major raveled) variable block in the decision vector.
         self._slices = {
             name: np.asarray(prog.FindDecisionVariableIndices(block.ravel()), dtype=int)
             for name, block in (("p", p), ("v", v), ("u", u), ("y", y), ("e", e))
         }
 
-        # Dynamics (exact ZOH), one sparse equality over [p, v, u].
-        rows, cols, vals = [], [], []
-        r = 0
-        for k in range(N):
-            for d in range(3):
-                pk, pk1 = 3 * k + d, 3 * (k + 1) + d
-                vk, vk1 = num_p + 3 * k + d, num_p + 3 * (k + 1) + d
-                uk = 2 * num_p + 3 * k + d
-                rows += [r] * 4
-                cols += [pk1, pk, vk, uk]
-                vals += [1.0, -1.0, -h, -0.5 * h * h]
-                r += 1
-                rows += [r] * 3
-                cols += [vk1, vk, uk]
-                vals += [1.0, -1.0, -h]
-                r += 1
-        dynamics = sp.csc_matrix((vals, (rows, cols)), shape=(6 * N, 2 * num_p + 3 * N))
-        dyn_vars = np.concatenate([p.ravel(), v.ravel(), u.ravel()])
-        blocks = [
-            RowBlock(
-                "dynamics",
-                prog.AddLinearEqualityConstraint(dynamics, np.zeros(6 * N), dyn_vars),
-                ((N, 6), 0),
-            )
-        ]
-
-        # Initial state: bounds updated every tick.
-        self._initial_binding = prog.AddBoundingBoxConstraint(
-            np.zeros(6), np.zeros(6), np.concatenate([p[0], v[0]])
+        parts = add_rows_and_costs(
+            prog,
+            ProgramInputs(
+                settings=s,
+                variables=(p, v, u, y, e),
+                arena_normals=self._arena_A,
+                arena_limits=self._arena_limits,
+                goal_normals=self._goal_A,
+                goal_b=self._goal_b,
+                goal_center=self._goal_center,
+                error_directions=self._error_directions,
+                error_support=self._error_support,
+                num_separation=R,
+                pattern=self._pattern,
+                target_tracking=self._target_tracking,
+                arena_in_qp=self.arena_in_qp,
+            ),
         )
-        blocks.append(RowBlock("initial", self._initial_binding))
-        u_nom = max(s.nominal_acceleration - tight, 0.5 * s.nominal_acceleration)
-        blocks.append(
-            RowBlock("inputs", prog.AddBoundingBoxConstraint(-u_nom, u_nom, u.ravel()), ((N, 3), 0))
-        )
-        if N >= 2:
-            # Twice the tightening: the exact rollout of the inputs accumulates the solver's
-            # dynamics residuals along the horizon, so answers at full speed otherwise miss
-            # the check's speed bound by a few mm/s and need the refinement.
-            v_lim = max(s.max_speed - 2.0 * tight, 0.0)
-            binding = prog.AddBoundingBoxConstraint(-v_lim, v_lim, v[1:N].ravel())
-            blocks.append(RowBlock("speeds", binding, ((N - 1, 3), 0)))
-        blocks.append(RowBlock("rest", prog.AddBoundingBoxConstraint(0.0, 0.0, v[N])))
-
-        # Arena rows on every p_k (mode "corridor": implied by the region rows, see
-        # ``arena_in_qp``).
-        upper = (self._arena_limits - tight).ravel()
-        self._arena_upper = upper
-        self._arena_binding = None
-        if self.arena_in_qp:
-            arena_rows = sp.kron(sp.identity(N + 1), sp.csr_matrix(self._arena_A)).tocsc()
-            self._arena_binding = prog.AddLinearConstraint(
-                arena_rows, np.full(upper.shape, -np.inf), upper, p.ravel()
-            )
-            layout = ((N + 1, len(self._arena_A)), 0)
-            blocks.append(RowBlock("arena", self._arena_binding, layout))
-
-        # Goal point and terminal error point.
-        self._goal_binding = prog.AddLinearConstraint(
-            self._goal_A, np.full(len(self._goal_b), -np.inf), self._goal_b, y
-        )
-        blocks.append(RowBlock("goal", self._goal_binding))
-        binding = prog.AddLinearConstraint(
-            self._error_directions,
-            np.full(len(self._error_support), -np.inf),
-            self._error_support,
-            e,
-        )
-        blocks.append(RowBlock("terminal_error", binding))
-
-        # Separation rows: coefficients and lower bounds set each tick.
-        self._separation_binding = None
-        if R:
-            pattern_rows, pattern_cols = self._pattern
-            marker = sp.coo_matrix(
-                (np.arange(1, len(pattern_rows) + 1, dtype=float), (pattern_rows, pattern_cols)),
-                shape=(2 * N * R, num_p),
-            ).tocsc()
-            self._separation_perm = marker.data.astype(int) - 1
-            self._separation_indices = marker.indices.copy()
-            self._separation_indptr = marker.indptr.copy()
-            A0 = sp.csc_matrix(
-                (np.zeros(len(pattern_rows)), self._separation_indices, self._separation_indptr),
-                shape=(2 * N * R, num_p),
-            )
-            self._separation_binding = prog.AddLinearConstraint(
-                A0, np.full(2 * N * R, -np.inf), np.full(2 * N * R, np.inf), p.ravel()
-            )
-            blocks.append(RowBlock(SEPARATION_BLOCK, self._separation_binding, ((R, N, 2), 1)))
-
-        # Costs.
-        eye = np.eye(3)
-        goal_costs = []  # (binding, Q): the goal terms, zeroed while a target is tracked
-        self._terminal_binding = None
-        if s.goal_weight > 0:
-            # ||p_N − c_G||² over p_N (``MpcSettings.goal_weight``); its linear term follows
-            # the tick's centring (``_terminal_linear``).
-            Q = 2 * s.goal_weight * eye
-            constant = s.goal_weight * float(self._goal_center @ self._goal_center)
-            binding = prog.AddQuadraticCost(Q, -Q @ self._goal_center, constant, p[N], True)
-            self._terminal_binding = binding
-            goal_costs.append((binding, Q))
-        if s.running_goal_weight > 0:
-            Rm = np.hstack([eye, -eye])
-            Q = 2 * s.running_goal_weight * Rm.T @ Rm
-            for k in range(1, N + 1):
-                binding = prog.AddQuadraticCost(Q, np.zeros(6), np.concatenate([p[k], y]), True)
-                goal_costs.append((binding, Q))
-        self._goal_costs = goal_costs
-        self._target_binding = None
-        if self._target_tracking:
-            # Σ_k w_k ||p_k − r||² over p_1..p_N (w_k: running weight, plus the terminal one at
-            # N), zero until a target is given. Its Hessian lies on diagonal entries that the
-            # goal terms already fill, so the workspace's P keeps its pattern.
-            weights = np.full(N, s.running_goal_weight)
-            weights[-1] += s.goal_weight
-            self._target_weights = weights
-            self._target_binding = prog.AddQuadraticCost(
-                np.zeros((3 * N, 3 * N)), np.zeros(3 * N), p[1:].ravel(), True
-            )
-        if s.input_weight > 0:
-            prog.AddQuadraticCost(
-                2 * s.input_weight * np.eye(3 * N), np.zeros(3 * N), u.ravel(), True
-            )
-        self._regularization_binding = None
-        if s.regularization_weight > 0:
-            weight = 2 * s.regularization_weight
-            prog.AddQuadraticCost(weight * eye, np.zeros(3), e, True)
-            self._regularization_binding = prog.AddQuadraticCost(
-                weight * eye, -weight * self._goal_center, y, True
-            )
-        if s.velocity_weight > 0:
-            prog.AddQuadraticCost(
-                2 * s.velocity_weight * np.eye(3 * N), np.zeros(3 * N), v[1:].ravel(), True
-            )
+        self._parts = parts
+        blocks = list(parts.blocks)
+        self._initial_binding = parts.initial_binding
+        self._arena_upper = parts.arena_upper
+        self._arena_binding = parts.arena_binding
+        self._goal_binding = parts.goal_binding
+        self._separation_binding = parts.separation_binding
+        self._separation_perm = parts.separation_perm
+        self._separation_indices = parts.separation_indices
+        self._separation_indptr = parts.separation_indptr
+        self._terminal_binding = parts.terminal_binding
+        self._goal_costs = parts.goal_costs
+        self._target_binding = parts.target_binding
+        self._target_weights = parts.target_weights
+        self._regularization_binding = parts.regularization_binding
         self._prog = prog
         self._row_blocks = tuple(blocks)
         self._program_target = None
@@ -409,7 +269,9 @@ class MpcProgram:
             lower = lower - coefficients.reshape(-1, 3) @ center
             if self._corridor:  # mode "corridor" (see the module docstring)
                 lower = drop_repeated_rows(coefficients, lower, self._num_separation, self._horizon)
-                self._beyond_reach = self._unreachable_row(coefficients, lower, state)
+                self._beyond_reach = unreachable_row(
+                    self._settings, self._num_separation, coefficients, lower, state
+                )
         workspace = self._workspace
         if workspace is None:
             self._update_program(coefficients, lower, state)
@@ -500,42 +362,13 @@ class MpcProgram:
         workspace = self._workspace
         cap = None if final or refine is not None else self._non_final_overrides
         if self._cvxpy_solve is not None:
-            qp = self.qp_matrices()
             options = dict(self._osqp_options)
-            if refine is not None:
-                options.update(self._refinement_overrides)
-            if cap is not None:
-                options.update(cap)
-            answer = self._cvxpy_solve(
-                qp.P,
-                qp.q,
-                qp.A,
-                qp.lower,
-                qp.upper,
-                eps_abs=float(options["eps_abs"]),
-                eps_rel=float(options["eps_rel"]),
-                max_iter=int(options["max_iter"]),
-                polish=bool(options["polishing"]),
-            )
-            answer.cost = float(answer.cost) + qp.constant
-            return answer
+            options.update({} if refine is None else self._refinement_overrides)
+            options.update(cap or {})
+            return solve_stacked_cvxpy(self._cvxpy_solve, self.qp_matrices(), options)
         if workspace is None:
             options = self._options if refine is None else self._refinement_options
-            result = self._solver.Solve(self._prog, guess, options)
-            try:
-                iterations = int(result.get_solver_details().iter)
-            except Exception:  # pragma: no cover - details always exist for OSQP
-                iterations = -1
-            outcome = result.get_solution_result()
-            return QpAnswer(
-                solution=result.GetSolution(),
-                duals=None,
-                cost=float(result.get_optimal_cost()),
-                iterations=iterations,
-                solved=result.is_success(),
-                iteration_limit=outcome == SolutionResult.kIterationLimit,
-                status=outcome.name,
-            )
+            return solve_drake_osqp(self._solver, self._prog, guess, options)
         if refine is not None:
             return workspace.solve(refine.solution, refine.duals, self._refinement_overrides)
         if not self._settings.warm_start:
@@ -603,50 +436,6 @@ class MpcProgram:
 
     # ----------------------------------------------------------------- helpers
 
-    def _unreachable_row(
-        self, coefficients: np.ndarray, lower: np.ndarray, state: np.ndarray
-    ) -> str | None:
-        """A description of a separation row that no plan the exact check accepts can meet
-        (None: every row is within reach); ``lower`` centred and tightened.
-
-        A checked plan has ``|u_k,i| <= u_max − w_max`` and ``|v_k,i| <= v_max`` (k >= 1) and
-        starts at the measured state, so ``p̃_j = p_j − p_0`` lies per axis in
-        ``j h v̂_0 ± (u_max − w_max) h² j²/2`` (exact ZOH: ``Σ_{m<j} (j − m − ½) = j²/2``) and
-        in ``± (h (|v̂_0,i| + v_max)/2 + (j − 1) h v_max)`` (``p_{m+1} − p_m = h (v_m +
-        v_{m+1})/2``). A row ``a^T p̃_j >= l`` whose maximum over that box is below the
-        untightened ``l − constraint_tightening`` fails the check for every such plan: such
-        an assignment (typically one that enters a region the robot cannot reach in time)
-        is refused at once instead of spending OSQP's iterations on an infeasible QP."""
-        s = self._settings
-        N, R, h = self._horizon, self._num_separation, s.time_step
-        if self._reach_terms is None:
-            # Per row end (k, s), the point p_j with j = k + s: j h, the box half-widths
-            # from the inputs, and the speed bound's part that does not depend on v̂_0.
-            j = (np.arange(N)[:, None] + np.arange(2)[None, :]).reshape(-1, 1).astype(float)
-            moved = j >= 1
-            self._reach_terms = (
-                j * h,
-                0.5 * s.nominal_acceleration * h * h * j * j,
-                np.where(moved, 0.5 * h * s.max_speed + (j - 1) * h * s.max_speed, 0.0),
-                np.where(moved, 0.5 * h, 0.0),
-            )
-        jh, half, speed_base, speed_slope = self._reach_terms
-        velocity = np.asarray(state[3:], dtype=float)
-        middle = jh * velocity  # (2N, 3)
-        speed = speed_base + speed_slope * np.abs(velocity)
-        low = np.maximum(middle - half, -speed)
-        high = np.minimum(middle + half, speed)
-        normals = coefficients.reshape(R, 2 * N, 3)
-        # max of a^T x over the box [low, high] (per row end): a^T centre + |a|^T half-width
-        best = np.einsum("rpd,pd->rp", normals, 0.5 * (low + high))
-        best += np.einsum("rpd,pd->rp", np.abs(normals), 0.5 * (high - low))
-        gap = best.ravel() - (lower - s.constraint_tightening)
-        worst = int(np.argmin(gap))
-        if gap[worst] >= 0:
-            return None
-        r, rest = divmod(worst, 2 * N)
-        return f"row {r} of segment {rest // 2} beyond reach by {-gap[worst]:.3g} m"
-
     def _initial_bounds(self, state: np.ndarray) -> np.ndarray:
         """[p̃_0; v_0] = [0; v̂_0]."""
         return np.concatenate([np.zeros(3), np.asarray(state[3:], dtype=float)])
@@ -657,33 +446,14 @@ class MpcProgram:
     def _update_program(
         self, coefficients: np.ndarray | None, lower: np.ndarray | None, state: np.ndarray
     ) -> None:
-        """Writes a tick's separation rows (centred lower bounds), the initial state, the
-        centred arena and goal bounds and the costs into the MathematicalProgram."""
-        N, R = self._horizon, self._num_separation
+        """Writes a tick's rows, bounds and costs into the MathematicalProgram
+        (``program_rows.write_program_tick``)."""
         center = np.asarray(state[:3], dtype=float)
-        if R and coefficients is not None and lower is not None:
-            assert self._separation_binding is not None
-            A = sp.csc_matrix(
-                (
-                    coefficients[self._separation_perm],
-                    self._separation_indices,
-                    self._separation_indptr,
-                ),
-                shape=(2 * N * R, 3 * (N + 1)),
-            )
-            self._separation_binding.evaluator().UpdateCoefficients(
-                A, lower, np.full(2 * N * R, np.inf)
-            )
-        bounds = self._initial_bounds(state)
-        self._initial_binding.evaluator().set_bounds(bounds, bounds)
-        if self._arena_binding is not None:
-            self._arena_binding.evaluator().UpdateUpperBound(self._centered_arena_upper(center))
-        self._goal_binding.evaluator().UpdateUpperBound(self._goal_b - self._goal_A @ center)
-        if self._regularization_binding is not None:
-            weight = 2 * self._settings.regularization_weight
-            self._regularization_binding.evaluator().UpdateCoefficients(
-                weight * np.eye(3), -weight * (self._goal_center - center), 0.0, True
-            )
+        bounds = (self._initial_bounds(state), self._centered_arena_upper(center))
+        separation = None
+        if self._num_separation and coefficients is not None and lower is not None:
+            separation = (coefficients, lower)
+        write_program_tick(self._parts, self._settings, self._goal_rows, separation, bounds, center)
         self._program_center = center.copy()
         target = None if self._target is None else self._target - center
         if self._target_tracking and not _same_target(self._program_target, target):
@@ -693,57 +463,29 @@ class MpcProgram:
             self._terminal_binding.evaluator().UpdateCoefficients(Q, *self._terminal_terms(), True)
 
     def _terminal_terms(self) -> tuple[np.ndarray, float]:
-        """The linear coefficients and the constant of ``goal_weight ||p̃_N − (c_G − c)||²``
-        at the program's centre c."""
-        offset = self._goal_center - self._program_center
-        weight = self._settings.goal_weight
-        return -2 * weight * offset, weight * float(offset @ offset)
+        return terminal_terms(self._settings.goal_weight, self._goal_center, self._program_center)
 
     def _set_program_target(self, target: np.ndarray | None) -> None:
-        """Sets the goal and target terms' coefficients in the program (``target=None``: the
-        goal terms as built, the target terms zero)."""
-        scale = 1.0 if target is None else 0.0
-        for binding, Q in self._goal_costs:
-            terminal = binding is self._terminal_binding
-            linear, constant = self._terminal_terms() if terminal else (np.zeros(len(Q)), 0.0)
-            binding.evaluator().UpdateCoefficients(
-                scale * Q, scale * linear, scale * constant, True
-            )
-        if self._target_binding is not None:
-            N = self._horizon
-            if target is None:
-                Q, b, c = np.zeros((3 * N, 3 * N)), np.zeros(3 * N), 0.0
-            else:
-                weights = self._target_weights
-                Q = np.diag(np.repeat(2.0 * weights, 3))
-                b = (-2.0 * weights[:, None] * target[None, :]).ravel()
-                c = float(weights.sum() * (target @ target))
-            self._target_binding.evaluator().UpdateCoefficients(Q, b, c, True)
+        """Sets the goal and target terms' coefficients (``program_rows.set_target_terms``)."""
+        set_target_terms(self._parts, self._horizon, self._terminal_terms(), target)
         self._program_target = None if target is None else target.copy()
 
     def _write_workspace_costs(self) -> None:
-        """Writes the tick's objective into the persistent workspace: the goal or the target
-        one (P's values only when that changes), with the linear terms of the centre
-        (regularization) and of the target ``r − c`` (q and the constant each tick)."""
+        """Writes the tick's objective into the persistent workspace (P's values only when
+        the objective switches between goal and target)."""
         workspace = self._workspace
         assert workspace is not None
-        center = self._center
         tracking = self._target is not None
-        P, q, constant = self._target_objective if tracking else self._goal_objective
-        q = q.copy()
-        if self._settings.regularization_weight > 0:
-            q[self._slices["y"]] += 2 * self._settings.regularization_weight * center
-        if not tracking:  # the terminal term's linear part and constant at c (built at c = 0)
-            weight = self._settings.goal_weight
-            q[self._slices["p"][3 * self._horizon :]] += 2 * weight * center
-            offset = self._goal_center - center
-            constant += weight * float(offset @ offset - self._goal_center @ self._goal_center)
-        if tracking:
-            assert self._target is not None
-            target = self._target - center
-            weights = self._target_weights
-            q[self._slices["p"][3:]] += (-2.0 * weights[:, None] * target[None, :]).ravel()
-            constant = constant + float(weights.sum() * (target @ target))
+        objective = self._target_objective if tracking else self._goal_objective
+        P, q, constant = workspace_objective(
+            objective,
+            self._settings,
+            self._slices,
+            self._goal_center,
+            self._center,
+            self._target,
+            self._target_weights,
+        )
         if tracking == self._workspace_tracking:
             workspace.set_linear_cost(q, constant)
         else:

@@ -1,6 +1,6 @@
 """``GuideTracker``: the MPC's target along a guide path (the carrot), and the progress on it.
 
-A controller that tracks a :class:`~nerfreach.planning.guide.GlobalGuide` asks, each tick,
+A controller that tracks a :class:`~nerfreach.planning.paths.guide.GlobalGuide` asks, each tick,
 where the MPC's objective should pull: a point a lookahead distance beyond the robot's
 progress along the path, or the goal set itself once the rest of the path is within that
 distance. The progress (the arc length reached so far) only moves forward, so the carrot
@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.planning.guide import GlobalGuide
+from nerfreach.planning.paths.guide import GlobalGuide
 from nerfreach.planning.settings import MpcSettings
 
 __all__ = ["GuideTracker"]

@@ -4,15 +4,15 @@
 built once; every tick only updates coefficients and bounds in place, warm-started from the
 shifted previous plan. The parts live in modules of their own:
 
-* ``nerfreach.planning.rollout``: the exact zero-order-hold dynamics;
-* ``nerfreach.planning.constraints``: the arena rows, the tubes and the row format;
-* ``nerfreach.planning.strategy``: the ``Separation`` protocol: how the obstacles enter the
+* ``nerfreach.planning.mpc.rollout``: the exact zero-order-hold dynamics;
+* ``nerfreach.planning.mpc.constraints``: the arena rows, the tubes and the row format;
+* ``nerfreach.planning.mpc.strategy``: the ``Separation`` protocol: how the obstacles enter the
   QP, with ``FacetSeparation`` (mode "facets") and ``CorridorSeparation`` (mode "corridor")
   and the extension point for further kinds of rows;
-* ``nerfreach.planning.program``: the QP as a Drake MathematicalProgram and its solver
+* ``nerfreach.planning.qp.program``: the QP as a Drake MathematicalProgram and its solver
   backends (the persistent OSQP workspace, Drake's OsqpSolver, cvxpy);
-* ``nerfreach.planning.plan_check``: the exact check of every answer;
-* ``nerfreach.planning.fallback``: the safe fallback (last verified plan, then the hold).
+* ``nerfreach.planning.safety.plan_check``: the exact check of every answer;
+* ``nerfreach.planning.safety.fallback``: the safe fallback (last verified plan, then the hold).
 
 A tick is one loop over the strategy's candidates: pick the reference path (the previous
 plan shifted to now, or the initial guess); ask the strategy for the tick's candidate rows;
@@ -26,14 +26,14 @@ tick returns the fallback. No unverified input is ever returned.
 
 Target tracking (optional; ``MpcProblem(..., target_tracking=True)``): ``solve(state, time,
 target=r)`` makes the goal terms pull toward the point ``r`` instead of the goal point y
-(``nerfreach.planning.program``), for a global guide's carrot; ``target=None`` is the plain
+(``nerfreach.planning.qp.program``), for a global guide's carrot; ``target=None`` is the plain
 objective. Only the objective changes: every constraint, the check and the fallback are the
 same.
 
 Caveats: re-planning from a measured state is sound per segment only if the new state
 satisfies the segment-0 constraints (otherwise the QP is infeasible and the fallback, still
 sound, takes over): the shifted plan is a safe fallback, not a guarantee of feasibility. The
-hold's bound has assumptions of its own (``nerfreach.planning.hold``).
+hold's bound has assumptions of its own (``nerfreach.planning.safety.hold``).
 
 Example::
 
@@ -59,7 +59,6 @@ Example::
 
 from __future__ import annotations
 
-import dataclasses
 import time as _time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
@@ -69,37 +68,39 @@ from pydrake.solvers import MathematicalProgram
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, axis_directions
-from nerfreach.planning.constraints import (
-    TickRows,
+from nerfreach.planning.mpc.constraints import (
     arena_rows,
+    checked_error_sets,
     row_margins,
     tube_support_function,
     unit_halfspaces,
 )
-from nerfreach.planning.corridor_strategy import CorridorSeparation
-from nerfreach.planning.facet_strategy import FacetSeparation
-from nerfreach.planning.fallback import Fallback
-from nerfreach.planning.goal_point import goal_centre
-from nerfreach.planning.hold import HoldEnvelope, check_hold_saturation, hold_envelope_of
-from nerfreach.planning.osqp_workspace import QpAnswer
-from nerfreach.planning.plan_check import check_answer
-from nerfreach.planning.program import MpcProgram, QpMatrices
-from nerfreach.planning.region_rows import RegionRows, reachable_rows
-from nerfreach.planning.rollout import rollout, shift_plan
-from nerfreach.planning.separation import InflatedObstacles
-from nerfreach.planning.settings import MpcSettings, Plan
-from nerfreach.planning.strategy import (
-    Candidate,
+from nerfreach.planning.mpc.corridor_strategy import CorridorSeparation
+from nerfreach.planning.mpc.facet_strategy import FacetSeparation
+from nerfreach.planning.mpc.goal_point import goal_centre
+from nerfreach.planning.mpc.plan import Plan
+from nerfreach.planning.mpc.region_rows import RegionRows
+from nerfreach.planning.mpc.rollout import rollout
+from nerfreach.planning.mpc.separation import InflatedObstacles
+from nerfreach.planning.mpc.strategy import (
     CompositeSeparation,
     RowContext,
     Separation,
     SeparationFactory,
     TickContext,
 )
+from nerfreach.planning.mpc.tick_solver import TickSolver
+from nerfreach.planning.qp.osqp_workspace import QpAnswer
+from nerfreach.planning.qp.program import MpcProgram
+from nerfreach.planning.qp.program_solvers import QpMatrices
+from nerfreach.planning.safety.fallback import Fallback
+from nerfreach.planning.safety.hold import HoldEnvelope
+from nerfreach.planning.safety.hold_guarantee import check_hold_saturation, hold_envelope_of
+from nerfreach.planning.settings import MpcSettings
 from nerfreach.reach import ErrorSets
 
 if TYPE_CHECKING:
-    from nerfreach.planning.corridor import Corridor
+    from nerfreach.planning.paths.corridor import Corridor
 
 __all__ = [
     "MpcProblem",
@@ -135,7 +136,7 @@ class MpcProblem:
         answer_hook: test hook applied to every solver answer (of any backend) before it is
             checked, e.g. to corrupt it.
         extra_separations: factories of further row strategies whose rows every tick also
-            imposes (``nerfreach.planning.strategy``: the extension point, e.g. moving
+            imposes (``nerfreach.planning.mpc.strategy``: the extension point, e.g. moving
             obstacles); each gets the problem's ``RowContext``.
     """
 
@@ -158,9 +159,7 @@ class MpcProblem:
             raise NerfreachError("settings: expected an MpcSettings")
         self._settings = settings
         self._target_tracking = bool(target_tracking) or settings.mode == "corridor"
-        self._rebuild_each_tick = bool(rebuild_each_tick)
         self._failure_injector = failure_injector
-        self._answer_hook = answer_hook
         N, h = settings.horizon, settings.time_step
         self._time_step = h
         self._horizon = N
@@ -175,10 +174,11 @@ class MpcProblem:
         goal_b = goal_b - min(settings.goal_margin, 0.5 * max(depth, 0.0))
         self._goal_rows = (goal_A, goal_b)
 
-        self._error_sets = error_sets = self._checked_error_sets(error_sets)
+        source = "the settings' error boxes" if error_sets is None else "the error sets passed in"
+        self._error_sets = error_sets = checked_error_sets(settings, error_sets)
         # The hold's start set, measurement and actuation errors: all from the error sets.
         self._hold_envelope = hold_envelope_of(settings, error_sets)
-        check_hold_saturation(self._hold_envelope, settings, "the error sets passed in")
+        check_hold_saturation(self._hold_envelope, settings, source)
         tube_support = tube_support_function(error_sets, N, self._hold_envelope.position_bound)
         margins = row_margins(settings)
         self._row_context = RowContext(N, h, tube_support, margins, body)
@@ -203,62 +203,21 @@ class MpcProblem:
             CompositeSeparation(separation, extras) if extras else separation
         )
 
-        self._programs: dict[tuple[int, str], MpcProgram] = {}
-        self._program = self._program_for(0 if corridor_mode else len(obstacles), settings.mode)
-        self._previous_duals: tuple[MpcProgram, float, np.ndarray, np.ndarray] | None = None
+        self._solver = TickSolver(
+            settings,
+            (self._arena_A, self._arena_limits),
+            self._goal_rows,
+            self._goal_center,
+            (self._error_directions, self._error_support),
+            target_tracking=self._target_tracking,
+            answer_hook=answer_hook,
+            rebuild_each_tick=rebuild_each_tick,
+        )
+        self._solver.select(0 if corridor_mode else len(obstacles), settings.mode)
         self._previous: Plan | None = None
-        self._previous_solution: np.ndarray | None = None
         self._fallback = Fallback(settings)
         self._tick = 0
         self._guarantee_from_tick: int | None = None
-
-    def _checked_error_sets(self, error_sets: ErrorSets | None) -> ErrorSets:
-        """The error sets (the settings' boxes for None), checked against the settings."""
-        settings = self._settings
-        N, h = settings.horizon, settings.time_step
-        if error_sets is None:
-            error_sets = default_error_sets(settings)
-        if not isinstance(error_sets, ErrorSets):
-            raise NerfreachError(
-                f"error_sets: expected a nerfreach.reach.ErrorSets or None, "
-                f"got {type(error_sets).__name__}"
-            )
-        times = np.asarray(error_sets.times, dtype=float)
-        if times.shape != (N + 1,) or not np.allclose(times, h * np.arange(N + 1), atol=1e-9):
-            raise NerfreachError(
-                f"error_sets: expected times k*{h} for k = 0..{N}, got {times.shape} samples"
-            )
-        W = error_sets.actuation_error
-        w_max = float(np.max(np.maximum(np.abs(W.lower), np.abs(W.upper))))
-        if w_max > settings.actuation_error + 1e-12:
-            raise NerfreachError(
-                f"error_sets: the actuation error box W reaches |w| = {w_max:.4g}, more than "
-                f"MpcSettings.actuation_error = {settings.actuation_error} that the nominal "
-                "inputs leave room for (U ⊖ W)"
-            )
-        return error_sets
-
-    def _program_for(self, num_rows: int, mode: str) -> MpcProgram:
-        """The program for ``num_rows`` separation rows per segment and the QP tuning of
-        ``mode`` (built once per pair)."""
-        key = (int(num_rows), str(mode))
-        program = self._programs.get(key)
-        if program is None:
-            settings = self._settings
-            if settings.mode != mode:
-                settings = dataclasses.replace(settings, mode=mode)  # type: ignore[arg-type]
-            program = MpcProgram(
-                settings,
-                arena_rows=(self._arena_A, self._arena_limits),
-                goal_rows=self._goal_rows,
-                goal_center=self._goal_center,
-                error_template=(self._error_directions, self._error_support),
-                separation_rows=key[0],
-                target_tracking=self._target_tracking,
-                answer_hook=self._answer_hook,
-            )
-            self._programs[key] = program
-        return program
 
     # ----------------------------------------------------------------- properties
 
@@ -269,7 +228,7 @@ class MpcProblem:
 
     @property
     def separation(self) -> Separation:
-        """The separation strategy (``nerfreach.planning.strategy``)."""
+        """The separation strategy (``nerfreach.planning.mpc.strategy``)."""
         return self._separation
 
     @property
@@ -317,10 +276,10 @@ class MpcProblem:
                 f'set_corridor: needs MpcSettings.mode "corridor", got "{self._settings.mode}"'
             )
         self._corridor_rows.set_corridor(corridor)
-        self._previous_duals = None
+        self._solver.forget_duals()
         rows = self._corridor_rows.region_rows
         if rows is not None:  # the program that the corridor's ticks will use, built now
-            self._program = self._program_for(rows.num_rows, "corridor")
+            self._solver.select(rows.num_rows, "corridor")
 
     @property
     def arena_limits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -392,17 +351,17 @@ class MpcProblem:
     def program(self) -> MathematicalProgram:
         """The MathematicalProgram (for inspection), holding the last tick's coefficients
         and bounds; it is the single definition of the QP that every backend solves."""
-        return self._program.program
+        return self._solver.program.program
 
     @property
     def qp(self) -> MpcProgram:
         """The QP (``MpcProgram``) of the last tick: its variables' indices, row blocks and
         matrices."""
-        return self._program
+        return self._solver.program
 
     def qp_matrices(self) -> QpMatrices:
         """The last tick's QP as stacked matrices (P, q, A, l, u; see ``MpcProgram``)."""
-        return self._program.qp_matrices()
+        return self._solver.program.qp_matrices()
 
     @property
     def solver_backend(self) -> str:
@@ -414,8 +373,7 @@ class MpcProblem:
         self._previous = None
         self._guarantee_from_tick = None
         self._fallback.reset()
-        self._previous_solution = None
-        self._previous_duals = None
+        self._solver.reset()
 
     # ----------------------------------------------------------------- the tick
 
@@ -448,46 +406,11 @@ class MpcProblem:
             return -1
         return int(round((time - self._previous.times[0]) / self._time_step))
 
-    def _reference(self, state: np.ndarray, time: float) -> tuple[np.ndarray, np.ndarray]:
-        """Reference positions (N+1, 3) for the row selection and a warm start vector."""
-        N, h = self._horizon, self._time_step
-        program = self._program
-        guess = np.zeros(program.num_vars)
-        index = program.variable_indices
-        previous = self._previous
-        shift = self._shift_of(time)
-        if previous is not None and shift >= 0:
-            states, inputs = shift_plan(
-                previous.positions, previous.velocities, previous.inputs, shift, h
-            )
-            positions = states[:, :3].copy()
-            guess[index("v")] = states[:, 3:].ravel()
-            guess[index("u")] = inputs.ravel()
-            if self._previous_solution is not None:
-                guess[index("y")] = self._previous_solution[index("y")]
-                guess[index("e")] = self._previous_solution[index("e")]
-            else:
-                guess[index("y")] = self._goal_center
-        else:
-            positions = np.repeat(state[None, :3], N + 1, axis=0)
-            if self._settings.initial_guess == "straight":
-                offset = self._goal_center - state[:3]
-                distance = float(np.linalg.norm(offset))
-                if distance > 0:
-                    reach = 0.5 * self._settings.max_speed * h * np.arange(N + 1)
-                    fraction = np.minimum(1.0, reach / distance)
-                    positions = state[:3] + fraction[:, None] * offset
-            guess[index("y")] = self._goal_center
-        positions[0] = state[:3]
-        guess[index("p")] = positions.ravel()
-        guess[index("v")[:3]] = state[3:]
-        return positions, guess
-
     def solve(self, state: np.ndarray, time: float = 0.0, target: np.ndarray | None = None) -> Plan:
         """Plans from ``state`` (``[p; v]``, shape (6,)) at absolute time ``time`` (s).
 
         Returns a verified plan, or the safe fallback (the last verified plan shifted, then a
-        position hold; see ``nerfreach.planning.fallback``) with ``fallback=True``.
+        position hold; see ``nerfreach.planning.safety.fallback``) with ``fallback=True``.
         Consecutive calls are expected ``time_step`` apart; the shift of a plan is
         ``round((time − plan.times[0]) / time_step)``. ``target``: a point (3,) that the goal
         terms pull toward this tick instead of the goal set (needs ``target_tracking``);
@@ -503,7 +426,7 @@ class MpcProblem:
         tick = self._tick
         self._tick += 1
 
-        reference, guess = self._reference(state, time)
+        reference, guess = self._solver.reference(state, self._previous, self._shift_of(time))
         context = TickContext(state, time, reference, self._previous, self._shift_of(time))
         proposal = self._separation.tick(context)
         if target is None:
@@ -517,7 +440,7 @@ class MpcProblem:
         solve_start = _time.perf_counter()
         for index, candidate in enumerate(candidates):
             last = index == len(candidates) - 1
-            found, attempt, used = self._attempt(candidate, state, target, guess, time, last)
+            found, attempt, used = self._solver.attempt(candidate, state, target, guess, time, last)
             iterations = used + max(iterations, 0)
             status = attempt if not status else f"{status}; other regions: {attempt}"
             if found is None:
@@ -557,89 +480,3 @@ class MpcProblem:
         if target.shape != (3,) or not np.all(np.isfinite(target)):
             raise NerfreachError(f"target: expected 3 finite numbers, got {target.shape}")
         return target.copy()
-
-    def _attempt(
-        self,
-        candidate: Candidate,
-        state: np.ndarray,
-        target: np.ndarray | None,
-        guess: np.ndarray,
-        time: float,
-        last: bool = True,
-    ) -> tuple[tuple[QpAnswer, tuple[np.ndarray, np.ndarray]] | None, str, int]:
-        """Writes the candidate's rows and the state into the program, solves, checks, and
-        refines once when the answer fails the check: ``((answer, (states, inputs)) or None,
-        status, iterations)``. Not ``last`` (another row set follows): an answer that stopped
-        at the iteration limit is not refined (such a QP is often infeasible, and the
-        refinement would spend its iterations finding that out)."""
-        s = self._settings
-        rows = candidate.rows()
-        program = self._program = self._program_for(rows.keys.shape[1], candidate.program_mode)
-        if self._rebuild_each_tick:
-            program.build()
-        program.set_target(target)
-        live = None
-        if program.num_separation_rows:
-            lower = rows.lower_bounds(s.constraint_tightening)
-            if candidate.prune_unreachable:
-                speed = max(float(np.max(np.abs(state[3:]))), s.max_speed)
-                live = reachable_rows(rows, state[:3], speed, s.time_step, s.constraint_tightening)
-                lower[~np.repeat(live.T, 2, axis=1).ravel()] = -np.inf
-            program.set_tick(rows.coefficients(), lower, state)
-        else:
-            program.set_tick(None, None, state)
-        arena = (self._arena_A, self._arena_limits)
-        inputs_index = program.variable_indices("u")
-        answer = program.solve(guess, self._shifted_duals(program, time, rows, live), final=last)
-        iterations = max(answer.iterations, 0)
-        outcome, status = check_answer(answer, state, s, inputs_index, arena, rows)
-        if (
-            outcome is None
-            and s.refinement_iterations > 0
-            and answer.solution is not None
-            and (answer.solved or (answer.iteration_limit and last))
-        ):
-            # The answer is not usable as it stands (typically a row violated by about the
-            # solver tolerance, see ``MpcSettings.refinement_iterations``): continue from it
-            # at a tighter tolerance, with polishing, and check again.
-            refined = program.solve(guess, None, answer)
-            iterations += max(refined.iterations, 0)
-            outcome, refined_status = check_answer(refined, state, s, inputs_index, arena, rows)
-            if outcome is None:
-                status = f"{status}; refinement: {refined_status}"
-            else:
-                answer, status = refined, f"refined after {status}; {refined_status}"
-        if outcome is None:
-            return None, status, iterations
-        assert answer.solution is not None  # checked answers have one
-        self._previous_solution = program.absolute(answer.solution)
-        if answer.duals is not None:
-            self._previous_duals = (program, time, answer.duals, rows.keys.copy())
-        return (answer, outcome), status, iterations
-
-    def _shifted_duals(
-        self, program: MpcProgram, time: float, rows: TickRows, live: np.ndarray | None = None
-    ) -> np.ndarray | None:
-        """The last solve's duals moved to ``time``, when it was of the same program; a
-        separation row's dual is kept only where the same row (same key) is imposed again
-        (and, with ``live``, not dropped)."""
-        if self._previous_duals is None:
-            return None
-        N = self._horizon
-        then_program, then, duals, old_keys = self._previous_duals
-        if then_program is not program:
-            return None
-        shift = int(round((time - then) / self._time_step))
-        if shift < 0 or shift > N:
-            return None
-        shifted = program.shift_duals(duals, shift)
-        if shifted is None:
-            return None
-        if program.num_separation_rows:
-            moved = np.full_like(old_keys, -2)
-            moved[: N - shift] = old_keys[shift:]
-            keep = (moved == rows.keys) & (rows.keys >= 0)  # (N, R)
-            if live is not None:
-                keep &= live
-            shifted[program.separation_row_indices()] *= np.repeat(keep.T, 2, axis=1).ravel()
-        return shifted

@@ -4,7 +4,7 @@ obstacle and segment.
 Per tick: the obstacles that the horizon cannot reach are culled, and for the others the
 facet of the inflated C-space obstacle that best separates the reference segment (the
 previous plan shifted) is imposed on both ends of the segment
-(``nerfreach.planning.constraints.ObstacleRows``). One candidate a tick; the plan records the
+(``nerfreach.planning.mpc.constraints.ObstacleRows``). One candidate a tick; the plan records the
 facets chosen (``FacetRecord``).
 """
 
@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerfreach.geometry import Polytope
-from nerfreach.planning.constraints import ObstacleRows, unit_halfspaces
+from nerfreach.planning.mpc.constraints import ObstacleRows, unit_halfspaces
+from nerfreach.planning.mpc.strategy import Candidate, RowContext, SeparationTick, TickContext
 from nerfreach.planning.settings import MpcSettings
-from nerfreach.planning.strategy import Candidate, RowContext, SeparationTick, TickContext
 
 __all__ = [
     "FacetRecord",

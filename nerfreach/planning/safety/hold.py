@@ -8,33 +8,22 @@ from the measured state (``hold_input``; ``MpcSettings.hold_stiffness``, ``hold_
 the settings' estimation error at every tick; ``hold_spectral_radius`` tells whether the
 sampled hold is stable.
 
-``hold_envelope_of`` is the envelope of an MPC: its start set is ``E(t_N)`` of the error sets
-in use, and its measurement and actuation errors are those sets' E0 and W (one source).
-The bound assumes that the clip never acts (``HoldEnvelope.saturation_free``) and that the
-controller ticks every period; ``check_hold_saturation`` refuses settings and error sets
-for which the clip can act (``MpcSettings`` and ``MpcProblem`` call it), so every accepted
-configuration has a hold whose envelope holds.
+The math here takes plain numbers; ``nerfreach.planning.safety.hold_guarantee`` applies it
+to an MPC's settings and error sets (and refuses those for which the clip can act).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.reach import ErrorSets
-
-if TYPE_CHECKING:
-    from nerfreach.planning.settings import MpcSettings
 
 __all__ = [
     "HoldEnvelope",
-    "check_hold_saturation",
     "hold_envelope",
-    "hold_envelope_of",
     "hold_input",
     "hold_spectral_radius",
 ]
@@ -208,51 +197,4 @@ def hold_envelope(
         input_bound=input_bound,
         spectral_radius=radius,
         saturation_free=bool(np.all(input_bound <= max_input)),
-    )
-
-
-def hold_envelope_of(settings: MpcSettings, error_sets: ErrorSets) -> HoldEnvelope:
-    """The envelope of an MPC's position hold: started from ``E(t_N)`` of ``error_sets`` (plus
-    the rest tolerance on v_N), with the sets' E0 (per-tick measurement error, largest
-    ``|n_i|`` of the position and of the velocity part) and W (largest ``|w_i|``)."""
-    s = settings
-    N = s.horizon
-    axes = np.vstack([np.eye(3), -np.eye(3)])
-    position = np.asarray(error_sets.position_support(axes), dtype=float).reshape(N + 1, 6)
-    r_p = np.maximum(position[N, :3], position[N, 3:])
-    lifted = np.hstack([np.zeros((6, 3)), axes])  # velocity directions in [p; v]
-    velocity = np.asarray(error_sets.support(lifted), dtype=float).reshape(N + 1, 6)
-    r_v = np.maximum(velocity[N, :3], velocity[N, 3:])
-    E0, W = error_sets.estimation_error, error_sets.actuation_error
-    measured = np.maximum(np.abs(np.asarray(E0.lower)), np.abs(np.asarray(E0.upper)))
-    actuation = float(np.max(np.maximum(np.abs(np.asarray(W.lower)), np.abs(np.asarray(W.upper)))))
-    stiffness, damping = s.hold_gains
-    return hold_envelope(
-        stiffness,
-        damping,
-        s.time_step,
-        r_p,
-        r_v + s.rest_tolerance,
-        actuation,
-        float(np.max(measured[:3])),
-        float(np.max(measured[3:])),
-        max_input=s.nominal_acceleration,
-    )
-
-
-def check_hold_saturation(envelope: HoldEnvelope, settings: MpcSettings, source: str) -> None:
-    """A one-line ``NerfreachError`` naming the settings when the hold's command can reach the
-    clip ``u_max − w_max`` (then its envelope is not a bound). ``source``: where the errors
-    came from (for the message)."""
-    if envelope.saturation_free:
-        return
-    s = settings
-    raise NerfreachError(
-        f"MpcSettings: the fallback's position hold can saturate with {source} (command bound "
-        f"{float(np.max(envelope.input_bound)):.3g} > max_acceleration − actuation_error = "
-        f"{s.nominal_acceleration:.3g}; max_acceleration={s.max_acceleration}, "
-        f"actuation_error={s.actuation_error}, estimation_error_position="
-        f"{s.estimation_error_position}, estimation_error_velocity={s.estimation_error_velocity}, "
-        f"hold_stiffness={s.hold_stiffness}, horizon={s.horizon}): use smaller error boxes, a "
-        "larger max_acceleration or a smaller hold_stiffness"
     )

@@ -2,7 +2,7 @@
 
 Usage::
 
-    from nerfreach.planning.verification import check_clearance
+    from nerfreach.planning.safety.verification import check_clearance
 
     report = check_clearance(times, positions, velocities, inputs, body, obstacles)
     report.min_clearance_m, report.collisions, report.per_obstacle_min_m
@@ -50,7 +50,15 @@ import numpy as np
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, axis_directions, cspace_obstacle
-from nerfreach.geometry.distance import translated_distance
+from nerfreach.planning.safety.clearance_bounds import (
+    dense_motion,
+    distance_and_gradient,
+    gap_bound,
+    lower_bounds,
+    nearest,
+    tangent_bound,
+    vertex_support,
+)
 
 __all__ = ["ClearanceReport", "check_clearance", "dense_trajectory"]
 
@@ -207,93 +215,6 @@ def dense_trajectory(
     return dense_times, dense_positions, gap
 
 
-def _support(vertices: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """(k,) max over vertices of d^T v for each direction."""
-    return (directions @ vertices.T).max(axis=1)
-
-
-def _lower_bounds(
-    positions: np.ndarray, body: Polytope, obstacle: Polytope, extra_directions: np.ndarray
-) -> np.ndarray:
-    """(D,) lower bounds on distance(body + p, obstacle): largest separating-axis gap."""
-    # Polytope rows are unit (normalized_halfspaces), so these are unit directions.
-    directions = np.vstack(
-        [np.asarray(obstacle.A, dtype=float), -np.asarray(body.A, dtype=float), extra_directions]
-    )
-    offsets = _support(np.asarray(obstacle.vertices, dtype=float), directions) + _support(
-        np.asarray(body.vertices, dtype=float), -directions
-    )
-    return (positions @ directions.T - offsets).max(axis=1)
-
-
-def _distance_and_gradient(
-    body: Polytope, obstacle: Polytope, position: np.ndarray
-) -> tuple[float, np.ndarray | None]:
-    """The distance of ``body + position`` to ``obstacle`` and its gradient ``(x - y) / d``.
-
-    ``d(p) = dist(p, obstacle ⊕ (−body))`` is convex in the translation p, so ``d(p') >=
-    d(p) + g . (p' − p)`` for every p' (None when the sets touch: no gradient, 0 is the
-    bound). coal (:func:`nerfreach.geometry.translated_distance`), no polytope per time.
-    """
-    value, x, y = translated_distance(body, obstacle, position, common_point=False)
-    value = max(0.0, float(value))
-    if value <= 0.0:
-        return 0.0, None
-    return value, (x - y) / value
-
-
-def _tangent_bound(value, gradient, velocity, accel_vector, width) -> float:
-    """``min over s in [0, width]`` of ``value + g . (velocity s + accel s^2 / 2)``."""
-    if gradient is None:
-        return value
-    alpha = float(gradient @ velocity)
-    beta = float(gradient @ accel_vector)
-    lowest = min(0.0, alpha * width + beta * width * width / 2.0)
-    if beta > 0.0 and 0.0 < -alpha / beta < width:
-        lowest = min(lowest, -alpha * alpha / (2.0 * beta))
-    return value + lowest
-
-
-def _nearest(samples: np.ndarray, bounds: np.ndarray, evaluate) -> np.ndarray:
-    """Exact distance to the nearest obstacle at each of ``samples`` (inf if none)."""
-    result = np.full(len(samples), np.inf)
-    if bounds.shape[0] == 0:
-        return result
-    for position, sample in enumerate(samples):
-        best = np.inf
-        for obstacle_index in np.argsort(bounds[:, sample]):
-            if bounds[obstacle_index, sample] >= best:
-                break
-            best = min(best, evaluate(int(obstacle_index), int(sample)))
-        result[position] = best
-    return result
-
-
-def _dense_motion(times, velocities, inputs, dense_times, dense_factor: int):
-    """Velocities and held accelerations at the dense times: (D, 3), (D, 3)."""
-    times = np.asarray(times, dtype=float)
-    velocities = np.asarray(velocities, dtype=float)
-    inputs = np.asarray(inputs, dtype=float)
-    count = len(times)
-    if count == 1:
-        return velocities.copy(), np.zeros((1, 3))
-    interval = np.minimum(np.arange(len(dense_times)) // dense_factor, count - 2)
-    held = inputs[: count - 1][interval]
-    offsets = dense_times - times[interval]
-    dense_velocities = velocities[interval] + held * offsets[:, None]
-    dense_velocities[-1] = velocities[-1]
-    return dense_velocities, held
-
-
-def _gap_bound(d_a, d_b, speed_a, speed_b, accel, width):
-    """Lower bound on a 1-Lipschitz-in-position distance over a gap (module docstring)."""
-    drift = accel * width * width / 2.0
-    return np.maximum(
-        np.maximum(d_a - speed_a * width - drift, d_b - speed_b * width - drift),
-        (d_a + d_b - np.maximum(speed_a, speed_b) * width) / 2.0,
-    )
-
-
 def check_clearance(
     times,
     positions,
@@ -339,7 +260,7 @@ def check_clearance(
     for name, value in (("clearance_resolution", clearance_resolution), ("min_gap_s", min_gap_s)):
         if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0.0):
             raise NerfreachError(f"{name}: expected a positive number, got {value!r}")
-    dense_velocities, dense_inputs = _dense_motion(
+    dense_velocities, dense_inputs = dense_motion(
         times, velocities, inputs, dense_times, int(dense_factor)
     )
     obstacles = list(obstacles)
@@ -349,13 +270,13 @@ def check_clearance(
     extra = axis_directions(3)
     bounds = np.empty((obstacle_count, sample_count))
     for index, obstacle in enumerate(obstacles):
-        bounds[index] = _lower_bounds(dense_positions, body, obstacle, extra)
+        bounds[index] = lower_bounds(dense_positions, body, obstacle, extra)
     exact = np.full((obstacle_count, sample_count), np.nan)
 
     gradients: dict[tuple[int, int], np.ndarray | None] = {}
 
     def distance_at(obstacle_index: int, position: np.ndarray):
-        return _distance_and_gradient(body, obstacles[obstacle_index], position)
+        return distance_and_gradient(body, obstacles[obstacle_index], position)
 
     def evaluate(obstacle_index: int, sample: int) -> float:
         value = exact[obstacle_index, sample]
@@ -374,7 +295,7 @@ def check_clearance(
     # bounds, stopping once the next bound cannot beat the best exact value). These also
     # tighten the bounds of the dense samples between them.
     sample_indices = np.arange(0, sample_count, dense_factor)
-    sample_clearance = _nearest(sample_indices, bounds, evaluate)
+    sample_clearance = nearest(sample_indices, bounds, evaluate)
 
     # Collisions: every pair whose lower bound does not exclude contact is evaluated exactly.
     for obstacle_index in range(obstacle_count):
@@ -413,7 +334,7 @@ def check_clearance(
         widths = np.diff(dense_times)
         speeds = np.linalg.norm(dense_velocities, axis=1)
         accels = np.linalg.norm(dense_inputs[:-1], axis=1)
-        gap_bounds = _gap_bound(
+        gap_bounds = gap_bound(
             bounds[:, :-1], bounds[:, 1:], speeds[:-1], speeds[1:], accels, widths
         )
         skip = colliding[:-1] | colliding[1:]  # counted at a sample already
@@ -435,7 +356,7 @@ def check_clearance(
                 v_left, v_right = v0 + u0 * left, v0 + u0 * right
                 bound = max(
                     float(
-                        _gap_bound(
+                        gap_bound(
                             d_left,
                             d_right,
                             float(np.linalg.norm(v_left)),
@@ -444,8 +365,8 @@ def check_clearance(
                             width,
                         )
                     ),
-                    _tangent_bound(d_left, g_left, v_left, u0, width),
-                    _tangent_bound(d_right, g_right, -v_right, u0, width),
+                    tangent_bound(d_left, g_left, v_left, u0, width),
+                    tangent_bound(d_right, g_right, -v_right, u0, width),
                 )
                 target = max(contact_tolerance, best - clearance_resolution)
                 if bound > target:
@@ -475,7 +396,7 @@ def check_clearance(
 
     dense_clearance = None
     if dense_clearances:
-        dense_clearance = _nearest(np.arange(sample_count), bounds, evaluate)
+        dense_clearance = nearest(np.arange(sample_count), bounds, evaluate)
 
     # Events in time order: sample 0, gap 0, sample 1, ... (gaps only between clear samples).
     events = np.zeros(2 * sample_count - 1, dtype=bool)
@@ -500,7 +421,7 @@ def check_clearance(
     arena_violations, max_arena_violation = 0, 0.0
     if arena is not None:
         A = np.asarray(arena.A, dtype=float)
-        reach = _support(np.asarray(body.vertices, dtype=float), A)
+        reach = vertex_support(np.asarray(body.vertices, dtype=float), A)
         offsets = reach - np.asarray(arena.b, dtype=float)
         worst = (dense_positions @ A.T + offsets).max(axis=1)
         arena_violations = int(np.sum(worst > contact_tolerance))

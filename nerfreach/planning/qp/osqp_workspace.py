@@ -8,12 +8,24 @@ a row changed), the initial-state and separation bounds (``update(l=..., u=...)`
 warm-starts from the shifted previous primal (the shifted plan) and dual solution (duals of
 step-indexed rows moved along the horizon; separation rows keep theirs only where the same
 row is imposed again). Mode "corridor" warm-starts the primal only and resets rho before
-each solve (``solve(..., reset_rho=True)``; see ``nerfreach.planning.program``).
+each solve (``solve(..., reset_rho=True)``; see ``nerfreach.planning.qp.program``).
 
 Both backends (this one and Drake's ``OsqpSolver``) use the same OSQP options
 (``osqp_options``: ``_OSQP_BASE_OPTIONS``, then the settings' tolerances and
 ``solver_options``; ``refinement_overrides`` for the refinement solve), and either returns a
 ``QpAnswer`` for one solve.
+
+Warm start: the primal from the shifted previous plan; the duals shifted along the horizon
+(``OsqpWorkspace.shift_duals``). In mode ``"corridor"`` the duals start at zero (``shift_duals``
+gives None; the separation rows' duals are zeroed whatever the caller passes) and each solve
+starts from the options' rho (OSQP's default 0.1) rather than the one the adaptive rule left:
+the active region rows sit at the plan's end, which moves with the horizon rather than with
+time, so shifted region-row duals are worse than none, and the other rows' shifted duals
+gain nothing over zero. Only the warm start changes; the answer is checked as
+before. Also in mode ``"corridor"``, of two equal region rows on the
+same point (segments k−1 and k in one region, both on ``p_k``) the weaker is dropped from the
+QP (``drop_repeated_rows``). In mode ``"facets"`` neither change gave a clear gain, so it
+keeps the shifted duals and every row.
 """
 
 from __future__ import annotations

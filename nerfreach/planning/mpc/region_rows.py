@@ -39,7 +39,7 @@ import numpy as np
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.planning.constraints import TickRows, TubeSupport, unit_halfspaces
+from nerfreach.planning.mpc.constraints import TickRows, TubeSupport, unit_halfspaces
 
 __all__ = [
     "RegionRows",

@@ -5,9 +5,9 @@ candidate row sets (``SeparationTick``); the loop solves the QP with the first o
 the answer exactly, tries the next one if the check fails, and falls back when none passes.
 The strategies:
 
-* ``FacetSeparation`` (mode "facets", ``nerfreach.planning.facet_strategy``): per obstacle
+* ``FacetSeparation`` (mode "facets", ``nerfreach.planning.mpc.facet_strategy``): per obstacle
   and segment the separating facet of the inflated C-space obstacle; one candidate;
-* ``CorridorSeparation`` (mode "corridor", ``nerfreach.planning.corridor_strategy``): the
+* ``CorridorSeparation`` (mode "corridor", ``nerfreach.planning.mpc.corridor_strategy``): the
   rows of the corridor's regions along an assignment σ; up to three candidates;
 * ``CompositeSeparation``: a strategy's rows with the rows of further strategies appended.
 
@@ -43,7 +43,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from nerfreach.geometry import Polytope
-from nerfreach.planning.constraints import TickRows, TubeSupport
+from nerfreach.planning.mpc.constraints import TickRows, TubeSupport
 
 __all__ = [
     "Candidate",
@@ -131,7 +131,7 @@ class Candidate:
         build: makes the rows (called at most once, when the candidate is solved).
         record: what a plan that keeps to these rows records of them.
         program_mode: which tuning of the QP answers these rows ("facets" or "corridor":
-            warm start and row handling, ``nerfreach.planning.program``).
+            warm start and row handling, ``nerfreach.planning.qp.program``).
         prune_unreachable: the QP may drop rows that no reachable point can violate
             (``region_rows.reachable_rows``); the exact check keeps every row.
     """

@@ -4,10 +4,10 @@ A failed or unverified solve returns a fallback (``Plan.fallback``): while the l
 plan lasts, that plan shifted to the current time (it ends at rest and was verified when it
 was made; its inputs are applied open-loop, its error tube covers the deviation); after it
 has run out, a position hold at its rest point ``p_hold`` from the measured state
-(``nerfreach.planning.hold``). ``hold.hold_envelope_of`` bounds ``|p − p_hold|`` per axis for all
-later time; the last segment of every plan is inflated by that box as well as by the tube
-(``MpcSettings.hold_terminal_margin``), so a robot whose solves keep failing stays
-collision-free indefinitely, not just for one horizon.
+(``nerfreach.planning.safety.hold``). ``hold_guarantee.hold_envelope_of`` bounds
+``|p − p_hold|`` per axis for all later time; the last segment of every plan is inflated by
+that box as well as by the tube (``mpc.constraints.tube_support_function``), so a robot whose
+solves keep failing stays collision-free indefinitely, not just for one horizon.
 
 Before the first verified plan (the first tick, or after ``reset``) the fallback holds the
 measured position, and nothing has verified that hold: the guarantee starts at the first
@@ -20,13 +20,13 @@ import time as _time
 
 import numpy as np
 
-from nerfreach.planning.hold import hold_envelope_of, hold_input
-from nerfreach.planning.rollout import rollout, shift_plan
-from nerfreach.planning.settings import MpcSettings, Plan
+from nerfreach.planning.mpc.plan import Plan
+from nerfreach.planning.mpc.rollout import rollout, shift_plan
+from nerfreach.planning.safety.hold import hold_input
+from nerfreach.planning.settings import MpcSettings
 
 __all__ = [
     "Fallback",
-    "hold_envelope_of",
     "hold_rollout",
 ]
 

@@ -1,7 +1,7 @@
 """The exact check of every MPC answer before any of its inputs is applied (DESIGN §6).
 
 Every returned input is verified: the solver's inputs are clipped to ``U ⊖ W``, rolled out
-exactly from the measured state ``x_0`` (``nerfreach.planning.rollout``), and the rollout is
+exactly from the measured state ``x_0`` (``nerfreach.planning.mpc.rollout``), and the rollout is
 checked against every constraint, untightened: the input and speed bounds, the terminal rest
 (``rest_tolerance`` on ``v_N``, the only tolerance), the arena rows, and the tick's
 separation rows (obstacle facets, or the rows of the assigned corridor regions) at both ends
@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from nerfreach.planning.constraints import TickRows
-from nerfreach.planning.osqp_workspace import QpAnswer
-from nerfreach.planning.rollout import rollout
+from nerfreach.planning.mpc.constraints import TickRows
+from nerfreach.planning.mpc.rollout import rollout
+from nerfreach.planning.qp.osqp_workspace import QpAnswer
 from nerfreach.planning.settings import MpcSettings
 
 __all__ = [
@@ -78,9 +78,7 @@ def check_answer(
     the solver's residual in ``v_N``, clipped to U ⊖ W and rolled out from ``state``."""
     s = settings
     N, h = s.horizon, s.time_step
-    accepted = answer.solution is not None and (
-        answer.solved or (s.accept_iteration_limit and answer.iteration_limit)
-    )
+    accepted = answer.solution is not None and (answer.solved or answer.iteration_limit)
     if not accepted or answer.solution is None:
         return None, f"solver: {answer.status}"
     inputs = answer.solution[input_indices].reshape(N, 3)

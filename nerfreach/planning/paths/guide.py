@@ -34,7 +34,7 @@ from pydrake.geometry.optimization import (
 from pydrake.planning import GcsTrajectoryOptimization
 
 from nerfreach.errors import NerfreachError
-from nerfreach.planning import polyline
+from nerfreach.planning.paths import polyline
 
 __all__ = [
     "GlobalGuide",

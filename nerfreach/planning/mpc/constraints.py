@@ -1,15 +1,15 @@
 """The MPC's constraint data: arena rows, obstacle rows with tubes and culling (DESIGN §6).
 
-Everything here is data for the QP of ``nerfreach.planning.program``, computed once per
+Everything here is data for the QP of ``nerfreach.planning.qp.program``, computed once per
 problem from the geometry and the error sets, plus the per-tick choice of rows:
 
 * ``tube_support_function``: ρ of the error tube over each segment, the last one enlarged by
-  the hold's envelope (``MpcSettings.hold_terminal_margin``);
+  the hold's envelope (so that the hold at the rest point stays clear);
 * ``arena_rows``: ``a^T p_k <= b_Ω(a) − h_S(a) − ρ_tube(a) − ε(a)`` for each arena facet a
   (both adjacent segments' tubes);
 * ``ObstacleRows``: the C-space obstacles ``C_i = O_i ⊕ (−S)``, inflated per segment, the
   culling of obstacles the horizon cannot reach, and each tick's separating facets
-  (``nerfreach.planning.separation``) as ``TickRows``.
+  (``nerfreach.planning.mpc.separation``) as ``TickRows``.
 
 Soundness (continuous time, true trajectory with errors in E): ``b_jk = b_j + ρ_tube_k(−a_j)``
 where ``tube_k ⊇ ∪_{t∈[t_k,t_{k+1}]} Π E(t)``; both endpoints of a segment in the half-space
@@ -38,7 +38,7 @@ from nerfreach.geometry import (
     normalized_halfspaces,
     pontryagin_difference,
 )
-from nerfreach.planning.separation import (
+from nerfreach.planning.mpc.separation import (
     InflatedObstacles,
     SeparatingFacets,
     inflate_obstacles,
@@ -52,6 +52,7 @@ __all__ = [
     "TickRows",
     "TubeSupport",
     "arena_rows",
+    "checked_error_sets",
     "row_margins",
     "tube_support_function",
     "unit_halfspaces",
@@ -228,3 +229,30 @@ class ObstacleRows:
             for i in np.flatnonzero(best < 0):
                 problems.append(f"obstacles[{i}] (by {-best[i]:.4g} m)")
         return problems
+
+
+def checked_error_sets(settings: MpcSettings, error_sets: ErrorSets | None) -> ErrorSets:
+    """The error sets of an MPC (the settings' boxes for None), checked against the
+    settings: times k·h for k = 0..N, and W within the settings' actuation error."""
+    N, h = settings.horizon, settings.time_step
+    if error_sets is None:
+        error_sets = settings.default_error_sets()
+    if not isinstance(error_sets, ErrorSets):
+        raise NerfreachError(
+            f"error_sets: expected a nerfreach.reach.ErrorSets or None, "
+            f"got {type(error_sets).__name__}"
+        )
+    times = np.asarray(error_sets.times, dtype=float)
+    if times.shape != (N + 1,) or not np.allclose(times, h * np.arange(N + 1), atol=1e-9):
+        raise NerfreachError(
+            f"error_sets: expected times k*{h} for k = 0..{N}, got {times.shape} samples"
+        )
+    W = error_sets.actuation_error
+    w_max = float(np.max(np.maximum(np.abs(W.lower), np.abs(W.upper))))
+    if w_max > settings.actuation_error + 1e-12:
+        raise NerfreachError(
+            f"error_sets: the actuation error box W reaches |w| = {w_max:.4g}, more than "
+            f"MpcSettings.actuation_error = {settings.actuation_error} that the nominal "
+            "inputs leave room for (U ⊖ W)"
+        )
+    return error_sets

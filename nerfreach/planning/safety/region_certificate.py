@@ -14,7 +14,7 @@ only shrinks it, so a certificate found for one obstacle survives the moves made
 others.
 
 Obstacles not passed to Iris need no certificate: their bounding boxes miss the box that
-the region is kept in (``nerfreach.planning.corridor``).
+the region is kept in (``nerfreach.planning.paths.corridor``).
 """
 
 from __future__ import annotations

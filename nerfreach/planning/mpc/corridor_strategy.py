@@ -1,7 +1,7 @@
 """The corridor strategy of the MPC (mode "corridor", DESIGN §6b): region rows along σ.
 
 With a corridor (``set_corridor``), segment k keeps to region σ(k) shrunk by its tube and the
-chord margin (``nerfreach.planning.region_rows``). σ is chosen each tick from up to three
+chord margin (``nerfreach.planning.mpc.region_rows``). σ is chosen each tick from up to three
 references, each tried only when it differs from the earlier ones and they gave no verified
 plan: a reference along the route (timed from the state; it lets a plan cross a region too
 narrow to rest in, e.g. a window), the previous plan's positions shifted, and the previous
@@ -25,18 +25,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from nerfreach.planning.carrot import (
+from nerfreach.planning.mpc.carrot import (
     corridor_full_speed_reach,
     corridor_lookahead,
     straight_lookahead,
 )
-from nerfreach.planning.facet_strategy import FacetSeparation
-from nerfreach.planning.region_rows import RegionRows
+from nerfreach.planning.mpc.facet_strategy import FacetSeparation
+from nerfreach.planning.mpc.region_rows import RegionRows
+from nerfreach.planning.mpc.strategy import Candidate, RowContext, SeparationTick, TickContext
 from nerfreach.planning.settings import MpcSettings
-from nerfreach.planning.strategy import Candidate, RowContext, SeparationTick, TickContext
 
 if TYPE_CHECKING:
-    from nerfreach.planning.corridor import Corridor
+    from nerfreach.planning.paths.corridor import Corridor
 
 __all__ = [
     "ASSIGNMENT_ROOM",

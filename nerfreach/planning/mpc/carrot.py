@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nerfreach.planning.route import Route
+from nerfreach.planning.paths.route import Route
 from nerfreach.planning.settings import MpcSettings
 
 __all__ = [

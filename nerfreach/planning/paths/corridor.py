@@ -43,8 +43,9 @@ from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, normalized_halfspaces
 from nerfreach.geometry.hull import UnboundedError, halfspace_vertices
 from nerfreach.geometry.polytope import chebyshev_ball_lp
-from nerfreach.planning.region_certificate import certify_region
-from nerfreach.planning.route import ObstacleSet, Route, RouteSettings, plan_route
+from nerfreach.planning.paths.obstacle_set import ObstacleSet
+from nerfreach.planning.paths.route import Route, RouteSettings, plan_route
+from nerfreach.planning.safety.region_certificate import certify_region
 
 __all__ = [
     "CORRIDOR_STATUSES",
@@ -296,7 +297,7 @@ def build_corridor(
     missing route or a failed Iris (see ``status``).
 
     Args:
-        route: a route from :func:`nerfreach.planning.route.plan_route`.
+        route: a route from :func:`nerfreach.planning.paths.route.plan_route`.
         free_arena: Ω ⊖ S.
         cspace_obstacles: C_i = O_i ⊕ (−S), uninflated.
         settings: the corridor settings (default ``CorridorSettings()``).
@@ -453,7 +454,7 @@ def plan_corridor(
     route_settings: RouteSettings | None = None,
     corridor_settings: CorridorSettings | None = None,
 ) -> Corridor:
-    """The route (:func:`~nerfreach.planning.route.plan_route`) and its corridor.
+    """The route (:func:`~nerfreach.planning.paths.route.plan_route`) and its corridor.
 
     Without a route the corridor has no regions and carries the route's status.
     """

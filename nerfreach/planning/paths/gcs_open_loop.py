@@ -3,7 +3,7 @@
 :func:`plan_gcs_open_loop` grows Iris regions of the free C-space and finds the shortest
 path through them from the start to the goal's centre with Drake's
 ``GcsTrajectoryOptimization`` (the same construction as the MPC's optional global guide,
-:meth:`nerfreach.planning.guide.GlobalGuide.build`). The path is a polyline whose every
+:meth:`nerfreach.planning.paths.guide.GlobalGuide.build`). The path is a polyline whose every
 segment lies in one region. Each segment is then flown rest to rest with a discrete
 bang-coast-bang profile along it: ``n1`` ticks of acceleration ``a`` along the segment,
 ``n2`` ticks of coasting, ``n1`` ticks of ``−a``, so that the zero-order-hold double
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerfreach.errors import NerfreachError
-from nerfreach.planning.guide import GlobalGuide, GuideSettings
+from nerfreach.planning.paths.guide import GlobalGuide, GuideSettings
 
 __all__ = ["OpenLoopPlan", "path_corners", "plan_gcs_open_loop", "rest_to_rest_inputs"]
 

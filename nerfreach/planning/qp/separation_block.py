@@ -2,7 +2,7 @@
 
 Each segment k has ``R`` separation rows ``a_rk^T p_k >= l_rk`` and ``a_rk^T p_{k+1} >= l_rk``
 (the obstacle facets of mode "facets", the region rows of mode "corridor"); the block keeps
-one sparsity pattern whatever rows a tick imposes (``nerfreach.planning.program``).
+one sparsity pattern whatever rows a tick imposes (``nerfreach.planning.qp.program``).
 """
 
 from __future__ import annotations

@@ -1,14 +1,14 @@
 """The MPC's QP written in CVXPY and solved with OSQP: the baseline backend ``"cvxpy"``.
 
 ``solve_qp_cvxpy`` takes the tick's stacked QP exactly as the persistent OSQP workspace holds
-it (``nerfreach.planning.program.MpcProgram.qp_matrices``)::
+it (``nerfreach.planning.qp.program.MpcProgram.qp_matrices``)::
 
     minimize 0.5 x'Px + q'x   subject to   l <= A x <= u      (P: upper triangle or full)
 
 and states it as a fresh ``cvxpy.Problem`` on every call, as a user of a modelling language
 would per tick: CVXPY canonicalizes the problem and calls OSQP, which starts cold. Rows with
 ``l == u`` become equalities, infinite bounds are dropped. The answer is a
-:class:`~nerfreach.planning.osqp_workspace.QpAnswer` with the primal solution and the duals
+:class:`~nerfreach.planning.qp.osqp_workspace.QpAnswer` with the primal solution and the duals
 in OSQP's convention (one per row, ``y = λ_upper − λ_lower``), so the MPC checks and uses it
 exactly as the default backend's.
 """
@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nerfreach.errors import NerfreachError
-from nerfreach.planning.osqp_workspace import QpAnswer
+from nerfreach.planning.qp.osqp_workspace import QpAnswer
 
 __all__ = ["solve_qp_cvxpy"]
 
