@@ -6,7 +6,7 @@ import pytest
 from nerfreach.campaigns.variants import no_tube_problem
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.planning.route import RouteSettings, plan_route
+from nerfreach.planning.paths.route import RouteSettings, plan_route
 
 
 def _window_scene() -> tuple[Polytope, list[Polytope], Polytope]:
@@ -50,9 +50,9 @@ def test_no_tube_rows_are_the_bare_cspace_obstacles_and_regions(mpc_scene, corri
     for i, cspace in enumerate(problem.cspace_obstacles):
         norms = np.linalg.norm(cspace.A, axis=1)
         for k in range(N - 1):
-            j = plan.separating_facets[k, i]
+            j = plan.separation.facets[k, i]
             if j >= 0:
-                assert plan.separating_offsets[k, i] == pytest.approx(
+                assert plan.separation.offsets[k, i] == pytest.approx(
                     cspace.b[j] / norms[j], abs=1e-12
                 )
                 checked += 1

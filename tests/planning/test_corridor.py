@@ -14,14 +14,14 @@ from scipy.optimize import linprog
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.planning.corridor import (
+from nerfreach.planning.paths.corridor import (
     Corridor,
     CorridorSettings,
     build_corridor,
     plan_corridor,
     should_replan,
 )
-from nerfreach.planning.route import Route, RouteSettings, plan_route
+from nerfreach.planning.paths.route import Route, RouteSettings, plan_route
 
 BODY_HALF = 0.1
 
@@ -259,8 +259,10 @@ def test_full_speed_reach_matches_an_lp_of_the_exact_discrete_dynamics():
     from full speed to rest (exact zero-order-hold steps, |u| <= u_max - w_max, |v| <= v_max),
     by an LP; along a diagonal every axis does the same, so the reach is √3 times it."""
     from nerfreach.planning import MpcSettings
-    from nerfreach.planning.carrot import corridor_full_speed_reach as _corridor_full_speed_reach
-    from nerfreach.planning.carrot import corridor_lookahead as _corridor_lookahead
+    from nerfreach.planning.mpc.carrot import (
+        corridor_full_speed_reach as _corridor_full_speed_reach,
+    )
+    from nerfreach.planning.mpc.carrot import corridor_lookahead as _corridor_lookahead
 
     for max_speed in (2.0, 1.0):
         s = MpcSettings(mode="corridor", max_speed=max_speed)
@@ -297,9 +299,11 @@ def test_full_speed_reach_matches_an_lp_of_the_exact_discrete_dynamics():
 
 
 def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight():
-    from nerfreach.planning.carrot import STRAIGHT_ROUTE_TOLERANCE
-    from nerfreach.planning.carrot import corridor_full_speed_reach as _corridor_full_speed_reach
-    from nerfreach.planning.carrot import corridor_lookahead as _corridor_lookahead
+    from nerfreach.planning.mpc.carrot import STRAIGHT_ROUTE_TOLERANCE
+    from nerfreach.planning.mpc.carrot import (
+        corridor_full_speed_reach as _corridor_full_speed_reach,
+    )
+    from nerfreach.planning.mpc.carrot import corridor_lookahead as _corridor_lookahead
 
     start = np.array([0.5, 0.5, 0.5])
     # A straight diagonal route of 17 m (waypoints on the line, as a grid route has).
@@ -307,7 +311,7 @@ def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight(
     problem, route = _corridor_problem(straight)
     base = _corridor_lookahead(problem.settings)
     longest = _corridor_full_speed_reach(problem.settings)
-    carrot = problem._carrot(start)
+    carrot = problem.corridor_separation.carrot(start)
     assert carrot is not None
     assert route.project(carrot) == pytest.approx(longest, abs=1e-6)
     # An L-shaped route with its corner at the base lookahead minus 0.1 m: the chord to any
@@ -316,7 +320,7 @@ def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight(
     corner = start + np.array([base - 0.1, 0.0, 0.0])
     bent = np.array([start, corner, corner + np.array([0.0, 6.0, 0.0])])
     problem, route = _corridor_problem(bent)
-    carrot = problem._carrot(start)
+    carrot = problem.corridor_separation.carrot(start)
     assert carrot is not None
     assert route.project(carrot) == pytest.approx(base, abs=1e-6)
     # Independently: the first longer carrot's chord misses the corner by more than that.
@@ -325,7 +329,9 @@ def test_carrot_goes_beyond_the_base_lookahead_only_where_the_route_is_straight(
     foot = start + np.clip((corner - start) @ chord / (chord @ chord), 0, 1) * chord
     assert np.linalg.norm(corner - foot) > STRAIGHT_ROUTE_TOLERANCE
     # Near the end of a fully covered route the goal set takes over (no carrot).
-    assert problem._carrot(corner + np.array([0.0, 6.0 - 0.5 * base, 0.0])) is None
+    assert (
+        problem.corridor_separation.carrot(corner + np.array([0.0, 6.0 - 0.5 * base, 0.0])) is None
+    )
 
 
 def test_route_reference_starts_at_the_robot_and_joins_the_route():
@@ -336,8 +342,8 @@ def test_route_reference_starts_at_the_robot_and_joins_the_route():
     problem, route = _corridor_problem(waypoints)
     N = problem.settings.horizon
     state = np.concatenate([start + np.array([0.5, 0.3, 0.0]), [1.0, 0.0, 0.0]])
-    problem._carrot(state[:3])
-    reference = problem._route_reference(state)
+    problem.corridor_separation.carrot(state[:3])
+    reference = problem.corridor_separation.route_reference(state)
     assert reference.shape == (N + 1, 3)
     np.testing.assert_allclose(reference[0], state[:3])
     # The first step stays near the robot (0.3 m off the route, fading over N/2 steps).
@@ -367,7 +373,7 @@ def test_forest_regions_are_certified_clear_of_every_obstacle():
     """Forest seed 4 (quadrotor C-space pillars, 118 slanted facets each): Iris's tangent
     planes left regions overlapping pillars by up to 1.7e-7 m; every region now keeps a
     positive gap to every pillar (exact polytope distance, not the corridor's own test)."""
-    from nerfreach.planning.region_certificate import REGION_GAP
+    from nerfreach.planning.safety.region_certificate import REGION_GAP
     from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
     scene = resolve_scenario(load_scenario(scenario_path("forest"), seed=4))
@@ -390,7 +396,7 @@ def test_certify_region_moves_only_the_facet_that_cuts_an_obstacle():
     """A box region whose face x <= 1 cuts 1e-7 m into an obstacle: that face moves in by
     1e-7 + gap, the other faces stay, and the exact distance becomes the gap."""
     from nerfreach.geometry.distance import gjk
-    from nerfreach.planning.region_certificate import certify_region
+    from nerfreach.planning.safety.region_certificate import certify_region
 
     region = Polytope.box([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
     cutting = Polytope.box([1.0 - 1e-7, 0.2, 0.2], [2.0, 0.8, 0.8])

@@ -10,8 +10,8 @@ import pytest
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, distance
 from nerfreach.planning import MpcProblem, MpcSettings
-from nerfreach.planning.corridor import Corridor
-from nerfreach.planning.route import Route
+from nerfreach.planning.paths.corridor import Corridor
+from nerfreach.planning.paths.route import Route
 
 
 def _closed_loop(scene, problem, steps, seed):
@@ -85,7 +85,7 @@ def test_corridor_plans_keep_continuous_positions_inside_their_regions(
         if plan.fallback:
             continue
         checked += 1
-        sigma = plan.region_indices
+        sigma = plan.separation.region_indices
         assert np.all(np.diff(sigma) >= 0) and sigma.min() >= 0
         for k in range(0, N, 3 if checked % 4 else 1):
             taus = np.linspace(0.0, h, 9)
@@ -117,7 +117,7 @@ def test_corridor_rows_are_the_shrunk_regions(corridor_scene, corridor_run):
     for plan in plans:
         if plan.fallback:
             continue
-        for k, r in enumerate(plan.region_indices):
+        for k, r in enumerate(plan.separation.region_indices):
             A, b = corridor_scene.regions[r].A, corridor_scene.regions[r].b
             tube = np.asarray(es.position_tube_support(A))[k]
             if k == s.horizon - 1:
@@ -125,10 +125,10 @@ def test_corridor_rows_are_the_shrunk_regions(corridor_scene, corridor_run):
             limit = b - tube - np.abs(A).sum(axis=1) * eps
             for point in (plan.positions[k], plan.positions[k + 1]):
                 assert np.all(A @ point <= limit)
-            if k and plan.region_indices[k - 1] != r:
+            if k and plan.separation.region_indices[k - 1] != r:
                 # the switch point p_k lies in both regions
                 switches += 1
-                previous = corridor_scene.regions[plan.region_indices[k - 1]]
+                previous = corridor_scene.regions[plan.separation.region_indices[k - 1]]
                 assert previous.contains(plan.positions[k])
                 assert corridor_scene.regions[r].contains(plan.positions[k])
     assert switches >= 1
@@ -140,7 +140,7 @@ def test_corridor_mode_reaches_the_goal_around_the_corner_without_collision(
     problem, states, plans, applied = corridor_run
     assert corridor_scene.goal.contains(states[-1][:3])
     assert problem.fallback_count <= 2
-    assert plans[-1].region_indices[0] == 1  # in the second region at the end
+    assert plans[-1].separation.region_indices[0] == 1  # in the second region at the end
     worst = np.inf
     for state, u in zip(states[:-1], applied, strict=True):
         for t in np.linspace(0.0, 0.1, 5, endpoint=False):
@@ -238,8 +238,8 @@ def test_dropped_region_rows_hold_on_every_reachable_path():
     it drops holds (tightened) at all 8 corners of segment k's box ``p_0 ± (k+1) h v`` (a
     linear function's minimum over a box is at a corner) and along random speed-bounded
     paths; the rows kept include every row that some corner violates."""
-    from nerfreach.planning.constraints import TickRows
-    from nerfreach.planning.region_rows import reachable_rows
+    from nerfreach.planning.mpc.constraints import TickRows
+    from nerfreach.planning.mpc.region_rows import reachable_rows
 
     rng = np.random.default_rng(3)
     N, R, h, v, tight = 6, 5, 0.1, 2.0, 0.01
@@ -272,7 +272,7 @@ def test_repeated_rows_dropped_only_where_the_other_row_implies_them():
     ``(r, k, s=0)`` constrain the same ``p_k``; where their normals are equal exactly one of
     the two (the weaker) is made inactive, every other row is untouched, and the points that
     satisfy the kept rows are exactly those that satisfy all rows."""
-    from nerfreach.planning.program import drop_repeated_rows
+    from nerfreach.planning.qp.separation_block import drop_repeated_rows
 
     rng = np.random.default_rng(5)
     R, N = 4, 6
@@ -325,7 +325,7 @@ def test_corridor_plans_satisfy_rows_dropped_from_the_qp(corridor_scene, corrido
     for plan in plans:
         if plan.fallback:
             continue
-        for k, region in enumerate(plan.region_indices):
+        for k, region in enumerate(plan.separation.region_indices):
             for p in (plan.positions[k], plan.positions[k + 1]):
                 assert rows.inside(int(region), k, p)
                 checked += 1
@@ -335,7 +335,7 @@ def test_corridor_plans_satisfy_rows_dropped_from_the_qp(corridor_scene, corrido
 def test_a_non_final_solve_stops_at_its_share_of_the_iterations(corridor_scene):
     """``final=False`` caps OSQP at ``NON_FINAL_ITERATION_FRACTION`` of max_iterations, and
     an answer stopped there counts as an iteration limit (never as solved)."""
-    from nerfreach.planning.program import NON_FINAL_ITERATION_FRACTION
+    from nerfreach.planning.qp.program import NON_FINAL_ITERATION_FRACTION
 
     settings = replace(corridor_scene.settings, max_iterations=20, warm_start=False)
     problem = corridor_scene.problem(settings)
@@ -353,8 +353,8 @@ def test_reset_rho_gives_the_solve_of_a_fresh_workspace(corridor_scene):
     """A workspace whose rho the adaptive rule moved, solved again with ``reset_rho``, takes
     the same iterations to the same answer as a fresh workspace from the same warm start;
     without the reset its answer differs."""
-    from nerfreach.planning.osqp_workspace import OsqpWorkspace, osqp_options
-    from nerfreach.planning.program import separation_pattern
+    from nerfreach.planning.qp.osqp_workspace import OsqpWorkspace, osqp_options
+    from nerfreach.planning.qp.separation_block import separation_pattern
 
     problem = corridor_scene.problem()
     problem.solve(corridor_scene.start, 0.0)
@@ -395,7 +395,7 @@ def test_an_assignment_beyond_reach_is_refused_only_when_no_checked_plan_exists(
     both ends of every segment, i.e. no plan that the exact check could accept."""
     from scipy.optimize import linprog
 
-    from nerfreach.planning.rollout import _rollout_matrix
+    from nerfreach.planning.mpc.rollout import _rollout_matrix
 
     problem = corridor_scene.problem()
     s = problem.settings
@@ -445,8 +445,8 @@ def test_regions_beyond_the_arena_never_give_a_plan_outside_it(corridor_scene):
     region that reaches past the arena and a goal at the wall, the QP proposes plans that
     leave the arena, the exact check refuses them, and every plan returned still meets every
     arena row (untightened, both tubes), verified or fallback."""
-    from nerfreach.planning.corridor import Corridor
-    from nerfreach.planning.route import Route
+    from nerfreach.planning.paths.corridor import Corridor
+    from nerfreach.planning.paths.route import Route
 
     s = corridor_scene.settings
     goal = Polytope.box([5.3, 0.6, 0.6], [5.9, 1.4, 1.4])  # against the wall x = 6
@@ -480,8 +480,8 @@ def test_a_new_corridor_never_inherits_the_old_corridors_region_indices(corridor
     check (so every assignment is built, the shifted previous σ too). The fallback's σ
     refers to the old corridor: it must not be reused as σ of the new one (index 1 of a
     one-region corridor), and once the solves work again the plans keep to the new region."""
-    from nerfreach.planning.corridor import Corridor
-    from nerfreach.planning.route import Route
+    from nerfreach.planning.paths.corridor import Corridor
+    from nerfreach.planning.paths.route import Route
 
     failing: set[int] = set()
     corrupt = {"on": False}
@@ -501,9 +501,9 @@ def test_a_new_corridor_never_inherits_the_old_corridors_region_indices(corridor
         plan = problem.solve(state, tick * s.time_step)
         state = corridor_scene.exact_step(state, plan.inputs[0], s.time_step)
         tick += 1
-        if not plan.fallback and plan.region_indices[0] == 1:
+        if not plan.fallback and plan.separation.region_indices[0] == 1:
             break
-    assert plan.region_indices[0] == 1, "the run never reached the second region"
+    assert plan.separation.region_indices[0] == 1, "the run never reached the second region"
     region = corridor_scene.regions[1]
     route = Route("found", np.array([state[:3], [5.0, 5.0, 1.0]]), 0.0)
     arcs = np.array([[0.0, route.length()]])
@@ -516,7 +516,7 @@ def test_a_new_corridor_never_inherits_the_old_corridors_region_indices(corridor
         plan = problem.solve(state, tick * s.time_step)
         assert plan.fallback == (step < 2)
         if not plan.fallback:
-            np.testing.assert_array_equal(plan.region_indices, 0)
+            np.testing.assert_array_equal(plan.separation.region_indices, 0)
         state = corridor_scene.exact_step(state, plan.inputs[0], s.time_step)
         tick += 1
     assert problem.fallback_count >= 2
