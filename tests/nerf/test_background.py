@@ -220,9 +220,7 @@ def test_shell_distortion_is_the_double_sum_over_crossing_pairs():
     assert float(background.distortion(one, t)) == 0.0
 
 
-def test_a_model_trained_on_shells_loads_with_its_shells_and_textures(tmp_path):
-    from nerf_box import room_dataset
-
+def test_a_model_trained_on_shells_loads_with_its_shells_and_textures(nerf_box, tmp_path):
     from nerfreach.nerf.config import FieldConfig, TrainerConfig
     from nerfreach.nerf.training.checkpoint import load_model
     from nerfreach.nerf.training.loop import train_model
@@ -239,7 +237,7 @@ def test_a_model_trained_on_shells_loads_with_its_shells_and_textures(tmp_path):
         eval_max_views=1,
         field=FieldConfig(num_voxels_initial=12**3, num_voxels_final=12**3, feature_channels=4),
     )
-    dataset = room_dataset(views=5, size=12, radius=1.0)  # the loader does not know it
+    dataset = nerf_box.room_dataset(views=5, size=12, radius=1.0)  # the loader does not know it
     summary = train_model(dataset, tmp_path / "m", config=config, progress=False)
     assert summary["background_model"] == "shells"
     model = load_model(tmp_path / "m")
@@ -298,14 +296,12 @@ def test_shell_total_variations_are_the_mean_squared_neighbour_differences_with_
 
 
 @pytest.mark.parametrize("seed", [3, 4])
-def test_the_field_does_not_fill_the_room_captures_box_in_its_first_steps(tmp_path, seed):
+def test_the_field_does_not_fill_the_room_captures_box_in_its_first_steps(nerf_box, tmp_path, seed):
     """With the field and the shells at different untrained colours, the first steps' density
     gradient had one sign over the whole box and Adam moved every voxel by the full rate: on
     this small room capture, seeds 3 and 4 left the field opaque on 60 % and 40 % of the
     training pixels after 25 steps (the box covers 26 % of them). Both start at the images' mean
     colour now."""
-    from nerf_box import room_dataset
-
     from nerfreach.nerf.config import FieldConfig, TrainerConfig
     from nerfreach.nerf.training.checkpoint import load_model
     from nerfreach.nerf.training.evaluation import render_views
@@ -323,7 +319,7 @@ def test_the_field_does_not_fill_the_room_captures_box_in_its_first_steps(tmp_pa
         eval_max_views=1,
         field=FieldConfig(num_voxels_initial=32**3, num_voxels_final=32**3),
     )
-    dataset = room_dataset(views=16, size=32)
+    dataset = nerf_box.room_dataset(views=16, size=32)
     train_model(dataset, tmp_path / "m", config=config, progress=False, seed=seed)
     model = load_model(tmp_path / "m")
     views = list(dataset.train_indices[:4])

@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 import torch
-from nerf_box import box_dataset
 
 from nerfreach.cli import main
 from nerfreach.errors import NerfreachError
@@ -109,10 +108,10 @@ def test_crop_keeps_only_points_inside_and_is_recorded(tmp_path):
     assert np.allclose(metrics["crop"]["rotation"], [0, 0, 0.3]) and metrics["failed"] is False
 
 
-def _room_model() -> TrainedModel:
+def _room_model(nerf_box) -> TrainedModel:
     """A field holding a box-shaped object on a floor slab that spans the whole scene box,
     seen by cameras without alpha (so the automatic crop must find the object)."""
-    dataset = box_dataset(views=12, size=32)
+    dataset = nerf_box.dataset(views=12, size=32)
     lower, upper = np.array([-0.5, -0.5, -0.3]), np.array([0.5, 0.5, 0.5])
     field = VoxelRadianceField(lower, upper, FieldConfig(), num_voxels=50**3)
     axes = [np.linspace(lower[i], upper[i], field.grid_shape[i]) for i in range(3)]
@@ -132,8 +131,8 @@ def _room_model() -> TrainedModel:
     )
 
 
-def test_automatic_crop_finds_the_object_and_removes_its_support():
-    model = _room_model()
+def test_automatic_crop_finds_the_object_and_removes_its_support(nerf_box):
+    model = _room_model(nerf_box)
     crop = automatic_crop(model, ExtractConfig())
     assert len(crop.planes) >= 1
     normal = np.asarray(crop.planes[0][:3])
@@ -154,11 +153,11 @@ def test_automatic_crop_finds_the_object_and_removes_its_support():
     assert np.all(lower[:2] >= -np.array([0.12, 0.08]) - pad)
 
 
-def _floating_rotor_model() -> TrainedModel:
+def _floating_rotor_model(nerf_box) -> TrainedModel:
     """A quadrotor-like object floating in the scene box (no support): four rotor rings and
     two arms in the plane z = 0.05 (flat, spread wider than the rest, but sparse) above a
     small body."""
-    dataset = box_dataset(views=12, size=32)
+    dataset = nerf_box.dataset(views=12, size=32)
     lower, upper = np.array([-0.5, -0.5, -0.3]), np.array([0.5, 0.5, 0.5])
     field = VoxelRadianceField(lower, upper, FieldConfig(), num_voxels=50**3)
     axes = [np.linspace(lower[i], upper[i], field.grid_shape[i]) for i in range(3)]
@@ -178,8 +177,8 @@ def _floating_rotor_model() -> TrainedModel:
     )  # fmt: skip
 
 
-def test_automatic_crop_keeps_the_sparse_rotor_plane_of_a_floating_object():
-    model = _floating_rotor_model()
+def test_automatic_crop_keeps_the_sparse_rotor_plane_of_a_floating_object(nerf_box):
+    model = _floating_rotor_model(nerf_box)
     crop = automatic_crop(model, ExtractConfig())
     assert crop.planes == ()  # the rotor plane is flat and wide but no support
     nodes, opacity = model.field.density_nodes()
@@ -188,8 +187,8 @@ def test_automatic_crop_keeps_the_sparse_rotor_plane_of_a_floating_object():
     assert crop.contains(seen).all()
 
 
-def test_automatic_crop_keeps_detached_parts_and_drops_specks():
-    model = _floating_rotor_model()
+def test_automatic_crop_keeps_detached_parts_and_drops_specks(nerf_box):
+    model = _floating_rotor_model(nerf_box)
     nodes, _ = model.field.density_nodes()
     x, y, z = (nodes[:, i].numpy().reshape(model.field.grid_shape) for i in range(3))
     raw = model.field.density.data[0, 0].numpy().copy()
@@ -209,10 +208,10 @@ def test_automatic_crop_keeps_detached_parts_and_drops_specks():
     assert not crop.contains(np.array([[-0.15, 0.0, 0.2]])).any()  # not the speck
 
 
-def test_automatic_crop_keeps_a_part_of_a_twentieth_of_the_body_and_drops_single_nodes():
+def test_automatic_crop_keeps_a_part_of_a_twentieth_of_the_body_and_drops_single_nodes(nerf_box):
     """A quadrotor's rotor ring, apart from its body, holds about 8 % of the body's nodes;
     the specks of a trained room field are single nodes."""
-    model = _floating_rotor_model()
+    model = _floating_rotor_model(nerf_box)
     nodes, _ = model.field.density_nodes()
     x, y, z = (nodes[:, i].numpy().reshape(model.field.grid_shape) for i in range(3))
     body = (np.abs(x) <= 0.15) & (np.abs(y) <= 0.15) & (np.abs(z) <= 0.1)
@@ -237,13 +236,11 @@ def test_cli_extract_rejects_a_flat_crop_box_before_loading(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_room_capture_trains_and_the_default_crop_holds_the_object(tmp_path):
+def test_room_capture_trains_and_the_default_crop_holds_the_object(nerf_box, tmp_path):
     """A small room capture (no alpha, no depth) with a reduced budget: the background grid
     carries the room, the automatic crop keeps the object and drops most of the scene box.
     At this budget the field stays below the PSNR threshold (32 px, 240 steps), so the hull
     covers most but not all of the box, and the run must say that it failed."""
-    from nerf_box import BOX_LOWER, BOX_UPPER, box_mesh, room_dataset
-
     from nerfreach.nerf.config import TrainerConfig
     from nerfreach.nerf.extraction.extract import extract_object
     from nerfreach.nerf.training.loop import train_model
@@ -264,14 +261,16 @@ def test_room_capture_trains_and_the_default_crop_holds_the_object(tmp_path):
         field=FieldConfig(num_voxels_initial=24**3, num_voxels_final=40**3, feature_channels=6),
     )
     trained = train_model(
-        room_dataset(views=14, size=32), tmp_path / "m", config=config, progress=False
+        nerf_box.room_dataset(views=14, size=32), tmp_path / "m", config=config, progress=False
     )
     assert trained["background_model"] == "grid" and trained["has_alpha"] is False
-    box_mesh().export(tmp_path / "box.obj")
+    nerf_box.mesh().export(tmp_path / "box.obj")
     summary = extract_object(tmp_path / "m", tmp_path / "o", ground_truth=tmp_path / "box.obj")
     crop = parse_crop(str(tmp_path / "o" / "metrics.json"))
     assert summary["crop"]["method"].startswith("automatic")
-    corners = np.array(np.meshgrid(*zip(BOX_LOWER, BOX_UPPER, strict=True), indexing="ij"))
+    corners = np.array(
+        np.meshgrid(*zip(nerf_box.lower, nerf_box.upper, strict=True), indexing="ij")
+    )
     voxel = summary["voxel_m"]  # the reduced field's resolution
     assert crop.in_box(corners.reshape(3, -1).T, tol=voxel).all()
     scene = np.prod(np.subtract(trained["scene_upper"], trained["scene_lower"]))

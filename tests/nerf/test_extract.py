@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-from nerf_box import BOX_LOWER, BOX_UPPER, box_mesh
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
@@ -15,18 +14,20 @@ from nerfreach.nerf.extraction.point_cloud import read_ply, write_ply
 from nerfreach.nerf.extraction.quality import intersection_over_union
 
 
-def _box_cloud(count: int = 3000) -> np.ndarray:
+def _box_cloud(nerf_box, count: int = 3000) -> np.ndarray:
     rng = np.random.default_rng(0)
-    points = rng.uniform(BOX_LOWER, BOX_UPPER, size=(count, 3))
+    points = rng.uniform(nerf_box.lower, nerf_box.upper, size=(count, 3))
     axis = rng.integers(0, 3, count)
     side = rng.random(count) < 0.5
-    points[np.arange(count), axis] = np.where(side, BOX_LOWER[axis], BOX_UPPER[axis])
-    corners = np.array(np.meshgrid(*zip(BOX_LOWER, BOX_UPPER, strict=True), indexing="ij"))
+    points[np.arange(count), axis] = np.where(side, nerf_box.lower[axis], nerf_box.upper[axis])
+    corners = np.array(
+        np.meshgrid(*zip(nerf_box.lower, nerf_box.upper, strict=True), indexing="ij")
+    )
     return np.vstack([points, corners.reshape(3, -1).T])
 
 
-def test_ply_round_trip_with_colours(tmp_path):
-    points = _box_cloud(100)
+def test_ply_round_trip_with_colours(nerf_box, tmp_path):
+    points = _box_cloud(nerf_box, 100)
     colours = np.random.default_rng(1).random((len(points), 3))
     write_ply(tmp_path / "cloud.ply", points, colours)
     cloud = read_ply(tmp_path / "cloud.ply")
@@ -35,10 +36,10 @@ def test_ply_round_trip_with_colours(tmp_path):
     assert np.allclose(read_colours, np.round(colours * 255) / 255, atol=1e-6)
 
 
-def test_hull_of_box_cloud_is_the_box(tmp_path):
+def test_hull_of_box_cloud_is_the_box(nerf_box, tmp_path):
     mesh_path = tmp_path / "box.obj"
-    box_mesh().export(mesh_path)
-    write_ply(tmp_path / "cloud.ply", _box_cloud())
+    nerf_box.mesh().export(mesh_path)
+    write_ply(tmp_path / "cloud.ply", _box_cloud(nerf_box))
     summary = hull_from_point_cloud(
         tmp_path / "cloud.ply", tmp_path / "object", ground_truth=mesh_path, clean=False
     )
@@ -52,13 +53,13 @@ def test_hull_of_box_cloud_is_the_box(tmp_path):
         assert (tmp_path / "object" / name).is_file()
 
 
-def test_margin_inflates_and_iou_is_exact(tmp_path):
-    write_ply(tmp_path / "cloud.ply", _box_cloud())
+def test_margin_inflates_and_iou_is_exact(nerf_box, tmp_path):
+    write_ply(tmp_path / "cloud.ply", _box_cloud(nerf_box))
     hull_from_point_cloud(tmp_path / "cloud.ply", tmp_path / "object", margin=0.01, clean=False)
     hull = load_object_polytope(tmp_path / "object")
-    inflated_box = Polytope.box(BOX_LOWER - 0.01, BOX_UPPER + 0.01)
+    inflated_box = Polytope.box(nerf_box.lower - 0.01, nerf_box.upper + 0.01)
     assert hull.volume() == pytest.approx(inflated_box.volume(), rel=1e-6)
-    truth = Polytope.box(BOX_LOWER, BOX_UPPER)
+    truth = Polytope.box(nerf_box.lower, nerf_box.upper)
     expected = truth.volume() / inflated_box.volume()  # the box lies inside its inflation
     assert intersection_over_union(hull, truth) == pytest.approx(expected, rel=1e-6)
 
@@ -83,19 +84,17 @@ def test_too_few_points_and_unreadable_files_are_one_line_errors(tmp_path):
         hull_from_point_cloud(tmp_path / "missing.ply", tmp_path / "object")
 
 
-def test_silhouette_check_passes_the_true_hull_and_catches_a_shrunken_one():
-    from nerf_box import box_dataset
-
+def test_silhouette_check_passes_the_true_hull_and_catches_a_shrunken_one(nerf_box):
     from nerfreach.nerf.extraction.silhouette import silhouette_margin
 
-    dataset = box_dataset(views=12, size=32)
+    dataset = nerf_box.dataset(views=12, size=32)
     masks = dataset.images[..., 3] > 0.5
-    truth = Polytope.box(BOX_LOWER, BOX_UPPER)
+    truth = Polytope.box(nerf_box.lower, nerf_box.upper)
     exact = silhouette_margin(truth, dataset, masks)
     assert exact["margin_m"] < 1e-9 and exact["uncovered_pixels"] == 0
     assert exact["foreground_pixels"] == int(masks.sum())
     shrink = 0.02
-    shrunken = Polytope.box(BOX_LOWER + shrink, BOX_UPPER - shrink)
+    shrunken = Polytope.box(nerf_box.lower + shrink, nerf_box.upper - shrink)
     check = silhouette_margin(shrunken, dataset, masks)
     assert check["uncovered_pixels"] > 0
     # the inflation it asks for covers every foreground ray, and cannot exceed the shrink

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from nerf_box import _orbit_rays
 
 from nerfreach.geometry import Polytope
 from nerfreach.nerf.data.cameras import Cameras
@@ -16,14 +15,14 @@ SIZE = 48
 VIEWS = 24
 
 
-def _scene(with_ball: bool, plain: bool = False):
+def _scene(nerf_box, with_ball: bool, plain: bool = False):
     """Views on an orbit of a red ball in front of a background of noise (a different
     colour at every pixel of every view, as a textured room seen from many places), or of
     one plain grey."""
     rng = np.random.default_rng(0)
     poses, images = [], []
     for k in range(VIEWS):
-        pose, eye, directions, _ = _orbit_rays(k, VIEWS, SIZE, radius=1.2, z_span=1.4)
+        pose, eye, directions, _ = nerf_box.orbit_rays(k, VIEWS, SIZE, radius=1.2, z_span=1.4)
         image = rng.uniform(0.0, 1.0, (SIZE * SIZE, 3))
         if plain:
             image[:] = 0.5
@@ -47,8 +46,8 @@ def _scene(with_ball: bool, plain: bool = False):
     return cameras, (np.stack(images) * 255).round().astype(np.uint8)
 
 
-def _check(with_ball: bool, plain: bool = False) -> dict:
-    cameras, images = _scene(with_ball, plain)
+def _check(nerf_box, with_ball: bool, plain: bool = False) -> dict:
+    cameras, images = _scene(nerf_box, with_ball, plain)
     hull = Polytope.box(np.array([-0.06, -0.06, -0.06]), np.array([0.06, 0.06, 0.06]))
     spacing = 0.01
     return unexplained_matter(
@@ -63,8 +62,8 @@ def _check(with_ball: bool, plain: bool = False) -> dict:
     )
 
 
-def test_a_ball_the_hull_leaves_out_is_found_where_it_is():
-    found = _check(with_ball=True)
+def test_a_ball_the_hull_leaves_out_is_found_where_it_is(nerf_box):
+    found = _check(nerf_box, with_ball=True)
     # every node inside the ball sees red from every view; a node just outside it sees the
     # ball from the views looking through it (about half), so the region is a little wider
     inside = 4.0 / 3.0 * np.pi * RADIUS**3 / 0.01**3
@@ -77,13 +76,13 @@ def test_a_ball_the_hull_leaves_out_is_found_where_it_is():
     assert found["tested_nodes"] > 0.9 * 60**3
 
 
-def test_free_space_in_front_of_a_textured_background_is_not_matter():
-    found = _check(with_ball=False)
+def test_free_space_in_front_of_a_textured_background_is_not_matter(nerf_box):
+    found = _check(nerf_box, with_ball=False)
     assert found["largest_nodes"] <= 3, found
 
 
-def test_nodes_near_the_hull_are_not_tested():
-    cameras, images = _scene(with_ball=True)
+def test_nodes_near_the_hull_are_not_tested(nerf_box):
+    cameras, images = _scene(nerf_box, with_ball=True)
     around = Polytope.box(CENTRE - RADIUS, CENTRE + RADIUS)  # a hull that holds the ball
     found = unexplained_matter(
         around.A, around.b, cameras, images, [-0.3] * 3, [0.3] * 3, 0.01, clearance=0.03
@@ -93,10 +92,10 @@ def test_nodes_near_the_hull_are_not_tested():
     assert found["tested_nodes"] == pytest.approx(60**3 - 16**3, rel=0.02)
 
 
-def test_a_plain_background_agrees_everywhere_and_counts_as_background():
+def test_a_plain_background_agrees_everywhere_and_counts_as_background(nerf_box):
     # every node agrees, the region reaches the box's faces: the background's, no part
     # reported (the check's blind spot: it cannot see the ball in front of a plain wall)
-    found = _check(with_ball=True, plain=True)
+    found = _check(nerf_box, with_ball=True, plain=True)
     assert found["largest_nodes"] == 0 and found["largest_centre"] is None
     assert found["background_nodes"] == found["consistent_nodes"] > 0.9 * found["tested_nodes"]
 
@@ -115,8 +114,8 @@ def test_lines_of_sight_meet_a_polytope_as_brute_force_sampling_says():
     assert 0 < got.sum() < len(points)
 
 
-def test_the_regions_returned_are_the_flagged_nodes():
-    cameras, images = _scene(with_ball=True)
+def test_the_regions_returned_are_the_flagged_nodes(nerf_box):
+    cameras, images = _scene(nerf_box, with_ball=True)
     hull = Polytope.box(np.array([-0.06, -0.06, -0.06]), np.array([0.06, 0.06, 0.06]))
     args = (hull.A, hull.b, cameras, images, [-0.3] * 3, [0.3] * 3, 0.01)
     found = unexplained_matter(*args, clearance=0.03, min_nodes=64)
@@ -126,13 +125,13 @@ def test_the_regions_returned_are_the_flagged_nodes():
     assert too_big["regions"].shape == (0, 3)
 
 
-def test_a_flagged_region_is_held_by_the_hull(tmp_path):
+def test_a_flagged_region_is_held_by_the_hull(nerf_box, tmp_path):
     from nerfreach.geometry import load_polytope_json
     from nerfreach.nerf.config import ExtractConfig
     from nerfreach.nerf.extraction.hull_outputs import write_hull_outputs
     from nerfreach.nerf.extraction.point_cloud import PointCloud
 
-    cameras, images = _scene(with_ball=True)
+    cameras, images = _scene(nerf_box, with_ball=True)
     box = np.array([[x, y, z] for x in (-0.06, 0.06) for y in (-0.06, 0.06) for z in (-0.06, 0.06)])
     directions = np.random.default_rng(1).normal(size=(2000, 3))
     sphere = CENTRE + RADIUS * directions / np.linalg.norm(directions, axis=1)[:, None]

@@ -8,7 +8,6 @@ import shutil
 import numpy as np
 import pytest
 import torch
-from nerf_box import BOX_LOWER, BOX_UPPER, box_dataset, box_mesh
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, load_polytope_json
@@ -40,8 +39,8 @@ def _small_config(iterations: int = 250, checkpoint_every: int = 500) -> Trainer
 
 
 @pytest.fixture(scope="module")
-def dataset():
-    return box_dataset(views=20, size=32, test_every=10)
+def dataset(nerf_box):
+    return nerf_box.dataset(views=20, size=32, test_every=10)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +51,7 @@ def trained(tmp_path_factory, dataset):
 
 
 @pytest.mark.slow
-def test_training_writes_model_folder_and_reaches_quality(trained):
+def test_training_writes_model_folder_and_reaches_quality(nerf_box, trained):
     out, summary = trained
     for name in ("checkpoint.pt", "cameras.json", "train_metrics.json"):
         assert (out / name).is_file()
@@ -62,25 +61,25 @@ def test_training_writes_model_folder_and_reaches_quality(trained):
     assert metrics["step"] == 250 and metrics["use_depth"] is True
     assert metrics["held_out_psnr"] > 20.0
     # the scene box comes from the cameras and silhouettes, and holds the object
-    assert np.all(np.array(metrics["scene_lower"]) <= BOX_LOWER)
-    assert np.all(np.array(metrics["scene_upper"]) >= BOX_UPPER)
+    assert np.all(np.array(metrics["scene_lower"]) <= nerf_box.lower)
+    assert np.all(np.array(metrics["scene_upper"]) >= nerf_box.upper)
 
 
-def _box_distance(points: np.ndarray) -> np.ndarray:
+def _box_distance(nerf_box, points: np.ndarray) -> np.ndarray:
     """Signed distance of points (K, 3) to the analytic box's surface (> 0 outside)."""
-    outside = np.maximum(points - BOX_UPPER, BOX_LOWER - points).max(axis=1)
-    inside = np.minimum(points - BOX_LOWER, BOX_UPPER - points).min(axis=1)
+    outside = np.maximum(points - nerf_box.upper, nerf_box.lower - points).max(axis=1)
+    inside = np.minimum(points - nerf_box.lower, nerf_box.upper - points).min(axis=1)
     return np.where(outside > 0, outside, -inside)
 
 
-def test_captured_depth_points_lie_on_the_box_and_in_the_hull(trained, tmp_path):
+def test_captured_depth_points_lie_on_the_box_and_in_the_hull(nerf_box, trained, tmp_path):
     model_dir, _ = trained
     model = load_model(model_dir)
     assert model.depths is not None and model.depths.shape == model.masks.shape
     points = captured_surface_points(model)
     # independent reference: the analytic box; every point lies on one of its faces
     assert len(points) == int((model.masks & (model.depths > 0)).sum()) > 1000
-    assert np.abs(_box_distance(points)).max() < 1e-5
+    assert np.abs(_box_distance(nerf_box, points)).max() < 1e-5
     summary = extract_object(model, tmp_path / "object")
     assert summary["captured_depth_points"] == len(points)
     hull = load_polytope_json(tmp_path / "object" / "hull.json")
@@ -92,7 +91,7 @@ def test_captured_depth_points_lie_on_the_box_and_in_the_hull(trained, tmp_path)
     assert without["grid_points"] > 0 and without["measured_free_space_points"] == 0
 
 
-def test_measured_depth_leaves_out_the_field_points_it_saw_through(trained):
+def test_measured_depth_leaves_out_the_field_points_it_saw_through(nerf_box, trained):
     model = load_model(trained[0])
     measured = field_point_cloud(model)
     field = field_point_cloud(model, ExtractConfig(use_captured_depth=False, use_grid_points=False))
@@ -105,8 +104,11 @@ def test_measured_depth_leaves_out_the_field_points_it_saw_through(trained):
 
     # independent reference: the analytic box; a dropped point lies in front of the face its
     # ray measured, so outside the box, while the points kept straddle the faces
-    assert _box_distance(dropped).min() > 0
-    assert abs(float(np.median(_box_distance(measured.points)))) < 0.5 * model.field.voxel_size
+    assert _box_distance(nerf_box, dropped).min() > 0
+    assert (
+        abs(float(np.median(_box_distance(nerf_box, measured.points))))
+        < 0.5 * model.field.voxel_size
+    )
 
 
 def test_the_depth_step_is_the_images_rounding():
@@ -133,10 +135,10 @@ def test_a_coarse_depth_step_widens_the_margin(trained, tmp_path):
 
 
 @pytest.mark.slow
-def test_extraction_gives_a_covering_hull_with_modest_iou(trained, tmp_path):
+def test_extraction_gives_a_covering_hull_with_modest_iou(nerf_box, trained, tmp_path):
     model_dir, _ = trained
     mesh_path = tmp_path / "box.obj"
-    box_mesh().export(mesh_path)
+    nerf_box.mesh().export(mesh_path)
     summary = extract_object(model_dir, tmp_path / "object", ground_truth=mesh_path)
     for name in (
         "point_cloud.ply",
@@ -158,19 +160,19 @@ def test_extraction_gives_a_covering_hull_with_modest_iou(trained, tmp_path):
     assert summary["silhouette_foreground_pixels"] > 0
     # independent reference: the exact box, and Monte Carlo containment of its surface
     hull = load_polytope_json(tmp_path / "object" / "hull.json")
-    truth = Polytope.box(BOX_LOWER, BOX_UPPER)
+    truth = Polytope.box(nerf_box.lower, nerf_box.upper)
     assert intersection_over_union(hull, truth) == pytest.approx(metrics["iou"], abs=1e-6)
     assert metrics["iou"] >= 0.55, metrics  # the margin adds the (coarse) field's depth spread
     rng = np.random.default_rng(0)
     corners = (
-        np.array(np.meshgrid(*zip(BOX_LOWER, BOX_UPPER, strict=True), indexing="ij"))
+        np.array(np.meshgrid(*zip(nerf_box.lower, nerf_box.upper, strict=True), indexing="ij"))
         .reshape(3, -1)
         .T
     )
-    surface = rng.uniform(BOX_LOWER, BOX_UPPER, size=(5000, 3))
+    surface = rng.uniform(nerf_box.lower, nerf_box.upper, size=(5000, 3))
     axis = rng.integers(0, 3, 5000)
     surface[np.arange(5000), axis] = np.where(
-        rng.random(5000) < 0.5, BOX_LOWER[axis], BOX_UPPER[axis]
+        rng.random(5000) < 0.5, nerf_box.lower[axis], nerf_box.upper[axis]
     )
     assert bool(np.all(hull.contains(np.vstack([surface, corners]))))
     assert metrics["coverage"] == 1.0
