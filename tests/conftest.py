@@ -30,15 +30,28 @@ from nerfreach.planning import MpcProblem, MpcSettings, Plan
 from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
 
 
+def _uses_module_fixture(item: pytest.Item) -> bool:
+    """Whether ``item`` uses a module-scoped fixture (a trained model, rendered photos)."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    return any(
+        definitions and definitions[-1].scope == "module"
+        for definitions in info.name2fixturedefs.values()
+    )
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under pytest-xdist (``make test``: ``-n auto --dist loadgroup``) the slow tests start
     first, so that no 10 s test is left for one worker at the end, and each module's slow
-    tests form one group that runs on one worker, so that a module-scoped fixture (a trained
-    model, rendered photos) is built once. The order elsewhere is pytest's."""
+    tests and its tests that use a module-scoped fixture form one group that runs on one
+    worker, so that the fixture (a trained model, rendered photos) is built once, not once
+    per worker and again whenever another module's test ran in between. The order elsewhere
+    is pytest's."""
     if "PYTEST_XDIST_WORKER" not in os.environ:
         return
     for item in items:
-        if item.get_closest_marker("slow") is not None:
+        if item.get_closest_marker("slow") is not None or _uses_module_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable
 

@@ -106,10 +106,16 @@ def test_lines_of_sight_meet_a_polytope_as_brute_force_sampling_says():
     centre = np.array([1.0, 0.6, 0.4])
     points = rng.uniform(-0.6, 0.6, (400, 3))
     got = _sight_meets(centre, points, box.A, box.b)
-    t = np.linspace(1e-4, 40.0, 200001)  # the ray from the camera through each point
-    expected = [
-        bool(box.contains(centre + t[:, None] * (p - centre), tol=0.0).any()) for p in points
-    ]
+    # the ray from the camera through each point, sampled (every 0.05 mm) where it is as far
+    # from the camera as some point of the box
+    corners = box.vertices
+    near = np.linalg.norm(np.clip(centre, corners.min(axis=0), corners.max(axis=0)) - centre)
+    far = np.linalg.norm(corners - centre, axis=1).max()
+    expected = []
+    for p in points:
+        length = np.linalg.norm(p - centre)
+        t = np.linspace(near / length, far / length, 20001)
+        expected.append(bool(box.contains(centre + t[:, None] * (p - centre), tol=0.0).any()))
     assert got.tolist() == expected
     assert 0 < got.sum() < len(points)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -11,7 +12,7 @@ import torch
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, load_polytope_json
-from nerfreach.nerf.config import ExtractConfig, FieldConfig, TrainerConfig
+from nerfreach.nerf.config import ExtractConfig, FieldConfig, SamplingConfig, TrainerConfig
 from nerfreach.nerf.extraction.extract import extract_object
 from nerfreach.nerf.extraction.point_cloud import (
     captured_surface_points,
@@ -35,6 +36,14 @@ def _small_config(iterations: int = 250, checkpoint_every: int = 500) -> Trainer
         occupancy_update_iterations=(80, 160),
         checkpoint_every=checkpoint_every,
         field=FieldConfig(num_voxels_initial=24**3, num_voxels_final=40**3, feature_channels=6),
+    )
+
+
+def _bookkeeping_config(iterations: int, checkpoint_every: int = 500) -> TrainerConfig:
+    """:func:`_small_config` with a coarse visual-hull carve, for the tests of checkpoints,
+    resuming and flags (they do not look at the scene box the carve bounds)."""
+    return dataclasses.replace(
+        _small_config(iterations, checkpoint_every), sampling=SamplingConfig(carve_resolution=32)
     )
 
 
@@ -199,14 +208,14 @@ def trimesh_points(path):
 def test_resume_continues_from_the_saved_step(dataset, tmp_path):
     direct = tmp_path / "direct"
     resumed = tmp_path / "resumed"
-    config = _small_config(iterations=30, checkpoint_every=15)
+    config = _bookkeeping_config(iterations=10, checkpoint_every=5)
     train_model(dataset, direct, config=config, progress=False)
     calls = {"count": 0}
     original = trainer_module.render_rays
 
-    def interrupting(*args, **kwargs):  # stop the run after the step-15 checkpoint
+    def interrupting(*args, **kwargs):  # stop the run after the step-5 checkpoint
         calls["count"] += 1
-        if calls["count"] == 17:
+        if calls["count"] == 7:
             raise KeyboardInterrupt
         return original(*args, **kwargs)
 
@@ -216,9 +225,9 @@ def test_resume_continues_from_the_saved_step(dataset, tmp_path):
             train_model(dataset, resumed, config=config, progress=False)
     finally:
         trainer_module.render_rays = original
-    assert read_checkpoint(resumed / "checkpoint.pt")[1]["step"] == 15
+    assert read_checkpoint(resumed / "checkpoint.pt")[1]["step"] == 5
     summary = train_model(dataset, resumed, config=config, progress=False)
-    assert summary["resumed"] and summary["step"] == 30
+    assert summary["resumed"] and summary["step"] == 10
     first = read_checkpoint(direct / "checkpoint.pt")[0]["field"]
     second = read_checkpoint(resumed / "checkpoint.pt")[0]["field"]
     for key in first:
@@ -238,11 +247,12 @@ def test_interrupt_keeps_the_last_checkpoint_and_reraises(dataset, tmp_path, mon
 
     monkeypatch.setattr(trainer_module, "render_rays", interrupting)
     with pytest.raises(KeyboardInterrupt):
-        train_model(dataset, tmp_path, config=_small_config(40, checkpoint_every=5), progress=False)
+        config = _bookkeeping_config(40, checkpoint_every=5)
+        train_model(dataset, tmp_path, config=config, progress=False)
     assert read_checkpoint(tmp_path / "checkpoint.pt")[1]["step"] == 10
     assert not list(tmp_path.glob(".checkpoint*"))  # no temporary left behind
     monkeypatch.setattr(trainer_module, "render_rays", original)
-    summary = train_model(dataset, tmp_path, config=_small_config(12), progress=False)
+    summary = train_model(dataset, tmp_path, config=_bookkeeping_config(12), progress=False)
     assert summary["resumed"] and summary["step"] == 12
 
 
@@ -317,11 +327,9 @@ def test_cli_refuses_the_crafted_checkpoint_in_one_line(trained, tmp_path, capsy
 
 @pytest.mark.slow
 def test_a_failed_run_says_so_and_strict_exits_nonzero(dataset, tmp_path, capsys):
-    import dataclasses
-
     from nerfreach.cli import main
 
-    config = dataclasses.replace(_small_config(iterations=3), min_held_out_psnr=60.0)
+    config = dataclasses.replace(_bookkeeping_config(iterations=3), min_held_out_psnr=60.0)
     summary = train_model(dataset, tmp_path / "model", config=config, progress=False)
     assert summary["failed"] is True and "held-out PSNR" in summary["warning"]
     assert json.loads((tmp_path / "model" / "train_metrics.json").read_text())["failed"]
