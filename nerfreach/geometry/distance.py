@@ -353,6 +353,23 @@ def _point_distance(P: Polytope, point: np.ndarray) -> float:
     return gjk(P.vertices, point[None, :])[0]
 
 
+def nearest_point(point: Any, P: Polytope) -> np.ndarray:
+    """The point of P nearest ``point`` (``point`` itself when it lies in P).
+
+    coal in 3-D (a zero-radius sphere at the point against P's cached hull), GJK otherwise.
+    """
+    if not isinstance(P, Polytope):
+        raise NerfreachError(f"P must be a Polytope, got {type(P).__name__}")
+    point = as_float_array(point, "point", (P.dim,))
+    if float(np.max(P.A @ point - P.b)) <= 0.0:
+        return point.copy()
+    if P.dim == 3:
+        result = coal.DistanceResult()
+        coal.distance(coal_shape(P), _IDENTITY, _POINT, _transform(point), _REQUEST, result)
+        return np.asarray(result.getNearestPoint1(), dtype=float).copy()
+    return gjk(P.vertices, point[None, :])[1]
+
+
 def signed_distance(point: Any, P: Polytope) -> float:
     """The signed Euclidean distance from ``point`` to the boundary of P.
 
