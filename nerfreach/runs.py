@@ -134,6 +134,9 @@ class RunMetrics:
     comes from a verified plan or the bounded hold after one (None: never)."""
     safe_fallback_ticks: int = 0
     """Fallback ticks from ``guarantee_from_tick`` on (backed by a verified plan)."""
+    max_penetration_m: float = 0.0
+    """Deepest penetration of the body's position into a C-space obstacle over the dense
+    samples (m; 0 without a collision)."""
     corridor: CorridorMetrics | None = None
     """Present in corridor mode (keys ``route_status``, ``route_ms``, ``corridor_regions``,
     ``corridor_ms``, ``replans`` of ``metrics.json``)."""
@@ -544,4 +547,5 @@ def _metrics(
         mode=str(resolved.mpc_settings().mode),
         guarantee_from_tick=guarantee_from_tick,
         safe_fallback_ticks=safe_fallback_ticks,
+        max_penetration_m=float(report.max_penetration_m),
     )

@@ -31,6 +31,7 @@ METRICS_JSON_KEYS = [
     "mode",
     "guarantee_from_tick",
     "safe_fallback_ticks",
+    "max_penetration_m",
 ]
 WALL_CLOCK_KEYS = ("sim_wall_s", "realtime_factor", "mpc_solve_ms")
 

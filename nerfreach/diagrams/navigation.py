@@ -11,7 +11,11 @@
        └──corridor── CorridorPlanner ──route, corridor──┘   (mode corridor; reads x̂, polytopes)
 
 The controller, the estimator and the corridor planner see ``x̂ = x + n`` with ``n`` a
-seeded error inside E0; the logged trajectory is the true state ``x``.
+seeded error inside E0; the logged trajectory is the true state ``x``. With
+``dynamics.errors: adversarial`` the two sources read the true state ``x`` and apply the
+worst corners of W and E0 against the nearest obstacle instead
+(:mod:`nerfreach.systems.adversarial_errors`); ``dynamics.error_scale`` scales the simulated
+boxes, never the planner's.
 
 :func:`build_navigation_diagram` wires it from a resolved scenario; :func:`read_trajectory`
 collects the executed trajectory and :class:`GoalMonitor` stops a run at rest in the goal.
@@ -33,6 +37,8 @@ from nerfreach.planning import MpcProblem
 from nerfreach.reach import Box, LinearSystem
 from nerfreach.scenarios import ResolvedScenario, Scenario
 from nerfreach.systems import (
+    AdversarialActuationError,
+    AdversarialEstimationError,
     BoxNoiseSource,
     CorridorPlanner,
     GeometrySetSource,
@@ -78,8 +84,8 @@ class NavigationDiagram:
     plant: object
     controller: MpcController
     estimator: ReachableSetEstimator
-    actuation_error: BoxNoiseSource
-    estimation_error: BoxNoiseSource
+    actuation_error: BoxNoiseSource | AdversarialActuationError
+    estimation_error: BoxNoiseSource | AdversarialEstimationError
     body_source: NerfGeometrySource
     goal_source: NerfGeometrySource
     obstacle_source: GeometrySetSource
@@ -116,11 +122,12 @@ def build_navigation_diagram(
         seed: seed of the actuation error (default the scenario's seed).
         problem_factory: builds the MPC problem (see :class:`~nerfreach.systems.MpcController`).
         recording: whether the visualizer draws per-tick objects for a recording.
-        actuation_error: whether the simulated plant gets a random error inside W (when
+        actuation_error: whether the simulated plant gets an error inside W ×
+            ``dynamics.error_scale``, random or adversarial as ``dynamics.errors`` says (when
             false the error is zero; the planner still plans for W).
-        estimation_error: whether the controller and estimator see the state with a random
-            measurement error inside E0 (the logged trajectory and the clearance check use
-            the true state).
+        estimation_error: whether the controller and estimator see the state with a
+            measurement error inside E0 × ``dynamics.error_scale``, likewise (the logged
+            trajectory and the clearance check use the true state).
 
     Returns:
         The :class:`NavigationDiagram`.
@@ -134,25 +141,31 @@ def build_navigation_diagram(
 
     builder = DiagramBuilder()
     plant = builder.AddSystem(make_double_integrator_plant(3, with_actuation_error=True))
-    error_half_width = dynamics.actuation_error if actuation_error else 0.0
     error_source = builder.AddNamedSystem(
         "actuation_error",
-        BoxNoiseSource(
-            [error_half_width] * 3, period=control_period, seed=seed, port_name="actuation_error"
-        ),
+        actuation_error_source(resolved, control_period, seed, enabled=actuation_error),
     )
     estimation_half_widths = [dynamics.estimation_error_position] * 3 + [
         dynamics.estimation_error_velocity
     ] * 3
-    measurement_error = builder.AddNamedSystem(
-        "estimation_error",
-        BoxNoiseSource(
-            estimation_half_widths if estimation_error else [0.0] * 6,
+    simulated_half_widths = np.asarray(estimation_half_widths) * float(dynamics.error_scale)
+    if not estimation_error:
+        simulated_half_widths = np.zeros(6)
+    measurement_error: BoxNoiseSource | AdversarialEstimationError
+    if dynamics.errors == "adversarial":
+        measurement_error = AdversarialEstimationError(
+            resolved.cspace_obstacles(), simulated_half_widths
+        )
+    else:
+        measurement_error = BoxNoiseSource(
+            simulated_half_widths,
             period=control_period,
             seed=seed + MEASUREMENT_SEED_OFFSET,
             port_name="estimation_error",
-        ),
-    )
+        )
+    builder.AddNamedSystem("estimation_error", measurement_error)
+    _connect_state(builder, plant, error_source)
+    _connect_state(builder, plant, measurement_error)
     body_cloud, goal_cloud = _point_clouds(resolved.scenario)
     body_source = builder.AddSystem(
         NerfGeometrySource(resolved.body, "ego", point_cloud=body_cloud, name="body")
@@ -287,6 +300,27 @@ def build_navigation_diagram(
     )
 
 
+def actuation_error_source(
+    resolved: ResolvedScenario, period: float, seed: int, enabled: bool = True
+) -> BoxNoiseSource | AdversarialActuationError:
+    """The simulated actuation error of ``resolved``: W × ``dynamics.error_scale``, random
+    (seeded, uniform) or adversarial as ``dynamics.errors`` says; zero when not ``enabled``.
+    An adversarial source's ``state`` input must be connected to the plant's state
+    (:func:`_connect_state`)."""
+    dynamics = resolved.dynamics
+    half_width = float(dynamics.actuation_error) * float(dynamics.error_scale)
+    half_widths = [half_width if enabled else 0.0] * 3
+    if dynamics.errors == "adversarial":
+        return AdversarialActuationError(resolved.cspace_obstacles(), half_widths, period)
+    return BoxNoiseSource(half_widths, period=period, seed=seed, port_name="actuation_error")
+
+
+def _connect_state(builder: DiagramBuilder, plant, source: System) -> None:
+    """Feeds the plant's true state to an adversarial error source (no-op for a random one)."""
+    if isinstance(source, (AdversarialActuationError, AdversarialEstimationError)):
+        builder.Connect(plant.get_output_port(), source.get_state_input_port())
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """The executed trajectory at the control ticks (plus the final state)."""
@@ -365,7 +399,7 @@ def read_trajectory(navigation: NavigationDiagram, context: Context) -> Trajecto
     for row, time in enumerate(times):
         match = np.flatnonzero(np.abs(tick_times - time) <= 1e-9)
         controls[row] = tick_controls[match[0]] if match.size else held_control
-        errors[row] = navigation.actuation_error.draw(int(round(time / period)))
+        errors[row] = navigation.actuation_error.held_error(int(round(time / period)), states[row])
     return Trajectory(times=times, states=states, controls=controls, actuation_errors=errors)
 
 

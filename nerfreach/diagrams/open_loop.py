@@ -19,10 +19,14 @@ import numpy as np
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink
 
-from nerfreach.diagrams.navigation import Trajectory, logged_states
+from nerfreach.diagrams.navigation import Trajectory, actuation_error_source, logged_states
 from nerfreach.planning.paths.gcs_open_loop import OpenLoopPlan
 from nerfreach.scenarios import ResolvedScenario
-from nerfreach.systems import BoxNoiseSource, make_double_integrator_plant
+from nerfreach.systems import (
+    AdversarialActuationError,
+    BoxNoiseSource,
+    make_double_integrator_plant,
+)
 from nerfreach.systems.open_loop_controller import OpenLoopController
 
 __all__ = ["OpenLoopDiagram", "build_open_loop_diagram", "read_open_loop_trajectory"]
@@ -36,7 +40,7 @@ class OpenLoopDiagram:
     resolved: ResolvedScenario
     plant: object
     controller: OpenLoopController
-    actuation_error: BoxNoiseSource
+    actuation_error: BoxNoiseSource | AdversarialActuationError
     state_log: VectorLogSink
     estimator: None = None
     corridor_planner: None = None
@@ -50,20 +54,17 @@ class OpenLoopDiagram:
 def build_open_loop_diagram(
     resolved: ResolvedScenario, plan: OpenLoopPlan, seed: int | None = None
 ) -> OpenLoopDiagram:
-    """Wires the open-loop diagram: ``plan``'s inputs plus the scenario's seeded W."""
+    """Wires the open-loop diagram: ``plan``'s inputs plus the scenario's simulated W
+    (random and seeded, or adversarial: ``dynamics.errors``, ``dynamics.error_scale``)."""
     seed = resolved.seed if seed is None else int(seed)
     period = float(plan.time_step)
     builder = DiagramBuilder()
     plant = builder.AddSystem(make_double_integrator_plant(3, with_actuation_error=True))
     error_source = builder.AddNamedSystem(
-        "actuation_error",
-        BoxNoiseSource(
-            [resolved.dynamics.actuation_error] * 3,
-            period=period,
-            seed=seed,
-            port_name="actuation_error",
-        ),
+        "actuation_error", actuation_error_source(resolved, period, seed)
     )
+    if isinstance(error_source, AdversarialActuationError):
+        builder.Connect(plant.get_output_port(), error_source.get_state_input_port())
     controller = builder.AddNamedSystem("open_loop_controller", OpenLoopController(plan))
     applied = builder.AddNamedSystem("applied_input", Multiplexer([3, 3]))
     builder.Connect(controller.get_control_output_port(), applied.get_input_port(0))
@@ -91,5 +92,8 @@ def read_open_loop_trajectory(navigation: OpenLoopDiagram, context: Context) -> 
     ticks = [int(np.floor(time / period + 1e-9)) for time in times]
     plan = navigation.controller.plan
     controls = np.array([plan.input_at(tick) for tick in ticks]).reshape(-1, 3)
-    errors = np.array([navigation.actuation_error.draw(tick) for tick in ticks]).reshape(-1, 3)
+    source = navigation.actuation_error
+    errors = np.array(
+        [source.held_error(tick, state) for tick, state in zip(ticks, states, strict=True)]
+    ).reshape(-1, 3)
     return Trajectory(times=times, states=states, controls=controls, actuation_errors=errors)

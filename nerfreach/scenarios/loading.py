@@ -27,6 +27,7 @@ from pydrake.common.yaml import yaml_load
 from nerfreach.errors import NerfreachError
 from nerfreach.package_data import packaged_names
 from nerfreach.planning.settings import MPC_MODES
+from nerfreach.reach.adversary import ERROR_MODELS
 from nerfreach.scenarios.schema import (
     OBJECT_KINDS,
     RESERVED_KEYS,
@@ -378,6 +379,10 @@ def validate_scenario(scenario: Scenario) -> None:
         0.0,
         strict=False,
     )
+    if dynamics.errors not in ERROR_MODELS:  # a programmatic change (YAML's: on loading)
+        expected = ", ".join(ERROR_MODELS)
+        _fail(scenario, "dynamics.errors", f"expected one of {expected}, got {dynamics.errors!r}")
+    _check_scalar(scenario, "dynamics.error_scale", dynamics.error_scale, 0.0, strict=True)
     mpc = scenario.mpc
     if mpc.horizon < 1:
         _fail(scenario, "mpc.horizon", f"expected >= 1, got {mpc.horizon}")

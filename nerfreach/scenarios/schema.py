@@ -16,7 +16,8 @@ A scenario file looks like::
     random_obstacles: {count: 8, min_size: [0.5, 0.5, 0.5], max_size: [2.5, 2.5, 2.5]}
     pillars: {count: 0}        # seeded full-height pillars with a minimum spacing
     walls: []                  # walls across the arena with rectangular openings
-    dynamics: {max_acceleration: 2.0, max_speed: 2.0, actuation_error: 0.05}
+    dynamics: {max_acceleration: 2.0, max_speed: 2.0, actuation_error: 0.05,
+               errors: random, error_scale: 1.0}   # the simulated errors' model and factor
     mpc: {horizon: 20, control_period_s: 0.1, mode: corridor}
     duration_s: 30
 
@@ -31,6 +32,7 @@ from dataclasses import dataclass, field
 from nerfreach.planning.paths.corridor import CorridorSettings
 from nerfreach.planning.paths.route import RouteSettings
 from nerfreach.planning.settings import MpcMode, MpcSettings
+from nerfreach.reach.adversary import ErrorModel
 
 __all__ = [
     "CORRIDOR_SETTINGS_KEYS",
@@ -261,6 +263,15 @@ class DynamicsSpec:
 
     estimation_error_velocity: float = NAVIGATION_SETTINGS.estimation_error_velocity
     """Half-width of the velocity estimation error box, m/s (>= 0)."""
+
+    errors: ErrorModel = "random"
+    """The simulated errors: "random" (seeded, uniform inside the boxes) or "adversarial"
+    (each tick the corner of W that pushes toward the nearest obstacle and the corner of E0
+    that hides the approach; :mod:`nerfreach.reach.adversary`)."""
+
+    error_scale: float = 1.0
+    """Factor on W and E0 for the simulated errors only (> 0); the planner keeps the boxes
+    above. Above 1 the errors leave the design bounds the tube covers: a stress test."""
 
 
 @dataclass

@@ -2,6 +2,8 @@
 
 - :func:`make_double_integrator_plant` and :class:`BoxNoiseSource`: the plant and the
   seeded errors inside a box (actuation error W, measurement error E0).
+- :class:`AdversarialActuationError`, :class:`AdversarialEstimationError`: the worst
+  corners of W and E0 against the nearest obstacle (``dynamics.errors: adversarial``).
 - :class:`NerfGeometrySource`: one object (body, obstacle, goal) as a polytope with a role;
   :class:`GeometrySetSource`: many objects of one role (the obstacles) as one list.
 - :class:`ReachableSetEstimator`: error sets E(t_k) and the robot's reachable set R(T).
@@ -10,6 +12,10 @@
 - :class:`NavigationVisualizer`: Meshcat drawing, live and recorded.
 """
 
+from nerfreach.systems.adversarial_errors import (
+    AdversarialActuationError,
+    AdversarialEstimationError,
+)
 from nerfreach.systems.corridor_planner import CorridorPlanner, CorridorPlannerState, PlanningEvent
 from nerfreach.systems.geometry_source import (
     ROLES,
@@ -24,6 +30,8 @@ from nerfreach.systems.visualizer import NavigationVisualizer, point_cloud_of, p
 
 __all__ = [
     "ROLES",
+    "AdversarialActuationError",
+    "AdversarialEstimationError",
     "BoxNoiseSource",
     "ControllerStatistics",
     "CorridorPlanner",

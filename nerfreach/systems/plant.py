@@ -113,6 +113,11 @@ class BoxNoiseSource(LeafSystem):
         generator = np.random.default_rng([self._seed, int(tick)])
         return generator.uniform(-self._half_widths, self._half_widths)
 
+    def held_error(self, tick: int, state: np.ndarray | None = None) -> np.ndarray:
+        """The error held over tick ``tick`` (:meth:`draw`; the state is not used)."""
+        del state
+        return self.draw(tick)
+
     def UpdateNoise(self, context: Context, discrete_state: DiscreteValues) -> None:
         """Draws the error for the tick that starts at the context's time."""
         tick = int(round(context.get_time() / self._period))
