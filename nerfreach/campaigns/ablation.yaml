@@ -1,10 +1,23 @@
-# The no-tube ablation where the uncertainty is large enough to matter:
-#   nerfreach evaluate ablation --out results/ablation
-# S2 at four times the paper's W and E0 (scenario s2_uncertain), seeds 0-19, both modes: the
-# reachable-set MPC beside the same MPC with E(t) = {0} and no chord margin, both simulated
-# with the real W and E0.
+# The tube ablation under random and adversarial errors (about 144 runs, ~20 min on 2 cores):
+#   nerfreach evaluate ablation --out results/ablation --workers 2
+# S1 and S2 in facets mode, the forest and the window in corridor mode, seeds 0-2: the
+# reachable-set MPC beside the same MPC without a tube (`no_tube`), both simulated with
+# random and with adversarial errors at 1, 2 and 4 times the W and E0 they were built for.
+# 1× is within the design bounds (the default's guarantee applies); 2× and 4× are stress
+# tests. 15 s of simulated time each (every scene's goal is reached in under 7 s).
 name: ablation
-scenarios: [s2_uncertain]
-seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19]
-modes: [facets, corridor]
+scenarios: [s1, s2]
+seeds: [0, 1, 2]
+modes: [facets]
+errors: [random, adversarial]
+error_scales: [1, 2, 4]
 variants: [default, no_tube]
+duration_s: 15
+groups:
+  - scenarios: [forest, window]
+    seeds: [0, 1, 2]
+    modes: [corridor]
+    errors: [random, adversarial]
+    error_scales: [1, 2, 4]
+    variants: [default, no_tube]
+    duration_s: 15

@@ -201,6 +201,8 @@ def evaluate(
             "modes": campaign.modes,
             "actuation_error_scales": campaign.actuation_error_scales,
             "estimation_error_scales": campaign.estimation_error_scales,
+            "errors": campaign.errors,
+            "error_scales": campaign.error_scales,
             "variants": campaign.variants,
             "duration_s": campaign.duration_s,
             "groups": [dataclasses.asdict(group) for group in campaign.groups],

@@ -50,6 +50,8 @@ KEY_COLUMNS = (
     "mode",
     "actuation_error_scale",
     "estimation_error_scale",
+    "errors",
+    "error_scale",
     "variant",
     "status",
     "error",

@@ -9,6 +9,8 @@ A campaign file is a YAML mapping, read with ``pydrake.common.yaml.yaml_load_typ
     modes: [facets]                    # MpcSettings.mode values
     actuation_error_scales: [1.0]      # W is scaled by these (planner and simulation alike)
     estimation_error_scales: [1.0]     # E0 likewise
+    errors: [random, adversarial]      # the simulated errors' model (a name or a list)
+    error_scales: [1, 2, 4]            # W and E0 of the simulation only (not the planner's)
     variants: [default, no_tube]       # planner variants (see VARIANTS)
     duration_s: 10                     # optional: overrides every scenario's duration
     groups:                            # optional: further products, each with its own lists
@@ -26,11 +28,12 @@ import types
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
 from nerfreach.errors import NerfreachError
 from nerfreach.package_data import packaged_names
 from nerfreach.planning.settings import MPC_MODES
+from nerfreach.reach.adversary import ERROR_MODELS
 from nerfreach.scenarios import (
     PACKAGED_SCENARIOS,
     ResolvedScenario,
@@ -79,6 +82,18 @@ class RunGroup:
     estimation_error_scales: list[float] = field(default_factory=lambda: [1.0])
     """Factors on the scenario's estimation error E0 (>= 0), likewise."""
 
+    errors: list[str] = field(default_factory=lambda: ["random"])
+    """Models of the simulated errors (:data:`~nerfreach.reach.adversary.ERROR_MODELS`):
+    "random" (seeded, uniform inside W and E0) or "adversarial" (each tick the corner of W
+    that pushes toward the nearest obstacle, the corner of E0 that hides the approach). A
+    single name counts as a list of one."""
+
+    error_scales: list[float] = field(default_factory=lambda: [1.0])
+    """Factors (> 0) on W and E0 for the simulated errors only: the planner keeps the boxes
+    it was designed for (after ``actuation_error_scales`` and ``estimation_error_scales``).
+    1 is within the design bounds, where the tube's guarantee applies; above 1 is a stress
+    test. A single number counts as a list of one."""
+
     variants: list[str] = field(default_factory=lambda: ["default"])
     """Planner variants (:data:`VARIANTS`); ``gcs_open_loop`` has no MPC mode and runs under
     the first of ``modes`` only."""
@@ -121,6 +136,10 @@ class RunSpec:
     variant: str
     duration_s: float | None = None
     """Overrides the scenario's duration (None: its own)."""
+    errors: str = "random"
+    """The simulated errors' model (``dynamics.errors``)."""
+    error_scale: float = 1.0
+    """Factor on the simulated W and E0 (``dynamics.error_scale``)."""
     packaged: bool = False
     """A packaged scenario: a worker reads its own copy (``scenario_path(scenario)``), so
     machines of a cluster may install the package in different places."""
@@ -136,6 +155,8 @@ class RunSpec:
             f"{self.scenario}-seed{self.seed}-{self.mode}-w{self.actuation_error_scale:g}"
             f"-e{self.estimation_error_scale:g}-{self.variant}"
         )
+        if self.errors != "random" or self.error_scale != 1.0:
+            text += f"-{self.errors}-x{self.error_scale:g}"
         return re.sub(r"[^A-Za-z0-9_.=-]+", "_", text)
 
     def keys(self) -> dict[str, object]:
@@ -147,6 +168,8 @@ class RunSpec:
             "mode": self.mode,
             "actuation_error_scale": self.actuation_error_scale,
             "estimation_error_scale": self.estimation_error_scale,
+            "errors": self.errors,
+            "error_scale": self.error_scale,
             "variant": self.variant,
         }
 
@@ -191,6 +214,7 @@ def load_campaign(path: str | os.PathLike) -> tuple[Campaign, list[RunSpec]]:
                 f"{path}: {key}: unknown key (expected one of: {', '.join(allowed)})"
             )
     _check_lists(raw, "", path)
+    _accept_scalars(raw, "", path)
     groups = raw.get("groups", [])
     if not isinstance(groups, list):
         raise NerfreachError(f"{path}: groups: expected a list of mappings, got {groups!r}")
@@ -205,8 +229,9 @@ def load_campaign(path: str | os.PathLike) -> tuple[Campaign, list[RunSpec]]:
                     f"{', '.join(group_keys)})"
                 )
         _check_lists(group, f"groups[{index}].", path)
+        _accept_scalars(group, f"groups[{index}].", path)
     try:
-        campaign = yaml_load_typed(schema=Campaign, filename=str(path), defaults=Campaign())
+        campaign = yaml_load_typed(schema=Campaign, data=yaml_dump(raw), defaults=Campaign())
     except Exception as error:
         raise NerfreachError(f"{path}: {_first_line(error)}") from None
     campaign = dataclasses.replace(campaign, source_file=str(path))
@@ -219,9 +244,41 @@ def _check_lists(raw: dict, prefix: str, path: Path) -> None:
             raise NerfreachError(f"{path}: {prefix}{key}: expected a list, got {raw[key]!r}")
 
 
+def _accept_scalars(raw: dict, prefix: str, path: Path) -> None:
+    """Reads a single ``errors`` name or ``error_scales`` number as a list of one (in place),
+    refusing a bad single value under the field's own name."""
+    value = raw.get("errors")
+    if value is not None and not isinstance(value, list):
+        if value not in ERROR_MODELS:
+            raise NerfreachError(
+                f"{path}: {prefix}errors: expected one of {', '.join(ERROR_MODELS)} (or a list "
+                f"of them), got {value!r}"
+            )
+        raw["errors"] = [value]
+    value = raw.get("error_scales")
+    if value is not None and not isinstance(value, list):
+        number = _as_number(value)
+        if number is None or not (math.isfinite(number) and number > 0):
+            raise NerfreachError(
+                f"{path}: {prefix}error_scales: expected a finite number > 0 (or a list of "
+                f"them), got {value!r}"
+            )
+        raw["error_scales"] = [number]
+
+
+def _as_number(value: object) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        return None
+    try:
+        return float(value)
+    except ValueError:
+        return None
+
+
 def expand_runs(campaign: Campaign) -> list[RunSpec]:
     """Validates ``campaign`` and returns its runs: the top level's (when it lists
-    scenarios), then each group's, each scenario-major, then seed, mode, scales, variant."""
+    scenarios), then each group's, each scenario-major, then seed, mode, scales, error model,
+    error scale, variant."""
     where = campaign.source_file or f"campaign {campaign.name!r}"
     groups: list[tuple[str, RunGroup]] = []
     if campaign.scenarios or not campaign.groups:
@@ -259,6 +316,7 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
     for name, values, allowed in (
         ("modes", group.modes, MPC_MODES),
         ("variants", group.variants, VARIANTS),
+        ("errors", group.errors, ERROR_MODELS),
     ):
         if not values:
             raise fail(name, f"expected at least one of {', '.join(allowed)}")
@@ -274,6 +332,11 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
         for index, value in enumerate(values):
             if not (math.isfinite(value) and value >= 0):
                 raise fail(f"{name}[{index}]", f"expected a finite number >= 0, got {value!r}")
+    if not group.error_scales:
+        raise fail("error_scales", "expected at least one scale (1: the design bounds)")
+    for index, value in enumerate(group.error_scales):
+        if not (math.isfinite(value) and value > 0):
+            raise fail(f"error_scales[{index}]", f"expected a finite number > 0, got {value!r}")
     if not (math.isfinite(group.duration_s) and group.duration_s >= 0):
         raise fail(
             "duration_s",
@@ -305,12 +368,16 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
             variant=variant,
             duration_s=duration,
             packaged=entry in PACKAGED_SCENARIOS,
+            errors=errors,
+            error_scale=float(error_scale),
         )
         for entry, scenario_file in scenarios
         for seed in group.seeds
         for mode in group.modes
         for w_scale in group.actuation_error_scales
         for e_scale in group.estimation_error_scales
+        for errors in group.errors
+        for error_scale in group.error_scales
         for variant in group.variants
         # The open loop has no MPC mode: it runs once, under the first mode listed.
         if not (variant == "gcs_open_loop" and mode != group.modes[0])
@@ -319,13 +386,15 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
 
 
 def scaled_scenario(scenario: Scenario, run: RunSpec) -> Scenario:
-    """``scenario`` with the run's seed, W and E0 scales and duration applied."""
+    """``scenario`` with the run's seed, W and E0 scales, simulated errors and duration."""
     dynamics = scenario.dynamics
     dynamics = dataclasses.replace(
         dynamics,
         actuation_error=dynamics.actuation_error * run.actuation_error_scale,
         estimation_error_position=dynamics.estimation_error_position * run.estimation_error_scale,
         estimation_error_velocity=dynamics.estimation_error_velocity * run.estimation_error_scale,
+        errors=run.errors,
+        error_scale=run.error_scale,
     )
     changes: dict[str, object] = {"dynamics": dynamics, "seed": run.seed}
     if run.duration_s is not None:

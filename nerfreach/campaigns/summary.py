@@ -1,11 +1,14 @@
-"""``summary.md`` of a campaign: per scene × mode × variant, then the baselines side by side.
+"""``summary.md`` of a campaign: per scene × mode × errors × variant, then the baselines.
 
 Per group: runs, success (the goal reached, no collision), runs with a collision, the
 minimum-clearance quantiles (min / p5 / p50 over runs), the tick-time quantiles (p50 / p99
 over every tick of every run), the median time to goal (over the runs that reached it) and
-fallbacks. Then: the ``no_tube`` ablation's collisions beside the default's, the ``cvxpy``
-tick-time ratio against the default backend, and the ``gcs_open_loop`` collisions.
-Failed runs (``error``/``crashed``) are counted and listed, never dropped silently.
+fallbacks. Then the ablation table: collided runs of every variant side by side, per scene
+and simulated errors (model and scale), each row marked as within the design bounds (the
+errors the planner was built for, where the tube's guarantee applies) or a stress test;
+then the ``cvxpy`` tick-time ratio against the default backend, and the ``gcs_open_loop``
+collisions. Failed runs (``error``/``crashed``) are counted and listed, never dropped
+silently.
 """
 
 from __future__ import annotations
@@ -45,6 +48,9 @@ class GroupStats:
         times = [m["time_to_goal_s"] for m in metrics if m.get("time_to_goal_s") is not None]
         self.time_to_goal = np.asarray(times, dtype=float)
         self.fallbacks = sum(int(m.get("fallbacks", 0)) for m in metrics)
+        self.max_penetration = max(
+            (float(m.get("max_penetration_m") or 0.0) for m in metrics), default=0.0
+        )
 
     @property
     def success_rate(self) -> float | None:
@@ -59,12 +65,15 @@ class GroupStats:
 
 
 def group_key(row: dict[str, Any]) -> tuple:
-    """(scenario, mode, W scale, E0 scale, variant) of a row."""
+    """(scenario, mode, W scale, E0 scale, error model, error scale, variant) of a row (rows
+    from before the error model count as random at scale 1)."""
     return (
         row["scenario"],
         row["mode"],
         float(row["actuation_error_scale"]),
         float(row["estimation_error_scale"]),
+        str(row.get("errors") or "random"),
+        float(row.get("error_scale") or 1.0),
         row["variant"],
     )
 
@@ -85,12 +94,14 @@ def _percent(value: float | None) -> str:
     return "–" if value is None else f"{100 * value:.0f} %"
 
 
-def _label(key: tuple, scales: bool) -> list[str]:
-    scenario, mode, w_scale, e_scale, variant = key
+def _label(key: tuple, scales: bool, errors: bool, variant: bool = True) -> list[str]:
+    scenario, mode, w_scale, e_scale, model, error_scale, name = key
     cells = [scenario, mode]
     if scales:
         cells += [f"{w_scale:g}", f"{e_scale:g}"]
-    return [*cells, variant]
+    if errors:
+        cells += [model, f"{error_scale:g}"]
+    return [*cells, name] if variant else cells
 
 
 def write_summary(
@@ -99,6 +110,7 @@ def write_summary(
     """Writes ``DIR/summary.md`` (atomically) from the rows (in campaign order)."""
     stats = group_stats(rows)
     scales = len({(k[2], k[3]) for k in stats}) > 1
+    errors = len({(k[4], k[5]) for k in stats}) > 1
     lines = [f"# Campaign {campaign.name}", ""]
     done = len(rows)
     failed = sum(row.get("status") != "ok" for row in rows)
@@ -110,7 +122,8 @@ def write_summary(
         "that reached it."
     )
     lines.append("")
-    header = ["scene", "mode", *(["W×", "E0×"] if scales else []), "variant"]
+    header = ["scene", "mode", *(["W×", "E0×"] if scales else [])]
+    header += [*(["errors", "error×"] if errors else []), "variant"]
     header += [
         "runs",
         "success",
@@ -124,7 +137,7 @@ def write_summary(
     lines.append("| " + " | ".join(header) + " |")
     lines.append("|" + "---|" * len(header))
     for key, group in stats.items():
-        cells = _label(key, scales)
+        cells = _label(key, scales, errors)
         cells += [
             f"{group.runs}" + (f" ({group.failed} failed)" if group.failed else ""),
             _percent(group.success_rate),
@@ -137,6 +150,7 @@ def write_summary(
         ]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
+    lines += _ablation(stats, scales)
     lines += _baselines(stats)
     failures = [row for row in rows if row.get("status") != "ok"]
     if failures:
@@ -154,32 +168,12 @@ def _baselines(stats: dict[tuple, GroupStats]) -> list[str]:
     lines: list[str] = []
     pairs = {
         variant: [
-            (key, stats[(*key[:4], "default")], group)
+            (key, stats[(*key[:-1], "default")], group)
             for key, group in stats.items()
-            if key[4] == variant and (*key[:4], "default") in stats
+            if key[-1] == variant and (*key[:-1], "default") in stats
         ]
-        for variant in ("no_tube", "cvxpy", "gcs_open_loop")
+        for variant in ("cvxpy", "gcs_open_loop")
     }
-    if pairs["no_tube"]:
-        lines += [
-            "## Ablation: no reachable-set tube (`no_tube`)",
-            "",
-            "The same MPC with E(t) ≡ {0}, no chord margin and no tightening beyond 10 µm, "
-            "simulated with the real W and E0. Collisions are counted by the independent "
-            "clearance check of the executed trajectory.",
-            "",
-            "| scene | mode | default: collided runs / runs | no_tube: collided runs / runs "
-            "| no_tube collisions | no_tube clearance min (m) | success default / no_tube |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for key, base, group in pairs["no_tube"]:
-            lines.append(
-                f"| {key[0]} | {key[1]} | {base.collided_runs} / {base.runs} | "
-                f"{group.collided_runs} / {group.runs} | {group.collisions} | "
-                f"{_number(group.clearance_quantile(0.0))} | {_percent(base.success_rate)} / "
-                f"{_percent(group.success_rate)} |"
-            )
-        lines.append("")
     if pairs["cvxpy"]:
         lines += [
             "## Baseline: the same QP in CVXPY (`cvxpy`)",
@@ -218,6 +212,75 @@ def _baselines(stats: dict[tuple, GroupStats]) -> list[str]:
                 f"{_percent(base.success_rate)} / {_percent(group.success_rate)} |"
             )
         lines.append("")
+    return lines
+
+
+ABLATION_TEXT = (
+    "`no_tube` is the same MPC with E(t) ≡ {0}, no chord margin and no tightening beyond "
+    "10 µm. Every variant is simulated with the row's errors: `random` (seeded, uniform in "
+    "the boxes) or `adversarial` (each tick the corner of W that pushes toward the nearest "
+    "obstacle and the corner of E0 that hides the approach), at error× times the W and E0 "
+    "the planners were built for. Rows at 1× are within the design bounds: the default's "
+    "reachable-set tube covers every such error, and its guarantee is 0 collisions. Rows "
+    "above 1× are stress tests outside those bounds, where no variant is guaranteed "
+    "anything. A cell is collided runs / runs, with the deepest penetration of the body "
+    "into an obstacle when there was one. Collisions are counted by the independent "
+    "clearance check of the executed trajectory."
+)
+"""The explanation above the ablation table."""
+
+
+def _bounds(error_scale: float) -> str:
+    return "design (guarantee)" if error_scale <= 1.0 else "stress test"
+
+
+def _cell(group: GroupStats | None) -> str:
+    if group is None:
+        return "–"
+    cell = f"{group.collided_runs} / {group.runs}"
+    if group.max_penetration > 0.0:
+        cell += f" ({1000 * group.max_penetration:.0f} mm)"
+    return cell
+
+
+def _ablation(stats: dict[tuple, GroupStats], scales: bool) -> list[str]:
+    """The ablation table: collided runs per variant, by scene and simulated errors, beside
+    ``default`` (only when the campaign runs ``no_tube``)."""
+    if not any(key[-1] == "no_tube" for key in stats):
+        return []
+    order = ("default", "no_tube", "cvxpy", "gcs_open_loop")
+    variants = [name for name in order if any(key[-1] == name for key in stats)]
+    conditions = list(dict.fromkeys(key[:-1] for key in stats if key[-1] == "no_tube"))
+    lines = ["## Ablation: collisions per variant under random and adversarial errors", ""]
+    lines += [ABLATION_TEXT, ""]
+    # The totals per error model and scale, over every scene.
+    totals: dict[tuple, dict[str, list[GroupStats]]] = defaultdict(lambda: defaultdict(list))
+    for condition in conditions:
+        for name in variants:
+            if (*condition, name) in stats:
+                totals[condition[4:6]][name].append(stats[(*condition, name)])
+    lines += ["| errors | error× | bounds | " + " | ".join(variants) + " |"]
+    lines += ["|" + "---|" * (3 + len(variants))]
+    for (model, error_scale), groups in sorted(totals.items(), key=lambda item: item[0][::-1]):
+        cells = [model, f"{error_scale:g}", _bounds(error_scale)]
+        for name in variants:
+            items = groups.get(name, [])
+            runs = sum(group.runs for group in items)
+            collided = sum(group.collided_runs for group in items)
+            deepest = max((group.max_penetration for group in items), default=0.0)
+            cell = f"{collided} / {runs}" if items else "–"
+            cells.append(cell + (f" ({1000 * deepest:.0f} mm)" if deepest > 0.0 else ""))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    header = ["scene", "mode", *(["W×", "E0×"] if scales else []), "errors", "error×", "bounds"]
+    lines += ["| " + " | ".join([*header, *variants]) + " |"]
+    lines += ["|" + "---|" * (len(header) + len(variants))]
+    for condition in conditions:
+        cells = _label((*condition, ""), scales, True, variant=False)
+        cells.append(_bounds(condition[5]))
+        cells += [_cell(stats.get((*condition, name))) for name in variants]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
     return lines
 
 

@@ -80,10 +80,10 @@ def test_summary_figures_match_a_hand_count(tmp_path):
     ]
     rows.append({**_row(2, "no_tube"), "status": "crashed", "error": "RayActorError: died"})
     stats = group_stats(rows)
-    default = stats[("s9", "facets", 1.0, 1.0, "default")]
+    default = stats[("s9", "facets", 1.0, 1.0, "random", 1.0, "default")]
     assert (default.runs, default.successes, default.collided_runs) == (2, 1, 0)
     assert default.tick_quantile(0.5) == 2.0  # ticks 1, 2, 3
-    no_tube = stats[("s9", "facets", 1.0, 1.0, "no_tube")]
+    no_tube = stats[("s9", "facets", 1.0, 1.0, "random", 1.0, "no_tube")]
     # 3 runs (one crashed: a failure), one collided (reached but not a success).
     assert (no_tube.runs, no_tube.failed, no_tube.successes) == (3, 1, 1)
     assert (no_tube.collided_runs, no_tube.collisions) == (1, 2)

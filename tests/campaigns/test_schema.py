@@ -51,6 +51,8 @@ def test_runs_are_the_product_of_the_lists(tmp_path):
         "mode",
         "actuation_error_scale",
         "estimation_error_scale",
+        "errors",
+        "error_scale",
         "variant",
     }
 
