@@ -1,23 +1,23 @@
-# The tube ablation under random and adversarial errors (about 144 runs, ~20 min on 2 cores):
+# The tube ablation under random and adversarial errors (96 runs, ~25 min on 2 free cores):
 #   nerfreach evaluate ablation --out results/ablation --workers 2
-# S1 and S2 in facets mode, the forest and the window in corridor mode, seeds 0-2: the
+# The forest and the window in corridor mode, S1 and S2 in facets mode, seeds 0-1: the
 # reachable-set MPC beside the same MPC without a tube (`no_tube`), both simulated with
 # random and with adversarial errors at 1, 2 and 4 times the W and E0 they were built for.
 # 1× is within the design bounds (the default's guarantee applies); 2× and 4× are stress
-# tests. 15 s of simulated time each (every scene's goal is reached in under 7 s).
+# tests. 12 s of simulated time each (every scene's goal is reached in under 7 s).
 name: ablation
-scenarios: [s1, s2]
-seeds: [0, 1, 2]
-modes: [facets]
+scenarios: [forest, window]
+seeds: [0, 1]
+modes: [corridor]
 errors: [random, adversarial]
 error_scales: [1, 2, 4]
 variants: [default, no_tube]
-duration_s: 15
+duration_s: 12
 groups:
-  - scenarios: [forest, window]
-    seeds: [0, 1, 2]
-    modes: [corridor]
+  - scenarios: [s1, s2]
+    seeds: [0, 1]
+    modes: [facets]
     errors: [random, adversarial]
     error_scales: [1, 2, 4]
     variants: [default, no_tube]
-    duration_s: 15
+    duration_s: 12
