@@ -261,7 +261,9 @@ def _ablation(stats: dict[tuple, GroupStats], scales: bool) -> list[str]:
                 totals[condition[4:6]][name].append(stats[(*condition, name)])
     lines += ["| errors | error× | bounds | " + " | ".join(variants) + " |"]
     lines += ["|" + "---|" * (3 + len(variants))]
-    for (model, error_scale), groups in sorted(totals.items(), key=lambda item: item[0][::-1]):
+    models = {"random": 0, "adversarial": 1}
+    ordered = sorted(totals.items(), key=lambda item: (models.get(item[0][0], 2), item[0]))
+    for (model, error_scale), groups in ordered:
         cells = [model, f"{error_scale:g}", _bounds(error_scale)]
         for name in variants:
             items = groups.get(name, [])

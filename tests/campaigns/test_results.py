@@ -119,3 +119,36 @@ def test_dispatch_prefers_a_scene_the_worker_has_resolved():
     assert _next_run(todo, first, [first, second]) == runs[1]
     assert _next_run(todo, second, [first, second]) == runs[3]
     assert not todo
+
+
+def _error_row(seed, variant, errors, scale, collisions=0, penetration=0.0):
+    run = RunSpec(
+        "s9", "/x/s9.yaml", seed, "facets", 1.0, 1.0, variant, errors=errors, error_scale=scale
+    )
+    row = _row(seed, variant, collisions=collisions)
+    row.update(run.keys())
+    row["metrics"]["max_penetration_m"] = penetration
+    return row
+
+
+def test_ablation_table_counts_collisions_per_variant_and_marks_the_design_bounds(tmp_path):
+    rows = [
+        _error_row(0, "default", "random", 1.0),
+        _error_row(1, "default", "random", 1.0),
+        _error_row(0, "no_tube", "random", 1.0),
+        _error_row(1, "no_tube", "random", 1.0, collisions=3, penetration=0.004),
+        _error_row(0, "default", "adversarial", 4.0),
+        _error_row(1, "default", "adversarial", 4.0, collisions=1, penetration=0.0012),
+        _error_row(0, "no_tube", "adversarial", 4.0, collisions=5, penetration=0.031),
+        _error_row(1, "no_tube", "adversarial", 4.0, collisions=2, penetration=0.02),
+    ]
+    summary = write_summary(tmp_path, Campaign(name="hand"), rows).read_text()
+    assert "## Ablation: collisions per variant under random and adversarial errors" in summary
+    # Totals over the scenes, then per scene; 1x is within the design bounds.
+    assert "| random | 1 | design (guarantee) | 0 / 2 | 1 / 2 (4 mm) |" in summary
+    assert "| adversarial | 4 | stress test | 1 / 2 (1 mm) | 2 / 2 (31 mm) |" in summary
+    assert (
+        "| s9 | facets | adversarial | 4 | stress test | 1 / 2 (1 mm) | 2 / 2 (31 mm) |" in summary
+    )
+    # The main table tells the error models apart.
+    assert "| s9 | facets | adversarial | 4 | no_tube | 2 | 0 % | 2 | 7 |" in summary

@@ -75,6 +75,36 @@ def test_groups_add_their_own_products_and_a_run_listed_twice_runs_once(tmp_path
         load_campaign(_write(tmp_path, typo))
 
 
+def test_error_models_and_scales_multiply_the_runs(tmp_path):
+    text = (
+        BASE.replace("[1.0, 0.5]", "[1.0]")
+        + "errors: [random, adversarial]\nerror_scales: [1, 4]\n"
+    )
+    _, runs = load_campaign(_write(tmp_path, text))
+    assert len(runs) == 2 * 2 * 2 * 2  # seeds × errors × error scales × variants
+    assert len({run.run_id for run in runs}) == len(runs)
+    assert {(run.errors, run.error_scale) for run in runs} == {
+        ("random", 1.0),
+        ("random", 4.0),
+        ("adversarial", 1.0),
+        ("adversarial", 4.0),
+    }
+    # Random errors at 1x keep the run ids of campaigns from before the error model.
+    plain = [run for run in runs if run.errors == "random" and run.error_scale == 1.0]
+    assert plain[0].run_id == "s2-seed0-facets-w1-e1-default"
+    # A single name or number counts as a list of one; the planner's boxes stay as they were.
+    single = BASE + "errors: adversarial\nerror_scales: 2\n"
+    _, runs = load_campaign(_write(tmp_path, single))
+    assert {(run.errors, run.error_scale) for run in runs} == {("adversarial", 2.0)}
+    from nerfreach.campaigns.schema import scaled_scenario
+    from nerfreach.scenarios import load_scenario
+
+    scenario = load_scenario(runs[0].scenario_file)
+    scaled = scaled_scenario(scenario, runs[0])
+    assert (scaled.dynamics.errors, scaled.dynamics.error_scale) == ("adversarial", 2.0)
+    assert scaled.dynamics.actuation_error == scenario.dynamics.actuation_error
+
+
 def test_packaged_campaigns_load():
     for name in ("quick", "paper"):
         campaign, runs = load_campaign(campaign_path(name))
@@ -104,6 +134,12 @@ def test_packaged_campaigns_load():
         ("[1.0, 0.5]", "[1.0, 8.0]", "actuation_error_scales"),  # the hold could saturate
         ("duration_s: 3", "duration_s: -3", "duration_s"),
         ("name: t", "nmae: t", "nmae"),
+        ("duration_s: 3", "duration_s: 3\nerrors: foo", "errors"),
+        ("duration_s: 3", "duration_s: 3\nerrors: [random, foo]", "errors[1]"),
+        ("duration_s: 3", "duration_s: 3\nerrors: []", "errors"),
+        ("duration_s: 3", "duration_s: 3\nerror_scales: 0", "error_scales"),
+        ("duration_s: 3", "duration_s: 3\nerror_scales: [1, -2]", "error_scales[1]"),
+        ("duration_s: 3", "duration_s: 3\nerror_scales: [1, 0]", "error_scales[1]"),
     ],
 )
 def test_bad_input_is_a_one_line_error_naming_the_field(tmp_path, old, new, field):
@@ -114,6 +150,8 @@ def test_bad_input_is_a_one_line_error_naming_the_field(tmp_path, old, new, fiel
     message = str(caught.value)
     assert "\n" not in message
     assert f"{field}:" in message and str(path) in message, message
+    if field.startswith("errors") and "[]" not in new:
+        assert "random, adversarial" in message, message  # the accepted values
 
 
 def test_unknown_packaged_campaign_is_an_error():

@@ -12,6 +12,7 @@ from nerfreach.geometry import (
     convex_hull,
     distance,
     intersects,
+    nearest_point,
     signed_distance,
     signed_distances,
     translated_distance,
@@ -209,3 +210,22 @@ def test_translated_distance_equals_the_distance_of_the_moved_polytope():
         assert np.linalg.norm(x - y) == pytest.approx(value, abs=1e-9)
     with pytest.raises(NerfreachError, match="offset"):
         translated_distance(body, obstacle, [1.0, 2.0])
+
+
+def test_nearest_point_to_a_box_is_the_clip_and_to_a_hull_solves_the_qp():
+    rng = np.random.default_rng(5)
+    box = Polytope.box([0.0, -1.0, 2.0], [1.0, 0.5, 3.0])
+    for point in rng.uniform(-3.0, 5.0, size=(50, 3)):
+        expected = np.clip(point, [0.0, -1.0, 2.0], [1.0, 0.5, 3.0])  # closed form
+        np.testing.assert_allclose(nearest_point(point, box), expected, atol=1e-9)
+    hull = random_polytope(rng)
+    for point in rng.uniform(-6.0, 6.0, size=(10, 3)):
+        nearest = nearest_point(point, hull)
+        assert hull.contains(nearest, tol=1e-7)
+        single = Polytope.box(point - 1e-6, point + 1e-6)  # a tiny box around the point
+        assert np.linalg.norm(nearest - point) == pytest.approx(qp_distance(single, hull), abs=3e-6)
+    np.testing.assert_allclose(
+        nearest_point([0.5, 0.5, 0.5], Polytope.box([0, 0, 0], [1, 1, 1])), 0.5
+    )
+    square = Polytope.box([0.0, 0.0], [1.0, 1.0])
+    np.testing.assert_allclose(nearest_point([3.0, 0.5], square), [1.0, 0.5], atol=1e-9)
