@@ -223,9 +223,10 @@ ABLATION_TEXT = (
     "the planners were built for. Rows at 1× are within the design bounds: the default's "
     "reachable-set tube covers every such error, and its guarantee is 0 collisions. Rows "
     "above 1× are stress tests outside those bounds, where no variant is guaranteed "
-    "anything. A cell is collided runs / runs, with the deepest penetration of the body "
-    "into an obstacle when there was one. Collisions are counted by the independent "
-    "clearance check of the executed trajectory."
+    "anything. A cell is collided runs / runs, then the deepest penetration of the body "
+    "into an obstacle at the dense samples of the check (none shown: a touch, or a contact "
+    "between samples). Collisions are counted by the independent clearance check of the "
+    "executed trajectory."
 )
 """The explanation above the ablation table."""
 
@@ -234,13 +235,15 @@ def _bounds(error_scale: float) -> str:
     return "design (guarantee)" if error_scale <= 1.0 else "stress test"
 
 
+def _depth(penetration: float) -> str:
+    """`` (x.x mm)`` for a positive penetration depth (m), else nothing (a touch)."""
+    return f" ({1000 * penetration:.1f} mm)" if penetration > 0.0 else ""
+
+
 def _cell(group: GroupStats | None) -> str:
     if group is None:
         return "–"
-    cell = f"{group.collided_runs} / {group.runs}"
-    if group.max_penetration > 0.0:
-        cell += f" ({1000 * group.max_penetration:.0f} mm)"
-    return cell
+    return f"{group.collided_runs} / {group.runs}" + _depth(group.max_penetration)
 
 
 def _ablation(stats: dict[tuple, GroupStats], scales: bool) -> list[str]:
@@ -271,7 +274,7 @@ def _ablation(stats: dict[tuple, GroupStats], scales: bool) -> list[str]:
             collided = sum(group.collided_runs for group in items)
             deepest = max((group.max_penetration for group in items), default=0.0)
             cell = f"{collided} / {runs}" if items else "–"
-            cells.append(cell + (f" ({1000 * deepest:.0f} mm)" if deepest > 0.0 else ""))
+            cells.append(cell + _depth(deepest))
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     header = ["scene", "mode", *(["W×", "E0×"] if scales else []), "errors", "error×", "bounds"]

@@ -145,10 +145,11 @@ def test_ablation_table_counts_collisions_per_variant_and_marks_the_design_bound
     summary = write_summary(tmp_path, Campaign(name="hand"), rows).read_text()
     assert "## Ablation: collisions per variant under random and adversarial errors" in summary
     # Totals over the scenes, then per scene; 1x is within the design bounds.
-    assert "| random | 1 | design (guarantee) | 0 / 2 | 1 / 2 (4 mm) |" in summary
-    assert "| adversarial | 4 | stress test | 1 / 2 (1 mm) | 2 / 2 (31 mm) |" in summary
+    assert "| random | 1 | design (guarantee) | 0 / 2 | 1 / 2 (4.0 mm) |" in summary
+    assert "| adversarial | 4 | stress test | 1 / 2 (1.2 mm) | 2 / 2 (31.0 mm) |" in summary
     assert (
-        "| s9 | facets | adversarial | 4 | stress test | 1 / 2 (1 mm) | 2 / 2 (31 mm) |" in summary
+        "| s9 | facets | adversarial | 4 | stress test | 1 / 2 (1.2 mm) | 2 / 2 (31.0 mm) |"
+        in summary
     )
     # The main table tells the error models apart.
     assert "| s9 | facets | adversarial | 4 | no_tube | 2 | 0 % | 2 | 7 |" in summary
