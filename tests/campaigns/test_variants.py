@@ -173,3 +173,19 @@ def test_every_variant_runs_through_the_campaign_runner():
     open_loop = rows["gcs_open_loop"]["metrics"]
     assert open_loop["mpc_ticks"] == 0 and rows["gcs_open_loop"]["tick_ms"] == []
     assert open_loop["guide_status"].startswith("path through")
+
+
+def test_open_loop_runs_under_the_adversarial_actuation_error():
+    """The open loop's only error is W: the adversarial corner, logged as applied."""
+    from nerfreach.campaigns.runner import SceneCache, execute_run
+    from nerfreach.campaigns.schema import RunSpec
+    from nerfreach.scenarios import scenario_path
+
+    run = RunSpec(
+        "s2", str(scenario_path("s2")), 4, "facets", 1.0, 1.0, "gcs_open_loop", 2.0,
+        errors="adversarial", error_scale=2.0,
+    )  # fmt: skip
+    row = execute_run(SceneCache(), run)
+    assert row["status"] == "ok", row.get("traceback")
+    assert row["errors"] == "adversarial" and row["error_scale"] == 2.0
+    assert row["metrics"]["max_integration_gap_m"] < 1e-9  # the logged w is what it applied
