@@ -85,14 +85,15 @@ class RunGroup:
     errors: list[str] = field(default_factory=lambda: ["random"])
     """Models of the simulated errors (:data:`~nerfreach.reach.adversary.ERROR_MODELS`):
     "random" (seeded, uniform inside W and E0) or "adversarial" (each tick the corner of W
-    that pushes toward the nearest obstacle, the corner of E0 that hides the approach). A
-    single name counts as a list of one."""
+    that pushes toward the nearest obstacle, the corner of E0 that hides the approach). It
+    replaces a scenario's own ``dynamics.errors``. A single name counts as a list of one."""
 
     error_scales: list[float] = field(default_factory=lambda: [1.0])
     """Factors (> 0) on W and E0 for the simulated errors only: the planner keeps the boxes
     it was designed for (after ``actuation_error_scales`` and ``estimation_error_scales``).
     1 is within the design bounds, where the tube's guarantee applies; above 1 is a stress
-    test. A single number counts as a list of one."""
+    test. They multiply a scenario's own ``dynamics.error_scale``. A single number counts as
+    a list of one."""
 
     variants: list[str] = field(default_factory=lambda: ["default"])
     """Planner variants (:data:`VARIANTS`); ``gcs_open_loop`` has no MPC mode and runs under
@@ -394,7 +395,7 @@ def scaled_scenario(scenario: Scenario, run: RunSpec) -> Scenario:
         estimation_error_position=dynamics.estimation_error_position * run.estimation_error_scale,
         estimation_error_velocity=dynamics.estimation_error_velocity * run.estimation_error_scale,
         errors=run.errors,
-        error_scale=run.error_scale,
+        error_scale=dynamics.error_scale * run.error_scale,
     )
     changes: dict[str, object] = {"dynamics": dynamics, "seed": run.seed}
     if run.duration_s is not None:
