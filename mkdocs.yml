@@ -29,3 +29,4 @@ nav:
       - Radiance field tuning: notes/nerf-tuning.md
       - MPC solver tuning: notes/planning-tuning.md
       - Real captures: notes/real-captures.md
+      - Tube ablation under adversarial errors: notes/adversarial-ablation.md
