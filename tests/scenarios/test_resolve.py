@@ -349,7 +349,8 @@ def test_a_scenario_without_settings_runs_the_navigation_settings(tmp_path):
 def test_every_mpc_key_sets_one_settings_field():
     """No scenario key is dropped on the way to the settings: each ``mpc`` and ``dynamics``
     key maps to a field of MpcSettings, RouteSettings or CorridorSettings (the global guide
-    is the controller's option), and each field named exists."""
+    is the controller's option, the simulated errors' model and scale the diagram's), and
+    each field named exists."""
     tables = (
         (MPC_SETTINGS_KEYS, MpcSettings),
         (ROUTE_SETTINGS_KEYS, RouteSettings),
@@ -362,4 +363,5 @@ def test_every_mpc_key_sets_one_settings_field():
     assert len(keys) == len(set(keys))
     expected = {f"mpc.{name}" for name in field_names(MpcSpec)} - {"mpc.global_guide"}
     expected |= {f"dynamics.{name}" for name in field_names(DynamicsSpec)}
+    expected -= {"dynamics.errors", "dynamics.error_scale"}
     assert set(keys) == expected
