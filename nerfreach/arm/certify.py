@@ -87,22 +87,27 @@ def _meets(F: np.ndarray, g: np.ndarray, center: np.ndarray, half: np.ndarray) -
 
 
 def _margins(model, obstacles, table, centers, halves, exact_below):
-    """``min_s (clearance_s(q_c) − motion_s)`` per box (> 0: certified) and the per-joint
-    weights ``ρ[s*, i]`` of the sphere s* with the smallest margin (:func:`box_motion`)."""
+    """``min_s (clearance_s(q_c) − motion_s)`` per box (> 0: certified), its largest motion,
+    the per-joint weights ``ρ[s*, i]`` of the sphere s* with the smallest margin, and whether
+    the centre is in collision (exact clearance < 0) (:func:`box_motion`)."""
     spheres = forward_spheres(model, centers)
     motion, coefficients = box_motion(model, centers, halves, table)
     clearance = sphere_clearance(spheres, model.sphere_radius, obstacles, needed=motion)
     margin = clearance - motion
     failing = np.flatnonzero(margin.min(axis=1) <= 0.0)
-    small = failing[motion[failing].max(axis=1) < exact_below]
+    small = failing[
+        (motion[failing].max(axis=1) < exact_below) | (clearance[failing].min(axis=1) < 0.0)
+    ]
+    colliding = np.zeros(len(margin), bool)
     if len(small):
         sub = refine_clearance(
             spheres[small], model.sphere_radius, obstacles, clearance[small], below=exact_below
         )
         margin[small] = sub - motion[small]
+        colliding[small] = sub.min(axis=1) < 0.0
     worst = np.argmin(margin, axis=1)
     rows = np.arange(len(margin))
-    return margin[rows, worst], motion.max(axis=1), coefficients[rows, worst]
+    return margin[rows, worst], motion.max(axis=1), coefficients[rows, worst], colliding
 
 
 def certify_polytope(
@@ -153,14 +158,15 @@ def certify_polytope(
         for start in range(0, len(centers), settings.batch):
             c, h = centers[start : start + settings.batch], halves[start : start + settings.batch]
             qc, qh = c @ R.T, h @ abs_R.T
-            margin, motion, weights = _margins(
+            margin, motion, weights, hit = _margins(
                 model, obstacles, table, qc, qh, settings.exact_below
             )
             checked += len(c)
             ok = margin > 0.0
             passed += int(ok.sum())
             c, h, motion, weights = c[~ok], h[~ok], motion[~ok], weights[~ok]
-            small = motion < settings.min_motion
+            hit = hit[~ok] & np.all(c @ Fy.T <= g, axis=1)  # a colliding centre inside P
+            small = (motion < settings.min_motion) | hit
             for center, half in zip(c[small], h[small], strict=True):
                 if _meets(Fy, g, center, half):
                     failures.append(np.stack([R @ center, abs_R @ half]))
