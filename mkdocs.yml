@@ -23,6 +23,7 @@ nav:
   - Campaigns: campaigns.md
   - Files and formats: formats.md
   - Benchmarks: benchmarks.md
+  - The 7-DOF arm: arm.md
   - Notes:
       - notes/index.md
       - Measurements from the README: notes/readme-measurements.md
@@ -30,3 +31,4 @@ nav:
       - MPC solver tuning: notes/planning-tuning.md
       - Real captures: notes/real-captures.md
       - Tube ablation under adversarial errors: notes/adversarial-ablation.md
+      - Arm measurements: notes/arm-measurements.md

@@ -197,6 +197,32 @@ class JointCorridorMpc:
             return self.corridor.goal
         return self.corridor.gates[last]
 
+    def _region_rows(self, sigma: np.ndarray, free_q: np.ndarray):
+        """The region rows on the joint angles of steps 1..N as rows of U.
+
+        Step s is an end of segments s−1 and s; a region that both use keeps the tighter
+        right-hand side. A row that holds for every input in the box (the step's angles range
+        over ``free_q[s] ± |Pu[s]| ū``) is left out: it cannot change the feasible set.
+        """
+        rows, upper = [], []
+        ubar = np.tile(self.tube.nominal_input, self.N)
+        for s in range(1, self.N + 1):
+            bounds: dict[int, np.ndarray] = {}
+            for k in (s - 1, s):
+                if k < self.N:
+                    r = int(sigma[k])
+                    rhs = self._shrunk[r][k]
+                    bounds[r] = np.minimum(bounds[r], rhs) if r in bounds else rhs
+            reach = np.abs(self._Pu[s]) @ ubar  # (n,) half widths of the step's angle box
+            for r, rhs in bounds.items():
+                F = self.corridor.regions[r][0]
+                room = rhs - F @ free_q[s]
+                keep = np.abs(F) @ reach > room
+                if np.any(keep):
+                    rows.append(F[keep] @ self._Pu[s])
+                    upper.append(room[keep])
+        return rows, upper
+
     def solve(self, q0: np.ndarray, v0: np.ndarray) -> JointPlan | None:
         """Plans from the estimate ``(q0, v0)``; None when no verified plan was found."""
         q0, v0 = np.asarray(q0, float), np.asarray(v0, float)
@@ -207,23 +233,16 @@ class JointCorridorMpc:
         r = self._reference(sigma)
         Pu, Vu = self._Pu, self._Vu
         f = 2.0 * np.einsum("k,kia,ki->a", self._step_weights, Pu[1:], free_q[1:] - r)
-        rows, upper = [], []
-        for k in range(self.N):
-            F, _ = self.corridor.regions[sigma[k]]
-            rhs = self._shrunk[sigma[k]][k]
-            for step in (k, k + 1):
-                if step == 0:
-                    continue
-                rows.append(F @ Pu[step])
-                upper.append(rhs - F @ free_q[step])
-        A_region = np.vstack(rows)
+        rows, upper = self._region_rows(sigma, free_q)
+        A_region = np.vstack(rows) if rows else np.zeros((0, self.n * self.N))
         lower_region = np.full(len(A_region), -np.inf)
         A_speed = Vu[1 : self.N].reshape(-1, self.n * self.N)
         speed = free_v[1 : self.N].reshape(-1)
         A_rest = Vu[self.N]
         A = np.vstack([A_region, A_speed, A_rest])
         lower = np.concatenate([lower_region, -self.max_speed - speed, -v0])
-        upper = np.concatenate([np.concatenate(upper), self.max_speed - speed, -v0])
+        region_upper = np.concatenate(upper) if upper else np.zeros(0)
+        upper = np.concatenate([region_upper, self.max_speed - speed, -v0])
         ubar = np.tile(self.tube.nominal_input, self.N)
         warm = None
         if self.previous is not None:

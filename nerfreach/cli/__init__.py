@@ -1,4 +1,4 @@
-"""The ``nerfreach`` command: capture, poses, train, extract, hull, simulate, evaluate, demo.
+"""The ``nerfreach`` command: capture, poses, train, extract, hull, simulate, evaluate, demo, arm.
 
 Each subcommand has an ``add_<command>`` function that declares its options (in
 :mod:`nerfreach.cli.objects` for the object pipeline, :mod:`nerfreach.cli.navigation` for the
@@ -15,6 +15,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from nerfreach.cli.arm import add_arm
 from nerfreach.cli.navigation import add_demo, add_evaluate, add_simulate
 from nerfreach.cli.objects import add_capture, add_extract, add_hull, add_poses, add_train
 from nerfreach.errors import NerfreachError
@@ -30,6 +31,7 @@ SUBCOMMANDS = (
     add_simulate,
     add_evaluate,
     add_demo,
+    add_arm,
 )
 """The subcommands' ``add_*`` functions, in the order ``--help`` lists them."""
 
