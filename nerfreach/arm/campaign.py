@@ -2,9 +2,11 @@
 
 ``python -m nerfreach.arm.campaign --out DIR [--seeds 10] [--modes certified uncertified gcs]``
 writes ``DIR/runs/<scene>_<mode>_<seed>.json`` (the run's metrics; a rerun skips the rows
-already written) and ``DIR/summary.md``: per scene and mode, the runs, the goals reached, the
-runs certified collision-free, the smallest certified clearance, the regions, the IrisZo
-regions that held a collision, and the medians of the planning times.
+already written; the corridors of a scene and mode are grown once, with IrisZo's seed 0, and
+the seeds vary the actuation and estimation noise) and ``DIR/summary.md``: per scene and
+mode, the runs, the goals reached, the runs certified collision-free, the smallest certified
+clearance, the regions, the IrisZo regions that held a collision, and the medians of the
+planning times.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nerfreach.arm.run import ARM_MODES, run_arm_scene
+from nerfreach.arm.run import ARM_MODES, grow_scene_corridors, run_arm_scene
 from nerfreach.arm.scene import PACKAGED_ARM_SCENES, load_arm_scene
 from nerfreach.io_utils import atomic_write_json, atomic_write_text
 
@@ -27,13 +29,17 @@ def run_arm_campaign(out: Path, scenes, seeds, modes) -> list[dict]:
     rows = []
     (out / "runs").mkdir(parents=True, exist_ok=True)
     for scene_name in scenes:
+        scene = load_arm_scene(scene_name)
         for mode in modes:
+            corridors = None  # grown once per scene and mode (IrisZo seed 0), shared by seeds
             for seed in seeds:
                 path = out / "runs" / f"{scene_name}_{mode}_{seed}.json"
                 if path.is_file():
                     rows.append(json.loads(path.read_text()))
                     continue
-                metrics = run_arm_scene(load_arm_scene(scene_name), mode, seed).metrics()
+                if corridors is None:
+                    corridors = grow_scene_corridors(scene, mode, 0)
+                metrics = run_arm_scene(scene, mode, seed, corridors).metrics()
                 atomic_write_json(path, metrics)
                 rows.append(metrics)
     atomic_write_text(out / "summary.md", summary_table(rows))

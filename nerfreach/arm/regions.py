@@ -19,12 +19,13 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.common import RandomGenerator
 from pydrake.geometry.optimization import HPolyhedron, Hyperellipsoid
 from pydrake.planning import IrisZo, IrisZoOptions
 
 from nerfreach.arm.certify import Certificate, CertificateSettings, certify_polytope
-from nerfreach.arm.clearance import ObstacleSet
-from nerfreach.arm.kinematics import ArmModel
+from nerfreach.arm.clearance import ObstacleSet, refine_clearance, sphere_clearance
+from nerfreach.arm.kinematics import ArmModel, forward_spheres
 
 __all__ = [
     "CorridorBuild",
@@ -33,6 +34,7 @@ __all__ = [
     "certify_with_cuts",
     "grow_corridor",
     "route_frame",
+    "sampled_collision",
     "route_samples",
 ]
 
@@ -58,6 +60,9 @@ class GrowthSettings:
     """IrisZo's random seed."""
     certificate: CertificateSettings = field(default_factory=CertificateSettings)
     """The box cover's limits."""
+    certify: bool = True
+    """Certify each region (False: the baseline that uses IrisZo's regions as grown, with
+    collisions inside them counted by sampling)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,6 +111,23 @@ def route_samples(corners: np.ndarray, step: float) -> np.ndarray:
         count = max(1, int(np.ceil(np.max(np.abs(b - a)) / step)))
         points += [a + (b - a) * t for t in np.linspace(0.0, 1.0, count + 1)[1:]]
     return np.array(points)
+
+
+def sampled_collision(
+    model: ArmModel, obstacles: ObstacleSet, F, g, seed_point, seed: int, count: int = 1000
+) -> bool:
+    """Whether any of ``count`` hit-and-run samples of ``{F q <= g}`` collides (exact)."""
+    generator = RandomGenerator(seed)
+    region = HPolyhedron(F, g)
+    point = np.asarray(seed_point, float)
+    samples = []
+    for _ in range(count):
+        point = region.UniformSample(generator, point, mixing_steps=5)
+        samples.append(point)
+    spheres = forward_spheres(model, np.array(samples))
+    lower = sphere_clearance(spheres, model.sphere_radius, obstacles)
+    exact = refine_clearance(spheres, model.sphere_radius, obstacles, lower, below=0.0)
+    return bool(exact.min() < 0.0)
 
 
 def _unit(F: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -225,17 +247,23 @@ def grow_corridor(
         started = time.perf_counter()
         raw = _grow(checker, seed, frame, length, model, settings, len(records))
         grown = time.perf_counter()
-        certified, rounds = certify_with_cuts(model, obstacles, *raw, seed, settings, frame)
+        if settings.certify:
+            certified, rounds = certify_with_cuts(model, obstacles, *raw, seed, settings, frame)
+            colliding = bool(len(rounds[0].colliding))
+            checked, passed = sum(r.boxes_checked for r in rounds), rounds[-1].boxes_certified
+        else:
+            certified, checked, passed = raw, 0, 0
+            colliding = sampled_collision(model, obstacles, *raw, seed, settings.seed)
         done = time.perf_counter()
         records.append(
             RegionRecord(
                 seed=seed,
                 raw=raw,
                 certified=certified,
-                raw_colliding=bool(len(rounds[0].colliding)),
+                raw_colliding=colliding,
                 cuts=0 if certified is None else len(certified[1]) - len(raw[1]),
-                boxes_checked=sum(r.boxes_checked for r in rounds),
-                boxes_certified=rounds[-1].boxes_certified,
+                boxes_checked=checked,
+                boxes_certified=passed,
                 grow_s=grown - started,
                 certify_s=done - grown,
             )

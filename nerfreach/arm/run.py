@@ -9,8 +9,9 @@ is then checked by :func:`~nerfreach.arm.trajectory_check.check_trajectory`, whi
 independent of how it was produced.
 
 ``mode`` picks the planner: ``"certified"`` (the default above), ``"uncertified"`` (the
-same MPC on IrisZo's regions as grown, no certificate) or ``"gcs"`` (Drake's GCS shortest
-path through the certified regions, timed rest to rest and played open loop).
+same MPC on IrisZo's regions grown without padding and used as grown, no certificate) or
+``"gcs"`` (Drake's GCS shortest path through the certified regions, timed rest to rest and
+played open loop).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from nerfreach.arm.trajectory_check import check_trajectory
 from nerfreach.arm.tube import JointTube, joint_tube
 from nerfreach.errors import NerfreachError
 
-__all__ = ["ARM_MODES", "ArmRun", "LegResult", "run_arm_scene"]
+__all__ = ["ARM_MODES", "ArmRun", "LegResult", "grow_scene_corridors", "run_arm_scene"]
 
 ARM_MODES = ("certified", "uncertified", "gcs")
 """The planners of :func:`run_arm_scene`."""
@@ -96,7 +97,7 @@ class ArmRun:
         }
 
 
-def _growth(scene: ArmScene, seed: int) -> GrowthSettings:
+def _growth(scene: ArmScene, seed: int, certify: bool) -> GrowthSettings:
     spec = scene.regions
     return GrowthSettings(
         length=spec.length,
@@ -104,6 +105,7 @@ def _growth(scene: ArmScene, seed: int) -> GrowthSettings:
         margin=spec.margin,
         max_regions=spec.max_regions,
         seed=seed,
+        certify=certify,
     )
 
 
@@ -148,11 +150,30 @@ class _Plant:
             self.positions.append(self.q.copy())
 
 
-def _corridor(
-    model, obstacles, checker, corners, scene, seed, tube: JointTube
-) -> tuple[CorridorBuild, np.ndarray]:
-    route = route_samples(corners, scene.regions.route_step)
-    return grow_corridor(model, obstacles, checker, route, _growth(scene, seed)), route
+def grow_scene_corridors(scene: ArmScene, mode: str = "certified", seed: int = 0):
+    """The corridors of every leg of ``scene`` (routes from the start and the goals, so that
+    they do not depend on a run's noise): one :class:`CorridorBuild` per leg.
+
+    ``mode`` "uncertified" grows IrisZo's regions without the padding and uses them as
+    grown (the baseline); the other modes grow padded regions and certify them.
+    """
+    model = panda()
+    polytopes = scene_obstacles(scene)
+    obstacles = ObstacleSet(polytopes)
+    config = validate_configurations(scene, model)
+    check_start(model, obstacles, scene, config["start"])
+    diagram, arm = build_arm_diagram(model, polytopes)
+    certify = mode != "uncertified"
+    checker = collision_checker(diagram, arm, padding=scene.regions.padding if certify else 0.0)
+    starts = np.vstack([config["start"], config["goals"][:-1]])
+    builds = []
+    for index, goal in enumerate(config["goals"]):
+        corners = np.vstack([starts[index], config["via"][config["via_leg"] == index], goal])
+        route = route_samples(corners, scene.regions.route_step)
+        builds.append(
+            grow_corridor(model, obstacles, checker, route, _growth(scene, seed, certify))
+        )
+    return builds
 
 
 def _drive(plant: _Plant, mpc: JointCorridorMpc, goal, scene: ArmScene, leg: LegResult) -> None:
@@ -185,8 +206,21 @@ def check_start(model: ArmModel, obstacles: ObstacleSet, scene: ArmScene, q: np.
         raise NerfreachError(f"{origin}: start: the configuration is in collision with an object")
 
 
-def run_arm_scene(scene: ArmScene, mode: str = "certified", seed: int | None = None) -> ArmRun:
-    """Runs every leg of ``scene`` with the planner ``mode`` (one of :data:`ARM_MODES`)."""
+def run_arm_scene(
+    scene: ArmScene,
+    mode: str = "certified",
+    seed: int | None = None,
+    corridors: list[CorridorBuild] | None = None,
+) -> ArmRun:
+    """Runs every leg of ``scene`` with the planner ``mode`` (one of :data:`ARM_MODES`).
+
+    Args:
+        scene: the scene.
+        mode: the planner.
+        seed: the noise seed (the scene's when None); it also seeds IrisZo.
+        corridors: the legs' corridors from :func:`grow_scene_corridors` for this mode (grown
+            here when None), so that runs of several noise seeds can share them.
+    """
     if mode not in ARM_MODES:
         raise NerfreachError(f"mode: expected one of {', '.join(ARM_MODES)}, got {mode!r}")
     seed = scene.seed if seed is None else int(seed)
@@ -195,8 +229,8 @@ def run_arm_scene(scene: ArmScene, mode: str = "certified", seed: int | None = N
     obstacles = ObstacleSet(polytopes)
     config = validate_configurations(scene, model)
     check_start(model, obstacles, scene, config["start"])
-    diagram, arm = build_arm_diagram(model, polytopes)
-    checker = collision_checker(diagram, arm, padding=scene.regions.padding)
+    if corridors is None:
+        corridors = grow_scene_corridors(scene, mode, seed)
     tube = _tube(scene, model.num_joints)
     plant = _Plant(scene, config["start"], np.random.default_rng(seed))
     legs, builds = [], []
@@ -206,12 +240,10 @@ def run_arm_scene(scene: ArmScene, mode: str = "certified", seed: int | None = N
     for index, goal in enumerate(config["goals"]):
         leg = LegResult()
         legs.append(leg)
-        vias = config["via"][config["via_leg"] == index]
-        corners = np.vstack([plant.estimate()[0], vias, goal])
-        build, _ = _corridor(model, obstacles, checker, corners, scene, seed, tube)
+        build = corridors[index]
         builds.append(build)
         _record_build(leg, build)
-        regions = build.regions if mode != "uncertified" else tuple(r.raw for r in build.records)
+        regions = build.regions
         if not build.reached_goal or not regions:
             leg.status = "no certified corridor"
             break
