@@ -38,7 +38,7 @@ class CertificateSettings:
     min_motion: float = 0.004
     """A box whose motion bound ``max_s Σ_i r[s, i] δ_i`` is below this (metres) is not split
     further: if it still fails it is a failure."""
-    max_boxes: int = 400_000
+    max_boxes: int = 40_000
     """The most boxes examined for one polytope; past it the polytope is not certified."""
     batch: int = 20_000
     """Boxes evaluated per numpy batch (memory: batch × spheres × facets floats)."""
@@ -117,8 +117,13 @@ def certify_polytope(
     g: np.ndarray,
     settings: CertificateSettings | None = None,
     frame: np.ndarray | None = None,
+    keep: np.ndarray | None = None,
 ) -> Certificate:
     """Covers ``P = {q : F q <= g}`` by certified boxes, or says where it cannot.
+
+    A box whose centre lies in P and collides is a failure at once, without subdividing it
+    further, unless ``keep`` (a configuration the caller will cut failures away from) lies in
+    the box's shadow: then it is split until it can be cut off or is smallest.
 
     The boxes are boxes in the coordinates ``y = R^T q`` of an orthonormal ``frame`` R (the
     joint axes by default): a region that is long along a route and thin across it is then
@@ -132,6 +137,7 @@ def certify_polytope(
         g: (m,) right-hand sides.
         settings: subdivision limits.
         frame: (n, n) orthonormal columns of the box axes (identity when None).
+        keep: the seed that cuts must keep (see above), or None.
 
     Returns:
         A :class:`Certificate`; ``certified`` is True only if every box that meets P passed.
@@ -166,6 +172,8 @@ def certify_polytope(
             passed += int(ok.sum())
             c, h, motion, weights = c[~ok], h[~ok], motion[~ok], weights[~ok]
             hit = hit[~ok] & np.all(c @ Fy.T <= g, axis=1)  # a colliding centre inside P
+            if keep is not None and np.any(hit):
+                hit &= _separable(c @ R.T, h @ abs_R.T, keep)
             small = (motion < settings.min_motion) | hit
             for center, half in zip(c[small], h[small], strict=True):
                 if _meets(Fy, g, center, half):
@@ -184,6 +192,15 @@ def certify_polytope(
     failed = _stack(failures, F)
     colliding = _colliding(model, obstacles, failed[:, 0] if len(failed) else _none(F))
     return Certificate(not len(failures), checked, passed, failed, colliding, False)
+
+
+def _separable(centers: np.ndarray, halves: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Whether the plane through each joint box's nearest side, normal to the direction from
+    ``keep`` to its centre, leaves ``keep`` strictly on the other side."""
+    normal = centers - keep
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    offset = np.sum(normal * centers, axis=1) - np.sum(np.abs(normal) * halves, axis=1)
+    return normal @ keep < offset
 
 
 def _none(F: np.ndarray) -> np.ndarray:

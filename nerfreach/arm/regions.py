@@ -53,7 +53,10 @@ class GrowthSettings:
     max_regions: int = 24
     """The most regions for one route."""
     max_cuts: int = 6
-    """Rounds of certificate and cuts per region before it is dropped."""
+    """Rounds of certificate and cuts (or shrinks) per region before it is dropped."""
+    shrink: float = 0.7
+    """Factor by which a region is scaled toward its seed when its cover needs more than
+    ``certificate.max_boxes`` boxes."""
     num_particles: int = 500
     """IrisZo's particles per iteration."""
     seed: int = 0
@@ -146,17 +149,22 @@ def certify_with_cuts(
 ) -> tuple[tuple[np.ndarray, np.ndarray] | None, list[Certificate]]:
     """Certifies ``{F q <= g}``, cutting off failures until a certificate passes.
 
+    A round whose cover runs out of boxes scales the region toward the seed instead.
+
     Returns:
         The certified ``(F, g)`` (None if ``max_cuts`` rounds did not suffice or a cut would
         leave the seed less than ``settings.margin`` deep) and every round's certificate.
     """
     rounds: list[Certificate] = []
     for _ in range(settings.max_cuts + 1):
-        certificate = certify_polytope(model, obstacles, F, g, settings.certificate, frame)
+        certificate = certify_polytope(model, obstacles, F, g, settings.certificate, frame, seed)
         rounds.append(certificate)
         if certificate.certified:
             return (F, g), rounds
-        if certificate.exhausted or not len(certificate.failures):
+        if certificate.exhausted:  # too fine a cover near the boundary: shrink toward the seed
+            g = F @ seed + settings.shrink * (g - F @ seed)
+            continue
+        if not len(certificate.failures):
             return None, rounds
         new_F, new_g = [], []
         order = np.argsort(np.linalg.norm(certificate.failures[:, 0] - seed, axis=1))

@@ -101,3 +101,23 @@ def test_certified_trajectory_bound_is_below_the_densely_sampled_clearance(model
     assert result.collision_free
     assert result.min_certified_clearance <= exact.min() + 1e-12
     assert result.min_certified_clearance > 0.5 * exact.min()
+
+
+def test_cuts_drop_the_colliding_part_and_keep_the_seed(model):
+    from nerfreach.arm.regions import GrowthSettings, certify_with_cuts
+
+    q_in = READY + np.array([0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    p = hand(model, q_in)
+    obstacles = ObstacleSet([Polytope.box(p - 0.02, p + 0.02)])
+    seed = READY
+    assert exact_clearance(model, obstacles, seed) > 0.0 > exact_clearance(model, obstacles, q_in)
+    center = (seed + q_in) / 2
+    half = np.abs(q_in - seed) / 2 + 0.02
+    settings = GrowthSettings(margin=0.01, certificate=CertificateSettings(min_motion=0.03))
+    certified, rounds = certify_with_cuts(model, obstacles, *box_rows(center, half), seed, settings)
+    assert certified is not None and rounds[-1].certified and len(rounds) > 1
+    F, g = certified
+    assert np.all(F @ seed <= g - 0.01) and np.any(F @ q_in > g)
+    samples = center + np.random.default_rng(4).uniform(-1, 1, (4000, 7)) * half
+    inside = samples[np.all(samples @ F.T <= g, axis=1)]
+    assert len(inside) > 100 and exact_clearance(model, obstacles, inside).min() > 0.0
