@@ -80,7 +80,8 @@ def _link_spheres() -> list[tuple[int, tuple[float, float, float], float]]:
         start, end = np.asarray(start, float), np.asarray(end, float)
         count = max(2, int(np.ceil(np.linalg.norm(end - start) / (0.8 * radius))) + 1)
         for t in np.linspace(0.0, 1.0, count):
-            spheres.append((link, tuple(float(v) for v in start + t * (end - start)), radius))
+            x, y, z = (float(v) for v in start + t * (end - start))
+            spheres.append((link, (x, y, z), radius))
 
     capsule(1, (0.0, 0.0, -0.19), (0.0, 0.0, 0.0), 0.07)  # shoulder, joint 1 to joint 2
     capsule(2, (0.0, 0.0, 0.0), (0.0, -0.316, 0.0), 0.07)  # upper arm

@@ -166,7 +166,8 @@ def certify_with_cuts(
             continue
         if not len(certificate.failures):
             return None, rounds
-        new_F, new_g = [], []
+        new_F: list[np.ndarray] = []
+        new_g: list[float] = []
         order = np.argsort(np.linalg.norm(certificate.failures[:, 0] - seed, axis=1))
         for center, half in certificate.failures[order]:
             if any(n @ center - np.abs(n) @ half >= b for n, b in zip(new_F, new_g, strict=True)):
@@ -256,12 +257,13 @@ def grow_corridor(
         raw = _grow(checker, seed, frame, length, model, settings, len(records))
         grown = time.perf_counter()
         if settings.certify:
-            certified, rounds = certify_with_cuts(model, obstacles, *raw, seed, settings, frame)
+            F, g = raw
+            certified, rounds = certify_with_cuts(model, obstacles, F, g, seed, settings, frame)
             colliding = bool(len(rounds[0].colliding))
             checked, passed = sum(r.boxes_checked for r in rounds), rounds[-1].boxes_certified
         else:
             certified, checked, passed = raw, 0, 0
-            colliding = sampled_collision(model, obstacles, *raw, seed, settings.seed)
+            colliding = sampled_collision(model, obstacles, raw[0], raw[1], seed, settings.seed)
         done = time.perf_counter()
         records.append(
             RegionRecord(

@@ -129,7 +129,8 @@ class _Plant:
         self.q, self.v = q0.copy(), np.zeros_like(q0)
         self.t = 0.0
         self.rng, self.d = rng, scene.dynamics
-        self.times, self.positions, self.speeds = [0.0], [q0.copy()], []
+        self.times, self.positions = [0.0], [q0.copy()]
+        self.speeds: list[np.ndarray] = []
 
     def estimate(self) -> tuple[np.ndarray, np.ndarray]:
         n = len(self.q)
