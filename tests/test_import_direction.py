@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "nerfreach"
-CORES = ("geometry", "reach", "nerf", "planning")
+CORES = ("geometry", "reach", "nerf", "planning", "agents")
 FORBIDDEN = (
     "pydrake.systems",
     "nerfreach.systems",
