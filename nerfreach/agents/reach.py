@@ -71,8 +71,8 @@ def position_support(
     if np.any(t < 0.0):
         raise NerfreachError("times: expected times >= 0 after the measurement")
     box = model.measured_box(measured_state)
-    positions = box.support(np.hstack([D, np.zeros_like(D)]))  # rho_P0(d)
-    rates = box.support(np.hstack([np.zeros_like(D), D]))  # rho_V0(d)
+    positions = np.asarray(box.support(np.hstack([D, np.zeros_like(D)])))  # rho_P0(d)
+    rates = np.asarray(box.support(np.hstack([np.zeros_like(D), D])))  # rho_V0(d)
     accel = np.abs(D) @ model.max_acceleration
     cap = model.max_speed * np.linalg.norm(D, axis=1) if speed_cap else np.full(len(D), np.inf)
     rates = np.minimum(rates, cap)
@@ -113,5 +113,6 @@ def segment_tube_support(
     N = starts.size
     tube = np.maximum(values[:N], values[N:])
     if confine and model.confinement is not None:
-        tube = np.minimum(tube, model.confinement.support(np.asarray(directions, float))[None, :])
+        zone = np.asarray(model.confinement.support(np.asarray(directions, float)))
+        tube = np.minimum(tube, zone[None, :])
     return tube

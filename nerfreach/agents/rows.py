@@ -1,0 +1,220 @@
+"""The MPC rows that keep the robot clear of every agent's reachable set (DESIGN §6c).
+
+At a tick at time ``t`` with agent measurements taken at ``t_m``, segment ``k`` of the robot's
+plan covers ``[t + k h, t + (k+1) h]``, i.e. ``tau in [t - t_m + k h, t - t_m + (k+1) h]``
+after the measurement. The agent's obstacle for that segment is the template
+
+    O_jk = {p : d^T p <= c_jk(d), d in D},
+    c_jk(d) = T_jk(d) + rho_P(d) + rho_S(-d),
+
+with ``T_jk`` the reachable-position tube of ``nerfreach.agents.reach``, ``P`` the agent's
+shape and ``S`` the robot body: ``O_jk`` contains ``Reach_j(segment) (+) P (+) (-S)``, the
+robot positions at which the body would meet the agent somewhere on the segment. As in mode
+"facets" for static obstacles (``nerfreach.planning.separation``) one facet per agent and
+segment is imposed on both segment ends, inflated by the robot's error tube and the chord
+margin: ``d^T p_k >= c_jk(d) + rho_tube_k(-d) + eps(d)`` and the same for ``p_{k+1}``. Every
+point of the robot's true continuous path on the segment then lies in the closed half-space
+``d^T p >= c_jk(d)``, disjoint from the open interior of ``O_jk``: no overlap with the agent
+at any time of the segment, whatever the agent does within its bounds.
+
+Confined agents: the last segment uses ``T = rho_Z`` instead (the agent anywhere in Z), so
+the plan's rest point, with the hold's envelope in the last tube, lies outside
+``Z (+) P (+) (-S)``: the robot can wait there forever. Unconfined agents have no such
+set; the rest point is clear only until the horizon ends (passive safety).
+
+The facet of each agent and segment is the one that best separates the reference (the
+previous plan, shifted). For a confined agent whose zone lies between the robot and its goal,
+the last segment's facet from the reference keeps the plan on the near side; a second
+alternative with the goal-side facet is offered first when a stop beyond it is within reach
+of the horizon, so that a plan may cross the zone when the agent leaves a way through.
+
+``predictor="constant_velocity"`` is the common-practice baseline: each agent moves at its
+measured velocity, with no measurement error, acceleration or confinement (no guarantee).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from nerfreach.agents.model import AgentModel
+from nerfreach.agents.reach import segment_tube_support
+from nerfreach.errors import NerfreachError
+from nerfreach.geometry import Polytope, axis_directions
+from nerfreach.planning.constraints import TickRows
+from nerfreach.planning.separation import InflatedObstacles, select_separating_facets
+
+__all__ = ["PREDICTORS", "AgentRows"]
+
+PREDICTORS = ("reachable", "constant_velocity")
+"""How :class:`AgentRows` predicts the agents: their reachable sets (sound) or their
+measured velocity (the baseline)."""
+
+
+class AgentRows:
+    """Separation rows for the agents, one per agent and segment (module docstring).
+
+    Args:
+        agents: the agents' declared bounds.
+        body: S, the robot body in its own frame.
+        horizon: N.
+        time_step: h (s).
+        nominal_acceleration: the robot's nominal acceleration bound per axis (for the reach
+            test of the goal-side alternative).
+        max_speed: the robot's per-axis speed bound.
+        predictor: one of :data:`PREDICTORS`.
+        directions: (F, 3) unit template directions (default the 26 of a cube).
+    """
+
+    def __init__(
+        self,
+        agents: Sequence[AgentModel],
+        body: Polytope,
+        horizon: int,
+        time_step: float,
+        nominal_acceleration: float,
+        max_speed: float,
+        predictor: str = "reachable",
+        directions: np.ndarray | None = None,
+    ) -> None:
+        if predictor not in PREDICTORS:
+            raise NerfreachError(f"predictor: expected one of {PREDICTORS}, got {predictor!r}")
+        self.agents = list(agents)
+        self.predictor = predictor
+        self.horizon = int(horizon)
+        self.time_step = float(time_step)
+        self._accel = float(nominal_acceleration)
+        self._speed = float(max_speed)
+        D = axis_directions(3) if directions is None else np.asarray(directions, dtype=float)
+        self.directions = D / np.linalg.norm(D, axis=1, keepdims=True)
+        body_reach = np.asarray(body.support(-self.directions), dtype=float)  # rho_S(-d)
+        self._shape_terms = np.array(
+            [np.asarray(a.shape.support(self.directions), float) + body_reach for a in self.agents]
+        ).reshape(len(self.agents), len(self.directions))
+        self._measurements = np.zeros((len(self.agents), 6))
+        self._measured_time = 0.0
+        self._has_measurements = not self.agents
+
+    @property
+    def num_rows(self) -> int:
+        """Rows per segment: one per agent."""
+        return len(self.agents)
+
+    def update(self, measurements, measured_time: float) -> None:
+        """Sets the agents' measured states ``(J, 6)`` taken at ``measured_time`` (s)."""
+        states = np.asarray(measurements, dtype=float).reshape(len(self.agents), 6)
+        if not np.all(np.isfinite(states)):
+            raise NerfreachError("agent measurements: expected finite states")
+        self._measurements = states.copy()
+        self._measured_time = float(measured_time)
+        self._has_measurements = True
+
+    def obstacle_offsets(self, time: float) -> np.ndarray:
+        """``c_jk(d)`` for the tick at ``time``: (N, J, F) (module docstring)."""
+        if not self._has_measurements:
+            raise NerfreachError("agent rows: no agent measurement before the first tick")
+        N, h = self.horizon, self.time_step
+        lag = float(time) - self._measured_time
+        if lag < -1e-9:
+            raise NerfreachError(f"agent rows: measurement at {self._measured_time} after {time}")
+        lag = max(lag, 0.0)
+        starts = lag + h * np.arange(N)
+        stops = starts + h
+        D = self.directions
+        offsets = np.empty((N, len(self.agents), len(D)))
+        for j, (model, state) in enumerate(zip(self.agents, self._measurements, strict=True)):
+            if self.predictor == "constant_velocity":
+                heights = D @ state[:3]
+                rates = D @ state[3:]
+                tube = (
+                    heights[None, :]
+                    + np.maximum(starts[:, None], stops[:, None]) * np.maximum(rates, 0.0)[None, :]
+                    + np.minimum(starts[:, None], stops[:, None]) * np.minimum(rates, 0.0)[None, :]
+                )
+            else:
+                tube = segment_tube_support(model, state, starts, stops, D)
+                if model.confinement is not None:
+                    tube[-1] = model.confinement.support(D)
+            offsets[:, j, :] = tube + self._shape_terms[j][None, :]
+        return offsets
+
+    def inflated(self, time: float, tube_support, margins) -> InflatedObstacles:
+        """The agents' obstacles inflated by the robot's tube and chord margin."""
+        D = self.directions
+        J, F = len(self.agents), len(D)
+        base = self.obstacle_offsets(time)
+        robot = np.asarray(tube_support(-D), dtype=float).reshape(self.horizon, F)
+        offsets = base + robot[:, None, :] + np.asarray(margins(D), dtype=float)[None, None, :]
+        normals = np.broadcast_to(D, (J, F, 3)).copy()
+        return InflatedObstacles(normals, offsets, base[0], np.full(J, F))
+
+    def tick_rows(
+        self,
+        time: float,
+        state: np.ndarray,
+        reference: np.ndarray,
+        goal_point: np.ndarray,
+        tube_support: Callable[[np.ndarray], np.ndarray],
+        margins: Callable[[np.ndarray], np.ndarray],
+    ) -> list[TickRows]:
+        """The agent rows for this tick, as alternatives to try in turn (one or two).
+
+        Args:
+            time: the tick's time (s).
+            state: (6,) the robot's measured state.
+            reference: (N+1, 3) the reference path that picks the facets.
+            goal_point: (3,) where the plan is headed (for the goal-side alternative).
+            tube_support: the robot's segment tube support ``(k, 3) -> (N, k)``.
+            margins: the chord margin per normal ``(k, 3) -> (k,)``.
+        """
+        N = self.horizon
+        if not self.agents:
+            empty = TickRows(np.zeros((N, 0, 3)), np.zeros((N, 0)), np.zeros((N, 0), dtype=int))
+            return [empty]
+        inflated = self.inflated(time, tube_support, margins)
+        selection = select_separating_facets(inflated, reference)
+        rows = TickRows(selection.normals.copy(), selection.offsets.copy(), selection.indices)
+        if self.predictor != "reachable":
+            return [rows]
+        crossing = self._goal_side(rows, inflated, state, goal_point)
+        return [rows] if crossing is None else [crossing, rows]
+
+    def _goal_side(
+        self, rows: TickRows, inflated: InflatedObstacles, state, goal_point
+    ) -> TickRows | None:
+        """``rows`` with the goal-side facet on the last segment of confined agents, where it
+        differs and a stop beyond it is within reach; None if there is no such agent."""
+        D = self.directions
+        last = inflated.offsets[-1]  # (J, F)
+        goal = np.asarray(goal_point, dtype=float)
+        normals, offsets, keys = rows.normals.copy(), rows.offsets.copy(), rows.keys.copy()
+        reach = self._reach_bound(np.asarray(state, dtype=float))
+        changed = False
+        for j, model in enumerate(self.agents):
+            if model.confinement is None:
+                continue
+            best = int(np.argmax(D @ goal - last[j]))
+            if best == keys[-1, j]:
+                continue
+            if D[best] @ state[:3] + reach(D[best]) < last[j, best]:
+                continue  # no plan can stop beyond that facet within the horizon
+            normals[-1, j], offsets[-1, j], keys[-1, j] = D[best], last[j, best], best
+            changed = True
+        return TickRows(normals, offsets, keys) if changed else None
+
+    def _reach_bound(self, state: np.ndarray) -> Callable[[np.ndarray], float]:
+        """``d -> `` an upper bound on ``d^T (p_N - p_0)`` over plans ending at rest (per axis:
+        accelerate, cruise at the speed bound, brake)."""
+        T, a, cap = self.horizon * self.time_step, self._accel, self._speed
+        v0 = np.clip(state[3:], -cap, cap)
+
+        def forward(v: np.ndarray) -> np.ndarray:
+            top = np.minimum(cap, (a * T + v) / 2.0)
+            top = np.maximum(top, np.maximum(v, 0.0))
+            t1, t2 = (top - v) / a, top / a
+            cruise = np.maximum(T - t1 - t2, 0.0)
+            return (top * top - v * v) / (2.0 * a) + top * top / (2.0 * a) + top * cruise
+
+        plus, minus = forward(v0), forward(-v0)
+        return lambda d: float(np.sum(np.where(d > 0, d * plus, -d * minus)))
