@@ -27,6 +27,7 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context
 
+from nerfreach.agents.check import check_agent_clearance
 from nerfreach.diagrams.navigation import (
     GoalMonitor,
     NavigationDiagram,
@@ -103,6 +104,41 @@ class CorridorMetrics:
 
 
 @dataclass(frozen=True)
+class AgentMetrics:
+    """The moving obstacles' figures (``agents:``; keys ``agent_*`` of ``metrics.json``)."""
+
+    agent_count: int
+    agent_collisions: int
+    """Collisions with any agent, from the certified check of the two continuous motions."""
+    agent_min_clearance_m: float | None
+    agent_min_clearance_lower_m: float | None
+    agent_uncertified_gaps: int
+    agent_guarantee: str
+    """What the planner guarantees about the agents (DESIGN §6c), stated per run."""
+    agent_bound_violations: int
+    """Samples at which an agent left its declared speed bound or confinement region (the
+    guarantee assumes none)."""
+
+
+AGENT_GUARANTEE_CONFINED = (
+    "no collision with an agent whose motion stays within its declared bounds, at any time "
+    "(every plan rests outside each agent's confinement region inflated)"
+)
+AGENT_GUARANTEE_PASSIVE = (
+    "passive safety only for unconfined agents ({names}): no collision while the robot moves, "
+    "with an agent whose motion stays within its declared bounds; a robot at rest may be hit"
+)
+
+
+def agent_guarantee(models) -> str:
+    """The guarantee sentence for ``metrics.json`` (DESIGN §6c)."""
+    loose = [model.name for model in models if model.confinement is None]
+    if not loose:
+        return AGENT_GUARANTEE_CONFINED
+    return AGENT_GUARANTEE_PASSIVE.format(names=", ".join(loose))
+
+
+@dataclass(frozen=True)
 class RunMetrics:
     """The measured figures of one run; :meth:`to_dict` is ``metrics.json``."""
 
@@ -137,12 +173,14 @@ class RunMetrics:
     corridor: CorridorMetrics | None = None
     """Present in corridor mode (keys ``route_status``, ``route_ms``, ``corridor_regions``,
     ``corridor_ms``, ``replans`` of ``metrics.json``)."""
+    agents: AgentMetrics | None = None
+    """Present with ``agents:`` (keys ``agent_*`` of ``metrics.json``)."""
 
     def to_dict(self) -> dict[str, Any]:
         """The metrics as written to ``metrics.json`` (``guide_*`` keys only with a guide)."""
         result: dict[str, Any] = {}
         for field in dataclasses.fields(self):
-            if field.name in ("guide", "corridor"):
+            if field.name in ("guide", "corridor", "agents"):
                 continue
             value = getattr(self, field.name)
             result[field.name] = value.to_dict() if isinstance(value, SolveTimes) else value
@@ -153,12 +191,14 @@ class RunMetrics:
             result["guide_build_s"] = self.guide.build_s
         if self.corridor is not None:
             result.update(dataclasses.asdict(self.corridor))
+        if self.agents is not None:
+            result.update(dataclasses.asdict(self.agents))
         return result
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunMetrics:
         """Reads :meth:`to_dict`'s output back (e.g. a stored ``metrics.json``)."""
-        names = {field.name for field in dataclasses.fields(cls)} - {"guide", "corridor"}
+        names = {field.name for field in dataclasses.fields(cls)} - {"guide", "corridor", "agents"}
         values = {name: data[name] for name in names if name in data}
         values["mpc_solve_ms"] = SolveTimes(**data["mpc_solve_ms"])
         if "guide_status" in data:
@@ -171,6 +211,10 @@ class RunMetrics:
         if "route_status" in data:
             values["corridor"] = CorridorMetrics(
                 **{field.name: data[field.name] for field in dataclasses.fields(CorridorMetrics)}
+            )
+        if "agent_count" in data:
+            values["agents"] = AgentMetrics(
+                **{field.name: data[field.name] for field in dataclasses.fields(AgentMetrics)}
             )
         return cls(**values)
 
@@ -281,6 +325,10 @@ def run_navigation(
                 replans=int(planner_state.replans),
             ),
         )
+    if navigation.agent_log is not None:
+        metrics = dataclasses.replace(
+            metrics, agents=_agent_metrics(navigation, context, trajectory)
+        )
     return RunResult(
         metrics=metrics,
         trajectory=trajectory,
@@ -289,6 +337,60 @@ def run_navigation(
         clearance=report,
         solve_ms=np.asarray(statistics.solve_ms, dtype=float),
         meshcat=meshcat,
+    )
+
+
+def agent_trajectories(navigation: NavigationDiagram, context: Context, times: np.ndarray):
+    """The agents' states (J, K, 6) at the robot's sample ``times`` and their accelerations
+    (J, K-1, 3): exact for the zero-order hold, ``u_k = (v_k+1 - v_k) / h_k``."""
+    count = len(navigation.agent_plants)
+    log = navigation.agent_log.FindLog(context)
+    log_times = np.asarray(log.sample_times(), dtype=float)
+    stacked = np.asarray(log.data(), dtype=float).T.reshape(-1, 6 * count)
+    final = np.concatenate(
+        [
+            p.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector()
+            for p in navigation.agent_plants
+        ]
+    )
+    if len(log_times) == 0 or context.get_time() > log_times[-1] + 1e-9:
+        log_times = np.append(log_times, context.get_time())
+        stacked = np.vstack([stacked, final])
+    rows = [int(np.argmin(np.abs(log_times - t))) for t in times]
+    states = stacked[rows].reshape(len(times), count, 6).transpose(1, 0, 2)
+    steps = np.diff(np.asarray(times, dtype=float))
+    accels = (states[:, 1:, 3:] - states[:, :-1, 3:]) / steps[None, :, None]
+    return states, accels
+
+
+def _agent_metrics(navigation: NavigationDiagram, context: Context, trajectory) -> AgentMetrics:
+    models = [agent.model for agent in navigation.resolved.agents]
+    states, accels = agent_trajectories(navigation, context, trajectory.times)
+    report = check_agent_clearance(
+        trajectory.times,
+        trajectory.positions,
+        trajectory.velocities,
+        trajectory.applied_inputs[: len(trajectory.times) - 1],
+        navigation.resolved.body,
+        [model.shape for model in models],
+        states,
+        accels,
+    )
+    violations = 0
+    for model, path in zip(models, states, strict=True):
+        bad = np.linalg.norm(path[:, 3:], axis=1) > model.max_speed + 1e-6
+        if model.confinement is not None:
+            bad |= ~np.asarray(model.confinement.contains(path[:, :3], tol=1e-6))
+        violations += int(bad.sum())
+    summary = report.to_dict()
+    return AgentMetrics(
+        agent_count=len(models),
+        agent_collisions=int(summary["agent_collisions"]),
+        agent_min_clearance_m=summary["agent_min_clearance_m"],
+        agent_min_clearance_lower_m=summary["agent_min_clearance_lower_m"],
+        agent_uncertified_gaps=int(summary["agent_uncertified_gaps"]),
+        agent_guarantee=agent_guarantee(models),
+        agent_bound_violations=violations,
     )
 
 

@@ -13,6 +13,13 @@
 The controller, the estimator and the corridor planner see ``x̂ = x + n`` with ``n`` a
 seeded error inside E0; the logged trajectory is the true state ``x``.
 
+With ``agents:`` each agent is a double-integrator plant with its own
+:class:`~nerfreach.systems.agents.AgentController` (which reads the robot's true state);
+an :class:`~nerfreach.systems.agents.AgentEstimator` measures them all for the MPC (its
+``agents`` input, through :class:`~nerfreach.agents.AgentRows`) and an
+:class:`~nerfreach.systems.agent_visualizer.AgentVisualizer` draws them and their
+reachable sets. Their states are logged at the control ticks (``agent_log``).
+
 :func:`build_navigation_diagram` wires it from a resolved scenario; :func:`read_trajectory`
 collects the executed trajectory and :class:`GoalMonitor` stops a run at rest in the goal.
 Running a scenario, its metrics and its run folder are :mod:`nerfreach.runs`.
@@ -29,6 +36,7 @@ from pydrake.geometry import Meshcat, MeshcatParams
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, System
 from pydrake.systems.primitives import Adder, LogVectorOutput, Multiplexer, VectorLogSink
 
+from nerfreach.agents import AgentRows
 from nerfreach.planning import MpcProblem
 from nerfreach.reach import Box, LinearSystem
 from nerfreach.scenarios import ResolvedScenario, Scenario
@@ -43,6 +51,8 @@ from nerfreach.systems import (
     make_double_integrator_plant,
     read_point_cloud,
 )
+from nerfreach.systems.agent_visualizer import AgentVisualizer
+from nerfreach.systems.agents import AgentController, AgentEstimator
 
 TRAJECTORY_COLUMNS = (
     "t",
@@ -88,11 +98,18 @@ class NavigationDiagram:
     meshcat: Meshcat | None = None
     corridor_planner: CorridorPlanner | None = None
     """The route and corridor planner (``mpc.mode: corridor`` only)."""
+    agent_plants: tuple = ()
+    """One double-integrator plant per agent (``agents:``)."""
+    agent_log: VectorLogSink | None = None
+    """The agents' states ``[x_0; ...]`` at the control ticks (None without agents)."""
 
     def set_initial_state(self, context: Context) -> None:
-        """Puts the scenario's start state into the plant's part of the root ``context``."""
+        """Puts the scenario's start states (robot and agents) into the root ``context``."""
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
         plant_context.SetContinuousState(np.asarray(self.resolved.start_state, dtype=float))
+        for plant, agent in zip(self.agent_plants, self.resolved.agents, strict=True):
+            agent_context = plant.GetMyMutableContextFromRoot(context)
+            agent_context.SetContinuousState(np.asarray(agent.start_state, dtype=float))
 
 
 def build_navigation_diagram(
@@ -175,6 +192,14 @@ def build_navigation_diagram(
             lookahead=resolved.reach_lookahead_s,
         ),
     )
+    models = [agent.model for agent in resolved.agents]
+
+    def agent_rows(body):
+        return AgentRows(
+            models, body, horizon, control_period, settings.nominal_acceleration,
+            settings.max_speed,
+        )  # fmt: skip
+
     controller = builder.AddNamedSystem(
         "mpc_controller",
         MpcController(
@@ -182,6 +207,7 @@ def build_navigation_diagram(
             resolved.arena,
             problem_factory=problem_factory,
             global_guide=bool(resolved.mpc.global_guide),
+            agent_rows=agent_rows if models else None,
         ),
     )
     applied = builder.AddNamedSystem("applied_input", Multiplexer([3, 3]))
@@ -227,7 +253,21 @@ def build_navigation_diagram(
             corridor_planner.get_corridor_output_port(), controller.get_corridor_input_port()
         )
 
+    agent_plants, agent_log, agent_estimator, agent_states = _add_agents(
+        builder, resolved, plant, controller, seed, estimation_error
+    )
+
     visualizer = None
+    if meshcat is not None and agent_estimator is not None:
+        agent_visualizer = builder.AddNamedSystem(
+            "agent_visualizer",
+            AgentVisualizer(meshcat, models, control_period, horizon, recording=recording),
+        )
+        builder.Connect(
+            agent_estimator.get_measurements_output_port(),
+            agent_visualizer.get_measurements_input_port(),
+        )
+        builder.Connect(agent_states, agent_visualizer.get_agent_states_input_port())
     if meshcat is not None:
         visualizer = builder.AddNamedSystem(
             "visualizer",
@@ -284,7 +324,52 @@ def build_navigation_diagram(
         state_log=state_log,
         meshcat=meshcat,
         corridor_planner=corridor_planner,
+        agent_plants=agent_plants,
+        agent_log=agent_log,
     )
+
+
+def _add_agents(builder, resolved, plant, controller, seed: int, with_error: bool):
+    """Adds each agent's plant and controller, their estimator and log; wires the
+    estimator into the MPC. Returns ``(plants, log, estimator, states port)`` (the output
+    port of all agents' states ``[x_0; ...]``); empty and Nones without agents."""
+    agents = resolved.agents
+    if not agents:
+        return (), None, None, None
+    period = float(resolved.mpc.control_period_s)
+    mux = builder.AddNamedSystem("agent_states", Multiplexer([6] * len(agents)))
+    plants = []
+    for index, agent in enumerate(agents):
+        agent_plant = builder.AddNamedSystem(
+            f"agent_plant_{index}", make_double_integrator_plant(3)
+        )
+        agent_controller = builder.AddNamedSystem(
+            f"agent_controller_{index}",
+            AgentController(agent.model, agent.policy, agent.start_state, period),
+        )
+        builder.Connect(
+            agent_plant.get_output_port(), agent_controller.get_agent_state_input_port()
+        )
+        builder.Connect(plant.get_output_port(), agent_controller.get_robot_state_input_port())
+        builder.Connect(
+            agent_controller.get_acceleration_output_port(), agent_plant.get_input_port()
+        )
+        builder.Connect(agent_plant.get_output_port(), mux.get_input_port(index))
+        plants.append(agent_plant)
+    estimator = builder.AddNamedSystem(
+        "agent_estimator",
+        AgentEstimator(
+            [agent.model for agent in agents],
+            period,
+            seed=seed + 2 * MEASUREMENT_SEED_OFFSET,
+            with_error=with_error,
+        ),
+    )
+    builder.Connect(mux.get_output_port(0), estimator.get_agent_states_input_port())
+    builder.Connect(estimator.get_measurements_output_port(), controller.get_agents_input_port())
+    log = LogVectorOutput(mux.get_output_port(0), builder, period)
+    log.set_name("agent_log")
+    return tuple(plants), log, estimator, mux.get_output_port(0)
 
 
 @dataclass(frozen=True)

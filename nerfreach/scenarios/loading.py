@@ -88,6 +88,10 @@ def load_scenario(path: str | os.PathLike, seed: int | None = None) -> Scenario:
         goal=_absolute(scenario.goal, folder),
         body=_absolute(scenario.body, folder),
         obstacles=[_absolute(item, folder) for item in scenario.obstacles],
+        agents=[
+            dataclasses.replace(item, shape=_absolute(item.shape, folder))
+            for item in scenario.agents
+        ],
         source_file=str(path),
     )
     if seed is not None:
@@ -103,7 +107,8 @@ def _first_line(error: BaseException) -> str:
     return text.splitlines()[0] if text else type(error).__name__
 
 
-def _absolute(spec: ObjectSpec, folder: Path) -> ObjectSpec:
+def _absolute(spec, folder: Path):
+    """``spec`` (anything with a ``path``) with its path made absolute against ``folder``."""
     if spec.path and not Path(spec.path).expanduser().is_absolute():
         return dataclasses.replace(spec, path=str(folder / spec.path))
     if spec.path:

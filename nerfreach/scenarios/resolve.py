@@ -40,6 +40,7 @@ from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle, load_polytope_json
 from nerfreach.planning.safety.hold_guarantee import check_settings_hold
 from nerfreach.planning.settings import MpcSettings
+from nerfreach.scenarios.agent_spec import ResolvedAgent, resolve_agents
 from nerfreach.scenarios.loading import validate_scenario
 from nerfreach.scenarios.schema import (
     CORRIDOR_SETTINGS_KEYS,
@@ -99,6 +100,8 @@ class ResolvedScenario:
 
     dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
     mpc: MpcSpec = field(default_factory=MpcSpec)
+    agents: tuple[ResolvedAgent, ...] = ()
+    """The moving obstacles (``agents:``), as the core's models and policies."""
 
     @property
     def name(self) -> str:
@@ -505,6 +508,28 @@ def _random_cuboids(
     return cuboids
 
 
+def _agents(scenario: Scenario, body: Polytope, start: np.ndarray, origin: str):
+    """The scenario's agents, checked (errors name the file and ``agents[i].<field>``)."""
+    shapes = []
+    for index, spec in enumerate(scenario.agents):
+        shape = spec.shape
+        if shape.kind not in ("box", "hull", "builtin", "mesh"):
+            _fail(scenario, f"agents[{index}].shape.kind", f"expected box, hull, builtin or "
+                  f"mesh, got {shape.kind!r}")  # fmt: skip
+        as_object = ObjectSpec(
+            kind=shape.kind, name=shape.name, path=shape.path, size=list(shape.size),
+            scale=float(shape.scale),
+        )  # fmt: skip
+        shapes.append(object_polytope(as_object, f"agents[{index}].shape", origin))
+    try:
+        return resolve_agents(
+            scenario.agents, shapes, body, start, float(scenario.mpc.control_period_s),
+            int(scenario.seed),
+        )  # fmt: skip
+    except NerfreachError as error:
+        raise NerfreachError(f"{origin}: {error}") from None
+
+
 def resolve_scenario(scenario: Scenario) -> ResolvedScenario:
     """Builds the world-frame polytopes of ``scenario`` and checks that it is well posed.
 
@@ -592,6 +617,7 @@ def resolve_scenario(scenario: Scenario) -> ResolvedScenario:
 
     start_state = np.concatenate([start, np.asarray(scenario.start.velocity, dtype=float)])
     start_state.setflags(write=False)
+    agents = _agents(scenario, body, start, origin)
     free_lower.setflags(write=False)
     free_upper.setflags(write=False)
     resolved = ResolvedScenario(
@@ -606,6 +632,7 @@ def resolve_scenario(scenario: Scenario) -> ResolvedScenario:
         free_upper=free_upper,
         dynamics=scenario.dynamics,
         mpc=scenario.mpc,
+        agents=agents,
     )
     resolved.mpc_settings()  # settings outside the guarantee are refused here, in YAML terms
     return resolved

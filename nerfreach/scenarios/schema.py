@@ -16,6 +16,7 @@ A scenario file looks like::
     random_obstacles: {count: 8, min_size: [0.5, 0.5, 0.5], max_size: [2.5, 2.5, 2.5]}
     pillars: {count: 0}        # seeded full-height pillars with a minimum spacing
     walls: []                  # walls across the arena with rectangular openings
+    agents: []                 # moving obstacles (nerfreach.scenarios.agent_spec)
     dynamics: {max_acceleration: 2.0, max_speed: 2.0, actuation_error: 0.05}
     mpc: {horizon: 20, control_period_s: 0.1, mode: corridor}
     duration_s: 30
@@ -31,6 +32,7 @@ from dataclasses import dataclass, field
 from nerfreach.planning.paths.corridor import CorridorSettings
 from nerfreach.planning.paths.route import RouteSettings
 from nerfreach.planning.settings import MpcMode, MpcSettings
+from nerfreach.scenarios.agent_spec import AgentSpec
 
 __all__ = [
     "CORRIDOR_SETTINGS_KEYS",
@@ -395,6 +397,12 @@ class Scenario:
 
     pillars: PillarsSpec = field(default_factory=PillarsSpec)
     """Seeded vertical pillars with a minimum spacing, added after the walls."""
+
+    agents: list[AgentSpec] = field(default_factory=list)
+    """Moving obstacles, each with a shape, a controller and declared bounds
+    (:mod:`nerfreach.scenarios.agent_spec`). The MPC keeps clear of each one's reachable set;
+    the guarantee holds for agents that keep to their bounds, and without a confinement
+    region it is passive safety only (no collision while the robot moves)."""
 
     dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
     """Limits and uncertainty."""

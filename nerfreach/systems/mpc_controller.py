@@ -125,6 +125,7 @@ class MpcController(LeafSystem):
         - obstacles
         - error_sets
         - corridor (optional)
+        - agents (optional)
         output_ports:
         - control
         - plan
@@ -150,6 +151,9 @@ class MpcController(LeafSystem):
         guide_settings: the guide's settings (default ``GuideSettings(max_speed=v_max)``).
         guide_lookahead: carrot distance along the path (m); default
             :meth:`~nerfreach.planning.paths.guide_tracker.GuideTracker.default_lookahead`.
+        agent_rows: ``body -> provider`` of the agents' rows (``nerfreach.agents.AgentRows``),
+            passed to the problem factory as ``extra_rows``; each tick hands it the
+            ``agents`` input (an ``AgentMeasurements``: ``time``, ``states``). None: no agents.
     """
 
     def __init__(
@@ -160,8 +164,10 @@ class MpcController(LeafSystem):
         global_guide: bool = False,
         guide_settings: GuideSettings | None = None,
         guide_lookahead: float | None = None,
+        agent_rows=None,
     ) -> None:
         super().__init__()
+        self._agent_rows = agent_rows
         self._settings = settings
         self._global_guide = bool(global_guide)
         self._guide_settings = (
@@ -193,6 +199,7 @@ class MpcController(LeafSystem):
             "error_sets", AbstractValue.Make(None)
         )
         self._corridor_port = self.DeclareAbstractInputPort("corridor", AbstractValue.Make(None))
+        self._agents_port = self.DeclareAbstractInputPort("agents", AbstractValue.Make(None))
 
         self._control_index = self.DeclareDiscreteState(3)
         self._plan_index = self.DeclareAbstractState(AbstractValue.Make(None))
@@ -257,6 +264,10 @@ class MpcController(LeafSystem):
         """Returns the optional input port ``corridor``."""
         return self._corridor_port
 
+    def get_agents_input_port(self):
+        """Returns the optional input port ``agents`` (the agents' measurements)."""
+        return self._agents_port
+
     def get_control_output_port(self):
         """Returns the output port ``control`` (a zero-order hold of the plan's first input)."""
         return self._control_port
@@ -299,6 +310,10 @@ class MpcController(LeafSystem):
         if self._tracker is not None:
             target, progress = self._tracker.target(x[:3], self.get_guide_progress(context))
             state.get_mutable_abstract_state(self._guide_progress_index).set_value(progress)
+        rows = getattr(self._problem, "extra_rows", None)
+        if rows is not None and self._agents_port.HasValue(context):
+            measured = self._agents_port.Eval(context)
+            rows.update(measured.states, measured.time)
         extra = {} if target is None else {"target": target}
         plan = self._problem.solve(x, context.get_time(), **extra)
         control = np.asarray(plan.inputs[0], dtype=float)
@@ -321,7 +336,9 @@ class MpcController(LeafSystem):
         error_sets = (
             self._error_sets_port.Eval(context) if self._error_sets_port.HasValue(context) else None
         )
-        extra = {"target_tracking": True} if self._global_guide else {}
+        extra: dict[str, object] = {"target_tracking": True} if self._global_guide else {}
+        if self._agent_rows is not None:
+            extra["extra_rows"] = self._agent_rows(body)
         self._problem = self._problem_factory(
             self._settings,
             self._arena,
