@@ -25,8 +25,9 @@ set; the rest point is clear only until the horizon ends (passive safety).
 The facet of each agent and segment is the one that best separates the reference (the
 previous plan, shifted). For a confined agent whose zone lies between the robot and its goal,
 the last segment's facet from the reference keeps the plan on the near side; a second
-alternative with the goal-side facet is offered first when a stop beyond it is within reach
-of the horizon, so that a plan may cross the zone when the agent leaves a way through.
+alternative is offered first, with the facet that the goal clears most among those beyond
+which a stop is within reach of the horizon, so that a plan may cross or pass the zone when
+the agent leaves a way through.
 
 ``predictor="constant_velocity"`` is the common-practice baseline: each agent moves at its
 measured velocity, with no measurement error, acceleration or confinement (no guarantee).
@@ -34,6 +35,7 @@ measured velocity, with no measurement error, acceleration or confinement (no gu
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -95,6 +97,15 @@ class AgentRows:
         self._measurements = np.zeros((len(self.agents), 6))
         self._measured_time = 0.0
         self._has_measurements = not self.agents
+
+    def with_predictor(self, predictor: str) -> AgentRows:
+        """A copy of these rows with another predictor (:data:`PREDICTORS`)."""
+        if predictor not in PREDICTORS:
+            raise NerfreachError(f"predictor: expected one of {PREDICTORS}, got {predictor!r}")
+        other = copy.copy(self)
+        other.predictor = predictor
+        other._measurements = self._measurements.copy()
+        return other
 
     @property
     def num_rows(self) -> int:
@@ -183,22 +194,30 @@ class AgentRows:
     def _goal_side(
         self, rows: TickRows, inflated: InflatedObstacles, state, goal_point
     ) -> TickRows | None:
-        """``rows`` with the goal-side facet on the last segment of confined agents, where it
-        differs and a stop beyond it is within reach; None if there is no such agent."""
+        """``rows`` with the goal-side facet on the last segment of confined agents whose
+        reference facet the goal violates: of the facets beyond which a stop is within reach,
+        the one the goal clears most, where it clears it more than the reference's; None if
+        there is no such agent."""
         D = self.directions
         last = inflated.offsets[-1]  # (J, F)
         goal = np.asarray(goal_point, dtype=float)
         normals, offsets, keys = rows.normals.copy(), rows.offsets.copy(), rows.keys.copy()
         reach = self._reach_bound(np.asarray(state, dtype=float))
         changed = False
+        # Facets beyond which some plan can stop within the horizon (a necessary condition).
+        heights = D @ np.asarray(state, dtype=float)[:3] + np.array([reach(d) for d in D])
         for j, model in enumerate(self.agents):
             if model.confinement is None:
                 continue
-            best = int(np.argmax(D @ goal - last[j]))
-            if best == keys[-1, j]:
+            current = int(keys[-1, j])
+            if D[current] @ goal >= last[j, current]:
+                continue  # the goal is on the plan's side of this agent already
+            reachable = heights >= last[j]
+            if not reachable.any():
                 continue
-            if D[best] @ state[:3] + reach(D[best]) < last[j, best]:
-                continue  # no plan can stop beyond that facet within the horizon
+            best = int(np.argmax(np.where(reachable, D @ goal - last[j], -np.inf)))
+            if D[best] @ goal - last[j, best] <= D[current] @ goal - last[j, current]:
+                continue  # the reference's facet is as good for the goal
             normals[-1, j], offsets[-1, j], keys[-1, j] = D[best], last[j, best], best
             changed = True
         return TickRows(normals, offsets, keys) if changed else None

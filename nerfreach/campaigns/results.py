@@ -51,6 +51,7 @@ KEY_COLUMNS = (
     "actuation_error_scale",
     "estimation_error_scale",
     "variant",
+    "agent_controller",
     "status",
     "error",
 )

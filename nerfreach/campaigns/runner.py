@@ -65,7 +65,17 @@ def run_scene(cache: SceneCache, run: RunSpec) -> ResolvedScenario:
         raise NerfreachError(
             f"mode {run.mode!r}: this version's scenarios have no mpc.mode (facets only)"
         )
-    return dataclasses.replace(base, scenario=scenario, dynamics=scenario.dynamics, mpc=mpc)
+    agents = base.agents
+    if run.agent_controller:
+        agents = tuple(
+            dataclasses.replace(
+                agent, policy=dataclasses.replace(agent.policy, controller=run.agent_controller)
+            )
+            for agent in agents
+        )
+    return dataclasses.replace(
+        base, scenario=scenario, dynamics=scenario.dynamics, mpc=mpc, agents=agents
+    )
 
 
 def execute_run(cache: SceneCache, run: RunSpec, record: bool = False) -> dict[str, Any]:

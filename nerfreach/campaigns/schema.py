@@ -7,6 +7,7 @@ A campaign file is a YAML mapping, read with ``pydrake.common.yaml.yaml_load_typ
     scenarios: [s2, my_scene.yaml]     # packaged names, or files (relative to this file)
     seeds: [0, 1]
     modes: [facets]                    # MpcSettings.mode values
+    agent_controllers: [random]        # agent scenes: override every agent's controller
     actuation_error_scales: [1.0]      # W is scaled by these (planner and simulation alike)
     estimation_error_scales: [1.0]     # E0 likewise
     variants: [default, no_tube]       # planner variants (see VARIANTS)
@@ -28,6 +29,7 @@ from pathlib import Path
 
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
+from nerfreach.agents import CONTROLLERS
 from nerfreach.errors import NerfreachError
 from nerfreach.package_data import packaged_names
 from nerfreach.planning.settings import MPC_MODES
@@ -48,11 +50,12 @@ __all__ = [
     "load_campaign",
 ]
 
-VARIANTS = ("default", "no_tube", "cvxpy", "gcs_open_loop")
+VARIANTS = ("default", "no_tube", "cvxpy", "gcs_open_loop", "constant_velocity")
 """Planner variants: "default" the reachable-set MPC; "no_tube" the same MPC with E(t) ≡ {0},
 no chord margin and no tightening beyond 10 µm, simulated with the real W and E0 (the
 ablation); "cvxpy" the same QP written in CVXPY and solved with OSQP each tick;
-"gcs_open_loop" a GCS path through Iris regions, tracked open loop."""
+"gcs_open_loop" a GCS path through Iris regions, tracked open loop; "constant_velocity" the
+default MPC predicting each agent at its measured velocity (the common-practice baseline)."""
 
 PACKAGED_CAMPAIGNS = packaged_names("campaigns")
 """Names of the campaign files shipped in this package (``nerfreach/campaigns/*.yaml``)."""
@@ -85,6 +88,11 @@ class RunGroup:
 
     duration_s: float = 0.0
     """Simulated time of every run (s); 0 keeps each scenario's own ``duration_s``."""
+
+    agent_controllers: list[str] = field(default_factory=list)
+    """Agent scenes: run each with every agent under each of these controllers
+    (``nerfreach.agents.CONTROLLERS``, e.g. ``[random, adversarial]``); empty: the
+    scenario's own."""
 
 
 @dataclass
@@ -121,6 +129,8 @@ class RunSpec:
     variant: str
     duration_s: float | None = None
     """Overrides the scenario's duration (None: its own)."""
+    agent_controller: str = ""
+    """Overrides the controller of every agent of the scenario ("": their own)."""
     packaged: bool = False
     """A packaged scenario: a worker reads its own copy (``scenario_path(scenario)``), so
     machines of a cluster may install the package in different places."""
@@ -136,6 +146,8 @@ class RunSpec:
             f"{self.scenario}-seed{self.seed}-{self.mode}-w{self.actuation_error_scale:g}"
             f"-e{self.estimation_error_scale:g}-{self.variant}"
         )
+        if self.agent_controller:
+            text += f"-agents_{self.agent_controller}"
         return re.sub(r"[^A-Za-z0-9_.=-]+", "_", text)
 
     def keys(self) -> dict[str, object]:
@@ -148,6 +160,7 @@ class RunSpec:
             "actuation_error_scale": self.actuation_error_scale,
             "estimation_error_scale": self.estimation_error_scale,
             "variant": self.variant,
+            "agent_controller": self.agent_controller,
         }
 
 
@@ -274,6 +287,12 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
         for index, value in enumerate(values):
             if not (math.isfinite(value) and value >= 0):
                 raise fail(f"{name}[{index}]", f"expected a finite number >= 0, got {value!r}")
+    for index, value in enumerate(group.agent_controllers):
+        if value not in CONTROLLERS:
+            raise fail(
+                f"agent_controllers[{index}]",
+                f"expected one of {', '.join(CONTROLLERS)}, got {value!r}",
+            )
     if not (math.isfinite(group.duration_s) and group.duration_s >= 0):
         raise fail(
             "duration_s",
@@ -304,6 +323,7 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
             estimation_error_scale=float(e_scale),
             variant=variant,
             duration_s=duration,
+            agent_controller=controller,
             packaged=entry in PACKAGED_SCENARIOS,
         )
         for entry, scenario_file in scenarios
@@ -312,6 +332,7 @@ def _group_runs(group: RunGroup, prefix: str, where: str, source_file: str) -> l
         for w_scale in group.actuation_error_scales
         for e_scale in group.estimation_error_scales
         for variant in group.variants
+        for controller in group.agent_controllers or [""]
         # The open loop has no MPC mode: it runs once, under the first mode listed.
         if not (variant == "gcs_open_loop" and mode != group.modes[0])
     ]

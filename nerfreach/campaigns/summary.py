@@ -33,11 +33,12 @@ class GroupStats:
         self.finished = len(ok)
         self.failed = len(rows) - len(ok)
         self.reached = sum(bool(m.get("goal_reached")) for m in metrics)
-        self.collided_runs = sum(int(m.get("collisions", 0)) > 0 for m in metrics)
-        self.collisions = sum(int(m.get("collisions", 0)) for m in metrics)
-        self.successes = sum(
-            bool(m.get("goal_reached")) and int(m.get("collisions", 0)) == 0 for m in metrics
-        )
+        self.collided_runs = sum(_hits(m) > 0 for m in metrics)
+        self.collisions = sum(_hits(m) for m in metrics)
+        self.successes = sum(bool(m.get("goal_reached")) and _hits(m) == 0 for m in metrics)
+        self.agent_collisions = sum(int(m.get("agent_collisions") or 0) for m in metrics)
+        self.agent_collided_runs = sum(int(m.get("agent_collisions") or 0) > 0 for m in metrics)
+        self.agent_runs = sum("agent_count" in m for m in metrics)
         clearances = [m["min_clearance_m"] for m in metrics if m.get("min_clearance_m") is not None]
         self.clearance = np.asarray(clearances, dtype=float)
         ticks = [value for row in ok for value in row.get("tick_ms") or []]
@@ -58,14 +59,23 @@ class GroupStats:
         return float(np.quantile(self.clearance, q)) if self.clearance.size else None
 
 
+def _hits(metrics: dict[str, Any]) -> int:
+    """Collisions of a run: with the static obstacles and with the agents."""
+    return int(metrics.get("collisions", 0)) + int(metrics.get("agent_collisions") or 0)
+
+
 def group_key(row: dict[str, Any]) -> tuple:
-    """(scenario, mode, W scale, E0 scale, variant) of a row."""
+    """(scenario, mode, W scale, E0 scale, variant) of a row; a run whose agents' controller
+    the campaign set has the variant labelled ``"variant, <controller> agents"``."""
+    variant = row["variant"]
+    if row.get("agent_controller"):
+        variant = f"{variant}, {row['agent_controller']} agents"
     return (
         row["scenario"],
         row["mode"],
         float(row["actuation_error_scale"]),
         float(row["estimation_error_scale"]),
-        row["variant"],
+        variant,
     )
 
 
@@ -138,6 +148,7 @@ def write_summary(
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     lines += _baselines(stats)
+    lines += _agents(stats)
     failures = [row for row in rows if row.get("status") != "ok"]
     if failures:
         lines += ["## Failed runs", ""]
@@ -218,6 +229,30 @@ def _baselines(stats: dict[tuple, GroupStats]) -> list[str]:
                 f"{_percent(base.success_rate)} / {_percent(group.success_rate)} |"
             )
         lines.append("")
+    return lines
+
+
+def _agents(stats: dict[tuple, GroupStats]) -> list[str]:
+    """Agent scenes: collisions with the agents per variant and agent controller."""
+    rows = [(key, group) for key, group in stats.items() if group.agent_runs]
+    if not rows:
+        return []
+    lines = [
+        "## Agents",
+        "",
+        "Collisions with the moving agents (the certified check of the two continuous "
+        "motions), per planner variant and agent controller. `constant_velocity` predicts "
+        "each agent at its measured velocity (common practice, no guarantee).",
+        "",
+        "| scene | mode | variant | runs | agent collisions | runs with one | goal reached |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, group in rows:
+        lines.append(
+            f"| {key[0]} | {key[1]} | {key[4]} | {group.runs} | {group.agent_collisions} | "
+            f"{group.agent_collided_runs} | {_percent(group.reached / group.runs)} |"
+        )
+    lines.append("")
     return lines
 
 

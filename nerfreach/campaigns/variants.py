@@ -11,6 +11,9 @@
 * ``cvxpy``: the same QP, stated in CVXPY and solved with OSQP on every tick
   (``MpcSettings.solver_backend = "cvxpy"``, :mod:`nerfreach.planning.qp.cvxpy_backend`).
 * ``gcs_open_loop``: no MPC; see :func:`nerfreach.runs.run_open_loop`.
+* ``constant_velocity`` (agent scenes): the default MPC, with each agent predicted at its
+  measured velocity instead of through its reachable sets (the common-practice baseline: no
+  guarantee when the agent does something else).
 
 The factories take the arguments :class:`~nerfreach.systems.MpcController` passes
 (``settings, arena, body, goal, obstacles, error_sets, **options``).
@@ -107,5 +110,24 @@ def cvxpy_problem(
     )
 
 
-PROBLEM_FACTORIES = {"default": MpcProblem, "no_tube": no_tube_problem, "cvxpy": cvxpy_problem}
+def constant_velocity_problem(
+    settings: MpcSettings, arena, body, goal, obstacles, error_sets=None, **options: Any
+) -> MpcProblem:
+    """The ``constant_velocity`` problem: the default MPC, but the agents' rows predict each
+    agent at its measured velocity (``AgentRows`` predictor "constant_velocity"), as common
+    practice does; without agents it is the default."""
+    rows = options.pop("extra_rows", None)
+    if rows is not None:
+        rows = rows.with_predictor("constant_velocity")
+    return MpcProblem(
+        settings, arena, body, goal, obstacles, error_sets, extra_rows=rows, **options
+    )
+
+
+PROBLEM_FACTORIES = {
+    "default": MpcProblem,
+    "no_tube": no_tube_problem,
+    "cvxpy": cvxpy_problem,
+    "constant_velocity": constant_velocity_problem,
+}
 """The MPC problem factory of each closed-loop variant."""

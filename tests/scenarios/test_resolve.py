@@ -320,11 +320,11 @@ ADDED_FIELDS: set[str] = set()
 """MpcSettings fields added since the recording."""
 
 
-@pytest.mark.parametrize("name", PACKAGED_SCENARIOS)
+@pytest.mark.parametrize("name", [n for n in PACKAGED_SCENARIOS if n in RECORDED["scenarios"]])
 def test_packaged_scenarios_resolve_to_the_recorded_settings(name):
     """Every packaged scenario's planner, route and corridor settings are the ones it resolved
     to before the scenario schema read its defaults from the planner's settings (recorded in
-    tests/data at that commit), field by field."""
+    tests/data at that commit), field by field (the scenes packaged since have no record)."""
     recorded = RECORDED["scenarios"][name]
     resolved = packaged(name, seed=0)
     for attribute in ("mpc_settings", "route_settings", "corridor_settings"):
