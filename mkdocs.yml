@@ -18,6 +18,7 @@ markdown_extensions:
 nav:
   - Home: index.md
   - What is guaranteed: guarantees.md
+  - Moving obstacles: agents.md
   - The two MPC modes: modes.md
   - The radiance field: nerf.md
   - Campaigns: campaigns.md

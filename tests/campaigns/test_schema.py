@@ -52,7 +52,19 @@ def test_runs_are_the_product_of_the_lists(tmp_path):
         "actuation_error_scale",
         "estimation_error_scale",
         "variant",
+        "agent_controller",
     }
+    assert first["agent_controller"] == ""  # the scenario's own agent controllers
+
+
+def test_agent_controllers_multiply_the_runs_and_name_them(tmp_path):
+    path = _write(tmp_path, BASE + "agent_controllers: [random, adversarial]\n")
+    _, runs = load_campaign(path)
+    assert {run.agent_controller for run in runs} == {"random", "adversarial"}
+    assert all(run.run_id.endswith(f"-agents_{run.agent_controller}") for run in runs)
+    bad = _write(tmp_path, BASE + "agent_controllers: [dance]\n")
+    with pytest.raises(NerfreachError, match=r"agent_controllers\[0\]: expected one of"):
+        load_campaign(bad)
 
 
 def test_groups_add_their_own_products_and_a_run_listed_twice_runs_once(tmp_path):
