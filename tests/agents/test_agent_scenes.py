@@ -78,3 +78,30 @@ def test_the_diagram_moves_the_agent_and_draws_its_reachable_sets():
     assert metrics["agent_guarantee"].startswith("no collision with an agent")
     assert meshcat.HasPath("/nerfreach_agents/0/body")
     assert meshcat.HasPath("/nerfreach_agents/reach/10/0/19")
+
+
+def test_the_guarantee_names_the_unconfined_agents():
+    from nerfreach.runs import agent_guarantee
+
+    resolved = resolve_scenario(crossing())
+    confined = resolved.agents[0].model
+    loose = dataclasses.replace(confined, name="agents[1]", confinement=None)
+    assert agent_guarantee([confined]).startswith("no collision with an agent")
+    text = agent_guarantee([confined, loose])
+    assert text.startswith("passive safety only") and "agents[1]" in text
+
+
+def test_the_constant_velocity_variant_swaps_the_predictor():
+    from nerfreach.agents import AgentRows
+    from nerfreach.campaigns.variants import PROBLEM_FACTORIES
+
+    resolved = resolve_scenario(crossing())
+    settings = resolved.mpc_settings()
+    rows = AgentRows(
+        [a.model for a in resolved.agents], resolved.body, settings.horizon,
+        settings.time_step, settings.nominal_acceleration, settings.max_speed,
+    )  # fmt: skip
+    problem = PROBLEM_FACTORIES["constant_velocity"](
+        settings, resolved.arena, resolved.body, resolved.goal, [], None, extra_rows=rows
+    )
+    assert problem.extra_rows.predictor == "constant_velocity" and rows.predictor == "reachable"

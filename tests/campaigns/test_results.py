@@ -119,3 +119,20 @@ def test_dispatch_prefers_a_scene_the_worker_has_resolved():
     assert _next_run(todo, first, [first, second]) == runs[1]
     assert _next_run(todo, second, [first, second]) == runs[3]
     assert not todo
+
+
+def test_agent_collisions_count_as_collisions_and_have_their_own_section(tmp_path):
+    rows = []
+    for variant, hits in (("default", 0), ("constant_velocity", 3)):
+        for controller in ("random", "adversarial"):
+            row = _row(0, variant)
+            row["agent_controller"] = controller
+            row["metrics"].update({"agent_count": 1, "agent_collisions": hits})
+            rows.append(row)
+    stats = group_stats(rows)
+    baseline = stats[("s9", "facets", 1.0, 1.0, "constant_velocity, adversarial agents")]
+    assert (baseline.collisions, baseline.successes, baseline.agent_collided_runs) == (3, 0, 1)
+    summary = write_summary(tmp_path, Campaign(name="hand"), rows).read_text()
+    assert "## Agents" in summary
+    assert "| s9 | facets | default, random agents | 1 | 0 | 0 | 100 % |" in summary
+    assert "| s9 | facets | constant_velocity, adversarial agents | 1 | 3 | 1 | 100 % |" in summary
