@@ -30,8 +30,8 @@ from nerfreach.agents import AgentModel, AgentPolicy, AgentRows, filter_input, p
 from nerfreach.agents.check import check_agent_clearance
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem
-from nerfreach.planning.corridor import plan_corridor
-from nerfreach.planning.verification import check_clearance
+from nerfreach.planning.paths.corridor import plan_corridor
+from nerfreach.planning.safety.verification import check_clearance
 from nerfreach.reach import Box
 from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
@@ -73,12 +73,18 @@ def run(seed: int, ticks: int, agent_count: int) -> dict:
     models, starts = agents(resolved, seed, agent_count)
     policies = [AgentPolicy("random", seed=seed * 100 + j) for j in range(agent_count)]
     rows = AgentRows(
-        models, body, settings.horizon, h, settings.nominal_acceleration, settings.max_speed
+        models,
+        body,
+        resolved.goal.center(),
+        settings.horizon,
+        h,
+        settings.nominal_acceleration,
+        settings.max_speed,
     )
     obstacles = list(resolved.obstacles)
     problem = MpcProblem(
         settings, resolved.arena, body, resolved.goal, obstacles, None,
-        extra_rows=rows if models else None,
+        extra_separations=[rows] if models else [],
     )  # fmt: skip
     x = resolved.start_state.copy()
     problem.set_corridor(

@@ -5,7 +5,7 @@ difference ``q(t) = p_robot(t) - p_agent(t)`` is one too (velocities and held ac
 subtract). The robot body ``S + p_robot`` meets the agent ``P + p_agent`` exactly when
 ``S + q`` meets ``P``: the time-varying distance between the two moving sets is the distance
 of the body translated by ``q(t)`` to the fixed shape ``P``. So the check of static obstacles,
-:func:`nerfreach.planning.verification.check_clearance`, certifies it between the samples
+``nerfreach.planning.safety.verification.check_clearance``, certifies it between the samples
 unchanged (exact distances at dense times, and bounds from the relative speed
 ``|v_robot - v_agent|`` and the relative acceleration between them, bisected until they
 clear).
@@ -20,7 +20,7 @@ import numpy as np
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope
-from nerfreach.planning.verification import ClearanceReport, check_clearance
+from nerfreach.planning.safety.verification import ClearanceReport, check_clearance
 
 __all__ = ["AgentClearance", "check_agent_clearance"]
 

@@ -29,6 +29,12 @@ alternative is offered first, with the facet that the goal clears most among tho
 which a stop is within reach of the horizon, so that a plan may cross or pass the zone when
 the agent leaves a way through.
 
+In the MPC the rows are a ``Separation`` strategy (``nerfreach.planning.mpc.strategy``):
+an :class:`AgentRows` is the factory that ``MpcProblem(..., extra_separations=[rows])``
+calls with the problem's ``RowContext`` (the robot's tube support, chord margins, body), and
+it keeps the latest measurements (:meth:`AgentRows.update`) for the :class:`AgentSeparation`
+it made.
+
 ``predictor="constant_velocity"`` is the common-practice baseline: each agent moves at its
 measured velocity, with no measurement error, acceleration or confinement (no guarantee).
 """
@@ -37,6 +43,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -44,10 +51,11 @@ from nerfreach.agents.model import AgentModel
 from nerfreach.agents.reach import segment_tube_support
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, axis_directions
-from nerfreach.planning.constraints import TickRows
-from nerfreach.planning.separation import InflatedObstacles, select_separating_facets
+from nerfreach.planning.mpc.constraints import TickRows
+from nerfreach.planning.mpc.separation import InflatedObstacles, select_separating_facets
+from nerfreach.planning.mpc.strategy import Candidate, RowContext, SeparationTick, TickContext
 
-__all__ = ["PREDICTORS", "AgentRows"]
+__all__ = ["PREDICTORS", "AgentRecord", "AgentRows", "AgentSeparation"]
 
 PREDICTORS = ("reachable", "constant_velocity")
 """How :class:`AgentRows` predicts the agents: their reachable sets (sound) or their
@@ -60,6 +68,7 @@ class AgentRows:
     Args:
         agents: the agents' declared bounds.
         body: S, the robot body in its own frame.
+        goal_point: (3,) where the robot is headed (for the goal-side alternative).
         horizon: N.
         time_step: h (s).
         nominal_acceleration: the robot's nominal acceleration bound per axis (for the reach
@@ -73,6 +82,7 @@ class AgentRows:
         self,
         agents: Sequence[AgentModel],
         body: Polytope,
+        goal_point,
         horizon: int,
         time_step: float,
         nominal_acceleration: float,
@@ -83,6 +93,7 @@ class AgentRows:
         if predictor not in PREDICTORS:
             raise NerfreachError(f"predictor: expected one of {PREDICTORS}, got {predictor!r}")
         self.agents = list(agents)
+        self.goal_point = np.asarray(goal_point, dtype=float).reshape(3)
         self.predictor = predictor
         self.horizon = int(horizon)
         self.time_step = float(time_step)
@@ -94,9 +105,8 @@ class AgentRows:
         self._shape_terms = np.array(
             [np.asarray(a.shape.support(self.directions), float) + body_reach for a in self.agents]
         ).reshape(len(self.agents), len(self.directions))
-        self._measurements = np.zeros((len(self.agents), 6))
-        self._measured_time = 0.0
-        self._has_measurements = not self.agents
+        # Shared with the copies of with_predictor: one update reaches them all.
+        self._latest: dict = {"states": np.zeros((len(self.agents), 6)), "time": None}
 
     def with_predictor(self, predictor: str) -> AgentRows:
         """A copy of these rows with another predictor (:data:`PREDICTORS`)."""
@@ -104,8 +114,16 @@ class AgentRows:
             raise NerfreachError(f"predictor: expected one of {PREDICTORS}, got {predictor!r}")
         other = copy.copy(self)
         other.predictor = predictor
-        other._measurements = self._measurements.copy()
         return other
+
+    def __call__(self, context: RowContext) -> AgentSeparation:
+        """The ``Separation`` of these rows for a problem (``extra_separations``)."""
+        if context.horizon != self.horizon or abs(context.time_step - self.time_step) > 1e-12:
+            raise NerfreachError(
+                f"agent rows: built for N = {self.horizon}, h = {self.time_step}; the problem "
+                f"has N = {context.horizon}, h = {context.time_step}"
+            )
+        return AgentSeparation(self, context)
 
     @property
     def num_rows(self) -> int:
@@ -117,24 +135,24 @@ class AgentRows:
         states = np.asarray(measurements, dtype=float).reshape(len(self.agents), 6)
         if not np.all(np.isfinite(states)):
             raise NerfreachError("agent measurements: expected finite states")
-        self._measurements = states.copy()
-        self._measured_time = float(measured_time)
-        self._has_measurements = True
+        self._latest["states"] = states.copy()
+        self._latest["time"] = float(measured_time)
 
     def obstacle_offsets(self, time: float) -> np.ndarray:
         """``c_jk(d)`` for the tick at ``time``: (N, J, F) (module docstring)."""
-        if not self._has_measurements:
+        measured_time = self._latest["time"]
+        if measured_time is None:
             raise NerfreachError("agent rows: no agent measurement before the first tick")
         N, h = self.horizon, self.time_step
-        lag = float(time) - self._measured_time
+        lag = float(time) - measured_time
         if lag < -1e-9:
-            raise NerfreachError(f"agent rows: measurement at {self._measured_time} after {time}")
+            raise NerfreachError(f"agent rows: measurement at {measured_time} after {time}")
         lag = max(lag, 0.0)
         starts = lag + h * np.arange(N)
         stops = starts + h
         D = self.directions
         offsets = np.empty((N, len(self.agents), len(D)))
-        for j, (model, state) in enumerate(zip(self.agents, self._measurements, strict=True)):
+        for j, (model, state) in enumerate(zip(self.agents, self._latest["states"], strict=True)):
             if self.predictor == "constant_velocity":
                 heights = D @ state[:3]
                 rates = D @ state[3:]
@@ -165,7 +183,6 @@ class AgentRows:
         time: float,
         state: np.ndarray,
         reference: np.ndarray,
-        goal_point: np.ndarray,
         tube_support: Callable[[np.ndarray], np.ndarray],
         margins: Callable[[np.ndarray], np.ndarray],
     ) -> list[TickRows]:
@@ -175,7 +192,6 @@ class AgentRows:
             time: the tick's time (s).
             state: (6,) the robot's measured state.
             reference: (N+1, 3) the reference path that picks the facets.
-            goal_point: (3,) where the plan is headed (for the goal-side alternative).
             tube_support: the robot's segment tube support ``(k, 3) -> (N, k)``.
             margins: the chord margin per normal ``(k, 3) -> (k,)``.
         """
@@ -188,7 +204,7 @@ class AgentRows:
         rows = TickRows(selection.normals.copy(), selection.offsets.copy(), selection.indices)
         if self.predictor != "reachable":
             return [rows]
-        crossing = self._goal_side(rows, inflated, state, goal_point)
+        crossing = self._goal_side(rows, inflated, state, self.goal_point)
         return [rows] if crossing is None else [crossing, rows]
 
     def _goal_side(
@@ -237,3 +253,51 @@ class AgentRows:
 
         plus, minus = forward(v0), forward(-v0)
         return lambda d: float(np.sum(np.where(d > 0, d * plus, -d * minus)))
+
+
+@dataclass(frozen=True)
+class AgentRecord:
+    """The agent facets a plan kept to: ``keys`` (N, J) the template direction of each agent
+    and segment."""
+
+    keys: np.ndarray
+
+    def shifted(self, shift: int) -> AgentRecord:
+        """The record of the plan shifted by ``shift`` steps (the last step repeated)."""
+        step = min(max(int(shift), 0), len(self.keys))
+        if step == 0:
+            return self
+        return AgentRecord(np.concatenate([self.keys[step:], np.repeat(self.keys[-1:], step, 0)]))
+
+
+class AgentSeparation:
+    """The agents' rows as a ``Separation`` of one problem (made by :class:`AgentRows`)."""
+
+    def __init__(self, rows: AgentRows, context: RowContext) -> None:
+        self.rows = rows
+        self._context = context
+
+    def tick(self, context: TickContext) -> SeparationTick:
+        """One or two candidates (the goal-side alternative first, module docstring)."""
+        rows = self.rows
+        if not rows.agents:
+            empty = rows.tick_rows(context.time, context.state, context.reference, None, None)
+            return SeparationTick([Candidate(lambda: empty[0], AgentRecord(empty[0].keys))])
+        alternatives = rows.tick_rows(
+            context.time,
+            context.state,
+            context.reference,
+            self._context.tube_support,
+            self._context.margins,
+        )
+        return SeparationTick(
+            [
+                Candidate(lambda choice=choice: choice, AgentRecord(choice.keys))
+                for choice in alternatives
+            ]
+        )
+
+    def start_violations(self, position: np.ndarray) -> list[str]:
+        """None: an agent's rows move with it; a start inside one is refused by the scenario
+        (``agents[i].start.position``) and otherwise makes the tick fall back."""
+        return []

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from nerfreach.agents import AgentRows
 from nerfreach.planning import MpcProblem, MpcSettings
 from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
 
@@ -116,11 +117,12 @@ def constant_velocity_problem(
     """The ``constant_velocity`` problem: the default MPC, but the agents' rows predict each
     agent at its measured velocity (``AgentRows`` predictor "constant_velocity"), as common
     practice does; without agents it is the default."""
-    rows = options.pop("extra_rows", None)
-    if rows is not None:
-        rows = rows.with_predictor("constant_velocity")
+    extras = [
+        extra.with_predictor("constant_velocity") if isinstance(extra, AgentRows) else extra
+        for extra in options.pop("extra_separations", ())
+    ]
     return MpcProblem(
-        settings, arena, body, goal, obstacles, error_sets, extra_rows=rows, **options
+        settings, arena, body, goal, obstacles, error_sets, extra_separations=extras, **options
     )
 
 

@@ -194,9 +194,9 @@ def build_navigation_diagram(
     )
     models = [agent.model for agent in resolved.agents]
 
-    def agent_rows(body):
+    def agent_rows(body, goal):
         return AgentRows(
-            models, body, horizon, control_period, settings.nominal_acceleration,
+            models, body, goal.center(), horizon, control_period, settings.nominal_acceleration,
             settings.max_speed,
         )  # fmt: skip
 

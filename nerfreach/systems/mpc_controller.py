@@ -151,8 +151,8 @@ class MpcController(LeafSystem):
         guide_settings: the guide's settings (default ``GuideSettings(max_speed=v_max)``).
         guide_lookahead: carrot distance along the path (m); default
             :meth:`~nerfreach.planning.paths.guide_tracker.GuideTracker.default_lookahead`.
-        agent_rows: ``body -> provider`` of the agents' rows (``nerfreach.agents.AgentRows``),
-            passed to the problem factory as ``extra_rows``; each tick hands it the
+        agent_rows: ``(body, goal) -> AgentRows`` (``nerfreach.agents``): the agents' rows,
+            passed to the problem factory in ``extra_separations``; each tick hands them the
             ``agents`` input (an ``AgentMeasurements``: ``time``, ``states``). None: no agents.
     """
 
@@ -168,6 +168,7 @@ class MpcController(LeafSystem):
     ) -> None:
         super().__init__()
         self._agent_rows = agent_rows
+        self._agents = None  # the AgentRows of the problem built at initialization
         self._settings = settings
         self._global_guide = bool(global_guide)
         self._guide_settings = (
@@ -310,7 +311,7 @@ class MpcController(LeafSystem):
         if self._tracker is not None:
             target, progress = self._tracker.target(x[:3], self.get_guide_progress(context))
             state.get_mutable_abstract_state(self._guide_progress_index).set_value(progress)
-        rows = getattr(self._problem, "extra_rows", None)
+        rows = self._agents
         if rows is not None and self._agents_port.HasValue(context):
             measured = self._agents_port.Eval(context)
             rows.update(measured.states, measured.time)
@@ -337,8 +338,10 @@ class MpcController(LeafSystem):
             self._error_sets_port.Eval(context) if self._error_sets_port.HasValue(context) else None
         )
         extra: dict[str, object] = {"target_tracking": True} if self._global_guide else {}
+        self._agents = None
         if self._agent_rows is not None:
-            extra["extra_rows"] = self._agent_rows(body)
+            self._agents = self._agent_rows(body, goal)
+            extra["extra_separations"] = [self._agents]
         self._problem = self._problem_factory(
             self._settings,
             self._arena,

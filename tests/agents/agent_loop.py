@@ -31,13 +31,14 @@ def run_loop(
     rows = AgentRows(
         agents,
         BODY,
+        GOAL.center(),
         settings.horizon,
         h,
         settings.nominal_acceleration,
         settings.max_speed,
         predictor=predictor,
     )
-    problem = MpcProblem(settings, ARENA, BODY, GOAL, list(obstacles), extra_rows=rows)
+    problem = MpcProblem(settings, ARENA, BODY, GOAL, list(obstacles), extra_separations=[rows])
     x = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
     agent_x = np.array(starts, dtype=float).copy()
     times, robot, robot_u, agent_states, agent_u = [], [], [], [], []

@@ -98,10 +98,12 @@ def test_the_constant_velocity_variant_swaps_the_predictor():
     resolved = resolve_scenario(crossing())
     settings = resolved.mpc_settings()
     rows = AgentRows(
-        [a.model for a in resolved.agents], resolved.body, settings.horizon,
+        [a.model for a in resolved.agents], resolved.body, resolved.goal.center(), settings.horizon,
         settings.time_step, settings.nominal_acceleration, settings.max_speed,
     )  # fmt: skip
     problem = PROBLEM_FACTORIES["constant_velocity"](
-        settings, resolved.arena, resolved.body, resolved.goal, [], None, extra_rows=rows
-    )
-    assert problem.extra_rows.predictor == "constant_velocity" and rows.predictor == "reachable"
+        settings, resolved.arena, resolved.body, resolved.goal, [], None,
+        extra_separations=[rows],
+    )  # fmt: skip
+    (extra,) = problem.separation.extras
+    assert extra.rows.predictor == "constant_velocity" and rows.predictor == "reachable"

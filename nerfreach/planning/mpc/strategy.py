@@ -24,8 +24,9 @@ tuple of those (``CompositeRecord``). The fallback shifts the record with its pl
 
 Extension point, a third kind of rows (e.g. moving obstacles, DESIGN §6c: one separating
 facet per agent and step on both segment ends, the rows changing every tick with the
-agents' reachable sets): implement ``Separation`` (``tick`` giving one candidate with that
-tick's rows and a record of them, ``start_violations``) and pass a factory for it to
+agents' reachable sets; ``nerfreach.agents.AgentRows``): implement ``Separation``
+(``tick`` giving that tick's rows and a record of them as one candidate, or a few
+alternatives to try in turn, ``start_violations``) and pass a factory for it to
 ``MpcProblem(..., extra_separations=[factory])``. The factory gets the problem's
 ``RowContext`` (horizon, time step, the robot's tube support and chord margins, the body),
 so its rows are inflated exactly as the static ones. The problem combines it with the static
@@ -36,6 +37,7 @@ together with the extra rows (their columns appended), and the plan's record is 
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -199,10 +201,12 @@ def combine_rows(parts: Sequence[TickRows]) -> TickRows:
 class CompositeSeparation:
     """A primary strategy's candidates, each with the rows of further strategies appended.
 
-    The extra strategies give one candidate per tick (rows that do not depend on a choice
-    among alternatives, e.g. the moving obstacles' facets); their rows are imposed together
-    with every candidate of the primary one. A plan's record is a ``CompositeRecord``
-    (primary first); each strategy reads its own part of the previous plan's record.
+    The extra strategies' rows are imposed together with every candidate of the primary
+    one. An extra strategy with several candidates (alternatives, e.g. the moving obstacles'
+    facets with and without a goal-side choice) multiplies them: each combination of the
+    extras' candidates, in their order, with every primary candidate in turn. A plan's
+    record is a ``CompositeRecord`` (primary first); each strategy reads its own part of the
+    previous plan's record.
 
     Args:
         primary: the strategy whose candidates are tried in turn (facets or corridor).
@@ -218,26 +222,24 @@ class CompositeSeparation:
         parts = [self.primary, *self.extras]
         ticks = [part.tick(_own_part(context, index)) for index, part in enumerate(parts)]
         first, others = ticks[0], ticks[1:]
-        extra = []
-        for other in others:
-            if len(other.candidates) != 1:
-                return SeparationTick([], first.target, f"{first.note}extra rows: none; ")
-            extra.append(other.candidates[0])
+        if any(not other.candidates for other in others):
+            return SeparationTick([], first.target, f"{first.note}extra rows: none; ")
         candidates = []
-        for candidate in first.candidates:
+        for extra in itertools.product(*(other.candidates for other in others)):
+            for candidate in first.candidates:
 
-            def build(candidate: Candidate = candidate) -> TickRows:
-                return combine_rows([candidate.rows()] + [c.rows() for c in extra])
+                def build(candidate: Candidate = candidate, extra=extra) -> TickRows:
+                    return combine_rows([candidate.rows()] + [c.rows() for c in extra])
 
-            record = CompositeRecord((candidate.record, *(c.record for c in extra)))
-            candidates.append(
-                Candidate(
-                    build,
-                    record,
-                    candidate.program_mode,
-                    candidate.prune_unreachable or any(c.prune_unreachable for c in extra),
+                record = CompositeRecord((candidate.record, *(c.record for c in extra)))
+                candidates.append(
+                    Candidate(
+                        build,
+                        record,
+                        candidate.program_mode,
+                        candidate.prune_unreachable or any(c.prune_unreachable for c in extra),
+                    )
                 )
-            )
         note = first.note + "".join(other.note for other in others)
         return SeparationTick(candidates, first.target, note)
 
