@@ -279,25 +279,25 @@ class AgentSeparation:
 
     def tick(self, context: TickContext) -> SeparationTick:
         """One or two candidates (the goal-side alternative first, module docstring)."""
-        rows = self.rows
-        if not rows.agents:
-            empty = rows.tick_rows(context.time, context.state, context.reference, None, None)
-            return SeparationTick([Candidate(lambda: empty[0], AgentRecord(empty[0].keys))])
-        alternatives = rows.tick_rows(
+        alternatives = self.rows.tick_rows(
             context.time,
             context.state,
             context.reference,
             self._context.tube_support,
             self._context.margins,
         )
-        return SeparationTick(
-            [
-                Candidate(lambda choice=choice: choice, AgentRecord(choice.keys))
-                for choice in alternatives
-            ]
-        )
+        return SeparationTick([_candidate(choice) for choice in alternatives])
 
     def start_violations(self, position: np.ndarray) -> list[str]:
         """None: an agent's rows move with it; a start inside one is refused by the scenario
         (``agents[i].start.position``) and otherwise makes the tick fall back."""
         return []
+
+
+def _candidate(rows: TickRows) -> Candidate:
+    """A candidate that imposes ``rows``."""
+
+    def build() -> TickRows:
+        return rows
+
+    return Candidate(build, AgentRecord(rows.keys))
