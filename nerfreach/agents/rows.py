@@ -211,7 +211,8 @@ class AgentRows:
         self, rows: TickRows, inflated: InflatedObstacles, state, goal_point
     ) -> TickRows | None:
         """``rows`` with the goal-side facet on the last segment of confined agents whose
-        reference facet the goal violates: of the facets beyond which a stop is within reach,
+        inflated zone lies on the straight way to the goal and whose reference facet the goal
+        violates: of the facets beyond which a stop is within reach,
         the one the goal clears most, where it clears it more than the reference's; None if
         there is no such agent."""
         D = self.directions
@@ -228,6 +229,8 @@ class AgentRows:
             current = int(keys[-1, j])
             if D[current] @ goal >= last[j, current]:
                 continue  # the goal is on the plan's side of this agent already
+            if not _segment_meets(D, last[j], np.asarray(state, dtype=float)[:3], goal):
+                continue  # the zone is not in the way to the goal
             reachable = heights >= last[j]
             if not reachable.any():
                 continue
@@ -292,6 +295,21 @@ class AgentSeparation:
         """None: an agent's rows move with it; a start inside one is refused by the scenario
         (``agents[i].start.position``) and otherwise makes the tick fall back."""
         return []
+
+
+def _segment_meets(D: np.ndarray, offsets: np.ndarray, start: np.ndarray, stop: np.ndarray):
+    """Whether the segment ``[start, stop]`` meets ``{p : D p <= offsets}``."""
+    base, slope = offsets - D @ start, D @ (stop - start)  # D (start + t slope) <= offsets
+    low, high = 0.0, 1.0
+    for b, a in zip(base, slope, strict=True):
+        if abs(a) < 1e-12:
+            if b < 0.0:
+                return False
+        elif a > 0.0:
+            high = min(high, b / a)
+        else:
+            low = max(low, b / a)
+    return low <= high
 
 
 def _candidate(rows: TickRows) -> Candidate:

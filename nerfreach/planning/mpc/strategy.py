@@ -203,8 +203,8 @@ class CompositeSeparation:
 
     The extra strategies' rows are imposed together with every candidate of the primary
     one. An extra strategy with several candidates (alternatives, e.g. the moving obstacles'
-    facets with and without a goal-side choice) multiplies them: each combination of the
-    extras' candidates, in their order, with every primary candidate in turn. A plan's
+    facets with and without a goal-side choice) multiplies them: each primary candidate in
+    turn with each combination of the extras' candidates, in their order. A plan's
     record is a ``CompositeRecord`` (primary first); each strategy reads its own part of the
     previous plan's record.
 
@@ -225,8 +225,9 @@ class CompositeSeparation:
         if any(not other.candidates for other in others):
             return SeparationTick([], first.target, f"{first.note}extra rows: none; ")
         candidates = []
-        for extra in itertools.product(*(other.candidates for other in others)):
-            for candidate in first.candidates:
+        combinations = list(itertools.product(*(other.candidates for other in others)))
+        for candidate in first.candidates:
+            for extra in combinations:
 
                 def build(candidate: Candidate = candidate, extra=extra) -> TickRows:
                     return combine_rows([candidate.rows()] + [c.rows() for c in extra])
