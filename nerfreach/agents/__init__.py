@@ -3,7 +3,7 @@
 ``model`` declares an agent's bounds (shape, acceleration box, speed bound, measurement error
 box, optional confinement box Z); ``reach`` bounds its reachable positions over each segment
 of a horizon in template directions; ``rows`` turns those sets into the MPC's separation rows
-(``AgentRows``, an ``ExtraRowProvider`` of ``nerfreach.planning``); ``controllers`` moves an
+(``AgentRows``, a ``Separation`` factory of ``nerfreach.planning``); ``controllers`` moves an
 agent within its bounds (random, constant velocity, patrol, adversarial); ``check`` certifies
 the clearance between the robot's and each agent's continuous trajectories. Pure: no Drake
 systems.
