@@ -53,6 +53,7 @@ KEY_COLUMNS = (
     "errors",
     "error_scale",
     "variant",
+    "agent_controller",
     "status",
     "error",
 )

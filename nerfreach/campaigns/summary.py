@@ -36,11 +36,12 @@ class GroupStats:
         self.finished = len(ok)
         self.failed = len(rows) - len(ok)
         self.reached = sum(bool(m.get("goal_reached")) for m in metrics)
-        self.collided_runs = sum(int(m.get("collisions", 0)) > 0 for m in metrics)
-        self.collisions = sum(int(m.get("collisions", 0)) for m in metrics)
-        self.successes = sum(
-            bool(m.get("goal_reached")) and int(m.get("collisions", 0)) == 0 for m in metrics
-        )
+        self.collided_runs = sum(_hits(m) > 0 for m in metrics)
+        self.collisions = sum(_hits(m) for m in metrics)
+        self.successes = sum(bool(m.get("goal_reached")) and _hits(m) == 0 for m in metrics)
+        self.agent_collisions = sum(int(m.get("agent_collisions") or 0) for m in metrics)
+        self.agent_collided_runs = sum(int(m.get("agent_collisions") or 0) > 0 for m in metrics)
+        self.agent_runs = sum("agent_count" in m for m in metrics)
         clearances = [m["min_clearance_m"] for m in metrics if m.get("min_clearance_m") is not None]
         self.clearance = np.asarray(clearances, dtype=float)
         ticks = [value for row in ok for value in row.get("tick_ms") or []]
@@ -64,9 +65,20 @@ class GroupStats:
         return float(np.quantile(self.clearance, q)) if self.clearance.size else None
 
 
+def _hits(metrics: dict[str, Any]) -> int:
+    """Collisions of a run: with the static obstacles and with the agents."""
+    return int(metrics.get("collisions", 0)) + int(metrics.get("agent_collisions") or 0)
+
+
 def group_key(row: dict[str, Any]) -> tuple:
-    """(scenario, mode, W scale, E0 scale, error model, error scale, variant) of a row (rows
-    from before the error model count as random at scale 1)."""
+    """(scenario, mode, W scale, E0 scale, error model, error scale, variant) of a row.
+
+    Rows from before the error model count as random at scale 1. A run whose agents'
+    controller the campaign set has the variant labelled ``"variant, <controller> agents"``.
+    """
+    variant = row["variant"]
+    if row.get("agent_controller"):
+        variant = f"{variant}, {row['agent_controller']} agents"
     return (
         row["scenario"],
         row["mode"],
@@ -74,7 +86,7 @@ def group_key(row: dict[str, Any]) -> tuple:
         float(row["estimation_error_scale"]),
         str(row.get("errors") or "random"),
         float(row.get("error_scale") or 1.0),
-        row["variant"],
+        variant,
     )
 
 
@@ -152,6 +164,7 @@ def write_summary(
     lines.append("")
     lines += _ablation(stats, scales)
     lines += _baselines(stats)
+    lines += _agents(stats)
     failures = [row for row in rows if row.get("status") != "ok"]
     if failures:
         lines += ["## Failed runs", ""]
@@ -285,6 +298,30 @@ def _ablation(stats: dict[tuple, GroupStats], scales: bool) -> list[str]:
         cells.append(_bounds(condition[5]))
         cells += [_cell(stats.get((*condition, name))) for name in variants]
         lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
+
+
+def _agents(stats: dict[tuple, GroupStats]) -> list[str]:
+    """Agent scenes: collisions with the agents per variant and agent controller."""
+    rows = [(key, group) for key, group in stats.items() if group.agent_runs]
+    if not rows:
+        return []
+    lines = [
+        "## Agents",
+        "",
+        "Collisions with the moving agents (the certified check of the two continuous "
+        "motions), per planner variant and agent controller. `constant_velocity` predicts "
+        "each agent at its measured velocity (common practice, no guarantee).",
+        "",
+        "| scene | mode | variant | runs | agent collisions | runs with one | goal reached |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, group in rows:
+        lines.append(
+            f"| {key[0]} | {key[1]} | {key[-1]} | {group.runs} | {group.agent_collisions} | "
+            f"{group.agent_collided_runs} | {_percent(group.reached / group.runs)} |"
+        )
     lines.append("")
     return lines
 

@@ -125,6 +125,7 @@ class MpcController(LeafSystem):
         - obstacles
         - error_sets
         - corridor (optional)
+        - agents (optional)
         output_ports:
         - control
         - plan
@@ -150,6 +151,9 @@ class MpcController(LeafSystem):
         guide_settings: the guide's settings (default ``GuideSettings(max_speed=v_max)``).
         guide_lookahead: carrot distance along the path (m); default
             :meth:`~nerfreach.planning.paths.guide_tracker.GuideTracker.default_lookahead`.
+        agent_rows: ``(body, goal) -> AgentRows`` (``nerfreach.agents``): the agents' rows,
+            passed to the problem factory in ``extra_separations``; each tick hands them the
+            ``agents`` input (an ``AgentMeasurements``: ``time``, ``states``). None: no agents.
     """
 
     def __init__(
@@ -160,8 +164,11 @@ class MpcController(LeafSystem):
         global_guide: bool = False,
         guide_settings: GuideSettings | None = None,
         guide_lookahead: float | None = None,
+        agent_rows=None,
     ) -> None:
         super().__init__()
+        self._agent_rows = agent_rows
+        self._agents = None  # the AgentRows of the problem built at initialization
         self._settings = settings
         self._global_guide = bool(global_guide)
         self._guide_settings = (
@@ -193,6 +200,7 @@ class MpcController(LeafSystem):
             "error_sets", AbstractValue.Make(None)
         )
         self._corridor_port = self.DeclareAbstractInputPort("corridor", AbstractValue.Make(None))
+        self._agents_port = self.DeclareAbstractInputPort("agents", AbstractValue.Make(None))
 
         self._control_index = self.DeclareDiscreteState(3)
         self._plan_index = self.DeclareAbstractState(AbstractValue.Make(None))
@@ -257,6 +265,10 @@ class MpcController(LeafSystem):
         """Returns the optional input port ``corridor``."""
         return self._corridor_port
 
+    def get_agents_input_port(self):
+        """Returns the optional input port ``agents`` (the agents' measurements)."""
+        return self._agents_port
+
     def get_control_output_port(self):
         """Returns the output port ``control`` (a zero-order hold of the plan's first input)."""
         return self._control_port
@@ -299,6 +311,10 @@ class MpcController(LeafSystem):
         if self._tracker is not None:
             target, progress = self._tracker.target(x[:3], self.get_guide_progress(context))
             state.get_mutable_abstract_state(self._guide_progress_index).set_value(progress)
+        rows = self._agents
+        if rows is not None and self._agents_port.HasValue(context):
+            measured = self._agents_port.Eval(context)
+            rows.update(measured.states, measured.time)
         extra = {} if target is None else {"target": target}
         plan = self._problem.solve(x, context.get_time(), **extra)
         control = np.asarray(plan.inputs[0], dtype=float)
@@ -321,7 +337,11 @@ class MpcController(LeafSystem):
         error_sets = (
             self._error_sets_port.Eval(context) if self._error_sets_port.HasValue(context) else None
         )
-        extra = {"target_tracking": True} if self._global_guide else {}
+        extra: dict[str, object] = {"target_tracking": True} if self._global_guide else {}
+        self._agents = None
+        if self._agent_rows is not None:
+            self._agents = self._agent_rows(body, goal)
+            extra["extra_separations"] = [self._agents]
         self._problem = self._problem_factory(
             self._settings,
             self._arena,
