@@ -1,32 +1,27 @@
-"""MPC tick time: horizon 20, 10 random cuboids in an 8 m arena, a 0.6 m cuboid body.
+"""MPC tick time, QP backends side by side (``--backends``).
 
 Closed-loop runs (exact ZOH integration, random actuation error inside W) from (0.5, 0.5, 0.5)
-to a goal box at (7.5, 7.5, 7.5), for several seeds; each tick is timed (facet selection,
-update, solve, check). For each solver backend ("osqp": the osqp package with one persistent,
-warm-started workspace; "drake": Drake's OsqpSolver on the MathematicalProgram), built-once
-(updated in place) and rebuilt-each-tick are run side by side on the same seeds. Targets:
-median <= 2 ms, p99 <= 10 ms (built once, default backend).
+to a goal box at (7.5, 7.5, 7.5) among 10 random cuboids (horizon 20, a 0.6 m cuboid body,
+mode "facets"), for several seeds; each tick is timed (row selection, update, solve, check).
+Every backend named in ``--backends`` runs on the same seeds, seed by seed in turn, so that
+all see the same load: a condensed-QP backend (``MpcSettings.backend``: "daqp", "piqp",
+"osqp", "drake-clarabel", "drake-osqp", "cvxpy") or the uncondensed program ("program": one
+persistent OSQP workspace; "program-drake": Drake's OsqpSolver on it).
 
-Tail latency: the default variant runs again next to a competing busy process
-(``python -c 'while True: pass'`` at nice 0), and p99 is reported with and without it, with
-the number of ticks that needed the refinement solve.
+Packaged scenes: S2 (facets), clutter100 and clutter1000 (corridor: route and Iris regions
+first, then the MPC alone in closed loop) report the same tick figures and the time to goal,
+per backend. Last, scenario S1 runs through the whole Drake diagram (MPC, reachable-set
+estimator, plant; no NeRF steps) for a few seeds per backend and its simulated time is
+compared with the wall time.
 
-Corridor mode (DESIGN §6b): the packaged scenes S2 (facets), clutter100 and clutter1000
-(corridor: route and Iris regions first, then the MPC alone in closed loop) report the same
-tick figures. Target at 1000 obstacles: median <= 2 ms, p99 <= 10 ms.
+Targets (first backend of ``--backends``): 10-cuboid tick median <= 0.5 ms, p99 <= 1.5 ms;
+S2 tick <= 0.8 / 2.5 ms; clutter1000 tick <= 1.0 / 3 ms; S1 diagram >= 60x real time; time
+to goal S1 <= 4.85 s and S2 <= 5.0 s; every applied input in U ⊖ W. Wall times depend on the
+machine's load (printed beside them); read the ratios between backends of one run.
 
-``--compare GIT_REF`` prints only these scene figures, for this tree and for the code of
-a git commit side by side (seed by seed in turn, each run in a fresh process, so that both
-see the same load).
-
-Last, scenario S1 runs through the whole Drake diagram (MPC, reachable-set estimator, plant,
-Meshcat recording; no NeRF steps) for a few seeds and its simulated time is compared with
-the wall time. Target: at least 10x faster than real time. `bench_navigation.py` runs S1 and
-S2 for seeds 0-19 with the full table.
-
-Wall times depend on the machine's load; the CPU time of the process is printed beside them.
-A correctness target: every applied input lies in U ⊖ W. Writes ``outputs/bench/mpc.json``;
-``--quick`` runs one seed of 30 ticks, the osqp backend, S2 and one S1 diagram run.
+``--compare GIT_REF`` prints only the scene figures, for this tree and for the code of a git
+commit side by side (each run in a fresh process). Writes ``outputs/bench/mpc.json``;
+``--quick`` runs one seed of 30 ticks, S2 and one S1 diagram run.
 """
 
 from __future__ import annotations
@@ -46,6 +41,7 @@ from git_tree import ROOT, exported_tree
 
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem, MpcSettings, rollout
+from nerfreach.planning.qp import BACKEND_NAMES
 
 ARENA = Polytope.box([0, 0, 0], [8, 8, 8])
 BODY = Polytope.box([-0.3, -0.3, -0.3], [0.3, 0.3, 0.3])
@@ -68,9 +64,20 @@ def random_cuboids(seed: int, count: int = 10) -> list[Polytope]:
     return cuboids
 
 
-def run(settings: MpcSettings, seed: int, ticks: int, rebuild: bool) -> dict:
+BACKENDS = ("program", "program-drake", *BACKEND_NAMES)
+"""The names ``--backends`` takes."""
+
+
+def with_backend(settings: MpcSettings, backend: str) -> MpcSettings:
+    """``settings`` solved by ``backend`` (one of ``BACKENDS``)."""
+    if backend == "program-drake":
+        return replace(settings, backend="program", solver_backend="drake")
+    return replace(settings, backend=backend)
+
+
+def run(settings: MpcSettings, seed: int, ticks: int) -> dict:
     obstacles = random_cuboids(seed)
-    problem = MpcProblem(settings, ARENA, BODY, GOAL, obstacles, None, rebuild_each_tick=rebuild)
+    problem = MpcProblem(settings, ARENA, BODY, GOAL, obstacles, None)
     return closed_loop(problem, START, seed, ticks, GOAL.contains, stop_at_goal=False)
 
 
@@ -117,7 +124,7 @@ def closed_loop(
     }
 
 
-def scene_run(name: str, ticks: int, seed: int = 0) -> dict:
+def scene_run(name: str, ticks: int, seed: int = 0, backend: str | None = None) -> dict:
     """A packaged scenario's MPC alone in closed loop (exact ZOH, actuation error in W); in
     corridor mode the route and corridor are planned first (their time reported apart)."""
     from nerfreach.planning.paths.corridor import plan_corridor
@@ -125,6 +132,8 @@ def scene_run(name: str, ticks: int, seed: int = 0) -> dict:
 
     resolved = resolve_scenario(load_scenario(scenario_path(name), seed=seed))
     settings = resolved.mpc_settings()
+    if backend is not None:
+        settings = with_backend(settings, backend)
     problem = MpcProblem(
         settings, resolved.arena, resolved.body, resolved.goal, list(resolved.obstacles), None
     )
@@ -156,8 +165,8 @@ def print_figures(label: str, merged: dict) -> None:
     print(f"  tick wall ms   {summary(merged['wall'])}   (target median <= 2, p99 <= 10)")
     print(f"  tick CPU ms    {summary(merged['cpu'])}")
     if "solver" in merged:
-        print(f"  in OSQP ms     {summary(merged['solver'])}")
-    print(f"  OSQP iters     {summary(merged['iterations'])}")
+        print(f"  in solver ms   {summary(merged['solver'])}")
+    print(f"  solver iters   {summary(merged['iterations'])}")
     print(f"  refined ticks  {merged['refined']} of {ticks}")
     print(f"  fallbacks      {merged['fallbacks']} of {ticks} ticks")
     FIGURES[label] = {
@@ -188,12 +197,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--ticks", type=int, default=120)
-    parser.add_argument("--s1-seeds", type=int, default=5, help="S1 runs for the speed figure")
+    parser.add_argument("--s1-seeds", type=int, default=3, help="S1 runs per backend")
     parser.add_argument(
-        "--backends", nargs="+", default=["osqp", "drake"], choices=["osqp", "drake", "cvxpy"]
-    )
-    parser.add_argument(
-        "--no-competing", action="store_true", help="skip the run beside a busy process"
+        "--backends",
+        type=lambda text: text.split(","),
+        default=["daqp", "program"],
+        help=f"comma-separated, side by side, the first one judged: {', '.join(BACKENDS)}",
     )
     parser.add_argument(
         "--scenes",
@@ -212,87 +221,96 @@ def main() -> int:
         "temporary folder), interleaved seed by seed with this tree's runs, each run in a "
         "fresh process, so that both see the same load; figures side by side",
     )
-    parser.add_argument(
-        "--quick", action="store_true", help="1 seed x 30 ticks, osqp, S2, one S1 run"
-    )
+    parser.add_argument("--quick", action="store_true", help="1 seed x 30 ticks, S2, one S1 run")
     args = parser.parse_args()
+    unknown = [name for name in args.backends if name not in BACKENDS]
+    if unknown:
+        parser.error(f"--backends: unknown {', '.join(unknown)} (known: {', '.join(BACKENDS)})")
     if args.compare:
         compare_scenes(args.compare, args.scenes, args.scene_ticks, args.scene_seeds)
         return 0
     if args.quick:
-        args.seeds, args.ticks, args.backends, args.no_competing = 1, 30, ["osqp"], True
+        args.seeds, args.ticks = 1, 30
         args.scenes, args.scene_ticks, args.scene_seeds, args.s1_seeds = ["s2"], 30, 1, 1
-    input_excess = -np.inf
     base = MpcSettings(horizon=20, time_step=0.1)
     print(f"MPC tick, horizon {base.horizon}, 10 cuboids, {args.seeds} seeds x {args.ticks}")
-    print(f"default backend: {base.solver_backend}")
+    print(f"backends side by side: {', '.join(args.backends)}")
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    results = {}
-    variants = [
-        (f"{backend}, {label}", backend, rebuild)
-        for backend in args.backends
-        for label, rebuild in (("built once", False), ("rebuilt each tick", True))
-    ]
-    for label, backend, rebuild in variants:
-        settings = replace(base, solver_backend=backend)
-        runs = [run(settings, seed, args.ticks, rebuild) for seed in range(args.seeds)]
-        merged = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "solver")}
-        merged["iterations"] = sum((r["iterations"] for r in runs), [])
-        merged["fallbacks"] = sum(r["fallbacks"] for r in runs)
-        merged["refined"] = sum(r["refined"] for r in runs)
-        merged["reached"] = [r["reached"] for r in runs]
+    cuboid_runs: dict[str, list[dict]] = {name: [] for name in args.backends}
+    for seed in range(args.seeds):
+        for name in args.backends:
+            cuboid_runs[name].append(run(with_backend(base, name), seed, args.ticks))
+    load = os.getloadavg()[0]
+    input_excess = -np.inf
+    for name, runs in cuboid_runs.items():
+        merged = _merged(runs)
         input_excess = max([input_excess, *(r["input_excess"] for r in runs)])
-        results[label] = merged
-    if not args.no_competing:
-        label, backend, rebuild = variants[0]
-        busy = subprocess.Popen(
-            [sys.executable, "-c", "while True: pass"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        try:
-            time.sleep(0.5)
-            load = os.getloadavg()[0]
-            settings = replace(base, solver_backend=backend)
-            runs = [run(settings, seed, args.ticks, rebuild) for seed in range(args.seeds)]
-        finally:
-            busy.kill()
-            busy.wait()
-        merged = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "solver")}
-        merged["iterations"] = sum((r["iterations"] for r in runs), [])
-        merged["fallbacks"] = sum(r["fallbacks"] for r in runs)
-        merged["refined"] = sum(r["refined"] for r in runs)
-        merged["reached"] = [r["reached"] for r in runs]
-        results[f"{label}, beside a busy process (load {load:.1f})"] = merged
-    for label, merged in results.items():
-        print_figures(label, merged)
+        print_figures(f"10 cuboids, {name}", merged)
         reached = ", ".join("-" if r is None else f"{r:.1f}" for r in merged["reached"])
-        print(f"  goal reached at (s, per seed): {reached}")
-    scene_labels = {}
-    for name in args.scenes:
-        runs = [scene_run(name, args.scene_ticks, seed) for seed in range(args.scene_seeds)]
-        input_excess = max([input_excess, *(r["input_excess"] for r in runs)])
-        scene_labels[name] = print_scene(name, runs, os.getloadavg()[0])
-    realtime = s1_speed(args.s1_seeds) if args.s1_seeds > 0 else None
+        print(f"  goal reached at (s, per seed): {reached}  (load average {load:.2f})")
+    scene_labels: dict[tuple[str, str], str] = {}
+    reached_at: dict[tuple[str, str], list] = {}
+    for scene in args.scenes:
+        runs_of: dict[str, list[dict]] = {name: [] for name in args.backends}
+        for seed in range(args.scene_seeds):
+            for name in args.backends:
+                runs_of[name].append(scene_run(scene, args.scene_ticks, seed, name))
+        load = os.getloadavg()[0]
+        for name, runs in runs_of.items():
+            input_excess = max([input_excess, *(r["input_excess"] for r in runs)])
+            scene_labels[(scene, name)] = print_scene(f"{scene}, {name}", runs, load)
+            reached_at[(scene, name)] = [r["reached"] for r in runs]
+    speeds: dict[str, tuple[float, float | None]] = {}
+    if args.s1_seeds > 0:
+        for name in args.backends:
+            speeds[name] = s1_speed(args.s1_seeds, name)
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
-    base_label = variants[0][0]
-    targets = [
-        Target(f"{base_label}: tick median", FIGURES[base_label]["wall_median"], "<=", 2.0, "ms"),
-        Target(f"{base_label}: tick p99", FIGURES[base_label]["wall_p99"], "<=", 10.0, "ms"),
-    ]
-    if "clutter1000" in scene_labels:
-        label = scene_labels["clutter1000"]
-        targets.append(
-            Target("clutter1000 tick median", FIGURES[label]["wall_median"], "<=", 2.0, "ms")
-        )
-        targets.append(Target("clutter1000 tick p99", FIGURES[label]["wall_p99"], "<=", 10.0, "ms"))
-    if realtime is not None:
-        FIGURES["s1_realtime_factor"] = {"value": realtime}
-        targets.append(Target("S1 diagram, times real time", realtime, ">=", 10.0))
+    first = args.backends[0]
+    targets = _targets(first, scene_labels, reached_at, speeds.get(first))
     targets.append(
         Target("largest applied |u_i| beyond U ⊖ W", input_excess, "<=", 1e-9, "m/s²", True)
     )
     return write_results("mpc", FIGURES, targets, quick=args.quick)
+
+
+def _merged(runs: list[dict]) -> dict:
+    """The runs of one backend pooled."""
+    merged: dict = {key: sum((r[key] for r in runs), []) for key in ("wall", "cpu", "solver")}
+    merged["iterations"] = sum((r["iterations"] for r in runs), [])
+    merged["fallbacks"] = sum(r["fallbacks"] for r in runs)
+    merged["refined"] = sum(r["refined"] for r in runs)
+    merged["reached"] = [r["reached"] for r in runs]
+    return merged
+
+
+def _targets(
+    backend: str,
+    scene_labels: dict[tuple[str, str], str],
+    reached_at: dict[tuple[str, str], list],
+    speed: tuple[float, float | None] | None,
+) -> list[Target]:
+    """The issue's targets for ``backend`` (the figures printed under its labels)."""
+    label = f"10 cuboids, {backend}"
+    targets = [
+        Target(f"{label}: tick median", FIGURES[label]["wall_median"], "<=", 0.5, "ms"),
+        Target(f"{label}: tick p99", FIGURES[label]["wall_p99"], "<=", 1.5, "ms"),
+    ]
+    for scene, median, p99 in (("s2", 0.8, 2.5), ("clutter1000", 1.0, 3.0)):
+        if (scene, backend) in scene_labels:
+            figures = FIGURES[scene_labels[(scene, backend)]]
+            targets.append(
+                Target(f"{scene} tick median", figures["wall_median"], "<=", median, "ms")
+            )
+            targets.append(Target(f"{scene} tick p99", figures["wall_p99"], "<=", p99, "ms"))
+    times = [t for t in reached_at.get(("s2", backend), []) if t is not None]
+    if times:
+        targets.append(Target("S2 time to goal (MPC alone)", max(times), "<=", 5.0, "s"))
+    if speed is not None:
+        FIGURES["s1_realtime_factor"] = {"value": speed[0]}
+        targets.append(Target("S1 diagram, times real time", speed[0], ">=", 60.0))
+        if speed[1] is not None:
+            targets.append(Target("S1 time to goal (diagram)", speed[1], "<=", 4.85, "s"))
+    return targets
 
 
 def print_scene(title: str, runs: list[dict], load: float) -> str:
@@ -347,25 +365,35 @@ def compare_scenes(ref: str, scenes: list[str], ticks: int, seeds: int) -> None:
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
 
 
-def s1_speed(num_seeds: int) -> float:
-    """Prints and returns how much faster than real time the S1 diagram simulates."""
+def s1_speed(num_seeds: int, backend: str) -> tuple[float, float | None]:
+    """Prints and returns how much faster than real time the S1 diagram simulates with
+    ``backend``, and the longest time to goal over the seeds (None if one never got there)."""
+    import dataclasses
     import tempfile
 
     from nerfreach.runs import simulate
     from nerfreach.scenarios import load_scenario, resolve_scenario, scenario_path
 
     simulated = wall = 0.0
+    goal_times: list[float | None] = []
     with tempfile.TemporaryDirectory(prefix="bench_mpc_s1_") as work:
         for seed in range(num_seeds):
-            resolved = resolve_scenario(load_scenario(scenario_path("s1"), seed=seed))
+            scenario = load_scenario(scenario_path("s1"), seed=seed)
+            program = backend == "program-drake"
+            mpc = dataclasses.replace(scenario.mpc, backend="program" if program else backend)
+            resolved = resolve_scenario(dataclasses.replace(scenario, mpc=mpc))
             metrics = simulate(resolved, Path(work) / str(seed), seed=seed, figures=False)
             simulated += metrics.sim_time_s
             wall += metrics.sim_wall_s
+            goal_times.append(metrics.time_to_goal_s)
+    longest = None if None in goal_times else max(t for t in goal_times if t is not None)
     print(
-        f"\n[S1 diagram, seeds 0-{num_seeds - 1}] {simulated:.0f} s simulated in {wall:.2f} s "
-        f"wall: {simulated / wall:.1f}x real time   (target >= 10x, NeRF steps excluded)"
+        f"\n[S1 diagram, {backend}, seeds 0-{num_seeds - 1}] {simulated:.0f} s simulated in "
+        f"{wall:.2f} s wall: {simulated / wall:.1f}x real time, time to goal "
+        f"{', '.join('-' if t is None else f'{t:.2f}' for t in goal_times)} s "
+        f"(load average {os.getloadavg()[0]:.2f})"
     )
-    return simulated / wall
+    return simulated / wall, longest
 
 
 if __name__ == "__main__":

@@ -96,7 +96,7 @@ def record_scene(name: str, ticks: int, seed: int) -> list[Record]:
     program_module.MpcProgram._solve = program_solve
     workspace_module.OsqpWorkspace.solve = workspace_solve
     try:
-        scene_run(name, ticks, seed)
+        scene_run(name, ticks, seed, "program")  # the program records its QPs
     finally:
         program_module.MpcProgram._solve = original_solve
         workspace_module.OsqpWorkspace.solve = original_workspace_solve

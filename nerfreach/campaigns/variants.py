@@ -9,7 +9,8 @@
   segment stays, as ``MpcSettings`` requires; with E(t) ≡ {0} it bounds the hold's own
   transient only.)
 * ``cvxpy``: the same QP, stated in CVXPY and solved with OSQP on every tick
-  (``MpcSettings.solver_backend = "cvxpy"``, :mod:`nerfreach.planning.qp.cvxpy_backend`).
+  (``MpcSettings.backend = "program"``, ``solver_backend = "cvxpy"``,
+  :mod:`nerfreach.planning.qp.cvxpy_backend`).
 * ``gcs_open_loop``: no MPC; see :func:`nerfreach.runs.run_open_loop`.
 
 The factories take the arguments :class:`~nerfreach.systems.MpcController` passes
@@ -97,7 +98,7 @@ def cvxpy_problem(
 ) -> MpcProblem:
     """The ``cvxpy`` problem: the default QP solved through CVXPY (OSQP) each tick."""
     return MpcProblem(
-        dataclasses.replace(settings, solver_backend="cvxpy"),
+        dataclasses.replace(settings, backend="program", solver_backend="cvxpy"),
         arena,
         body,
         goal,

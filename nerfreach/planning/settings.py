@@ -17,6 +17,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from nerfreach.errors import NerfreachError
+from nerfreach.planning.qp.backends import BACKEND_NAMES
 from nerfreach.planning.safety.hold import hold_spectral_radius
 from nerfreach.reach import Box, ErrorSets, LinearSystem, error_sets
 
@@ -159,6 +160,15 @@ class MpcSettings:
     "drake": Drake's ``OsqpSolver`` on the MathematicalProgram (Drake 1.51 sets OSQP up anew
     on every solve and ignores the initial guess). "cvxpy": ``nerfreach.planning.qp.cvxpy_backend``
     on the same stacked matrices as the workspace. All solve the same QP."""
+    backend: str = "daqp"
+    """The QP's solver. One of ``nerfreach.planning.qp.BACKEND_NAMES`` ("daqp", the default:
+    an exact active-set solver; "piqp", "osqp", "drake-clarabel", "drake-osqp", "cvxpy")
+    answers the condensed QP (the inputs the only variables;
+    ``nerfreach.planning.mpc.condensed_solver``); "program": the uncondensed
+    MathematicalProgram with ``solver_backend`` and its OSQP options (``solver_tolerance``,
+    ``max_iterations``, the refinement, ``solver_options``, ``warm_start``), which the
+    condensed backends do not read. The exact check and the fallback are the same for
+    every backend."""
     warm_start: bool = True
     """Warm-start the "osqp" backend from the shifted previous solution (False: each tick
     starts from zero; for comparison). Drake's OsqpSolver ignores initial guesses."""
@@ -286,6 +296,11 @@ class MpcSettings:
             " or ".join(f'"{b}"' for b in SOLVER_BACKENDS),
         )
         check(isinstance(self.warm_start, bool), "warm_start", "True or False")
+        check(
+            self.backend in ("program", *BACKEND_NAMES),
+            "backend",
+            '"program" or one of ' + ", ".join(f'"{b}"' for b in BACKEND_NAMES),
+        )
         check(self.mode in MPC_MODES, "mode", " or ".join(f'"{m}"' for m in MPC_MODES))
         check(
             isinstance(self.solver_options, tuple)

@@ -38,6 +38,7 @@ import numpy as np
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, cspace_obstacle, load_polytope_json
+from nerfreach.planning.mpc.condensed_solver import backend_for
 from nerfreach.planning.safety.hold_guarantee import check_settings_hold
 from nerfreach.planning.settings import MpcSettings
 from nerfreach.scenarios.loading import validate_scenario
@@ -220,6 +221,8 @@ def _settings(base, keys: dict[str, str], resolved: ResolvedScenario):
         settings = dataclasses.replace(base, **values)
         if isinstance(settings, MpcSettings):
             check_settings_hold(settings)  # the hold's guarantee under the scenario's boxes
+            if settings.backend != "program":
+                backend_for(settings)  # the solver's package is installed
         return settings
     except NerfreachError as error:
         head, _, rest = str(error).partition(": ")

@@ -319,6 +319,11 @@ class MpcSpec:
     """Corridor mode: each region lies in a box of this half-side around its seed, metres
     (> 0); only the obstacles that meet the box are passed to Iris."""
 
+    backend: str = NAVIGATION_SETTINGS.backend
+    """The MPC's QP solver (``MpcSettings.backend``): "daqp", "piqp", "osqp", "drake-clarabel",
+    "drake-osqp" or "cvxpy" on the condensed QP, or "program" (the uncondensed program on a
+    persistent OSQP workspace)."""
+
     global_guide: bool = False
     """Track a global guide (DESIGN §6, last bullet): at initialization the controller grows
     Iris regions in the free C-space and finds a path from the start to the goal through them
@@ -338,6 +343,7 @@ MPC_SETTINGS_KEYS = {
     "input_weight": "mpc.input_weight",
     "hold_stiffness": "mpc.hold_stiffness",
     "mode": "mpc.mode",
+    "backend": "mpc.backend",
     "max_acceleration": "dynamics.max_acceleration",
     "max_speed": "dynamics.max_speed",
     "actuation_error": "dynamics.actuation_error",

@@ -14,6 +14,11 @@ from nerfreach.planning.paths.corridor import Corridor
 from nerfreach.planning.paths.route import Route
 
 
+def _program(settings):
+    """The settings on the uncondensed program (the tests of its OSQP workspace)."""
+    return replace(settings, backend="program")
+
+
 def _closed_loop(scene, problem, steps, seed):
     """plan.inputs[0] + w (w uniform in W, constant per period) exactly integrated."""
     rng = np.random.default_rng(seed)
@@ -185,8 +190,10 @@ def test_rows_per_step_do_not_grow_with_the_obstacles(corridor_scene):
         Polytope.box(c - 0.05, c + 0.05)
         for c in rng.uniform([0.0, 2.2, 0.0], [4.0, 6.0, 3.0], (300, 3))
     ]
-    few = corridor_scene.problem()
-    many = corridor_scene.problem(obstacles=list(corridor_scene.obstacles) + clutter)
+    few = corridor_scene.problem(_program(corridor_scene.settings))
+    many = corridor_scene.problem(
+        _program(corridor_scene.settings), obstacles=list(corridor_scene.obstacles) + clutter
+    )
     for problem in (few, many):
         problem.solve(corridor_scene.start, 0.0)
     assert few.qp.num_separation_rows == many.qp.num_separation_rows == 6
@@ -337,7 +344,7 @@ def test_a_non_final_solve_stops_at_its_share_of_the_iterations(corridor_scene):
     an answer stopped there counts as an iteration limit (never as solved)."""
     from nerfreach.planning.qp.program import NON_FINAL_ITERATION_FRACTION
 
-    settings = replace(corridor_scene.settings, max_iterations=20, warm_start=False)
+    settings = replace(_program(corridor_scene.settings), max_iterations=20, warm_start=False)
     problem = corridor_scene.problem(settings)
     problem.solve(corridor_scene.start, 0.0)  # writes a tick into the program
     qp = problem.qp
@@ -356,7 +363,7 @@ def test_reset_rho_gives_the_solve_of_a_fresh_workspace(corridor_scene):
     from nerfreach.planning.qp.osqp_workspace import OsqpWorkspace, osqp_options
     from nerfreach.planning.qp.separation_block import separation_pattern
 
-    problem = corridor_scene.problem()
+    problem = corridor_scene.problem(_program(corridor_scene.settings))
     problem.solve(corridor_scene.start, 0.0)
     qp = problem.qp
     prog = problem.program
@@ -397,7 +404,7 @@ def test_an_assignment_beyond_reach_is_refused_only_when_no_checked_plan_exists(
 
     from nerfreach.planning.mpc.rollout import _rollout_matrix
 
-    problem = corridor_scene.problem()
+    problem = corridor_scene.problem(_program(corridor_scene.settings))
     s = problem.settings
     N, h = s.horizon, s.time_step
     rows_of = problem.region_rows
@@ -456,7 +463,12 @@ def test_regions_beyond_the_arena_never_give_a_plan_outside_it(corridor_scene):
         wide, route, "ok", 0.0, seeds=np.array([[1.0, 1.0, 1.0]]), arcs=np.array([[0.0, 4.6]])
     )
     problem = MpcProblem(
-        s, corridor_scene.arena, corridor_scene.body, goal, [], corridor_scene.error_sets(s)
+        _program(s),
+        corridor_scene.arena,
+        corridor_scene.body,
+        goal,
+        [],
+        corridor_scene.error_sets(s),
     )
     problem.set_corridor(corridor)
     assert not problem.qp.arena_in_qp

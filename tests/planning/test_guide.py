@@ -103,7 +103,7 @@ def test_mpc_with_a_target_keeps_every_constraint(mpc_scene):
     positions = {}
     for backend in ("osqp", "drake"):
         problem = mpc_scene.problem(
-            dataclasses.replace(mpc_scene.settings, solver_backend=backend),
+            dataclasses.replace(mpc_scene.settings, backend="program", solver_backend=backend),
             target_tracking=True,
         )
         rng = np.random.default_rng(0)
@@ -124,7 +124,8 @@ def test_mpc_with_a_target_keeps_every_constraint(mpc_scene):
 def test_tracking_workspace_is_the_program(mpc_scene):
     """After tracking ticks (and a switch back), the workspace's P, q and constant equal the
     MathematicalProgram's costs."""
-    problem = mpc_scene.problem(target_tracking=True)
+    program = dataclasses.replace(mpc_scene.settings, backend="program")
+    problem = mpc_scene.problem(program, target_tracking=True)
     rng = np.random.default_rng(2)
     state = mpc_scene.start.copy()
     for tick, target in enumerate([np.array([3.0, 1.0, 0.5])] * 3 + [None, np.array([1, 2, 3.0])]):

@@ -104,7 +104,7 @@ def _bang_bang(settings):
 
 @pytest.mark.parametrize("backend", ["osqp", "drake"])
 def test_unverified_solution_is_never_applied(mpc_scene, backend):
-    settings = replace(mpc_scene.settings, solver_backend=backend)
+    settings = replace(mpc_scene.settings, backend="program", solver_backend=backend)
     corrupt = {"on": False}
     holder = {}
 
@@ -134,7 +134,7 @@ def test_unverified_solution_is_never_applied(mpc_scene, backend):
 def test_built_once_equals_rebuilt_each_tick(mpc_scene):
     """Drake's OsqpSolver sets OSQP up anew on every solve, so in-place updates and a fresh
     program give the same plans to round-off."""
-    drake = replace(mpc_scene.settings, solver_backend="drake")
+    drake = replace(mpc_scene.settings, backend="program", solver_backend="drake")
     once = mpc_scene.problem(drake)
     rebuilt = mpc_scene.problem(drake, rebuild_each_tick=True)
     states_once, plans_once, _ = _closed_loop(mpc_scene, once, steps=25, seed=5)
@@ -236,7 +236,14 @@ def test_presets_and_bad_problem_inputs(mpc_scene):
 
 
 def _precise(settings):
-    return replace(settings, solver_tolerance=1e-6, constraint_tightening=1e-4, max_iterations=4000)
+    """The program on OSQP at tight tolerances."""
+    return replace(
+        settings,
+        backend="program",
+        solver_tolerance=1e-6,
+        constraint_tightening=1e-4,
+        max_iterations=4000,
+    )
 
 
 def _replay(problem, states):
@@ -257,9 +264,9 @@ def test_osqp_backend_plans_match_drake_backend(
     same facets (the facets follow each problem's own previous plan, so near-ties may go
     either way at the default tolerance, and then the QPs differ)."""
     settings = _precise(mpc_scene.settings) if precise else mpc_scene.settings
-    drake = mpc_scene.problem(replace(settings, solver_backend="drake"))
+    drake = mpc_scene.problem(replace(settings, backend="program", solver_backend="drake"))
     states, drake_plans, _ = _closed_loop(mpc_scene, drake, steps=25, seed=5)
-    osqp = mpc_scene.problem(replace(settings, solver_backend="osqp"))
+    osqp = mpc_scene.problem(replace(settings, backend="program", solver_backend="osqp"))
     osqp_plans = _replay(osqp, states[:-1])
     same_facets = []
     for a, b in zip(drake_plans, osqp_plans, strict=True):
@@ -285,9 +292,10 @@ def test_osqp_built_once_matches_fresh_workspace_each_tick(mpc_scene):
 
 
 def test_warm_start_reduces_iterations(mpc_scene):
-    warm = mpc_scene.problem()
+    program = replace(mpc_scene.settings, backend="program")
+    warm = mpc_scene.problem(program)
     states, warm_plans, _ = _closed_loop(mpc_scene, warm, steps=40, seed=3)
-    cold = mpc_scene.problem(replace(mpc_scene.settings, warm_start=False))
+    cold = mpc_scene.problem(replace(program, warm_start=False))
     cold_plans = _replay(cold, states[:-1])
     warm_iterations = sum(plan.iterations for plan in warm_plans[1:])
     cold_iterations = sum(plan.iterations for plan in cold_plans[1:])
@@ -317,7 +325,9 @@ def test_qp_matrices_are_the_program(mpc_scene, backend):
     """P, q, A, l, u of the stacked QP (the persistent workspace for "osqp") agree with the
     MathematicalProgram, after ticks that changed the obstacle rows and the initial state in
     place."""
-    problem = mpc_scene.problem(replace(mpc_scene.settings, solver_backend=backend))
+    problem = mpc_scene.problem(
+        replace(mpc_scene.settings, backend="program", solver_backend=backend)
+    )
     rng = np.random.default_rng(11)
     states, _, _ = _closed_loop(mpc_scene, problem, steps=12, seed=4)
     qp = problem.qp_matrices()
@@ -387,7 +397,9 @@ def test_culling_counts_a_measured_speed_above_the_bound(mpc_scene):
 
 def test_integer_solver_options_given_as_floats_reach_osqp_as_integers(mpc_scene):
     settings = replace(
-        mpc_scene.settings, solver_options=(("adaptive_rho_interval", 25.0), ("max_iter", 300.0))
+        mpc_scene.settings,
+        backend="program",
+        solver_options=(("adaptive_rho_interval", 25.0), ("max_iter", 300.0)),
     )
     plan = mpc_scene.problem(settings).solve(mpc_scene.start)
     assert plan.success, plan.status

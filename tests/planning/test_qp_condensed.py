@@ -100,7 +100,7 @@ def uncondensed(N, h, cost, x0, rows, goal_upper, error, goal_center, target):
     cons += [values[low] >= rows.lower[low], values[high] <= rows.upper[high]]
     terms = [cost.input_weight * cp.sum_squares(u), cost.velocity_weight * cp.sum_squares(v[1:])]
     if target is None:
-        terms.append(cost.goal_weight * cp.sum_squares(p[N] + e - y))
+        terms.append(cost.goal_weight * cp.sum_squares(p[N] - goal_center))
         terms += [cost.running_goal_weight * cp.sum_squares(p[k] - y) for k in range(1, N + 1)]
     else:
         terms += [cost.running_goal_weight * cp.sum_squares(p[k] - target) for k in range(1, N + 1)]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -316,7 +317,7 @@ RECORDED = json.loads(
 
 REMOVED_FIELDS = {"accept_iteration_limit", "hold_terminal_margin"}
 """MpcSettings fields recorded then and gone since (options that could take one value only)."""
-ADDED_FIELDS: set[str] = set()
+ADDED_FIELDS = {"backend"}
 """MpcSettings fields added since the recording."""
 
 
@@ -363,3 +364,13 @@ def test_every_mpc_key_sets_one_settings_field():
     expected = {f"mpc.{name}" for name in field_names(MpcSpec)} - {"mpc.global_guide"}
     expected |= {f"dynamics.{name}" for name in field_names(DynamicsSpec)}
     assert set(keys) == expected
+
+
+def test_an_unknown_or_missing_qp_backend_names_the_field(tmp_path, monkeypatch):
+    """mpc.backend: an unknown name, and a backend whose package is missing (named with its
+    pip package), are each one line naming the scenario's key."""
+    message = resolve_error(tmp_path, BASE + "mpc: {backend: qpoases}\n")
+    assert "mpc.backend: expected" in message and "qpoases" in message and "\n" not in message
+    monkeypatch.setitem(sys.modules, "piqp", None)  # importing piqp raises ImportError
+    message = resolve_error(tmp_path, BASE + "mpc: {backend: piqp}\n")
+    assert "mpc.backend:" in message and "pip install piqp" in message and "\n" not in message

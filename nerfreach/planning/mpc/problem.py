@@ -9,20 +9,18 @@ shifted previous plan. The parts live in modules of their own:
 * ``nerfreach.planning.mpc.strategy``: the ``Separation`` protocol: how the obstacles enter the
   QP, with ``FacetSeparation`` (mode "facets") and ``CorridorSeparation`` (mode "corridor")
   and the extension point for further kinds of rows;
-* ``nerfreach.planning.qp.program``: the QP as a Drake MathematicalProgram and its solver
-  backends (the persistent OSQP workspace, Drake's OsqpSolver, cvxpy);
+* ``nerfreach.planning.mpc.condensed_solver``: the QP over the inputs only, answered by an
+  exact solver (``MpcSettings.backend``, DAQP by default); ``mpc.tick_solver``: the
+  uncondensed MathematicalProgram on OSQP (``backend = "program"``);
 * ``nerfreach.planning.safety.plan_check``: the exact check of every answer;
 * ``nerfreach.planning.safety.fallback``: the safe fallback (last verified plan, then the hold).
 
 A tick is one loop over the strategy's candidates: pick the reference path (the previous
 plan shifted to now, or the initial guess); ask the strategy for the tick's candidate rows;
-for each candidate in turn, write its rows and the measured state into the program, solve,
-and check the answer's exact rollout; the first verified plan is returned, and the fallback
-when none passes. An answer that fails the check (typically a row violated by about the solver
-tolerance: OSQP's stopping rule scales with the size of the rows, absolute positions of
-several metres) is refined once, warm-started from it at ``refinement_tolerance`` with
-polishing, and checked again; only a refined answer that still fails is refused, and the
-tick returns the fallback. No unverified input is ever returned.
+for each candidate in turn, solve the QP with its rows from the measured state and check the
+answer's exact rollout; the first verified plan is returned, and the fallback when none
+passes. No unverified input is ever returned. (The program on OSQP refines an answer that
+fails the check once, at a tighter tolerance; an exact solver's answers need no refinement.)
 
 Target tracking (optional; ``MpcProblem(..., target_tracking=True)``): ``solve(state, time,
 target=r)`` makes the goal terms pull toward the point ``r`` instead of the goal point y
@@ -68,6 +66,7 @@ from pydrake.solvers import MathematicalProgram
 
 from nerfreach.errors import NerfreachError
 from nerfreach.geometry import Polytope, axis_directions
+from nerfreach.planning.mpc.condensed_solver import CondensedSolver
 from nerfreach.planning.mpc.constraints import (
     arena_rows,
     checked_error_sets,
@@ -90,6 +89,7 @@ from nerfreach.planning.mpc.strategy import (
     TickContext,
 )
 from nerfreach.planning.mpc.tick_solver import TickSolver
+from nerfreach.planning.qp.backends import QpBackend
 from nerfreach.planning.qp.osqp_workspace import QpAnswer
 from nerfreach.planning.qp.program import MpcProgram
 from nerfreach.planning.qp.program_solvers import QpMatrices
@@ -138,6 +138,8 @@ class MpcProblem:
         extra_separations: factories of further row strategies whose rows every tick also
             imposes (``nerfreach.planning.mpc.strategy``: the extension point, e.g. moving
             obstacles); each gets the problem's ``RowContext``.
+        backend: the condensed QP's solver instead of the one ``MpcSettings.backend`` names
+            (e.g. a test's wrapper that corrupts answers); ignored with ``"program"``.
     """
 
     def __init__(
@@ -154,6 +156,7 @@ class MpcProblem:
         target_tracking: bool = False,
         answer_hook: Callable[[QpAnswer], QpAnswer] | None = None,
         extra_separations: Sequence[SeparationFactory] = (),
+        backend: QpBackend | None = None,
     ) -> None:
         if not isinstance(settings, MpcSettings):
             raise NerfreachError("settings: expected an MpcSettings")
@@ -203,17 +206,31 @@ class MpcProblem:
             CompositeSeparation(separation, extras) if extras else separation
         )
 
-        self._solver = TickSolver(
-            settings,
-            (self._arena_A, self._arena_limits),
-            self._goal_rows,
-            self._goal_center,
-            (self._error_directions, self._error_support),
-            target_tracking=self._target_tracking,
-            answer_hook=answer_hook,
-            rebuild_each_tick=rebuild_each_tick,
-        )
-        self._solver.select(0 if corridor_mode else len(obstacles), settings.mode)
+        arena_rows_ = (self._arena_A, self._arena_limits)
+        template = (self._error_directions, self._error_support)
+        self._solver: TickSolver | CondensedSolver
+        if settings.backend == "program":
+            self._solver = TickSolver(
+                settings,
+                arena_rows_,
+                self._goal_rows,
+                self._goal_center,
+                template,
+                target_tracking=self._target_tracking,
+                answer_hook=answer_hook,
+                rebuild_each_tick=rebuild_each_tick,
+            )
+            self._solver.select(0 if corridor_mode else len(obstacles), settings.mode)
+        else:
+            self._solver = CondensedSolver(
+                settings,
+                arena_rows_,
+                self._goal_rows,
+                self._goal_center,
+                template,
+                answer_hook=answer_hook,
+                backend=backend,
+            )
         self._previous: Plan | None = None
         self._fallback = Fallback(settings)
         self._tick = 0
@@ -278,8 +295,8 @@ class MpcProblem:
         self._corridor_rows.set_corridor(corridor)
         self._solver.forget_duals()
         rows = self._corridor_rows.region_rows
-        if rows is not None:  # the program that the corridor's ticks will use, built now
-            self._solver.select(rows.num_rows, "corridor")
+        if rows is not None and isinstance(self._solver, TickSolver):
+            self._solver.select(rows.num_rows, "corridor")  # the corridor's program, built now
 
     @property
     def arena_limits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -298,18 +315,10 @@ class MpcProblem:
 
     @property
     def hold_envelope(self) -> HoldEnvelope:
-        """What the fallback's position hold guarantees.
-
-        Once a run of failed solves outlasts the last verified plan (made at ``t*``), the
-        fallback holds the plan's rest point ``p_hold = p_N`` with
-        ``u = clip(−k_p (p − p_hold) − k_d v, ±(u_max − w_max))`` from the measured state.
-        At ``t* + N h`` the true state is ``(p_hold, v_N) + E(t_N)``; from there, with
-        ``|w| <= w_max`` and the estimation error of the settings at every tick,
-        ``|p_i(t) − p_hold,i| <= position_bound_i`` for all later t (when
-        ``saturation_free``). The last segment of every plan is inflated by that box too
-        (``constraints.tube_support_function``), so ``p_hold`` plus the box clears every
-        obstacle and the arena: the robot stays collision-free for as long as the hold
-        lasts."""
+        """What the fallback's position hold guarantees (``safety.hold_guarantee``): once the
+        last verified plan has run out, ``|p_i(t) − p_hold,i| <= position_bound_i`` for all
+        later t around its rest point; the last segment of every plan is inflated by that box
+        too, so the robot stays collision-free for as long as the hold lasts."""
         return self._hold_envelope
 
     @property
@@ -351,17 +360,25 @@ class MpcProblem:
     def program(self) -> MathematicalProgram:
         """The MathematicalProgram (for inspection), holding the last tick's coefficients
         and bounds; it is the single definition of the QP that every backend solves."""
-        return self._solver.program.program
+        return self._program_solver().program.program
 
     @property
     def qp(self) -> MpcProgram:
         """The QP (``MpcProgram``) of the last tick: its variables' indices, row blocks and
         matrices."""
-        return self._solver.program
+        return self._program_solver().program
 
     def qp_matrices(self) -> QpMatrices:
         """The last tick's QP as stacked matrices (P, q, A, l, u; see ``MpcProgram``)."""
-        return self._solver.program.qp_matrices()
+        return self._program_solver().program.qp_matrices()
+
+    def _program_solver(self) -> TickSolver:
+        if not isinstance(self._solver, TickSolver):
+            raise NerfreachError(
+                "MpcProblem.program: the uncondensed program exists only with "
+                "MpcSettings.backend = 'program'"
+            )
+        return self._solver
 
     @property
     def solver_backend(self) -> str:

@@ -2,7 +2,8 @@
 
 ``rollout`` is the single dynamics model that every plan is checked against: the QP's
 dynamics rows are the same closed form, and every input that leaves the MPC has been rolled
-out here from the measured state. ``shift_plan`` advances a plan along its own inputs.
+out here from the measured state. ``shift_plan`` advances a plan along its own inputs;
+``reference_path`` is a tick's reference (the previous plan shifted, or the initial guess).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import functools
 import numpy as np
 
 __all__ = [
+    "reference_path",
     "rollout",
     "shift_plan",
 ]
@@ -62,3 +64,42 @@ def shift_plan(
     shifted = np.vstack([inputs[shift:], np.zeros((shift, 3))])
     start = np.concatenate([positions[shift], velocities[shift]])
     return rollout(start, shifted, time_step), shifted
+
+
+def reference_path(
+    state: np.ndarray,
+    previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    shift: int,
+    horizon: int,
+    time_step: float,
+    straight: tuple[np.ndarray, float] | None = None,
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    """A tick's reference positions ``(N+1, 3)``, starting at the measured position, and the
+    shifted previous plan's ``(states, inputs)`` (None when it is not used).
+
+    Args:
+        state: the measured ``[p; v]``.
+        previous: the previous plan's ``(positions, velocities, inputs)`` (None: none).
+        shift: its shift to now in steps (< 0: not usable).
+        horizon: N.
+        time_step: h.
+        straight: without a usable previous plan, ``(point, speed)``: head for the point at
+            half the speed bound (the initial guess "straight"); None: stay at the measured
+            position ("rest").
+    """
+    state = np.asarray(state, dtype=float)
+    shifted: tuple[np.ndarray, np.ndarray] | None = None
+    if previous is not None and shift >= 0:
+        shifted = shift_plan(*previous, shift, time_step)
+        positions = shifted[0][:, :3].copy()
+    else:
+        positions = np.repeat(state[None, :3], horizon + 1, axis=0)
+        if straight is not None:
+            point, speed = straight
+            offset = np.asarray(point, dtype=float) - state[:3]
+            distance = float(np.linalg.norm(offset))
+            if distance > 0:
+                reach = 0.5 * float(speed) * time_step * np.arange(horizon + 1)
+                positions = state[:3] + np.minimum(1.0, reach / distance)[:, None] * offset
+    positions[0] = state[:3]
+    return positions, shifted

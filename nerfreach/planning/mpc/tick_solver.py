@@ -20,7 +20,7 @@ import numpy as np
 from nerfreach.planning.mpc.constraints import TickRows
 from nerfreach.planning.mpc.plan import Plan
 from nerfreach.planning.mpc.region_rows import reachable_rows
-from nerfreach.planning.mpc.rollout import shift_plan
+from nerfreach.planning.mpc.rollout import reference_path
 from nerfreach.planning.mpc.strategy import Candidate
 from nerfreach.planning.qp.osqp_workspace import QpAnswer
 from nerfreach.planning.qp.program import MpcProgram
@@ -118,33 +118,23 @@ class TickSolver:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Reference positions (N+1, 3) for the row selection (the previous plan shifted by
         ``shift`` steps, or the initial guess) and a warm start vector."""
-        N, h = self._settings.horizon, self._settings.time_step
+        s = self._settings
         program = self.program
         guess = np.zeros(program.num_vars)
         index = program.variable_indices
-        if previous is not None and shift >= 0:
-            states, inputs = shift_plan(
-                previous.positions, previous.velocities, previous.inputs, shift, h
-            )
-            positions = states[:, :3].copy()
+        plan = (
+            None if previous is None else (previous.positions, previous.velocities, previous.inputs)
+        )
+        straight = (self._goal_center, s.max_speed) if s.initial_guess == "straight" else None
+        positions, shifted = reference_path(state, plan, shift, s.horizon, s.time_step, straight)
+        guess[index("y")] = self._goal_center
+        if shifted is not None:
+            states, inputs = shifted
             guess[index("v")] = states[:, 3:].ravel()
             guess[index("u")] = inputs.ravel()
             if self._previous_solution is not None:
                 guess[index("y")] = self._previous_solution[index("y")]
                 guess[index("e")] = self._previous_solution[index("e")]
-            else:
-                guess[index("y")] = self._goal_center
-        else:
-            positions = np.repeat(state[None, :3], N + 1, axis=0)
-            if self._settings.initial_guess == "straight":
-                offset = self._goal_center - state[:3]
-                distance = float(np.linalg.norm(offset))
-                if distance > 0:
-                    reach = 0.5 * self._settings.max_speed * h * np.arange(N + 1)
-                    fraction = np.minimum(1.0, reach / distance)
-                    positions = state[:3] + fraction[:, None] * offset
-            guess[index("y")] = self._goal_center
-        positions[0] = state[:3]
         guess[index("p")] = positions.ravel()
         guess[index("v")[:3]] = state[3:]
         return positions, guess

@@ -10,7 +10,7 @@ an affine function of the initial state and U (``prediction_matrices``)::
     p_k = Px[k] x_0 + Pu[k] U,    v_k = Vx[k] x_0 + Vu[k] U.
 
 These matrices depend on (N, h) only and are built once. ``CondensedMpcQp`` states the QP of
-``nerfreach.planning.program`` (DESIGN §6) over ``z = [U; y; e]`` (3N + 6 variables: the
+``nerfreach.planning.qp.program`` (DESIGN §6) over ``z = [U; y; e]`` (3N + 6 variables: the
 inputs, the goal point y ∈ G and the terminal error point e ∈ Π E(t_N)), with no equality
 rows for the dynamics::
 
@@ -21,7 +21,7 @@ rows for the dynamics::
                 A_G y <= b_G,  D e <= ρ                      (goal and error rows)
                 l_i <= a_i^T p_{j_i} <= u_i                  (position rows: arena, separation)
 
-The cost is the program's: ``goal_weight ||p_N + e − y||² + running_goal_weight Σ_{k=1..N}
+The cost is the program's: ``goal_weight ||p_N − g||² + running_goal_weight Σ_{k=1..N}
 ||p_k − y||² + input_weight Σ_k ||u_k||² + velocity_weight Σ_{k=1..N} ||v_k||² +
 regularization_weight (||e||² + ||y − g||²)`` or, while a target r is tracked, the goal terms
 replaced by ``Σ_{k=1..N} w_k ||p_k − r||²`` (``w_k`` the running weight, plus the goal weight
@@ -122,7 +122,8 @@ class CondensedCost:
     """Weights of the MPC cost (the same terms as ``MpcSettings``)."""
 
     goal_weight: float = 1.0
-    """Weight of ||p_N + e − y||² (goal mode) and of ||p_N − r||² (target mode)."""
+    """Weight of ||p_N − g||² (goal mode; g the goal's centre) and of ||p_N − r||² (target
+    mode)."""
     running_goal_weight: float = 0.05
     """Weight of each ||p_k − y||² (or ||p_k − r||²), k = 1..N."""
     input_weight: float = 0.1
@@ -290,10 +291,11 @@ class CondensedMpcQp:
                 L = on((self.u_slice, pred.position_input[k]))
                 terms.append((weights[k - 1], L, pred.position_state[k], target))
         else:
-            L = on(
-                (self.u_slice, pred.position_input[N]), (self.e_slice, eye), (self.y_slice, -eye)
-            )
-            terms.append((c.goal_weight, L, pred.position_state[N], zero6))
+            # ||p_N − g||²: the plan's end to the goal's centre g (as the program's terminal
+            # term; a free e ∈ Π E(t_N) there left a dead zone as wide as the terminal tube).
+            L = on((self.u_slice, pred.position_input[N]))
+            centre = np.hstack([-eye, np.zeros((3, 3))])
+            terms.append((c.goal_weight, L, pred.position_state[N], centre))
             for k in range(1, N + 1):
                 L = on((self.u_slice, pred.position_input[k]), (self.y_slice, -eye))
                 terms.append((c.running_goal_weight, L, pred.position_state[k], zero6))
@@ -319,11 +321,12 @@ class CondensedMpcQp:
         H = 0.5 * (H + H.T)
         eigenvalues = np.linalg.eigvalsh(H)
         if eigenvalues[0] <= 1e-10 * max(eigenvalues[-1], 1.0):
-            # (y, e) outside the cost (a tracked target without regularization): they only
-            # keep to their sets, and a tiny pull toward the origin makes H positive
-            # definite, as the active-set solvers require, without changing U.
-            H[self.y_slice, self.y_slice] += 2.0 * SET_POINT_REGULARIZATION * np.eye(3)
-            H[self.e_slice, self.e_slice] += 2.0 * SET_POINT_REGULARIZATION * np.eye(3)
+            # y or e outside the cost (e without regularization; y too while a target is
+            # tracked): they only keep to their sets, and a tiny pull toward the origin makes
+            # H positive definite, as the active-set solvers require, without changing U.
+            for block in (self.y_slice, self.e_slice):
+                if not np.any(H[block, block]):  # only the points the cost leaves out
+                    H[block, block] += 2.0 * SET_POINT_REGULARIZATION * np.eye(3)
         H.setflags(write=False)
         return H, 2.0 * L.T @ Lx, 2.0 * L.T @ Lref, Lx, Lref
 
