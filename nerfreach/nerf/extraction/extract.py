@@ -127,7 +127,8 @@ def extract_object(
             the opaque rays or, where the captured depth's points join the hull and it is
             larger, half the depth images' step (:func:`depth_step`: 0.5 mm for uint16
             millimetres), grown further where the hull's projection misses foreground
-            pixels of the training views (see :func:`silhouette_margin`).
+            pixels of the training views (see :func:`silhouette_margin`) or, where the
+            dataset gave masks, any part of a masked pixel of any view, held-out ones too.
         max_facets: facet budget K of the hull (None = the exact hull).
         ground_truth: a mesh to score against (metres); None = the dataset's recorded one.
         config: extraction settings.
@@ -207,7 +208,10 @@ def extract_object(
             "from a field that does not reproduce its views",
         )
     silhouettes = photos = None
-    if model.masks is not None:
+    if model.coverage_masks is not None:  # given masks: every view's, each pixel whole
+        cameras = _scale_cameras(model.coverage_cameras, scale)
+        silhouettes = (cameras, model.coverage_masks, True)
+    elif model.masks is not None:
         silhouettes = (_scale_cameras(model.cameras, scale), model.masks)
     elif model.images is not None and config.photo_check_min_nodes > 0:
         field = model.field

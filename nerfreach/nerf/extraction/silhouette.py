@@ -27,20 +27,37 @@ def ray_margins(polytope: Polytope, origins: np.ndarray, directions: np.ndarray)
     return np.maximum(np.minimum.reduce(values), 0.0)
 
 
-def silhouette_margin(polytope: Polytope, cameras, masks: np.ndarray) -> dict:
+def pixel_corners(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The corners of a mask's set pixels, as the fractional (row, col) "pixel indices" whose
+    centre they are (pixel ``(r, c)`` spans ``[c, c + 1] x [r, r + 1]``, its centre at
+    index ``(r, c)``, its top-left corner at ``(r - 0.5, c - 0.5)``); each corner once."""
+    padded = np.pad(np.asarray(mask, bool), 1)
+    corner = padded[:-1, :-1] | padded[:-1, 1:] | padded[1:, :-1] | padded[1:, 1:]
+    rows, cols = np.nonzero(corner)  # corner (i, j) lies at image point (j, i)
+    return rows - 0.5, cols - 0.5
+
+
+def silhouette_margin(
+    polytope: Polytope, cameras, masks: np.ndarray, corners: bool = False
+) -> dict:
     """The smallest inflation of ``polytope`` whose projection covers every foreground pixel.
 
     Every training pixel whose mask is set sees the object along the ray through its centre
     (the label images are point-sampled), so any hull that contains the object meets each
-    of these rays.
+    of these rays. With ``corners``, the rays through the four corners of each set pixel
+    must meet it instead: the projection of a convex hull is convex, so it then covers the
+    whole of each pixel (a mask set where any of a pixel's full-resolution pixels is: the
+    hull then covers the full-resolution mask).
 
     Args:
         polytope: the (uninflated) hull.
         cameras: a :class:`~nerfreach.nerf.data.cameras.Cameras` (or dataset) of the views.
         masks: (V, H, W) bool foreground masks of those views (alpha > 0.5).
+        corners: test the pixels' corners rather than their centres.
 
     Returns:
-        ``{"margin_m", "uncovered_pixels", "foreground_pixels", "worst_view"}``.
+        ``{"margin_m", "uncovered_pixels", "foreground_pixels", "worst_view"}`` (with
+        ``corners``, the pixels counted are corners).
     """
     from scipy.spatial import ConvexHull, QhullError
 
@@ -49,7 +66,7 @@ def silhouette_margin(polytope: Polytope, cameras, masks: np.ndarray) -> dict:
     masks = np.asarray(masks, bool)
     worst, worst_view, uncovered, total = 0.0, -1, 0, 0
     for view in range(len(masks)):
-        rows, cols = np.nonzero(masks[view])
+        rows, cols = pixel_corners(masks[view]) if corners else np.nonzero(masks[view])
         total += rows.size
         if rows.size == 0:
             continue

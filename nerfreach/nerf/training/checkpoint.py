@@ -70,6 +70,11 @@ class TrainedModel:
     """The scale of the dataset's units, when training was told it."""
     held_out_psnr: float | None = None
     """The held-out PSNR measured after training (None before the evaluation)."""
+    coverage_masks: np.ndarray | None = None
+    """(N, H, W) bool: every view's coverage mask (held-out views too), where the dataset
+    gives masks (:attr:`~nerfreach.nerf.formats.base.CameraDataset.coverage_masks`)."""
+    coverage_cameras: Cameras | None = None
+    """The cameras of those N views."""
 
 
 def is_scene_model(model: TrainedModel) -> bool:
@@ -179,6 +184,8 @@ def load_model(model_dir: str | Path, device: str = "cpu") -> TrainedModel:
         field = build_field(state, config, resolve_device(device))
         background = build_background(state, field, config)
         cameras = Cameras.from_record(meta["cameras"])
+        coverage_record = meta.get("coverage_cameras")
+        coverage_cameras = None if coverage_record is None else Cameras.from_record(coverage_record)
     except NerfreachError:
         raise
     except Exception as error:  # a checkpoint whose parts do not fit together
@@ -198,4 +205,8 @@ def load_model(model_dir: str | Path, device: str = "cpu") -> TrainedModel:
         background=background,
         metres_per_unit=meta.get("metres_per_unit"),
         held_out_psnr=meta.get("held_out_psnr"),
+        coverage_masks=None
+        if state.get("coverage_masks") is None
+        else state["coverage_masks"].numpy().astype(bool),
+        coverage_cameras=coverage_cameras,
     )

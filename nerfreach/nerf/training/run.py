@@ -181,6 +181,9 @@ class TrainingRun:
         """Every training pixel's ray and target, and what the checkpoint keeps of the views."""
         dataset, views, device = self.dataset, self.train_views, self.device
         self.masks = torch.as_tensor(dataset.images[views, :, :, 3] > 0.5) if self.alpha else None
+        self.coverage_masks = None  # every view's, held-out ones too: what the hull covers
+        if getattr(dataset, "coverage_masks", None) is not None:
+            self.coverage_masks = torch.as_tensor(np.asarray(dataset.coverage_masks, bool))
         self.depths = None
         if self.has_depth:
             self.depths = torch.as_tensor(dataset.depths[views], dtype=torch.float32)
@@ -300,6 +303,9 @@ class TrainingRun:
             "use_depth": self.has_depth,
             "has_alpha": self.alpha,
             "cameras": camera_record(dataset, self.train_views),
+            "coverage_cameras": None
+            if self.coverage_masks is None
+            else camera_record(dataset, np.arange(len(self.coverage_masks))),
             "ground_truth_mesh": str(dataset.ground_truth_mesh)
             if dataset.ground_truth_mesh
             else None,
@@ -325,7 +331,8 @@ class TrainingRun:
             state["background"] = {
                 k: v.detach().cpu() for k, v in self.background.state_dict().items()
             }
-        for key, value in (("masks", self.masks), ("depths", self.depths)):
+        tensors = (("masks", self.masks), ("depths", self.depths))
+        for key, value in (*tensors, ("coverage_masks", self.coverage_masks)):
             if value is not None:
                 state[key] = value
         if self.photos is not None:

@@ -63,6 +63,11 @@ class CameraDataset(Cameras):
     """(M, 3) float64 points of the structure from motion (COLMAP's ``points3D``, or
     nerfstudio's ``ply_file_path``), in the same world frame as the poses; None when the
     dataset has none. Free geometry: a depth prior along the views, and the scene's bounds."""
+    coverage_masks: np.ndarray | None = None
+    """(N, H, W) bool, where the dataset gives masks (nerfstudio's ``mask_path``): the pixels
+    any of whose full-resolution pixels the mask marks as the object's. A hull that holds
+    the object covers each of them in every view, held-out views too; extraction checks
+    that."""
     sparse_errors: np.ndarray | None = None
     """(M,) float64 mean reprojection error of each sparse point in pixels (COLMAP's
     ``error``), when known."""
@@ -342,10 +347,14 @@ def downscaled(dataset: CameraDataset, factor: int) -> CameraDataset:
     depths = None
     if dataset.depths is not None:
         depths = np.stack([shrink_depth(depth, factor) for depth in dataset.depths])
+    coverage = None
+    if dataset.coverage_masks is not None:
+        coverage = np.stack([shrink_mask(mask, factor) > 0 for mask in dataset.coverage_masks])
     return dataclasses.replace(
         dataset,
         images=images,
         depths=depths,
+        coverage_masks=coverage,
         width=width,
         height=height,
         downscale=dataset.downscale * factor,

@@ -169,6 +169,7 @@ def read_nerfstudio(
     images, depths, poses, intrinsics, models, coefficients = [], [], [], [], [], []
     any_depth = any("depth_file_path" in frame for frame in frames)
     any_alpha = False
+    coverage: dict[int, np.ndarray] = {}  # the masked frames' coverage masks
     width = height = full_width = full_height = None
     for index, frame in enumerate(frames):
         model, lens = _lens(frame, data, source, index)
@@ -229,6 +230,7 @@ def read_nerfstudio(
             )
             check_size(mask, width, height, source, f"frames[{index}] mask {mask_path}")
             rgba[..., 3] *= mask
+            coverage[index] = mask > 0
             has_alpha = True
         any_alpha = any_alpha or has_alpha
         images.append(rgba)
@@ -302,8 +304,20 @@ def read_nerfstudio(
         full_width=full_width,
         full_height=full_height,
         has_alpha=any_alpha,
+        coverage_masks=_coverage_masks(coverage, len(frames), width, height),
         **nerfstudio_extras(data, base, source),
     )
+
+
+def _coverage_masks(masked: dict, count: int, width, height) -> np.ndarray | None:
+    """(N, H, W) bool coverage masks, all False for a frame without a mask; None when no
+    frame has one."""
+    if not masked:
+        return None
+    masks = np.zeros((count, int(height), int(width)), bool)
+    for index, mask in masked.items():
+        masks[index] = mask
+    return masks
 
 
 def _split(
