@@ -119,3 +119,38 @@ def test_ray_margin_matches_brute_force_over_the_ray():
     points = origins[:, None, :] + t[None, :, None] * directions[:, None, :]
     brute = np.maximum((points @ polytope.A.T - polytope.b).max(axis=2).min(axis=1), 0.0)
     assert np.allclose(ray_margins(polytope, origins, directions), brute, atol=2e-4)
+
+
+def test_median_distance_is_where_half_the_opacity_is_reached():
+    """Against a per-ray loop; a ray split between two surfaces gets one of them, not the
+    empty space between them where its expected distance lies."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from nerfreach.nerf.extraction.point_cloud import median_distance
+
+    rng = np.random.default_rng(4)
+    counts = rng.integers(0, 9, 30)
+    counts[0] = 2
+    index = torch.as_tensor(np.repeat(np.arange(30), counts))
+    distances = torch.as_tensor(
+        np.concatenate([np.sort(rng.uniform(0, 5, n)) for n in counts]), dtype=torch.float32
+    )
+    weights = torch.as_tensor(rng.uniform(0, 0.3, index.numel()), dtype=torch.float32)
+    weights[:2] = torch.tensor([0.45, 0.5])  # ray 0: two surfaces, at d0 and d1
+    opacity = torch.zeros(30).index_add(0, index, weights)
+    expected = torch.zeros(30).index_add(0, index, weights * distances) / opacity.clamp_min(1e-6)
+    output = SimpleNamespace(weights=weights, opacity=opacity, distance=expected)
+    median = median_distance(output, SimpleNamespace(ray_index=index, distances=distances), 30)
+    start = 0
+    for ray, count in enumerate(counts):
+        w, d = weights[start : start + count].numpy(), distances[start : start + count].numpy()
+        start += count
+        if count == 0:
+            assert median[ray] == expected[ray]
+            continue
+        first = int(np.argmax(np.cumsum(w) >= 0.5 * w.sum() - 1e-6))
+        assert np.isclose(float(median[ray]), d[first])
+    assert float(median[0]) == float(distances[1])
+    assert float(distances[0]) < float(expected[0]) < float(distances[1])

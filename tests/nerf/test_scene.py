@@ -193,3 +193,34 @@ def test_distortion_matches_the_pairwise_sum():
         expected += float((w[:, None] * w[None] * (s[:, None] - s[None]).abs()).sum())
         expected += float((w.square() * step / voxel).sum()) / 3
     assert float(got) == pytest.approx(expected / 3, rel=1e-5)
+
+
+def test_completion_reaches_the_legs_the_support_band_took():
+    """A body on four thin legs, standing on a floor: the legs lie inside the support's band
+    and went with it, and the body's lowest points are more than the reach above the band,
+    so only points near the lowest kept ones are projected onto the floor. The hull of the
+    completed points holds the legs; an object floating higher gets nothing added."""
+    from nerfreach.nerf.extraction.crop import CropBox
+
+    rng = np.random.default_rng(1)
+    gap, reach = 0.03, 0.02
+    cut = gap  # the floor is z = 0, its band (0, gap] was removed
+    body = rng.uniform([-0.2, -0.2, 0.06], [0.2, 0.2, 0.15], (4000, 3))
+    legs = np.array([[x, y, z] for x in (-0.18, 0.18) for y in (-0.18, 0.18) for z in (0, 0.06)])
+    crop = CropBox(
+        center=(0, 0, 0.1),
+        rotation=(0, 0, 0),
+        scale=(1, 1, 1),
+        planes=((0.0, 0.0, 1.0, cut),),
+        details={"support_gap": gap},
+    )
+    completed = complete_to_supports(body, crop, reach)
+    added = completed[len(body) :]
+    assert len(added) > 0 and np.allclose(added[:, 2], 0.0)
+    hull = Polytope.from_points(completed)
+    assert np.all(hull.A @ legs.T <= hull.b[:, None] + 1e-9)
+    assert not np.all(
+        Polytope.from_points(body).A @ legs.T <= Polytope.from_points(body).b[:, None]
+    )
+    floating = body + [0.0, 0.0, 0.2]
+    assert len(complete_to_supports(floating, crop, reach)) == len(floating)

@@ -331,15 +331,22 @@ def automatic_crop(model, config: ExtractConfig | None = None) -> CropBox:
 
 
 def complete_to_supports(points: np.ndarray, crop: CropBox, reach: float) -> np.ndarray:
-    """Adds, for kept points within ``reach`` of a removed support, their projection onto the
-    support itself (an object resting on a floor reaches down to it). A support lies
-    ``details["support_gap"]`` behind its plane (the inlier band that was removed)."""
+    """Adds, for the lowest of the kept points over each removed support, their projection
+    onto the support itself: an object resting on a floor reaches down to it.
+
+    A support lies ``details["support_gap"]`` behind its plane (the inlier band that was
+    removed), and whatever part of the object lies within that band went with it: a
+    quadrotor's legs under its body, a mug's foot. So the points within ``reach`` of the
+    lowest kept point are projected, when that point lies within ``gap + reach`` of the
+    plane (the object touches the support; one floating higher is left as it is).
+    """
     gap = float(crop.details.get("support_gap", 0.0))
     extra = []
     for *normal, offset in crop.planes:
         normal = np.asarray(normal)
         height = points @ normal - offset
-        near = points[height <= reach]
-        if len(near):
-            extra.append(near - np.outer(near @ normal - (offset - gap), normal))
+        if not len(height) or height.min() > gap + reach:
+            continue
+        near = points[height <= max(float(height.min()), 0.0) + reach]
+        extra.append(near - np.outer(near @ normal - (offset - gap), normal))
     return np.vstack([points, *extra]) if extra else points

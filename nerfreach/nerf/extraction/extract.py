@@ -175,14 +175,14 @@ def extract_object(
                 f"crop: only {len(cloud)} of {len(raw)} points of {model.model_dir} lie inside "
                 "the crop box (expected the object inside it)"
             )
-        if crop.planes:
-            completed = complete_to_supports(cloud.points, crop, 2.0 * voxel)
-            added = len(completed) - len(cloud)
-            colours = cloud.colours
-            if colours is not None and added:
-                colours = np.vstack([colours, colours[:1].repeat(added, axis=0)])
-            cloud = dataclasses.replace(cloud, points=completed, colours=colours)
     cloud = clean_point_cloud(cloud, 0.5 * voxel, config)
+    if crop is not None and crop.planes:  # after cleaning: the projections are no outliers
+        completed = complete_to_supports(cloud.points, crop, 2.0 * voxel)
+        added = len(completed) - len(cloud)
+        colours = cloud.colours
+        if colours is not None and added:
+            colours = np.vstack([colours, colours[:1].repeat(added, axis=0)])
+        cloud = dataclasses.replace(cloud, points=completed, colours=colours)
     captured = captured_surface_points(model) if config.use_captured_depth else None
     rounding = 0.0  # how far a measured point may sit from the surface: half a depth step
     if captured is not None and len(captured):

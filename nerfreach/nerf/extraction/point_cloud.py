@@ -1,6 +1,6 @@
 """Point clouds: from a trained field, cleaned with open3d, and the project's one PLY reader.
 
-The cloud of a field comes from the field: expected depth rendered from the training
+The cloud of a field comes from the field: median depth rendered from the training
 cameras and back-projected where the accumulated opacity is high, together with the
 density-grid nodes whose one-voxel opacity is high. Rendering is capped
 (``ExtractConfig.max_depth_views`` views, each on a lattice of at most ``max_depth_pixels``
@@ -184,7 +184,7 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
                     spreads.append(variance[keep].clamp_min(0).sqrt().cpu().numpy())
                 else:
                     spreads.append(np.zeros(int(keep.sum()), np.float32))
-                distance = output.distance
+                distance = median_distance(output, samples, keep.numel())
                 hit = origins[chunk][keep] + directions[chunk][keep] * distance[keep, None]
                 points.append(hit.cpu().numpy())
                 view_of_point.append(np.full(len(points[-1]), int(index)))
@@ -215,6 +215,34 @@ def _field_point_cloud(model, config: ExtractConfig) -> PointCloud:
         views=np.concatenate(view_of_point).astype(np.int64),
         **counts,
     )
+
+
+def median_distance(output, samples, num_rays: int):
+    """(R,) each ray's median termination distance: the first sample at which its
+    accumulated weight reaches half its opacity (the expected distance where a ray has no
+    samples).
+
+    A ray that grazes an outline and ends on the surface behind splits its weight between
+    two surfaces; its expected distance lies between them, in empty space (the "flying
+    pixels" of depth maps), while the median lies on one of them.
+    """
+    import torch
+
+    median = output.distance.clone()
+    weights, index = output.weights, samples.ray_index
+    if index.numel() == 0:
+        return median
+    total = torch.cumsum(weights.double(), dim=0)
+    counts = torch.bincount(index, minlength=num_rays)
+    starts = torch.cumsum(counts, dim=0) - counts
+    before = torch.where(starts > 0, total[(starts - 1).clamp_min(0)], torch.zeros_like(total[:1]))
+    reached = total - before[index] >= 0.5 * output.opacity.double()[index]
+    order = torch.arange(index.numel(), device=index.device)
+    first = torch.full((num_rays,), index.numel(), dtype=torch.long, device=index.device)
+    first = first.scatter_reduce(0, index[reached], order[reached], reduce="amin")
+    found = first < index.numel()
+    median[found] = samples.distances[first[found]].to(median.dtype)
+    return median
 
 
 def _measures_depth(model, config: ExtractConfig) -> bool:

@@ -213,7 +213,14 @@ def scene_crop(
     if planes:
         details["support_gap"] = distance
     pad = (NEAR_VOXELS + config.crop_padding_voxels) * voxel  # the near points fit inside
-    lower, upper = points[inside].min(axis=0) - pad, points[inside].max(axis=0) + pad
+    bounded = [points[inside]]
+    for *normal, cut in planes:  # the object reaches down to its supports: so does the box
+        normal = np.asarray(normal)
+        bounded.append(
+            points[inside] - np.outer(points[inside] @ normal - (cut - distance), normal)
+        )
+    bounded = np.vstack(bounded)
+    lower, upper = bounded.min(axis=0) - pad, bounded.max(axis=0) + pad
     return CropBox(
         center=(lower + upper) / 2,
         rotation=(0.0, 0.0, 0.0),
