@@ -21,8 +21,9 @@ pytestmark = pytest.mark.skipif(
     "or apt-get install -y chromium)",
 )
 
-ATTEMPT_TIMEOUT_S = 15.0
-"""How long one headless Chromium attempt may take before it is killed and tried again."""
+ATTEMPT_TIMEOUT_S = 45.0
+"""How long one headless Chromium attempt may take before it is killed and tried again.
+Software WebGL beside the rest of the suite on 2 busy cores has taken more than 15 s."""
 
 PNG_END = b"IEND\xaeB`\x82"
 """The last 8 bytes of every PNG file: the IEND chunk and its CRC."""
@@ -40,8 +41,8 @@ def _screenshot(url: str, out_png, profile_dir, budget_ms: int = 3000) -> np.nda
     """Renders ``url`` headless and returns the screenshot as an (H, W, 3) uint8 array.
 
     Headless Chromium now and then hangs after taking a screenshot; each attempt runs in its
-    own process group, which is killed whole after ``ATTEMPT_TIMEOUT_S`` (a good attempt takes
-    under 5 s on a loaded 2-core machine), and is tried up to 3 times.
+    own process group, which is killed whole after ``ATTEMPT_TIMEOUT_S``, and is tried up to 3
+    times.
     """
     command = [
         CHROMIUM,
