@@ -10,13 +10,13 @@ path, which the certified trajectory check then measures.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from pydrake.geometry.optimization import GraphOfConvexSetsOptions, HPolyhedron, Point
 from pydrake.planning import GcsTrajectoryOptimization
 
-__all__ = ["gcs_corners", "play_gcs_open_loop", "rest_to_rest"]
+from nerfreach.planning.paths.gcs_open_loop import rest_to_rest_inputs
+
+__all__ = ["gcs_corners", "play_gcs_open_loop"]
 
 
 def gcs_corners(regions, start: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
@@ -45,27 +45,6 @@ def gcs_corners(regions, start: np.ndarray, goal: np.ndarray) -> np.ndarray | No
     return points[keep]
 
 
-def rest_to_rest(corners: np.ndarray, max_acceleration, max_speed: float, h: float) -> np.ndarray:
-    """ZOH inputs that drive the polyline through ``corners`` rest to rest, segment by segment
-    (``n1`` ticks of ``a d``, ``n2`` of zero, ``n1`` of ``−a d`` cover ``a h² n1 (n1 + n2)``)."""
-    inputs: list[np.ndarray] = []
-    n = corners.shape[1]
-    for start, end in zip(corners[:-1], corners[1:], strict=True):
-        offset = end - start
-        length = float(np.linalg.norm(offset))
-        if length <= 0:
-            continue
-        direction = offset / length
-        stretch = float(np.max(np.abs(direction)))
-        a_max, v_max = float(np.min(max_acceleration)) / stretch, max_speed / stretch
-        n1 = max(1, math.ceil(math.sqrt(length / (a_max * h * h)) - 1e-12))
-        n1 = min(n1, max(1, math.floor(v_max / (a_max * h) + 1e-12)))
-        n2 = max(0, math.ceil(length / (a_max * h * h * n1) - n1 - 1e-12))
-        a = length / (h * h * n1 * (n1 + n2))
-        inputs += [a * direction] * n1 + [np.zeros(n)] * n2 + [-a * direction] * n1
-    return np.asarray(inputs, dtype=float).reshape(-1, n)
-
-
 def play_gcs_open_loop(plant, regions, goal: np.ndarray, scene, leg) -> None:
     """Plans the GCS polyline from the estimate and applies its inputs open loop."""
     q_hat, _ = plant.estimate()
@@ -75,7 +54,7 @@ def play_gcs_open_loop(plant, regions, goal: np.ndarray, scene, leg) -> None:
         return
     h = scene.mpc.control_period_s
     nominal = scene.dynamics.max_acceleration - scene.dynamics.actuation_error
-    inputs = rest_to_rest(corners, np.full(len(goal), nominal), scene.dynamics.max_speed, h)
+    inputs = rest_to_rest_inputs(corners, nominal, scene.dynamics.max_speed, h)
     started = plant.t
     for u in inputs:
         plant.apply(u, h)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nerfreach.arm.gcs_baseline import gcs_corners, rest_to_rest
+from nerfreach.arm.gcs_baseline import gcs_corners
+from nerfreach.planning.paths.gcs_open_loop import rest_to_rest_inputs
 
 
 def rollout(inputs, q0, h):
@@ -18,7 +19,7 @@ def rollout(inputs, q0, h):
 def test_rest_to_rest_ends_at_the_goal_at_rest_within_the_bounds():
     corners = np.array([np.zeros(7), np.full(7, 0.3), np.r_[0.3, -0.2, np.zeros(5)]])
     h, a_max, v_max = 0.05, 1.5, 0.8
-    inputs = rest_to_rest(corners, np.full(7, a_max), v_max, h)
+    inputs = rest_to_rest_inputs(corners, a_max, v_max, h)
     states, v = rollout(inputs, corners[0], h)
     np.testing.assert_allclose(states[-1], corners[-1], atol=1e-9)
     np.testing.assert_allclose(v, 0.0, atol=1e-9)

@@ -86,7 +86,8 @@ def path_corners(waypoints: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
 def rest_to_rest_inputs(
     corners: np.ndarray, max_acceleration: float, max_speed: float, time_step: float
 ) -> np.ndarray:
-    """ZOH inputs that fly the polyline through ``corners`` rest to rest, segment by segment.
+    """ZOH inputs that fly the polyline through ``corners`` (``(N, n)``, any dimension n: 3-D
+    positions or joint angles) rest to rest, segment by segment.
 
     Per segment of length L and direction d: with ``s = ||d||_∞`` (unit d), the bounds along
     it are ``A = max_acceleration / s`` and ``V = max_speed / s``. ``n1`` ticks of
@@ -95,7 +96,7 @@ def rest_to_rest_inputs(
     ``a h n1`` stays within V, and ``n2`` the fewest coasting ticks that keep ``a <= A``.
 
     Returns:
-        ``(K, 3)`` inputs; every entry within ``max_acceleration``, every speed within
+        ``(K, n)`` inputs; every entry within ``max_acceleration``, every speed within
         ``max_speed`` per axis; the exact ZOH rollout from rest at ``corners[0]`` passes every
         corner at rest and ends at rest at ``corners[-1]``.
     """
@@ -105,7 +106,8 @@ def rest_to_rest_inputs(
         )
     h = float(time_step)
     inputs: list[np.ndarray] = []
-    corners = np.asarray(corners, dtype=float).reshape(-1, 3)
+    corners = np.atleast_2d(np.asarray(corners, dtype=float))
+    n = corners.shape[1]
     for start, end in zip(corners[:-1], corners[1:], strict=True):
         offset = end - start
         length = float(np.linalg.norm(offset))
@@ -120,8 +122,8 @@ def rest_to_rest_inputs(
         n2 = max(0, math.ceil(length / (a_max * h * h * n1) - n1 - 1e-12))
         a = length / (h * h * n1 * (n1 + n2))
         step = a * direction
-        inputs += [step] * n1 + [np.zeros(3)] * n2 + [-step] * n1
-    return np.asarray(inputs, dtype=float).reshape(-1, 3)
+        inputs += [step] * n1 + [np.zeros(n)] * n2 + [-step] * n1
+    return np.asarray(inputs, dtype=float).reshape(-1, n)
 
 
 def plan_gcs_open_loop(
