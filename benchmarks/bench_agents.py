@@ -26,7 +26,7 @@ import sys
 import numpy as np
 from _report import Target, write_results
 
-from nerfreach.agents import AgentModel, AgentPolicy, AgentRows, filter_input, propose
+from nerfreach.agents import AgentModel, AgentPolicy, AgentRows, agent_input
 from nerfreach.agents.check import check_agent_clearance
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem
@@ -110,10 +110,9 @@ def run(seed: int, ticks: int, agent_count: int) -> dict:
         u = plan.inputs[0] + rng.uniform(-settings.actuation_error, settings.actuation_error, 3)
         accels = np.zeros((agent_count, 3))
         for j, model in enumerate(models):
-            wish, waypoints[j] = propose(
-                model, policies[j], t, agent_x[j], x, waypoints[j], starts[j]
+            accels[j], waypoints[j] = agent_input(
+                model, policies[j], t, agent_x[j], x, waypoints[j], starts[j], h
             )
-            accels[j] = filter_input(model, agent_x[j], wish, h)
         times.append(t)
         robot.append(x.copy())
         robot_u.append(u)

@@ -12,6 +12,7 @@ systems.
 from nerfreach.agents.controllers import (
     CONTROLLERS,
     AgentPolicy,
+    agent_input,
     can_stop_inside,
     filter_input,
     propose,
@@ -26,6 +27,7 @@ __all__ = [
     "AgentModel",
     "AgentPolicy",
     "AgentRows",
+    "agent_input",
     "can_stop_inside",
     "check_agent_start",
     "filter_input",

@@ -32,6 +32,7 @@ from nerfreach.errors import NerfreachError
 __all__ = [
     "CONTROLLERS",
     "AgentPolicy",
+    "agent_input",
     "can_stop_inside",
     "filter_input",
     "propose",
@@ -124,6 +125,23 @@ def propose(
     gap = target - p
     desired = gap / max(float(np.linalg.norm(gap)), 1e-9) * model.max_speed
     return (desired - v) * 1e3, waypoint
+
+
+def agent_input(
+    model: AgentModel,
+    policy: AgentPolicy,
+    time: float,
+    state: np.ndarray,
+    robot_state: np.ndarray,
+    waypoint: int,
+    start: np.ndarray,
+    h: float,
+) -> tuple[np.ndarray, int]:
+    """The acceleration the agent applies over the period ``[time, time + h]``: its
+    controller's :func:`propose`, made admissible by :func:`filter_input`; and the patrol's
+    next waypoint index."""
+    wish, waypoint = propose(model, policy, time, state, robot_state, waypoint, start)
+    return filter_input(model, state, wish, h), waypoint
 
 
 def filter_input(model: AgentModel, state: np.ndarray, proposal: np.ndarray, h: float):

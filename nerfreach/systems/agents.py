@@ -6,11 +6,11 @@ estimator that measures them for the MPC (thin adapters over ``nerfreach.agents`
     plant_j ──x_j──► AgentController_j ──u_j──► plant_j      (robot state ──► controllers)
     plant_0..J-1 ──[x_0; ...]──► AgentEstimator ──measurements──► MpcController, visualizer
 
-The controller's proposal goes through :func:`nerfreach.agents.filter_input`, so the agent
-keeps to its declared bounds (acceleration box, speed, confinement box). The estimator's
-output is the true states plus a seeded error inside each agent's measurement box, drawn per
-control tick; it is computed from its input (no state), so the MPC's tick at ``t_k`` sees the
-agents at ``t_k``.
+Each controller applies :func:`nerfreach.agents.agent_input` (its proposal made admissible
+by :func:`nerfreach.agents.filter_input`), so the agent keeps to its declared bounds
+(acceleration box, speed, confinement box). The estimator's output is the true states plus
+a seeded error inside each agent's measurement box, drawn per control tick; it is computed
+from its input (no state), so the MPC's tick at ``t_k`` sees the agents at ``t_k``.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from nerfreach.agents import AgentModel, AgentPolicy, filter_input, propose
+from nerfreach.agents import AgentModel, AgentPolicy, agent_input
 
 __all__ = ["AgentController", "AgentEstimator", "AgentMeasurements"]
 
@@ -91,10 +91,16 @@ class AgentController(LeafSystem):
         state = np.asarray(self._agent_port.Eval(context), dtype=float)
         robot = np.asarray(self._robot_port.Eval(context), dtype=float)
         held = context.get_discrete_state(self._state_index).CopyToVector()
-        wish, waypoint = propose(
-            self._model, self._policy, context.get_time(), state, robot, int(held[3]), self._start
+        u, waypoint = agent_input(
+            self._model,
+            self._policy,
+            context.get_time(),
+            state,
+            robot,
+            int(held[3]),
+            self._start,
+            self._period,
         )
-        u = filter_input(self._model, state, wish, self._period)
         discrete_state.get_mutable_vector(self._state_index).SetFromVector(
             np.concatenate([u, [float(waypoint)]])
         )

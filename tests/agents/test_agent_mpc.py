@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nerfreach.agents import AgentModel, AgentPolicy, AgentRows, filter_input, propose
+from nerfreach.agents import AgentModel, AgentPolicy, AgentRows, agent_input
 from nerfreach.agents.check import check_agent_clearance
 from nerfreach.geometry import Polytope
 from nerfreach.planning import MpcProblem, MpcSettings
@@ -60,8 +60,9 @@ def run_loop(
         u = plan.inputs[0] + rng.uniform(-settings.actuation_error, settings.actuation_error, 3)
         accels = np.zeros((len(agents), 3))
         for j, (model, policy) in enumerate(zip(agents, policies, strict=True)):
-            wish, waypoints[j] = propose(model, policy, t, agent_x[j], x, waypoints[j], starts[j])
-            accels[j] = filter_input(model, agent_x[j], wish, h)
+            accels[j], waypoints[j] = agent_input(
+                model, policy, t, agent_x[j], x, waypoints[j], starts[j], h
+            )
         times.append(t)
         robot.append(x.copy())
         robot_u.append(u)
