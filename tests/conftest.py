@@ -85,11 +85,29 @@ def settings_error_sets(settings: MpcSettings) -> ErrorSets:
     )
 
 
+def closed_loop(scene, problem: MpcProblem, steps: int, seed: int):
+    """Applies ``plan.inputs[0] + w`` (w uniform in W, constant per period) each period from
+    ``scene.start``, exactly integrated: ``(states, plans, applied inputs)``."""
+    rng = np.random.default_rng(seed)
+    s = problem.settings
+    state = scene.start.copy()
+    states, plans, applied = [state], [], []
+    for tick in range(steps):
+        plan = problem.solve(state, time=tick * s.time_step)
+        u = plan.inputs[0] + rng.uniform(-s.actuation_error, s.actuation_error, 3)
+        state = exact_step(state, u, s.time_step)
+        plans.append(plan)
+        applied.append(u)
+        states.append(state)
+    return np.array(states), plans, np.array(applied)
+
+
 class MpcScene:
     """A 5 m box with two cuboids between start and goal, and a small asymmetric body."""
 
     exact_step = staticmethod(exact_step)
     error_sets = staticmethod(settings_error_sets)
+    closed_loop = closed_loop
 
     def __init__(self) -> None:
         self.settings = MpcSettings(horizon=15, time_step=0.1, max_acceleration=2.0, max_speed=1.5)
@@ -184,6 +202,7 @@ class CorridorScene:
 
     exact_step = staticmethod(exact_step)
     error_sets = staticmethod(settings_error_sets)
+    closed_loop = closed_loop
 
     def __init__(self) -> None:
         from nerfreach.planning.paths.corridor import Corridor

@@ -19,26 +19,10 @@ def _program(settings):
     return replace(settings, backend="program")
 
 
-def _closed_loop(scene, problem, steps, seed):
-    """plan.inputs[0] + w (w uniform in W, constant per period) exactly integrated."""
-    rng = np.random.default_rng(seed)
-    s = problem.settings
-    state = scene.start.copy()
-    states, plans, applied = [state], [], []
-    for tick in range(steps):
-        plan = problem.solve(state, time=tick * s.time_step)
-        u = plan.inputs[0] + rng.uniform(-s.actuation_error, s.actuation_error, 3)
-        state = scene.exact_step(state, u, s.time_step)
-        plans.append(plan)
-        applied.append(u)
-        states.append(state)
-    return np.array(states), plans, np.array(applied)
-
-
 @pytest.fixture(scope="module")
 def corridor_run(corridor_scene):
     problem = corridor_scene.problem()
-    states, plans, applied = _closed_loop(corridor_scene, problem, steps=110, seed=0)
+    states, plans, applied = corridor_scene.closed_loop(problem, steps=110, seed=0)
     return problem, states, plans, applied
 
 

@@ -12,22 +12,6 @@ from nerfreach.planning import MpcProblem, MpcSettings, rollout
 from nerfreach.planning.mpc.facet_strategy import FacetRecord
 
 
-def _closed_loop(scene, problem, steps, seed):
-    """Applies plan.inputs[0] + w (w uniform in W) each period, exactly integrated."""
-    rng = np.random.default_rng(seed)
-    s = problem.settings
-    state = scene.start.copy()
-    states, plans, applied = [state], [], []
-    for tick in range(steps):
-        plan = problem.solve(state, time=tick * s.time_step)
-        u = plan.inputs[0] + rng.uniform(-s.actuation_error, s.actuation_error, 3)
-        state = scene.exact_step(state, u, s.time_step)
-        plans.append(plan)
-        applied.append(u)
-        states.append(state)
-    return np.array(states), plans, np.array(applied)
-
-
 def _min_clearance(scene, states, applied, dt, samples=10):
     """Smallest polytope distance between the moving body and any obstacle at dense times."""
     worst = np.inf
@@ -43,7 +27,7 @@ def _min_clearance(scene, states, applied, dt, samples=10):
 @pytest.fixture(scope="module")
 def closed_loop_run(mpc_scene):
     problem = mpc_scene.problem()
-    states, plans, applied = _closed_loop(mpc_scene, problem, steps=90, seed=0)
+    states, plans, applied = mpc_scene.closed_loop(problem, steps=90, seed=0)
     return problem, states, plans, applied
 
 
@@ -71,7 +55,7 @@ def test_closed_loop_reaches_goal_without_collision(mpc_scene, closed_loop_run):
 
 def test_straight_initial_guess_also_reaches_goal(mpc_scene):
     problem = mpc_scene.problem(replace(mpc_scene.settings, initial_guess="straight"))
-    states, plans, applied = _closed_loop(mpc_scene, problem, steps=90, seed=1)
+    states, plans, applied = mpc_scene.closed_loop(problem, steps=90, seed=1)
     assert mpc_scene.goal.contains(states[-1][:3])
     assert _min_clearance(mpc_scene, states, applied, 0.1) > 0.0
 
@@ -79,7 +63,7 @@ def test_straight_initial_guess_also_reaches_goal(mpc_scene):
 def test_injected_failures_fall_back_and_stay_collision_free(mpc_scene):
     failing = {0, 3, 7, 8, 9, 10, 11, 20, 21, 35}
     problem = mpc_scene.problem(failure_injector=lambda tick: tick in failing)
-    states, plans, applied = _closed_loop(mpc_scene, problem, steps=90, seed=2)
+    states, plans, applied = mpc_scene.closed_loop(problem, steps=90, seed=2)
     assert problem.fallback_count >= len(failing)
     for tick in failing:
         plan = plans[tick]
@@ -137,8 +121,8 @@ def test_built_once_equals_rebuilt_each_tick(mpc_scene):
     drake = replace(mpc_scene.settings, backend="program", solver_backend="drake")
     once = mpc_scene.problem(drake)
     rebuilt = mpc_scene.problem(drake, rebuild_each_tick=True)
-    states_once, plans_once, _ = _closed_loop(mpc_scene, once, steps=25, seed=5)
-    states_rebuilt, plans_rebuilt, _ = _closed_loop(mpc_scene, rebuilt, steps=25, seed=5)
+    states_once, plans_once, _ = mpc_scene.closed_loop(once, steps=25, seed=5)
+    states_rebuilt, plans_rebuilt, _ = mpc_scene.closed_loop(rebuilt, steps=25, seed=5)
     np.testing.assert_allclose(states_once, states_rebuilt, atol=1e-9)
     for a, b in zip(plans_once, plans_rebuilt, strict=True):
         np.testing.assert_allclose(a.positions, b.positions, atol=1e-9)
@@ -265,7 +249,7 @@ def test_osqp_backend_plans_match_drake_backend(
     either way at the default tolerance, and then the QPs differ)."""
     settings = _precise(mpc_scene.settings) if precise else mpc_scene.settings
     drake = mpc_scene.problem(replace(settings, backend="program", solver_backend="drake"))
-    states, drake_plans, _ = _closed_loop(mpc_scene, drake, steps=25, seed=5)
+    states, drake_plans, _ = mpc_scene.closed_loop(drake, steps=25, seed=5)
     osqp = mpc_scene.problem(replace(settings, backend="program", solver_backend="osqp"))
     osqp_plans = _replay(osqp, states[:-1])
     same_facets = []
@@ -283,7 +267,7 @@ def test_osqp_backend_plans_match_drake_backend(
 def test_osqp_built_once_matches_fresh_workspace_each_tick(mpc_scene):
     precise = _precise(mpc_scene.settings)
     once = mpc_scene.problem(precise)
-    states, plans_once, _ = _closed_loop(mpc_scene, once, steps=20, seed=5)
+    states, plans_once, _ = mpc_scene.closed_loop(once, steps=20, seed=5)
     plans_rebuilt = _replay(mpc_scene.problem(precise, rebuild_each_tick=True), states[:-1])
     for a, b in zip(plans_once, plans_rebuilt, strict=True):
         assert a.success and b.success
@@ -294,7 +278,7 @@ def test_osqp_built_once_matches_fresh_workspace_each_tick(mpc_scene):
 def test_warm_start_reduces_iterations(mpc_scene):
     program = replace(mpc_scene.settings, backend="program")
     warm = mpc_scene.problem(program)
-    states, warm_plans, _ = _closed_loop(mpc_scene, warm, steps=40, seed=3)
+    states, warm_plans, _ = mpc_scene.closed_loop(warm, steps=40, seed=3)
     cold = mpc_scene.problem(replace(program, warm_start=False))
     cold_plans = _replay(cold, states[:-1])
     warm_iterations = sum(plan.iterations for plan in warm_plans[1:])
@@ -329,7 +313,7 @@ def test_qp_matrices_are_the_program(mpc_scene, backend):
         replace(mpc_scene.settings, backend="program", solver_backend=backend)
     )
     rng = np.random.default_rng(11)
-    states, _, _ = _closed_loop(mpc_scene, problem, steps=12, seed=4)
+    states, _, _ = mpc_scene.closed_loop(problem, steps=12, seed=4)
     qp = problem.qp_matrices()
     prog = problem.program
     assert qp.A.shape == (len(qp.lower), prog.num_vars())
